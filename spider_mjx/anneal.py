@@ -1,0 +1,413 @@
+"""Population-parallel simulated annealing (Alshurafa & Harmon 2006, Algorithms 1 and 2).
+
+Every chain is an independent annealer with its own solution, energy, temperature and counters.
+Each iteration every chain proposes one perturbed candidate, the whole batch of proposals is
+evaluated in ONE call of the user's batched energy function, and each chain runs its own
+Metropolis test. Nothing here knows about spiders: ``energy_fn`` maps ``(chains, D)`` candidates to
+``(chains,)`` energies (lower is better), optionally with a dict of per-candidate ``aux`` arrays and
+optionally receiving per-chain parameters (e.g. objective weights, so one population holds a sweep).
+
+The rules, per chain:
+
+* **Metropolis** (paper eq. 5): accept if ``E' < E``, else with probability ``exp(-(E' - E) / T)``.
+  Non-finite energies count as ``+inf``: never accepted, counted in ``nonfinite``.
+* **Cooling**: after ``accepts_per_temperature`` accepts at one temperature the chain takes one
+  *annealing step*; ``T = T0 * cooling_factor ** annealing_steps`` (derived from the count, so
+  it is exact, never an accumulated product).
+* **Rejection-ratio revert** (Algorithm 2): proposals are counted in tumbling windows of
+  ``rejection_window`` proposals. When a window closes with ``rejections / window >
+  rejection_ratio`` (strictly), the chain reverts its current solution to the solution it had
+  accepted before the current one, and carries on annealing (temperature and counters kept).
+* **Proposals**: a Gaussian step on a random subset of coordinates (each coordinate moved with
+  probability ``move_fraction``) whose standard deviation, as a fraction of ``high - low``, is
+  drawn log-uniformly from ``[min_step_size, step_size]`` for every proposal. This scale mixture
+  makes both basin-hopping moves and fine refinements at every temperature, with no step size to
+  tune per problem (the reason: steps that shrink with T, or adapt to an acceptance target, freeze
+  chains in local minima of Rastrigin's function; the mixture finds the global basin in all 64
+  chains of the test). Out-of-bounds values are *reflected* back into ``[low, high]``: the
+  reflected kernel stays symmetric, so the chain samples the Boltzmann distribution inside the box
+  without the pile-up on the boundary that clipping causes.
+* **Automatic initial temperature** (``initial_temperature=None``): each chain makes
+  ``auto_temperature_rounds`` proposals from ``x0``; ``T0`` is set so
+  that the mean uphill move would be accepted with probability ``auto_acceptance`` (Kirkpatrick
+  et al. 1983): ``T0 = -mean(dE+) / ln(auto_acceptance)``. A chain that saw no finite uphill move
+  falls back to the mean |E| of its samples (or 1). These evaluations are counted.
+
+The pure functions ``init`` and ``step`` work on an explicit :class:`AnnealState` pytree; ``run``
+drives them in ``lax.scan`` chunks of ``chunk_size`` iterations and returns a :class:`Result`.
+Randomness is per chain (``fold_in(chain_key, iteration)``), so results are bitwise independent of
+the chunk size and of how chains are laid out over devices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from typing import Annotated, Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import tyro
+
+Array = jax.Array
+EnergyFn = Callable[..., Any]
+
+
+@dataclasses.dataclass(frozen=True)
+class AnnealConfig:
+    """Hyper-parameters of the annealer. Defaults follow the paper where it gives a number."""
+
+    # The bounds come from the model on the command line, so they are not flags there.
+    low: Annotated[float | tuple[float, ...], tyro.conf.Suppress] = 0.0
+    """Lower bound of every coordinate (scalar or (D,); numpy arrays are accepted)."""
+    high: Annotated[float | tuple[float, ...], tyro.conf.Suppress] = 1.0
+    """Upper bound of every coordinate (scalar or (D,); numpy arrays are accepted)."""
+    iterations: int = 2000
+    """Proposal rounds per chain (each is one batched evaluation of all chains)."""
+    initial_temperature: float | None = None
+    """T0 in energy units; None picks it from sampled uphill moves (see module docstring)."""
+    cooling_factor: float = 0.95
+    """Temperature multiplier per annealing step (paper: 0.95)."""
+    accepts_per_temperature: int = 10
+    """Accepted solutions per annealing step (paper: 10)."""
+    rejection_ratio: float = 0.998
+    """Revert when a window's rejection ratio exceeds this (paper: 0.998)."""
+    rejection_window: int = 1000
+    """Proposals per tumbling window of the rejection ratio."""
+    step_size: float = 0.1
+    """Largest proposal standard deviation, as a fraction of (high - low)."""
+    min_step_size: float = 1e-4
+    """Smallest proposal standard deviation, as a fraction of (high - low)."""
+    move_fraction: float = 1.0
+    """Probability that a coordinate is perturbed in a proposal (small local moves: < 1)."""
+    auto_temperature_rounds: int = 8
+    """Proposals per chain used to pick T0 when initial_temperature is None."""
+    auto_acceptance: float = 0.8
+    """Acceptance probability of the mean uphill move at T0 when it is picked automatically."""
+    chunk_size: int = 100
+    """Iterations per jitted lax.scan chunk; the host logs/checkpoints between chunks."""
+
+    def __post_init__(self):
+        low = np.asarray(self.low, dtype=np.float64)
+        high = np.asarray(self.high, dtype=np.float64)
+        if low.ndim > 1 or high.ndim > 1:
+            raise ValueError(f"low and high must be scalars or 1-D arrays, got shapes {low.shape} and {high.shape}.")
+        if low.ndim == 1 and high.ndim == 1 and low.shape != high.shape:
+            raise ValueError(f"low and high must have the same shape, got {low.shape} and {high.shape}.")
+        if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
+            raise ValueError("low and high must be finite numbers (no NaN or inf).")
+        if not np.all(low < high):
+            raise ValueError("low must be strictly below high in every coordinate.")
+        floats = {
+            "cooling_factor": self.cooling_factor,
+            "rejection_ratio": self.rejection_ratio,
+            "step_size": self.step_size,
+            "min_step_size": self.min_step_size,
+            "move_fraction": self.move_fraction,
+            "auto_acceptance": self.auto_acceptance,
+        }
+        if self.initial_temperature is not None:
+            floats["initial_temperature"] = self.initial_temperature
+        for name, value in floats.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
+                raise ValueError(f"{name} must be a number, got {value!r}.")
+        for name in ("iterations", "accepts_per_temperature", "rejection_window", "auto_temperature_rounds", "chunk_size"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}.")
+        if self.initial_temperature is not None and not (0 < self.initial_temperature < math.inf):
+            raise ValueError(f"initial_temperature must be a positive finite number or None, got {self.initial_temperature!r}.")
+        if not 0 < self.cooling_factor <= 1:
+            raise ValueError(f"cooling_factor must lie in (0, 1], got {self.cooling_factor!r}.")
+        if not 0 < self.rejection_ratio <= 1:
+            raise ValueError(f"rejection_ratio must lie in (0, 1], got {self.rejection_ratio!r}.")
+        if not 0 < self.step_size < math.inf:
+            raise ValueError(f"step_size must be a positive finite number, got {self.step_size!r}.")
+        if not 0 < self.min_step_size <= self.step_size:
+            raise ValueError(f"min_step_size must lie in (0, step_size], got {self.min_step_size!r}.")
+        if not 0 < self.move_fraction <= 1:
+            raise ValueError(f"move_fraction must lie in (0, 1], got {self.move_fraction!r}.")
+        if not 0 < self.auto_acceptance < 1:
+            raise ValueError(f"auto_acceptance must lie in (0, 1), got {self.auto_acceptance!r}.")
+
+    @property
+    def max_window_rejections(self) -> int:
+        """Largest rejection count a closed window may hold without a revert (exact integer test)."""
+        return math.floor(self.rejection_ratio * self.rejection_window + 1e-9)
+
+    def bounds(self, dim: int) -> tuple[Array, Array]:
+        """(low, high) broadcast to (dim,) float32, refusing a bound of the wrong length."""
+        low, high = np.asarray(self.low), np.asarray(self.high)
+        for name, b in (("low", low), ("high", high)):
+            if b.ndim == 1 and b.shape[0] != dim:
+                raise ValueError(f"{name} has {b.shape[0]} entries but candidates have {dim} coordinates.")
+        return (jnp.broadcast_to(jnp.asarray(low, jnp.float32), (dim,)),
+                jnp.broadcast_to(jnp.asarray(high, jnp.float32), (dim,)))
+
+
+class AnnealState(NamedTuple):
+    """Everything a chain is, as arrays with a leading chain axis (counters are int32)."""
+
+    key: Array  # (chains,) PRNG keys, one stream per chain
+    iteration: Array  # () iterations done
+    x: Array  # (chains, D) current solution
+    energy: Array  # (chains,)
+    aux: dict  # per-chain aux of the current solution
+    previous_x: Array  # (chains, D) solution accepted before the current one (for the revert)
+    previous_energy: Array
+    previous_aux: dict
+    best_x: Array
+    best_energy: Array
+    best_aux: dict
+    initial_temperature: Array  # (chains,) T0
+    temperature: Array  # (chains,) T0 * cooling ** annealing_steps
+    annealing_steps: Array  # (chains,)
+    accepts_at_temperature: Array  # (chains,)
+    window_proposals: Array  # (chains,) proposals in the open rejection window
+    window_rejections: Array  # (chains,)
+    evaluations: Array  # (chains,) energy evaluations spent on this chain
+    accepted: Array  # (chains,) accepted proposals in total
+    restarts: Array  # (chains,) rejection-ratio reverts
+    nonfinite: Array  # (chains,) proposals whose energy was NaN or inf
+
+
+class Result(NamedTuple):
+    best_x: Array
+    best_energy: Array
+    best_aux: dict
+    x: Array
+    energy: Array
+    aux: dict
+    temperature: Array
+    evaluations: int
+    history: dict  # name -> (chunks, chains) array, one row per lax.scan chunk
+    state: AnnealState
+    wall_time_s: float
+
+
+def _evaluate(energy_fn: EnergyFn, x: Array, chain_params) -> tuple[Array, dict]:
+    out = energy_fn(x) if chain_params is None else energy_fn(x, chain_params)
+    energies, aux = out if isinstance(out, tuple) else (out, {})
+    energies = jnp.asarray(energies, jnp.float32)
+    if energies.shape != x.shape[:1]:
+        raise ValueError(f"energy_fn must return energies of shape {x.shape[:1]}, got {energies.shape}.")
+    energies = jnp.where(jnp.isfinite(energies), energies, jnp.inf)
+    return energies, dict(aux)
+
+
+def _reflect(x: Array, low: Array, high: Array) -> Array:
+    """Fold x into [low, high] by mirror reflection at both bounds (a triangle wave)."""
+    span = high - low
+    t = jnp.mod(x - low, 2.0 * span)
+    return low + jnp.where(t > span, 2.0 * span - t, t)
+
+
+def _propose(keys: Array, x: Array, config: AnnealConfig) -> Array:
+    low, high = config.bounds(x.shape[1])
+    log_range = math.log(config.min_step_size / config.step_size)
+
+    def one(key, xi):
+        k_scale, k_move, k_mask = jax.random.split(key, 3)
+        frac = config.step_size * jnp.exp(jax.random.uniform(k_scale) * log_range)
+        noise = jax.random.normal(k_move, xi.shape, xi.dtype) * frac * (high - low)
+        if config.move_fraction < 1.0:
+            noise = jnp.where(jax.random.uniform(k_mask, xi.shape) < config.move_fraction, noise, 0.0)
+        return _reflect(xi + noise, low, high)
+
+    return jax.vmap(one)(keys, x)
+
+
+def _iteration_keys(state_key: Array, iteration: Array) -> tuple[Array, Array]:
+    """Per-chain (proposal key, acceptance key) for one iteration."""
+    keys = jax.vmap(lambda k: jax.random.split(jax.random.fold_in(k, iteration)))(state_key)
+    return keys[:, 0], keys[:, 1]
+
+
+def init(energy_fn: EnergyFn, x0: Array, *, key: Array, config: AnnealConfig, chain_params=None) -> AnnealState:
+    """Evaluate x0 (and, for an automatic T0, a few proposals from it) and build the state."""
+    x0 = jnp.asarray(x0, jnp.float32)
+    if x0.ndim != 2:
+        raise ValueError(f"x0 must have shape (chains, D), got {x0.shape}.")
+    low, high = config.bounds(x0.shape[1])
+    if not bool(jnp.all(jnp.isfinite(x0))):
+        raise ValueError("x0 contains NaN or inf.")
+    if not bool(jnp.all((x0 >= low) & (x0 <= high))):
+        raise ValueError("x0 lies outside [low, high].")
+    key = jax.random.key(key) if isinstance(key, int) else key
+    return jax.jit(lambda x, k, p: _initial_state(energy_fn, x, k, config, p))(x0, key, chain_params)
+
+
+def _initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
+    chains = x0.shape[0]
+    chain_keys = jax.random.split(key, chains)
+    energy, aux = _evaluate(energy_fn, x0, chain_params)
+    evaluations = jnp.ones((chains,), jnp.int32)
+    if config.initial_temperature is None:
+        t0 = _auto_temperature(energy_fn, x0, energy, chain_keys, config, chain_params)
+        evaluations = evaluations + config.auto_temperature_rounds
+    else:
+        t0 = jnp.full((chains,), config.initial_temperature, jnp.float32)
+    zeros = jnp.zeros((chains,), jnp.int32)
+    return AnnealState(
+        key=chain_keys, iteration=jnp.zeros((), jnp.int32),
+        x=x0, energy=energy, aux=aux,
+        previous_x=x0, previous_energy=energy, previous_aux=aux,
+        best_x=x0, best_energy=energy, best_aux=aux,
+        initial_temperature=t0, temperature=t0, annealing_steps=zeros, accepts_at_temperature=zeros,
+        window_proposals=zeros, window_rejections=zeros, evaluations=evaluations,
+        accepted=zeros, restarts=zeros, nonfinite=zeros,
+    )
+
+
+def _auto_temperature(energy_fn, x0, energy, chain_keys, config, chain_params) -> Array:
+    def sample(r):
+        # Negative iteration indices keep these streams apart from the annealing iterations.
+        keys, _ = _iteration_keys(chain_keys, -1 - r)
+        return _evaluate(energy_fn, _propose(keys, x0, config), chain_params)[0]
+
+    e = jax.lax.map(sample, jnp.arange(config.auto_temperature_rounds, dtype=jnp.int32)).T  # (chains, rounds)
+    de = e - energy[:, None]
+    uphill = jnp.isfinite(de) & (de > 0)
+    mean_up = jnp.sum(jnp.where(uphill, de, 0.0), axis=1) / jnp.maximum(jnp.sum(uphill, axis=1), 1)
+    finite = jnp.isfinite(e)
+    scale = jnp.sum(jnp.where(finite, jnp.abs(e), 0.0), axis=1) / jnp.maximum(jnp.sum(finite, axis=1), 1)
+    fallback = jnp.where(scale > 0, scale, 1.0)
+    t0 = jnp.where(jnp.any(uphill, axis=1), -mean_up / math.log(config.auto_acceptance), fallback)
+    return t0.astype(jnp.float32)
+
+
+def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_params=None) -> tuple[AnnealState, dict]:
+    """One proposal round for every chain. Returns the new state and per-chain metrics."""
+    k_prop, k_acc = _iteration_keys(state.key, state.iteration)
+    candidate = _propose(k_prop, state.x, config)
+    cand_energy, cand_aux = _evaluate(energy_fn, candidate, chain_params)
+
+    finite = jnp.isfinite(cand_energy)
+    u = jax.vmap(jax.random.uniform)(k_acc)
+    # exp(-dE/T) > u; written as -dE/T > log(u) to avoid underflow and 0 * inf.
+    uphill_ok = (state.energy - cand_energy) / state.temperature > jnp.log(u)
+    accept = finite & ((cand_energy < state.energy) | uphill_ok)
+
+    def pick(mask, new, old):
+        return jax.tree.map(lambda n, o: jnp.where(mask.reshape(mask.shape + (1,) * (n.ndim - 1)), n, o), new, old)
+
+    x = pick(accept, candidate, state.x)
+    energy = pick(accept, cand_energy, state.energy)
+    aux = pick(accept, cand_aux, state.aux)
+    previous_x = pick(accept, state.x, state.previous_x)
+    previous_energy = pick(accept, state.energy, state.previous_energy)
+    previous_aux = pick(accept, state.aux, state.previous_aux)
+
+    accepts = state.accepts_at_temperature + accept
+    cool = accepts >= config.accepts_per_temperature
+    annealing_steps = state.annealing_steps + cool
+    accepts = jnp.where(cool, 0, accepts)
+    temperature = state.initial_temperature * jnp.float32(config.cooling_factor) ** annealing_steps.astype(jnp.float32)
+
+    window_proposals = state.window_proposals + 1
+    window_rejections = state.window_rejections + (~accept)
+    window_closed = window_proposals >= config.rejection_window
+    revert = window_closed & (window_rejections > config.max_window_rejections)
+    window_proposals = jnp.where(window_closed, 0, window_proposals)
+    window_rejections = jnp.where(window_closed, 0, window_rejections)
+    x = pick(revert, previous_x, x)
+    energy = pick(revert, previous_energy, energy)
+    aux = pick(revert, previous_aux, aux)
+
+    better = energy < state.best_energy
+    new_state = AnnealState(
+        key=state.key, iteration=state.iteration + 1,
+        x=x, energy=energy, aux=aux,
+        previous_x=previous_x, previous_energy=previous_energy, previous_aux=previous_aux,
+        best_x=pick(better, x, state.best_x), best_energy=pick(better, energy, state.best_energy),
+        best_aux=pick(better, aux, state.best_aux),
+        initial_temperature=state.initial_temperature, temperature=temperature,
+        annealing_steps=annealing_steps, accepts_at_temperature=accepts,
+        window_proposals=window_proposals, window_rejections=window_rejections,
+        evaluations=state.evaluations + 1, accepted=state.accepted + accept,
+        restarts=state.restarts + revert, nonfinite=state.nonfinite + (~finite),
+    )
+    metrics = {"accepted": accept, "reverted": revert, "nonfinite": ~finite, "candidate_energy": cand_energy}
+    return new_state, metrics
+
+
+def make_chunk(energy_fn: EnergyFn, config: AnnealConfig) -> Callable:
+    """A jitted ``(state, chain_params, length) -> (state, chunk_summary)`` running ``length`` steps."""
+
+    def chunk(state, chain_params, length):
+        def body(s, _):
+            s, m = step(s, energy_fn, config, chain_params)
+            return s, (m["accepted"], m["reverted"], m["nonfinite"])
+
+        state, (acc, rev, bad) = jax.lax.scan(body, state, None, length=length)
+        summary = {
+            "iteration": jnp.broadcast_to(state.iteration, state.energy.shape),
+            "energy": state.energy,
+            "best_energy": state.best_energy,
+            "temperature": state.temperature,
+            "acceptance_ratio": jnp.mean(acc, axis=0),
+            "rejection_ratio": 1.0 - jnp.mean(acc, axis=0),
+            "restarts": state.restarts,
+            "reverts_in_chunk": jnp.sum(rev, axis=0),
+            "nonfinite": state.nonfinite,
+            "annealing_steps": state.annealing_steps,
+            "evaluations": state.evaluations,
+        }
+        return state, summary
+
+    return jax.jit(chunk, static_argnums=2)
+
+
+def run(
+    energy_fn: EnergyFn,
+    x0: Array,
+    *,
+    key: Array | int,
+    config: AnnealConfig,
+    chain_params=None,
+    state: AnnealState | None = None,
+    callback: Callable[[AnnealState, dict], None] | None = None,
+    progress: bool = False,
+) -> Result:
+    """Anneal every chain for ``config.iterations`` iterations (or what is left of a given state).
+
+    ``callback(state, summary)`` runs on the host after every chunk with the chunk's per-chain
+    summary (numpy arrays); ``progress`` shows a tqdm bar. Passing ``state`` resumes from it.
+    """
+    started = time.perf_counter()
+    if state is None:
+        state = init(energy_fn, x0, key=key, config=config, chain_params=chain_params)
+    chunk = make_chunk(energy_fn, config)
+    history: dict[str, list] = {}
+    done = int(state.iteration)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=config.iterations, initial=done, unit="it", dynamic_ncols=True)
+    while done < config.iterations:
+        length = min(config.chunk_size, config.iterations - done)
+        t = time.perf_counter()
+        state, summary = chunk(state, chain_params, length)
+        summary = jax.device_get(summary)
+        done += length
+        for name, value in summary.items():
+            history.setdefault(name, []).append(np.asarray(value))
+        if bar is not None:
+            rate = length * state.energy.shape[0] / max(time.perf_counter() - t, 1e-9)
+            bar.set_postfix(best=f"{float(np.min(summary['best_energy'])):.4g}", evals_per_s=f"{rate:.3g}")
+            bar.update(length)
+        if callback is not None:
+            callback(state, summary)
+    if bar is not None:
+        bar.close()
+    return Result(
+        best_x=state.best_x, best_energy=state.best_energy, best_aux=state.best_aux,
+        x=state.x, energy=state.energy, aux=state.aux, temperature=state.temperature,
+        evaluations=int(jnp.sum(state.evaluations)),
+        history={k: np.stack(v) for k, v in history.items()},
+        state=state, wall_time_s=time.perf_counter() - started,
+    )

@@ -1,0 +1,116 @@
+"""``spider-mjx``: anneal spiders, sweep objective weights, replay gaits, benchmark evaluators."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+import tyro
+
+from spider_mjx.anneal import AnnealConfig
+
+ModelName = Literal["pointmass", "mjx"]
+
+# Annealing defaults of the main job: a couple of minutes on a 2-core laptop CPU.
+DEFAULT_ANNEALING = AnnealConfig(iterations=300, chunk_size=25, move_fraction=0.05)
+
+
+@dataclasses.dataclass(frozen=True)
+class Anneal:
+    """Anneal a population of spiders and write a run directory (summary.json, best controls, histories)."""
+
+    model: ModelName = "pointmass"
+    """Which spider: the point-mass Experiment I or the rigid-body MJX Experiment II."""
+    preset: str | None = None
+    """Named objective weights of the paper's settings (see README); default: the model's own."""
+    energy_weight: float | None = None
+    """v1 (overrides the preset)."""
+    velocity_weight: float | None = None
+    """v2 (overrides the preset)."""
+    smoothness_weight: float | None = None
+    """v3 (overrides the preset)."""
+    lateral_weight: float | None = None
+    """v4 (overrides the preset)."""
+    chains: int = 32
+    """Independent annealing chains (the population; one batched evaluation per iteration)."""
+    seed: int = 0
+    """PRNG seed of the initial controls and of the annealer."""
+    out: Path = Path("runs/anneal")
+    """Run directory to write (refused if it exists and is not empty, unless --overwrite)."""
+    overwrite: bool = False
+    """Allow writing into an existing, non-empty run directory."""
+    duration_s: float | None = None
+    """Scored simulated seconds per candidate (default: the model's)."""
+    top: int = 5
+    """Chains listed in the printed table."""
+    progress: bool = True
+    """Show a progress bar."""
+    annealing: Annotated[AnnealConfig, tyro.conf.arg(name="")] = DEFAULT_ANNEALING
+
+
+@dataclasses.dataclass(frozen=True)
+class Replay:
+    """Re-simulate the saved best controls of a run directory and print their terms."""
+
+    run: tyro.conf.Positional[Path]
+    """Run directory written by `spider-mjx anneal`."""
+    chain: int | None = None
+    """Chain to replay (default: the best one)."""
+    seconds: float | None = None
+    """Scored seconds to simulate (default: the run's)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """Sweep objective weights and annealing settings as one population (TOML config)."""
+
+    config: tyro.conf.Positional[Path]
+    out: Path = Path("runs/sweep")
+    smoke: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
+class Bench:
+    """Benchmark the evaluators and the annealer against their peers."""
+
+    smoke: bool = False
+
+
+Command = Union[
+    Annotated[Anneal, tyro.conf.subcommand("anneal")],
+    Annotated[Sweep, tyro.conf.subcommand("sweep")],
+    Annotated[Replay, tyro.conf.subcommand("replay")],
+    Annotated[Bench, tyro.conf.subcommand("bench")],
+]
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        # Config dataclasses validate themselves while tyro builds them.
+        command = tyro.cli(Command, args=argv, prog="spider-mjx", config=(tyro.conf.OmitArgPrefixes,))
+    except ValueError as err:
+        print(f"spider-mjx: error: {err}", file=sys.stderr)
+        return 2
+    from spider_mjx import commands
+
+    try:
+        if isinstance(command, Anneal):
+            commands.anneal(command)
+        elif isinstance(command, Replay):
+            commands.replay(command)
+        else:
+            raise UserError(f"`spider-mjx {type(command).__name__.lower()}` is not available in this version yet.")
+    except (UserError, ValueError, FileNotFoundError) as err:
+        print(f"spider-mjx: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+class UserError(Exception):
+    """A problem with what the user asked for, reported as one sentence and exit status 2."""
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,24 @@
+"""Periodic control tables: (functions, values) arrays that repeat once per cycle.
+
+A table row is one control function (a muscle or a motor); its ``values`` entries are applied in
+turn, each for an equal share of the cycle, and the table repeats (the paper's cycle is 1 s).
+"""
+
+import jax.numpy as jnp
+
+
+def value_at(table, step, steps_per_value: int = 1):
+    """Column of ``table`` (..., F, V) in force at control tick ``step`` (the cycle repeats)."""
+    index = (step // steps_per_value) % table.shape[-1]
+    return jnp.take(table, index, axis=-1)
+
+
+def smoothness(table):
+    """The paper's Eu: sum over control functions of mean |first| + mean |second| cyclic difference.
+
+    ``table`` is (..., F, V); returns (...). Zero for constant functions.
+    """
+    ahead, behind = jnp.roll(table, -1, axis=-1), jnp.roll(table, 1, axis=-1)
+    first = jnp.mean(jnp.abs(ahead - table), axis=-1)
+    second = jnp.mean(jnp.abs(ahead - 2.0 * table + behind), axis=-1)
+    return jnp.sum(first + second, axis=-1)

@@ -1,0 +1,39 @@
+"""Shared, session-scoped models so each compiled evaluator is built once per test run."""
+
+import os
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import numpy as np
+import pytest
+
+from spider_mjx import models
+
+
+@pytest.fixture(scope="session")
+def pointmass():
+    """The point-mass spider scored over 2 s (shorter than the default, same physics)."""
+    return models.load("pointmass", duration_s=2.0)
+
+
+@pytest.fixture(scope="session")
+def pointmass_long():
+    """The point-mass spider scored over 10 s."""
+    return models.load("pointmass", duration_s=10.0)
+
+
+def tetrapod_angles(model, direction=1.0, values=100):
+    """Alternating-tetrapod joint angles (8, 4, V): swing forward lifted (direction=1) or lowered (-1)."""
+    lim = np.asarray(model.geometry.limit)
+    t = np.arange(values) / values
+    group = np.array([0, 1, 0, 1, 1, 0, 1, 0])  # L1 L3 R2 R4 against L2 L4 R1 R3
+    phase = np.pi * group[:, None] + 2 * np.pi * t[None]
+    theta = np.zeros((8, 4, values), np.float32)
+    theta[:, 1] = 0.8 * lim[:, 1:2] * np.sin(phase)
+    theta[:, 0] = direction * 0.8 * lim[:, 0:1] * np.cos(phase)
+    return theta
+
+
+def table_from_angles(model, theta):
+    commands = np.asarray(model.command_for_angle(np.moveaxis(theta, -1, 0)))  # (V, 8, 4)
+    return np.moveaxis(commands, 0, -1).reshape(model.control_shape)

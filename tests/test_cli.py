@@ -1,0 +1,78 @@
+"""The command line as a user meets it: help, bad input, and a tiny main job."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from spider_mjx import cli
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "spider_mjx.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_help_lists_subcommands():
+    out = run_cli("--help")
+    assert out.returncode == 0
+    for name in ("anneal", "sweep", "replay", "bench"):
+        assert name in out.stdout
+
+
+def test_bad_flag_exits_2_without_traceback():
+    out = run_cli("anneal", "--chainz", "3")
+    assert out.returncode == 2
+    assert "Traceback" not in out.stderr + out.stdout
+    assert "--chainz" in out.stderr + out.stdout
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--chains", "0"], "positive"),
+        (["--preset", "nope"], "unknown preset"),
+        (["--velocity-weight", "-1"], "weight velocity"),
+        (["--cooling-factor", "1.5"], "cooling_factor"),
+        (["--initial-temperature", "-2"], "initial_temperature"),
+        (["--duration-s", "0"], "duration"),
+    ],
+)
+def test_bad_values_refused_before_anything_is_written(tmp_path, capsys, args, message):
+    out = tmp_path / "run"
+    assert cli.main(["anneal", "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_main_job_writes_a_run_directory_and_replays(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["anneal", "--out", str(out), "--chains", "4", "--iterations", "6", "--chunk-size", "3",
+            "--duration-s", "0.2", "--no-progress"]
+    assert cli.main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("best_energy", "evaluations", "forward_velocity_m_per_s", "best_terms", "wall_time_s", "device",
+                "versions"):
+        assert key in summary
+    assert summary["evaluations"] == 4 * (1 + 8 + 6)
+    saved = np.load(out / "best_controls.npz")
+    assert saved["controls"].shape == (4, 32, 100)
+    assert np.argmin(saved["best_energy"]) == summary["best_chain"]
+    # A second run into the same directory is refused and leaves it untouched.
+    before = (out / "summary.json").read_bytes()
+    assert cli.main(args) == 2
+    assert "already exists" in capsys.readouterr().err
+    assert (out / "summary.json").read_bytes() == before
+    # Replaying the saved best controls reproduces the saved terms.
+    capsys.readouterr()
+    assert cli.main(["replay", str(out)]) == 0
+    printed = capsys.readouterr().out
+    vx = float(next(line for line in printed.splitlines() if "forward_velocity_m_per_s" in line).split(":")[1])
+    np.testing.assert_allclose(vx, summary["forward_velocity_m_per_s"], rtol=1e-4, atol=1e-6)
+
+
+def test_replay_of_a_missing_directory_is_one_sentence(tmp_path, capsys):
+    assert cli.main(["replay", str(tmp_path / "nothing")]) == 2
+    assert "does not exist" in capsys.readouterr().err

@@ -1,0 +1,59 @@
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from spider_mjx import objective
+from spider_mjx.objective import Weights
+
+SCALES = {"energy": 10.0, "forward_velocity": 0.1, "smoothness": 32.0, "lateral_drift": 0.1}
+
+
+def terms(**kw):
+    base = {"energy": 5.0, "forward_velocity": 0.2, "smoothness": 16.0, "lateral_drift": -0.05}
+    base.update(kw)
+    return {k: jnp.asarray([v], jnp.float32) for k, v in base.items()}
+
+
+def test_each_term_scaled_and_signed():
+    cases = {
+        Weights(energy=1.0, velocity=0.0): 0.5,
+        Weights(velocity=1.0): -2.0,  # faster forward motion lowers E
+        Weights(velocity=0.0, smoothness=2.0): 1.0,
+        Weights(velocity=0.0, lateral=1.0): 0.5,  # |drift|, either side
+    }
+    for w, expected in cases.items():
+        e = objective.combine(terms(), w.as_array()[None], SCALES)
+        np.testing.assert_allclose(np.asarray(e), [expected], rtol=1e-6)
+
+
+def test_faster_is_lower_with_nonnegative_weights():
+    w = Weights(energy=1.0, velocity=10.0, smoothness=100.0).as_array()[None]
+    slow = objective.combine(terms(forward_velocity=0.1), w, SCALES)
+    fast = objective.combine(terms(forward_velocity=0.3), w, SCALES)
+    assert float(fast[0]) < float(slow[0])
+
+
+def test_zero_weight_ignores_a_nan_term():
+    e = objective.combine(terms(smoothness=float("nan")), Weights(velocity=1.0).as_array()[None], SCALES)
+    assert np.isfinite(np.asarray(e)).all()
+
+
+def test_paper_best_preset_ratios():
+    w = objective.PRESETS["pointmass"]["paper-best"]
+    assert w.smoothness == 10 * w.velocity and w.velocity == 10 * w.energy
+
+
+def test_weight_matrix_blocks():
+    m = objective.weight_matrix([Weights(velocity=1.0), Weights(energy=1.0, velocity=2.0)], 6)
+    assert m.shape == (6, 4)
+    np.testing.assert_array_equal(m[:3, 1], 1.0)
+    np.testing.assert_array_equal(m[3:, 1], 2.0)
+    with pytest.raises(ValueError, match="evenly"):
+        objective.weight_matrix([Weights(), Weights(energy=1.0)], 5)
+
+
+@pytest.mark.parametrize("kw", [{"energy": -1.0}, {"velocity": float("nan")}, {"lateral": float("inf")},
+                                {"velocity": 0.0}])
+def test_bad_weights_refused(kw):
+    with pytest.raises(ValueError):
+        Weights(**kw)
