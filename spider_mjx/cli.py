@@ -23,6 +23,8 @@ class Anneal:
 
     model: ModelName = "pointmass"
     """Which spider: the point-mass Experiment I or the rigid-body MJX Experiment II."""
+    backend: Literal["auto", "mjx", "mujoco"] = "auto"
+    """Simulator of the mjx model: MJX (GPU default) or MuJoCo C on every CPU thread (CPU default)."""
     preset: str | None = None
     """Named objective weights of the paper's settings (see README); default: the model's own."""
     energy_weight: float | None = None

@@ -42,8 +42,12 @@ def resolve_weights(args: Anneal) -> objective.Weights:
     return dataclasses.replace(presets[name], **overrides)
 
 
-def load_model(name: str, duration_s: float | None):
+def load_model(name: str, duration_s: float | None, backend: str = "auto"):
     overrides = {} if duration_s is None else {"duration_s": duration_s}
+    if backend != "auto":
+        if name != "mjx":
+            raise UserError(f"--backend applies to the mjx model only, not {name}.")
+        overrides["backend"] = backend
     return models.load(name, **overrides)
 
 
@@ -78,15 +82,16 @@ def anneal(args: Anneal) -> dict:
     if args.duration_s is not None and not args.duration_s > 0:
         raise UserError("--duration-s must be positive.")
     weights = resolve_weights(args)
-    model = load_model(args.model, args.duration_s)
+    model = load_model(args.model, args.duration_s, args.backend)
     config = dataclasses.replace(args.annealing, low=model.control_low, high=model.control_high)
     out = runs.prepare(args.out, args.overwrite)
 
     key_controls, key_anneal = jax.random.split(jax.random.key(args.seed))
     x0 = initial_controls(model, args.chains, key_controls)
     chain_weights = objective.weight_matrix(weights, args.chains)
+    where = f"{model.backend} backend" if hasattr(model, "backend") else jax.devices()[0].platform
     print(f"annealing {args.chains} chains of the {model.name} spider for {config.iterations} iterations "
-          f"({weights.label()}) on {jax.devices()[0].platform}")
+          f"({weights.label()}) on {where}")
     result = annealer.run(objective.energy_function(model), x0, key=key_anneal, config=config,
                           chain_params=chain_weights, progress=args.progress)
 

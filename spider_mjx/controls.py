@@ -13,12 +13,13 @@ def value_at(table, step, steps_per_value: int = 1):
     return jnp.take(table, index, axis=-1)
 
 
-def smoothness(table):
+def smoothness(table, xp=jnp):
     """The paper's Eu: sum over control functions of mean |first| + mean |second| cyclic difference.
 
-    ``table`` is (..., F, V); returns (...). Zero for constant functions.
+    ``table`` is (..., F, V); returns (...). Zero for constant functions. ``xp`` is the array
+    module (jax.numpy, or numpy on the host).
     """
-    ahead, behind = jnp.roll(table, -1, axis=-1), jnp.roll(table, 1, axis=-1)
-    first = jnp.mean(jnp.abs(ahead - table), axis=-1)
-    second = jnp.mean(jnp.abs(ahead - 2.0 * table + behind), axis=-1)
-    return jnp.sum(first + second, axis=-1)
+    ahead, behind = xp.roll(table, -1, axis=-1), xp.roll(table, 1, axis=-1)
+    first = xp.mean(xp.abs(ahead - table), axis=-1)
+    second = xp.mean(xp.abs(ahead - 2.0 * table + behind), axis=-1)
+    return xp.sum(first + second, axis=-1)

@@ -12,6 +12,7 @@ import importlib
 
 _REGISTRY = {
     "pointmass": "spider_mjx.models.pointmass",
+    "mjx": "spider_mjx.models.rigid",
 }
 NAMES = tuple(_REGISTRY)
 

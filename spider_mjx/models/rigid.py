@@ -1,0 +1,358 @@
+"""Experiment II: the rigid-body spider (paper section 4) in MuJoCo MJX, or in MuJoCo C.
+
+The body is ``xmls/spider.xml`` (its header documents sizes, masses, joints and motors), loaded
+unchanged by ``mujoco.MjModel`` and ``mjx.put_model``. Names are looked up, never indices.
+
+Control: a (16, 4) table of commanded hip angular velocities (rad/s, within the motors' control
+range), rows in actuator order (L1 yaw, L1 pitch, ..., R4 pitch), each value held 250 ms, the
+table repeating every second. The control tick is 10 ms; physics sub-steps at the MJCF's
+timestep (default 5 ms). A candidate starts in the ``home`` keyframe, settles for ``settle_s``
+with zero commands, then is scored over ``duration_s``.
+
+Backends (identical terms from identical sensor readings, see ``_terms``):
+* ``mjx``: ``jax.vmap`` over candidates of a ``lax.scan`` of ``mjx.step`` (GPU or CPU);
+* ``mujoco``: MuJoCo C through ``mujoco.rollout`` on all CPU threads (inside a jitted caller it
+  runs through ``jax.pure_callback``).
+
+Terms (scored window): forward_velocity (m/s, mean +x velocity of the cephalothorax),
+lateral_drift (m), heading_change (rad, yaw turned), energy (J, motor work: the integral of
+|torque x joint rate| over every motor), smoothness (Eu of the table, rad/s), height_mean (m),
+airborne_fraction (ticks with neither a foot nor the body on the ground), duty_factor (mean
+fraction of ticks a foot is on the ground). A foot is on the ground when its tip is within
+2 mm of touching.
+"""
+
+from __future__ import annotations
+
+import atexit
+import dataclasses
+import functools
+import math
+import os
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+from mujoco import rollout as mj_rollout
+
+from spider_mjx import controls
+
+XML_PATH = Path(__file__).parent / "xmls" / "spider.xml"
+LEG_NAMES = ("L1", "L2", "L3", "L4", "R1", "R2", "R3", "R4")
+MOTOR_NAMES = tuple(f"{leg}_{axis}" for leg in LEG_NAMES for axis in ("yaw", "pitch"))
+ROOT_BODY = "cephalothorax"
+CONTACT_TOLERANCE_M = 0.002
+BACKENDS = ("mjx", "mujoco")
+
+
+def default_backend() -> str:
+    """``mjx`` when jax sees a GPU, else ``mujoco`` (MJX on a CPU is far slower than MuJoCo C)."""
+    return "mjx" if any(d.platform == "gpu" for d in jax.devices()) else "mujoco"
+
+
+@dataclasses.dataclass(frozen=True)
+class RigidConfig:
+    """Simulation settings of the rigid spider; the body itself lives in the MJCF."""
+
+    backend: str = "auto"
+    """'mjx', 'mujoco', or 'auto' (mjx on a GPU, mujoco otherwise)."""
+    settle_s: float = 0.5
+    duration_s: float = 3.0
+    tick_s: float = 0.01
+    seconds_per_value: float = 0.25
+    values_per_cycle: int = 4
+    timestep_s: float | None = None
+    """Physics timestep; None keeps the MJCF's (5 ms). Must divide the tick."""
+    solver_iterations: int | None = None
+    """Newton iterations; None keeps the MJCF's."""
+    line_search_iterations: int | None = None
+    reference_power_w: float = 2.0
+    """Objective reference: about the motor power of a random table (W)."""
+    threads: int | None = None
+    """Threads of the mujoco backend; None uses every CPU."""
+
+    def __post_init__(self):
+        if self.backend not in BACKENDS + ("auto",):
+            raise ValueError(f"backend must be one of mjx, mujoco, auto; got {self.backend!r}.")
+        for name in ("settle_s", "duration_s", "tick_s", "seconds_per_value", "reference_power_w"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}.")
+        if self.duration_s < self.tick_s or self.settle_s < 0 or self.tick_s <= 0:
+            raise ValueError("duration_s must be at least one tick, settle_s >= 0 and tick_s > 0.")
+        ticks_per_value = self.seconds_per_value / self.tick_s
+        if abs(ticks_per_value - round(ticks_per_value)) > 1e-6 or ticks_per_value < 1:
+            raise ValueError("seconds_per_value must be a whole number of ticks.")
+        if self.timestep_s is not None:
+            sub = self.tick_s / self.timestep_s
+            if not self.timestep_s > 0 or abs(sub - round(sub)) > 1e-6:
+                raise ValueError("timestep_s must divide tick_s into a whole number of sub-steps.")
+        for name in ("solver_iterations", "line_search_iterations", "threads", "values_per_cycle"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+                raise ValueError(f"{name} must be a positive integer, got {value!r}.")
+
+    @property
+    def settle_ticks(self) -> int:
+        return int(round(self.settle_s / self.tick_s))
+
+    @property
+    def score_ticks(self) -> int:
+        return int(round(self.duration_s / self.tick_s))
+
+    @property
+    def ticks_per_value(self) -> int:
+        return int(round(self.seconds_per_value / self.tick_s))
+
+
+def load_mj_model(config: RigidConfig) -> mujoco.MjModel:
+    model = mujoco.MjModel.from_xml_path(str(XML_PATH))
+    if config.timestep_s is not None:
+        model.opt.timestep = config.timestep_s
+    if config.solver_iterations is not None:
+        model.opt.iterations = config.solver_iterations
+    if config.line_search_iterations is not None:
+        model.opt.ls_iterations = config.line_search_iterations
+    return model
+
+
+class _Layout:
+    """Sensor slices and other indices, looked up by name once per model."""
+
+    def __init__(self, model: mujoco.MjModel):
+        def sensor(name):
+            s = model.sensor(name)
+            return slice(int(s.adr[0]), int(s.adr[0]) + int(s.dim[0]))
+
+        self.body_pos = sensor("body_pos")
+        self.body_quat = sensor("body_quat")
+        self.foot_z = np.array([sensor(f"{leg}_foot_pos").start + 2 for leg in LEG_NAMES])
+        self.torque = np.array([sensor(f"{m}_torque").start for m in MOTOR_NAMES])
+        self.rate = np.array([sensor(f"{m}_rate").start for m in MOTOR_NAMES])
+        self.actuators = np.array([model.actuator(m).id for m in MOTOR_NAMES])
+        foot_geom = model.geom(f"{LEG_NAMES[0]}_tarsus")
+        self.foot_radius = float(foot_geom.size[0])
+        body_geom = model.geom(ROOT_BODY)
+        self.body_radius = float(body_geom.size[0])
+        self.home_qpos = np.array(model.key("home").qpos, np.float64)
+        self.ctrl_low = model.actuator_ctrlrange[self.actuators, 0].astype(np.float32)
+        self.ctrl_high = model.actuator_ctrlrange[self.actuators, 1].astype(np.float32)
+
+
+# The helpers below take the array module ``xp`` (jax.numpy inside MJX's jitted rollout, numpy for
+# MuJoCo C: a host callback must not call back into jax, or the CPU runtime deadlocks).
+
+
+def _yaw(quat, xp):
+    w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
+    return xp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def _tick_records(sensors, substeps: int, layout: _Layout, dt: float, xp):
+    """Per-tick readings from per-physics-step sensor data (..., steps, nsensor)."""
+    at_tick = sensors[..., substeps - 1 :: substeps, :]
+    power = xp.sum(xp.abs(sensors[..., layout.torque] * sensors[..., layout.rate]), axis=-1) * dt
+    work = power.reshape(power.shape[:-1] + (-1, substeps)).sum(axis=-1)
+    return {
+        "body": at_tick[..., layout.body_pos],
+        "quat": at_tick[..., layout.body_quat],
+        "foot_z": at_tick[..., layout.foot_z],
+        "work": work,
+    }
+
+
+def _terms(records, table, start_body, start_quat, layout: _Layout, cfg: RigidConfig, xp):
+    """Terms of one candidate (or a batch, leading axes) from its scored per-tick records."""
+    body, quat = records["body"], records["quat"]
+    yaw = xp.concatenate([_yaw(start_quat, xp)[..., None], _yaw(quat, xp)], axis=-1)
+    turn = xp.angle(xp.exp(1j * xp.diff(yaw, axis=-1)))
+    contact = records["foot_z"] <= layout.foot_radius + CONTACT_TOLERANCE_M
+    body_down = body[..., 2] <= layout.body_radius + CONTACT_TOLERANCE_M
+    return {
+        "forward_velocity": (body[..., -1, 0] - start_body[..., 0]) / cfg.duration_s,
+        "lateral_drift": body[..., -1, 1] - start_body[..., 1],
+        "heading_change": xp.sum(turn, axis=-1),
+        "energy": xp.sum(records["work"], axis=-1),
+        "smoothness": controls.smoothness(table, xp),
+        "height_mean": xp.mean(body[..., 2], axis=-1),
+        "airborne_fraction": xp.mean(~xp.any(contact, axis=-1) & ~body_down, axis=-1),
+        "duty_factor": xp.mean(contact, axis=(-1, -2)),
+    }
+
+
+def _control_steps(table, cfg: RigidConfig, substeps: int, xp):
+    """(..., 16, 4) table -> (..., steps, 16) commands per physics step (zero while settling)."""
+    ticks = xp.arange(cfg.settle_ticks + cfg.score_ticks)
+    scored = xp.maximum(ticks - cfg.settle_ticks, 0)
+    columns = (scored // cfg.ticks_per_value) % table.shape[-1]
+    per_tick = xp.where((ticks >= cfg.settle_ticks)[:, None], xp.moveaxis(table[..., columns], -1, -2), 0.0)
+    return xp.repeat(per_tick, substeps, axis=-2)
+
+
+class RigidSpider:
+    """The Experiment II model; see the module docstring."""
+
+    name = "mjx"
+
+    def __init__(self, config: RigidConfig):
+        backend = default_backend() if config.backend == "auto" else config.backend
+        self.config = dataclasses.replace(config, backend=backend)
+        self.backend = backend
+        self.mj_model = load_mj_model(self.config)
+        self.layout = _Layout(self.mj_model)
+        self.dt = float(self.mj_model.opt.timestep)
+        self.substeps = int(round(config.tick_s / self.dt))
+        self.control_shape = (len(MOTOR_NAMES), config.values_per_cycle)
+        # Every motor shares one symmetric range in the MJCF: the annealer's scalar bounds.
+        self.control_low = float(self.layout.ctrl_low.min())
+        self.control_high = float(self.layout.ctrl_high.max())
+        if not (np.all(self.layout.ctrl_low == self.control_low) and np.all(self.layout.ctrl_high == self.control_high)):
+            raise ValueError("every motor of the MJCF must share one control range.")
+        sphere = self.mj_model.geom(ROOT_BODY).size[0]
+        self.body_length_m = float(2 * sphere)
+        self.total_mass_kg = float(self.mj_model.body_subtreemass[self.mj_model.body(ROOT_BODY).id])
+        self.leg_names = LEG_NAMES
+        self.term_scales = {
+            "energy": config.reference_power_w * config.duration_s,
+            "forward_velocity": self.body_length_m,
+            "smoothness": float(self.control_shape[0] * self.control_high),
+            "lateral_drift": self.body_length_m,
+        }
+        self._mjx = _mjx_functions(self.config) if backend == "mjx" else None
+        self._pool = None
+
+    # -- MuJoCo C ---------------------------------------------------------------------------------
+    def _rollout_c(self, tables: np.ndarray):
+        """Physics-step states and sensor data of a batch through mujoco.rollout (float64)."""
+        tables = np.asarray(tables, np.float64)
+        ctrl = _control_steps(tables, self.config, self.substeps, np)
+        ctrl_actuator = np.empty_like(ctrl)
+        ctrl_actuator[..., self.layout.actuators] = ctrl
+        if self._pool is None:
+            threads = self.config.threads or os.cpu_count() or 1
+            self._pool = mj_rollout.Rollout(nthread=threads)
+            self._datas = [mujoco.MjData(self.mj_model) for _ in range(threads)]
+            atexit.register(self._pool.close)
+        d = self._datas[0]
+        mujoco.mj_resetDataKeyframe(self.mj_model, d, self.mj_model.key("home").id)
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        state0 = np.empty(mujoco.mj_stateSize(self.mj_model, spec))
+        mujoco.mj_getState(self.mj_model, d, state0, spec)
+        mujoco.mj_resetData(self.mj_model, d)
+        states, sensors = self._pool.rollout(self.mj_model, self._datas, np.tile(state0, (ctrl.shape[0], 1)), ctrl_actuator)
+        return state0, states, sensors
+
+    def _terms_c(self, tables: np.ndarray) -> dict:
+        tables = np.asarray(tables, np.float32)
+        _, states, sensors = self._rollout_c(tables)
+        terms = _terms_from_sensors(sensors, tables, self.layout, self.config, self.substeps, self.dt, np)
+        # MuJoCo C resets a diverging simulation (time jumps back to 0) instead of returning NaN:
+        # such candidates, and any with non-finite readings, are reported as NaN.
+        expected = (np.arange(states.shape[1]) + 1) * self.dt
+        reset = ~np.all(np.abs(states[:, :, 0] - expected) < 0.5 * self.dt, axis=1)
+        bad = reset | ~np.all(np.isfinite(sensors), axis=(1, 2))
+        return {k: np.where(bad, np.nan, v).astype(np.float32) for k, v in terms.items()}
+
+    # -- the shared contract ----------------------------------------------------------------------
+    def terms(self, controls_batch):
+        """Pure, jittable: (B, 16, 4) commands -> dict of (B,) terms."""
+        if self.backend == "mjx":
+            return self._mjx["terms"](controls_batch)
+        batch = controls_batch.shape[0]
+        shapes = {k: jax.ShapeDtypeStruct((batch,), jnp.float32) for k in TERM_NAMES}
+        return jax.pure_callback(self._terms_c, shapes, controls_batch, vmap_method="sequential")
+
+    def _check(self, controls_batch, batched=True):
+        arr = np.asarray(controls_batch, np.float32)
+        shape = arr.shape[1:] if batched else arr.shape
+        if arr.ndim != (3 if batched else 2) or shape != self.control_shape:
+            want = ("(B, " if batched else "(") + ", ".join(map(str, self.control_shape)) + ")"
+            raise ValueError(f"controls must have shape {want}, got {arr.shape}.")
+        if not np.all(np.isfinite(arr)) or arr.min() < self.control_low or arr.max() > self.control_high:
+            raise ValueError(f"controls must be finite and lie in [{self.control_low:.4g}, {self.control_high:.4g}] rad/s.")
+        return arr
+
+    def evaluate(self, controls_batch) -> dict:
+        tables = self._check(controls_batch)
+        if self.backend == "mjx":
+            return self._mjx["jit_terms"](jnp.asarray(tables))
+        return self._terms_c(tables)
+
+    def trajectory(self, table, seconds: float | None = None) -> dict:
+        """Replay one (16, 4) table: qpos (T, nq) at every tick, foot contacts, body path."""
+        table = self._check(table, batched=False)
+        if seconds is not None and seconds != self.config.duration_s:
+            return RigidSpider(dataclasses.replace(self.config, duration_s=seconds)).trajectory(table)
+        if self.backend == "mjx":
+            qpos, sensors = jax.device_get(self._mjx["trajectory"](jnp.asarray(table)))
+        else:
+            _, states, sensors = self._rollout_c(table[None])
+            qpos = states[0][:, 1 : 1 + self.mj_model.nq]  # FULLPHYSICS state: time, qpos, qvel, ...
+            sensors = sensors[0]
+        qpos = np.asarray(qpos)[self.substeps - 1 :: self.substeps]
+        records = _tick_records(np.asarray(sensors), self.substeps, self.layout, self.dt, np)
+        ticks = qpos.shape[0]
+        return {
+            "qpos": qpos,
+            "time_s": (np.arange(ticks) + 1) * self.config.tick_s - self.config.settle_s,
+            "foot_contact": np.asarray(records["foot_z"]) <= self.layout.foot_radius + CONTACT_TOLERANCE_M,
+            "body": np.asarray(records["body"]),
+        }
+
+
+TERM_NAMES = ("forward_velocity", "lateral_drift", "heading_change", "energy", "smoothness", "height_mean",
+              "airborne_fraction", "duty_factor")
+
+
+def _terms_from_sensors(sensors, tables, layout: _Layout, cfg: RigidConfig, substeps: int, dt: float, xp):
+    """Terms from per-physics-step sensor data (..., steps, nsensor) of a settled-then-scored run."""
+    records = _tick_records(sensors, substeps, layout, dt, xp)
+    settle = cfg.settle_ticks
+    if settle > 0:
+        start_body, start_quat = records["body"][..., settle - 1, :], records["quat"][..., settle - 1, :]
+    else:
+        start_body = xp.broadcast_to(xp.asarray(layout.home_qpos[:3]), records["body"].shape[:-2] + (3,))
+        start_quat = xp.broadcast_to(xp.asarray(layout.home_qpos[3:7]), records["quat"].shape[:-2] + (4,))
+    scored = {k: records[k][..., settle:, :] for k in ("body", "quat", "foot_z")}
+    scored["work"] = records["work"][..., settle:]
+    return _terms(scored, tables, start_body, start_quat, layout, cfg, xp)
+
+
+@functools.lru_cache(maxsize=None)
+def _mjx_functions(config: RigidConfig) -> dict:
+    mj_model = load_mj_model(config)
+    layout = _Layout(mj_model)
+    model = mjx.put_model(mj_model)
+    dt = float(mj_model.opt.timestep)
+    substeps = int(round(config.tick_s / dt))
+    data0 = mjx.make_data(model).replace(qpos=jnp.asarray(layout.home_qpos, jnp.float32))
+    actuators = jnp.asarray(layout.actuators)
+
+    def simulate(table):
+        ctrl = _control_steps(table, config, substeps, jnp)  # (steps, 16)
+
+        def physics_step(d, u):
+            d = d.replace(ctrl=jnp.zeros(mj_model.nu, jnp.float32).at[actuators].set(u))
+            d = mjx.step(model, d)
+            return d, (d.qpos, d.sensordata)
+
+        _, (qpos, sensors) = jax.lax.scan(physics_step, data0, ctrl)
+        return qpos, sensors
+
+    def terms_one(table):
+        _, sensors = simulate(table)
+        return _terms_from_sensors(sensors, table, layout, config, substeps, dt, jnp)
+
+    terms = jax.vmap(terms_one)
+    return {"terms": terms, "jit_terms": jax.jit(terms), "trajectory": jax.jit(simulate)}
+
+
+def load(**overrides) -> RigidSpider:
+    """The rigid spider with any RigidConfig field overridden (``backend='mjx'|'mujoco'|'auto'``)."""
+    unknown = set(overrides) - {f.name for f in dataclasses.fields(RigidConfig)}
+    if unknown:
+        raise ValueError(f"unknown rigid-spider setting(s): {', '.join(sorted(unknown))}.")
+    return RigidSpider(RigidConfig(**overrides))

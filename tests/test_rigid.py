@@ -1,0 +1,113 @@
+"""The rigid-body spider: its MJCF, physics sanity, and agreement of the MJX and MuJoCo C backends."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from conftest import alternating_gait
+
+from spider_mjx import models, objective
+from spider_mjx.models import rigid
+
+
+def test_mjcf_structure(rigid_c):
+    m = rigid_c.mj_model
+    legs = [m.body(f"{leg}_leg") for leg in rigid.LEG_NAMES]
+    azimuth = np.sort(np.rad2deg(np.arctan2([b.pos[1] for b in legs], [b.pos[0] for b in legs])))
+    np.testing.assert_allclose(np.diff(azimuth), 40.0, atol=1e-6)
+    for b in legs:
+        capsules = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b.id and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE]
+        assert len(capsules) == 3
+    hinges = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+    assert len(hinges) == 16
+    np.testing.assert_allclose(np.rad2deg(m.jnt_range[hinges]), [[-30, 30]] * 16, atol=1e-9)
+    assert m.nu == 16 and rigid_c.control_shape == (16, 4)
+    body = m.geom(rigid.ROOT_BODY)
+    assert body.type == mujoco.mjtGeom.mjGEOM_SPHERE
+    # Each hip's two axes are perpendicular (a universal joint).
+    for leg in rigid.LEG_NAMES:
+        assert abs(np.dot(m.joint(f"{leg}_hip_yaw").axis, m.joint(f"{leg}_hip_pitch").axis)) < 1e-12
+    # Only the floor meets the tarsi and the body.
+    floor = m.geom("floor").id
+    colliding = [g for g in range(m.ngeom) if g != floor and (m.geom_contype[floor] & m.geom_conaffinity[g]
+                                                              or m.geom_contype[g] & m.geom_conaffinity[floor])]
+    names = sorted(m.geom(g).name for g in colliding)
+    assert names == sorted([rigid.ROOT_BODY] + [f"{leg}_tarsus" for leg in rigid.LEG_NAMES])
+    assert all(m.geom_contype[g] == 0 for g in colliding)  # so they never meet each other
+
+
+def test_zero_commands_stand_still(rigid_c):
+    terms = rigid_c.evaluate(np.zeros((1, 16, 4), np.float32))
+    assert abs(terms["forward_velocity"][0]) < 1e-3
+    assert abs(terms["lateral_drift"][0]) < 1e-3
+    assert terms["airborne_fraction"][0] == 0.0 and terms["duty_factor"][0] == 1.0
+
+
+def test_alternating_gait_walks_forward_and_its_mirror_backward(rigid_c):
+    terms = rigid_c.evaluate(np.stack([alternating_gait(+1.0), alternating_gait(-1.0)]))
+    vx = terms["forward_velocity"]
+    assert vx[0] > 0.05 and vx[1] < -0.05, vx
+    assert np.all(terms["energy"] > 0)
+
+
+def test_backends_agree_on_qpos_over_the_first_fifth_of_a_second():
+    kw = dict(settle_s=0.0, duration_s=0.2)
+    c, x = models.load("mjx", backend="mujoco", **kw), models.load("mjx", backend="mjx", **kw)
+    rng = np.random.default_rng(0)
+    for table in (alternating_gait(), rng.uniform(c.control_low, c.control_high, (16, 4)).astype(np.float32)):
+        qc, qx = c.trajectory(table)["qpos"], x.trajectory(table)["qpos"]
+        assert qc.shape == qx.shape == (20, c.mj_model.nq)
+        np.testing.assert_allclose(qx, qc, atol=1e-4, rtol=0)
+
+
+def test_backends_agree_on_forward_velocity_of_full_evaluations(rigid_c, rigid_mjx):
+    rng = np.random.default_rng(1)
+    gait = alternating_gait()
+    noisy = gait + rng.normal(0, 0.2, (8, 16, 4))
+    tables = np.clip(noisy, rigid_c.control_low, rigid_c.control_high).astype(np.float32)
+    vc = rigid_c.evaluate(tables)["forward_velocity"]
+    vx = np.asarray(rigid_mjx.evaluate(tables)["forward_velocity"])
+    assert np.all(np.abs(vc) > 0.01), vc  # the comparison is of candidates that move
+    np.testing.assert_allclose(vx, vc, rtol=0.05)
+
+
+@pytest.mark.parametrize("backend", ["mujoco", "mjx"])
+def test_nan_candidate_gets_infinite_energy_and_spreads_nowhere(backend, rigid_c, rigid_mjx):
+    model = rigid_c if backend == "mujoco" else rigid_mjx
+    tables = np.tile(alternating_gait(), (8, 1, 1)) * np.linspace(0.2, 1.0, 8)[:, None, None]
+    dirty = tables.copy()
+    dirty[3, 5, 2] = np.nan
+    energy = objective.energy_function(model)
+    weights = objective.weight_matrix(objective.PRESETS["mjx"]["ev-lateral"], 8)
+    e_clean, _ = jax.jit(energy)(jnp.asarray(tables.reshape(8, -1)), weights)
+    e_dirty, _ = jax.jit(energy)(jnp.asarray(dirty.reshape(8, -1)), weights)
+    e_clean, e_dirty = np.asarray(e_clean), np.asarray(e_dirty)
+    assert np.isinf(e_dirty[3]) and np.all(np.isfinite(e_clean))
+    keep = np.arange(8) != 3
+    np.testing.assert_array_equal(e_dirty[keep], e_clean[keep])
+
+
+def test_batch_equals_one_by_one(rigid_c):
+    tables = np.random.default_rng(2).uniform(-3.0, 3.0, (3, 16, 4)).astype(np.float32)
+    batch = rigid_c.evaluate(tables)
+    for i in range(3):
+        single = rigid_c.evaluate(tables[i : i + 1])
+        for name in batch:
+            np.testing.assert_allclose(batch[name][i], single[name][0], rtol=1e-6, atol=1e-8)
+
+
+def test_default_backend_is_mujoco_on_cpu():
+    assert rigid.default_backend() == "mujoco"
+    assert models.load("mjx").backend == "mujoco"
+
+
+def test_bad_settings_refused():
+    with pytest.raises(ValueError, match="backend"):
+        models.load("mjx", backend="ode")
+    with pytest.raises(ValueError, match="timestep"):
+        models.load("mjx", timestep_s=0.003)
+    with pytest.raises(ValueError, match="unknown rigid-spider setting"):
+        models.load("mjx", legs=6)
+    with pytest.raises(ValueError, match="lie in"):
+        models.load("mjx", backend="mujoco").evaluate(np.full((1, 16, 4), 9.0, np.float32))
