@@ -49,6 +49,16 @@ class Anneal:
     """Chains listed in the printed table."""
     progress: bool = True
     """Show a progress bar."""
+    resume: Path | None = None
+    """Continue the run in this directory from its last checkpoint (all settings come from it)."""
+    checkpoint_every: int = 4
+    """Chunks between checkpoints of the full annealer state."""
+    rerun: Literal["save", "spawn", "off"] = "save"
+    """Rerun recording: saved into the run directory, streamed to a spawned viewer, or none."""
+    replays: int = 3
+    """Best chains replayed in 3-D in the recording."""
+    rerun_chains: int = 64
+    """Chains whose time series go into the recording (the first ones)."""
     annealing: Annotated[AnnealConfig, tyro.conf.arg(name="")] = DEFAULT_ANNEALING
 
 
@@ -62,6 +72,8 @@ class Replay:
     """Chain to replay (default: the best one)."""
     seconds: float | None = None
     """Scored seconds to simulate (default: the run's)."""
+    rerun: Literal["save", "spawn", "off"] = "save"
+    """Record the replay into DIR/replay.rrd, stream it to a spawned viewer, or neither."""
 
 
 @dataclasses.dataclass(frozen=True)

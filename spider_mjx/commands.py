@@ -14,6 +14,7 @@ import numpy as np
 from spider_mjx import anneal as annealer
 from spider_mjx import models, objective, runs
 from spider_mjx.cli import Anneal, Replay, UserError
+from spider_mjx.viz import recording as viz_recording
 
 # Per-term units, for summaries and tables.
 TERM_UNITS = {
@@ -76,7 +77,32 @@ def versions() -> dict:
             "python": platform.python_version()}
 
 
-def anneal(args: Anneal) -> dict:
+def _resolved_config(args: Anneal, model, weights, config) -> dict:
+    return {
+        "command": "anneal", "model": model.name, "model_config": dataclasses.asdict(model.config),
+        "weights": dataclasses.asdict(weights), "chains": args.chains, "seed": args.seed,
+        "annealing": {k: (np.asarray(v).tolist() if k in ("low", "high") else v)
+                      for k, v in dataclasses.asdict(config).items()},
+    }
+
+
+def _start(args: Anneal):
+    """Validate, build the model and the initial state (or the resumed one) before any compile."""
+    if args.checkpoint_every <= 0 or args.replays < 0 or args.rerun_chains < 0:
+        raise UserError("--checkpoint-every must be positive; --replays and --rerun-chains must be >= 0.")
+    if args.resume is not None:
+        out = Path(args.resume)
+        if not (out / "config.json").is_file():
+            raise FileNotFoundError(f"{out / 'config.json'} does not exist; is {out} a run directory?")
+        saved = json.loads((out / "config.json").read_text())
+        weights = objective.Weights(**saved["weights"])
+        model = models.load(saved["model"], **saved["model_config"])
+        annealing = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["annealing"].items()}
+        config = annealer.AnnealConfig(**annealing)
+        args = dataclasses.replace(args, chains=saved["chains"], seed=saved["seed"], model=saved["model"])
+        state, history, used = runs.load_checkpoint(out)
+        print(f"resuming {out} from {used.name} at iteration {int(state.iteration)} of {config.iterations}")
+        return args, model, weights, config, out, state, history
     if args.chains <= 0 or args.top <= 0:
         raise UserError("--chains and --top must be positive.")
     if args.duration_s is not None and not args.duration_s > 0:
@@ -85,15 +111,50 @@ def anneal(args: Anneal) -> dict:
     model = load_model(args.model, args.duration_s, args.backend)
     config = dataclasses.replace(args.annealing, low=model.control_low, high=model.control_high)
     out = runs.prepare(args.out, args.overwrite)
+    runs.atomic_write_json(out / "config.json", _resolved_config(args, model, weights, config))
+    return args, model, weights, config, out, None, {}
 
+
+def anneal(args: Anneal) -> dict:
+    args, model, weights, config, out, state, history = _start(args)
     key_controls, key_anneal = jax.random.split(jax.random.key(args.seed))
     x0 = initial_controls(model, args.chains, key_controls)
     chain_weights = objective.weight_matrix(weights, args.chains)
+    energy_fn = objective.energy_function(model)
+    if state is None:
+        state = annealer.init(energy_fn, x0, key=key_anneal, config=config, chain_params=chain_weights)
+        runs.save_checkpoint(out, state, history)
     where = f"{model.backend} backend" if hasattr(model, "backend") else jax.devices()[0].platform
     print(f"annealing {args.chains} chains of the {model.name} spider for {config.iterations} iterations "
           f"({weights.label()}) on {where}")
-    result = annealer.run(objective.energy_function(model), x0, key=key_anneal, config=config,
-                          chain_params=chain_weights, progress=args.progress)
+
+    live = viz_recording.open_recording("spawn", None) if args.rerun == "spawn" else None
+    logged = list(range(min(args.rerun_chains, args.chains)))
+    if live is not None:
+        viz_recording.label_chains(live, logged, [weights.label()] * len(logged))
+    history = {k: list(v) for k, v in history.items()}
+    last = {"state": state, "chunks": 0}
+
+    def after_chunk(new_state, summary):
+        for name, value in summary.items():
+            history.setdefault(name, []).append(np.asarray(value))
+        last["state"], last["chunks"] = new_state, last["chunks"] + 1
+        if last["chunks"] % args.checkpoint_every == 0:
+            runs.save_checkpoint(out, new_state, stacked(history))
+        if live is not None:
+            viz_recording.log_chain_history(live, {k: np.asarray(v)[None] for k, v in summary.items()}, logged)
+
+    started = time.perf_counter()
+    try:
+        result = annealer.run(energy_fn, x0, key=key_anneal, config=config, chain_params=chain_weights,
+                              state=state, callback=after_chunk, progress=args.progress)
+    except KeyboardInterrupt:
+        runs.save_checkpoint(out, last["state"], stacked(history))
+        raise UserError(f"interrupted at iteration {int(last['state'].iteration)}; the checkpoint is saved: "
+                        f"continue with `spider-mjx anneal --resume {out}`.") from None
+    history = stacked(history)
+    runs.save_checkpoint(out, result.state, history)
+    wall_time_s = time.perf_counter() - started
 
     best_energy = np.asarray(result.best_energy)
     order = np.argsort(best_energy)
@@ -114,28 +175,46 @@ def anneal(args: Anneal) -> dict:
         "chains": args.chains,
         "iterations": config.iterations,
         "seed": args.seed,
-        "wall_time_s": result.wall_time_s,
-        "evaluations_per_s": result.evaluations / result.wall_time_s,
+        "wall_time_s": wall_time_s,
+        "evaluations_per_s": result.evaluations / wall_time_s,
         "restarts": int(np.sum(np.asarray(result.state.restarts))),
         "device": str(jax.devices()[0]),
         "versions": versions(),
     }
-    resolved = {
-        "command": "anneal", "model": model.name, "model_config": dataclasses.asdict(model.config),
-        "weights": dataclasses.asdict(weights), "chains": args.chains, "seed": args.seed,
-        "annealing": {k: (np.asarray(v).tolist() if k in ("low", "high") else v)
-                      for k, v in dataclasses.asdict(config).items()},
-    }
-    runs.atomic_write_json(out / "config.json", resolved)
-    runs.atomic_write_npz(out / "best_controls.npz", controls=np.asarray(result.best_x).reshape(
-        (args.chains,) + model.control_shape), best_energy=best_energy, weights=chain_weights)
-    runs.atomic_write_npz(out / "history.npz", **result.history)
+    controls_out = np.asarray(result.best_x).reshape((args.chains,) + model.control_shape)
+    runs.atomic_write_npz(out / "best_controls.npz", controls=controls_out, best_energy=best_energy,
+                          weights=chain_weights)
+    runs.atomic_write_npz(out / "history.npz", **history)
+    replayed = [int(i) for i in order[: args.replays]]
+    if args.rerun == "save":
+        write_recording(out / "recording.rrd", model, history, logged, [weights.label()] * len(logged),
+                        [controls_out[i] for i in replayed], replayed)
+    elif live is not None:
+        viz_recording.log_replays(live, model, [controls_out[i] for i in replayed], replayed)
+        live.flush()
     runs.atomic_write_json(out / "summary.json", summary)
     print_table(rows[: args.top])
     print(f"best chain {best}: E = {summary['best_energy']:.4g}, forward {summary['forward_velocity_m_per_s']:.4f} m/s "
-          f"({summary['speed_body_lengths_per_s']:.3f} body lengths/s); {result.evaluations} evaluations in "
-          f"{result.wall_time_s:.1f} s; wrote {out}")
+          f"({summary['speed_body_lengths_per_s']:.3f} body lengths/s); {result.evaluations} evaluations, "
+          f"{wall_time_s:.1f} s this session; wrote {out}")
     return summary
+
+
+def stacked(history: dict) -> dict:
+    return {k: np.stack(v) for k, v in history.items()}
+
+
+def write_recording(path: Path, model, history, logged, labels, tables, replayed) -> None:
+    """Chain series and replays into an .rrd, written beside the target and moved into place."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    rec = viz_recording.open_recording("save", tmp)
+    viz_recording.label_chains(rec, logged, labels)
+    if history:
+        viz_recording.log_chain_history(rec, history, logged)
+    viz_recording.log_replays(rec, model, tables, replayed)
+    rec.flush()
+    rec.disconnect()
+    tmp.replace(path)
 
 
 def print_table(rows: list[dict]) -> None:
@@ -168,4 +247,11 @@ def replay(args: Replay) -> dict:
     row = term_row(terms, 0, model.body_length_m)
     for key, value in row.items():
         print(f"{key:>28}: {value:.6g}")
+    if args.rerun == "save":
+        write_recording(run / "replay.rrd", model, {}, [], [], [controls[chain]], [chain])
+        print(f"wrote {run / 'replay.rrd'} (open it with `rerun {run / 'replay.rrd'}`)")
+    elif args.rerun == "spawn":
+        rec = viz_recording.open_recording("spawn", None)
+        viz_recording.log_replays(rec, model, [controls[chain]], [chain])
+        rec.flush()
     return row

@@ -57,3 +57,94 @@ def prepare(out: Path, overwrite: bool) -> Path:
         raise ValueError(f"run directory {out} already exists and is not empty; pass --overwrite or choose another --out.")
     out.mkdir(parents=True, exist_ok=True)
     return out
+
+
+# -- checkpoints ---------------------------------------------------------------------------------
+# A checkpoint is one .npz holding every leaf of the annealer state (PRNG keys as raw key data),
+# the history rows so far, and a SHA-256 of all of it. The newest is checkpoint.npz; the one
+# before it is kept as checkpoint.prev.npz, so a checkpoint that fails its checksum (a torn copy,
+# a bad disk) falls back to the previous one.
+
+CHECKPOINT = "checkpoint.npz"
+PREVIOUS_CHECKPOINT = "checkpoint.prev.npz"
+
+
+def _flatten_state(state) -> dict:
+    import jax
+
+    arrays = {}
+    for field, value in state._asdict().items():
+        if isinstance(value, dict):
+            for k, v in value.items():
+                arrays[f"state/{field}/{k}"] = np.asarray(v)
+        elif jax.dtypes.issubdtype(value.dtype, jax.dtypes.prng_key):
+            arrays[f"state/{field}"] = np.asarray(jax.random.key_data(value))
+            arrays[f"keyimpl/{field}"] = np.asarray(str(jax.random.key_impl(value)))
+        else:
+            arrays[f"state/{field}"] = np.asarray(value)
+    return arrays
+
+
+def _digest(arrays: dict) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(name.encode())
+        h.update(str(a.dtype).encode() + str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def save_checkpoint(out: Path, state, history: dict) -> None:
+    """Write the state and history atomically, keeping the previous checkpoint beside it."""
+    arrays = _flatten_state(state)
+    arrays.update({f"history/{k}": np.asarray(v) for k, v in history.items()})
+    arrays["sha256"] = np.asarray(_digest(arrays))
+    latest = Path(out) / CHECKPOINT
+    if latest.exists():
+        os.replace(latest, Path(out) / PREVIOUS_CHECKPOINT)
+    atomic_write_npz(latest, **arrays)
+
+
+def _read_checkpoint(path: Path):
+    import jax
+    import jax.numpy as jnp
+
+    from spider_mjx.anneal import AnnealState
+
+    with np.load(path) as f:
+        arrays = {k: f[k] for k in f.files}
+    digest = str(arrays.pop("sha256"))
+    if digest != _digest(arrays):
+        raise ValueError(f"{path} fails its checksum")
+    fields = {}
+    for name in AnnealState._fields:
+        if f"state/{name}" in arrays:
+            value = arrays[f"state/{name}"]
+            if f"keyimpl/{name}" in arrays:
+                fields[name] = jax.random.wrap_key_data(value, impl=str(arrays[f"keyimpl/{name}"]))
+            else:
+                fields[name] = jnp.asarray(value)
+        else:
+            prefix = f"state/{name}/"
+            fields[name] = {k[len(prefix):]: jnp.asarray(v) for k, v in arrays.items() if k.startswith(prefix)}
+    history = {k[len("history/"):]: v for k, v in arrays.items() if k.startswith("history/")}
+    return AnnealState(**fields), history
+
+
+def load_checkpoint(out: Path):
+    """(state, history, path used) from the newest readable checkpoint of a run directory."""
+    problems = []
+    for name in (CHECKPOINT, PREVIOUS_CHECKPOINT):
+        path = Path(out) / name
+        if not path.exists():
+            continue
+        try:
+            state, history = _read_checkpoint(path)
+            return state, history, path
+        except Exception as err:  # a torn or corrupted file: fall back to the previous one
+            problems.append(f"{name}: {err}")
+    detail = f" ({'; '.join(problems)})" if problems else ""
+    raise FileNotFoundError(f"no readable checkpoint in {out}{detail}.")

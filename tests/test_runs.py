@@ -1,0 +1,171 @@
+"""Run directories: every file, atomic checkpoints, exact resume after interruption, Rerun output."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from spider_mjx import cli, commands, runs
+from spider_mjx.viz import recording
+
+RUN = ["--chains", "4", "--iterations", "12", "--chunk-size", "3", "--duration-s", "0.3", "--no-progress",
+       "--checkpoint-every", "1", "--seed", "3"]
+
+
+def entity_rows(path):
+    rows = {}
+    for chunk in RrdReader(path).store().stream().to_chunks():
+        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
+    return rows
+
+
+def final_state(out):
+    state, history, used = runs.load_checkpoint(out)
+    assert used.name == runs.CHECKPOINT
+    return state, history
+
+
+def assert_same_run(a, b):
+    sa, ha = final_state(a)
+    sb, hb = final_state(b)
+    for x, y in zip(jax.tree.leaves(sa), jax.tree.leaves(sb)):
+        if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+            x, y = jax.random.key_data(x), jax.random.key_data(y)
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    for name in ("energy", "best_energy", "temperature", "iteration"):
+        np.testing.assert_array_equal(ha[name], hb[name])
+    np.testing.assert_array_equal(np.load(a / "best_controls.npz")["controls"], np.load(b / "best_controls.npz")["controls"])
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "reference"
+    assert cli.main(["anneal", "--out", str(out), *RUN]) == 0
+    return out
+
+
+def test_a_run_writes_every_file(reference):
+    for name in ("config.json", "summary.json", "best_controls.npz", "history.npz", "recording.rrd", runs.CHECKPOINT):
+        assert (reference / name).is_file(), name
+    summary = json.loads((reference / "summary.json").read_text())
+    assert summary["iterations"] == 12 and summary["chains"] == 4
+    history = np.load(reference / "history.npz")
+    assert history["energy"].shape == (4, 4)  # 4 chunks x 4 chains
+    np.testing.assert_array_equal(history["iteration"][:, 0], [3, 6, 9, 12])
+    assert not [p for p in reference.iterdir() if p.name.startswith(".")]  # no temporary files left
+
+
+def test_recording_holds_chain_series_and_replays(reference):
+    rows = entity_rows(reference / "recording.rrd")
+    for chain in range(4):
+        for series in recording.CHAIN_SERIES:
+            assert rows[f"/chains/c{chain:03d}/{series}"] == 4 + 1  # 4 chunks + the static series name
+    ticks = 50 + 30  # settle 0.5 s + scored 0.3 s at 10 ms
+    replayed = [p for p in rows if p.startswith("/replay/c") and p.endswith("/points")]
+    assert len(replayed) == 3
+    for path in replayed:
+        assert rows[path] == ticks + 1  # frames + static style
+        assert rows[path.replace("/points", "/legs")] == ticks + 1
+
+
+def interrupted_run(out, monkeypatch, at_iteration):
+    """Run RUN into ``out`` and press Ctrl-C right after the chunk ending at ``at_iteration``."""
+    real_run = commands.annealer.run
+
+    def run_then_interrupt(*args, callback, **kwargs):
+        def stop(state, summary):
+            callback(state, summary)
+            if int(state.iteration) == at_iteration:
+                raise KeyboardInterrupt
+
+        return real_run(*args, callback=stop, **kwargs)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(commands.annealer, "run", run_then_interrupt)
+        assert cli.main(["anneal", "--out", str(out), *RUN]) == 2
+
+
+def test_resume_after_interrupt_at_a_chunk_boundary_is_exact(reference, tmp_path, monkeypatch):
+    out = tmp_path / "interrupted"
+    interrupted_run(out, monkeypatch, at_iteration=6)
+    assert int(runs.load_checkpoint(out)[0].iteration) == 6
+    assert not (out / "summary.json").exists()
+    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert_same_run(reference, out)
+
+
+def test_resume_after_a_kill_inside_a_chunk_is_exact(reference, tmp_path):
+    out = tmp_path / "killed"
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    # Kill as soon as the first checkpoint after a chunk exists: the process is inside the next chunk.
+    proc = subprocess.Popen([sys.executable, "-m", "spider_mjx.cli", "anneal", "--out", str(out), *RUN],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        try:
+            if int(runs.load_checkpoint(out)[0].iteration) >= 3:
+                break
+        except FileNotFoundError:
+            pass
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = int(runs.load_checkpoint(out)[0].iteration)
+    assert done < 12, "the run finished before it could be killed"
+    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert_same_run(reference, out)
+
+
+def test_torn_checkpoint_falls_back_to_the_previous_one(reference, tmp_path, monkeypatch):
+    out = tmp_path / "torn"
+    interrupted_run(out, monkeypatch, at_iteration=6)
+    latest = out / runs.CHECKPOINT
+    latest.write_bytes(latest.read_bytes()[: latest.stat().st_size // 2])  # torn
+    state, _, used = runs.load_checkpoint(out)
+    # The previous checkpoint is the one written after the same chunk, before Ctrl-C saved again.
+    assert used.name == runs.PREVIOUS_CHECKPOINT and int(state.iteration) == 6
+    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert_same_run(reference, out)
+
+
+def test_a_corrupted_checkpoint_fails_its_checksum(tmp_path, reference):
+    state, history, _ = runs.load_checkpoint(reference)
+    runs.save_checkpoint(tmp_path, state, history)
+    path = tmp_path / runs.CHECKPOINT
+    with np.load(path) as f:
+        arrays = {k: f[k] for k in f.files}
+    arrays["state/energy"] = arrays["state/energy"] + 1.0
+    np.savez(path, **arrays)
+    with pytest.raises(FileNotFoundError, match="checksum"):
+        runs.load_checkpoint(tmp_path)
+
+
+def test_rigid_run_records_bodies(tmp_path):
+    out = tmp_path / "rigid"
+    args = ["anneal", "--model", "mjx", "--out", str(out), "--chains", "2", "--iterations", "2", "--chunk-size", "2",
+            "--duration-s", "0.2", "--replays", "1", "--no-progress"]
+    assert cli.main(args) == 0
+    rows = entity_rows(out / "recording.rrd")
+    best = json.loads((out / "summary.json").read_text())["best_chain"]
+    root = f"/replay/c{best:03d}"
+    assert rows[f"{root}/bodies/cephalothorax"] == 70  # 0.5 s settle + 0.2 s at 10 ms
+    assert rows[f"{root}/bodies/L1_leg/L1_tarsus"] == 1  # geometry is static
+    assert rows[f"{root}/feet_on_ground"] == 70
+
+
+def test_quaternion_order():
+    np.testing.assert_array_equal(recording.mj_to_rerun_quat([1.0, 2.0, 3.0, 4.0]), [2.0, 3.0, 4.0, 1.0])
+    q = np.array([[0.5, 0.5, 0.5, 0.5], [1.0, 0.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(recording.mj_to_rerun_quat(q), [[0.5, 0.5, 0.5, 0.5], [0.0, 0.0, 0.0, 1.0]])
+
+
+def test_resume_of_a_missing_run_is_one_sentence(tmp_path, capsys):
+    assert cli.main(["anneal", "--resume", str(tmp_path / "nothing")]) == 2
+    assert "does not exist" in capsys.readouterr().err
