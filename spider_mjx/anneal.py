@@ -67,10 +67,10 @@ class AnnealConfig:
     """Upper bound of every coordinate (scalar or (D,); numpy arrays are accepted)."""
     iterations: int = 2000
     """Proposal rounds per chain (each is one batched evaluation of all chains)."""
-    initial_temperature: float | None = None
-    """T0 in energy units; None picks it from sampled uphill moves (see module docstring)."""
-    cooling_factor: float = 0.95
-    """Temperature multiplier per annealing step (paper: 0.95)."""
+    initial_temperature: float | tuple[float, ...] | None = None
+    """T0 in energy units (one, or one per chain); None picks it from sampled uphill moves."""
+    cooling_factor: float | tuple[float, ...] = 0.95
+    """Temperature multiplier per annealing step (paper: 0.95); one, or one per chain."""
     accepts_per_temperature: int = 10
     """Accepted solutions per annealing step (paper: 10)."""
     rejection_ratio: float = 0.998
@@ -102,15 +102,12 @@ class AnnealConfig:
         if not np.all(low < high):
             raise ValueError("low must be strictly below high in every coordinate.")
         floats = {
-            "cooling_factor": self.cooling_factor,
             "rejection_ratio": self.rejection_ratio,
             "step_size": self.step_size,
             "min_step_size": self.min_step_size,
             "move_fraction": self.move_fraction,
             "auto_acceptance": self.auto_acceptance,
         }
-        if self.initial_temperature is not None:
-            floats["initial_temperature"] = self.initial_temperature
         for name, value in floats.items():
             if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
                 raise ValueError(f"{name} must be a number, got {value!r}.")
@@ -118,9 +115,20 @@ class AnnealConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}.")
-        if self.initial_temperature is not None and not (0 < self.initial_temperature < math.inf):
-            raise ValueError(f"initial_temperature must be a positive finite number or None, got {self.initial_temperature!r}.")
-        if not 0 < self.cooling_factor <= 1:
+        per_chain = {"cooling_factor": self.cooling_factor}
+        if self.initial_temperature is not None:
+            per_chain["initial_temperature"] = self.initial_temperature
+        for name, value in per_chain.items():
+            values = np.asarray(value, dtype=object).reshape(-1)
+            if values.size == 0 or np.asarray(value).ndim > 1 or any(
+                    isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or math.isnan(v)
+                    for v in values):
+                raise ValueError(f"{name} must be a number or a 1-D list of numbers, got {value!r}.")
+        t0 = np.asarray(self.initial_temperature if self.initial_temperature is not None else 1.0, np.float64)
+        if not np.all((t0 > 0) & (t0 < math.inf)):
+            raise ValueError(f"initial_temperature must be positive and finite (or None), got {self.initial_temperature!r}.")
+        cooling = np.asarray(self.cooling_factor, np.float64)
+        if not np.all((cooling > 0) & (cooling <= 1)):
             raise ValueError(f"cooling_factor must lie in (0, 1], got {self.cooling_factor!r}.")
         if not 0 < self.rejection_ratio <= 1:
             raise ValueError(f"rejection_ratio must lie in (0, 1], got {self.rejection_ratio!r}.")
@@ -137,6 +145,13 @@ class AnnealConfig:
     def max_window_rejections(self) -> int:
         """Largest rejection count a closed window may hold without a revert (exact integer test)."""
         return math.floor(self.rejection_ratio * self.rejection_window + 1e-9)
+
+    def per_chain(self, name: str, chains: int) -> Array:
+        """A per-chain setting broadcast to (chains,) float32, refusing a list of the wrong length."""
+        value = np.asarray(getattr(self, name), np.float32)
+        if value.ndim == 1 and value.shape[0] != chains:
+            raise ValueError(f"{name} has {value.shape[0]} entries but there are {chains} chains.")
+        return jnp.broadcast_to(jnp.asarray(value), (chains,))
 
     def bounds(self, dim: int) -> tuple[Array, Array]:
         """(low, high) broadcast to (dim,) float32, refusing a bound of the wrong length."""
@@ -232,6 +247,9 @@ def init(energy_fn: EnergyFn, x0: Array, *, key: Array, config: AnnealConfig, ch
     if x0.ndim != 2:
         raise ValueError(f"x0 must have shape (chains, D), got {x0.shape}.")
     low, high = config.bounds(x0.shape[1])
+    config.per_chain("cooling_factor", x0.shape[0])
+    if config.initial_temperature is not None:
+        config.per_chain("initial_temperature", x0.shape[0])
     if not bool(jnp.all(jnp.isfinite(x0))):
         raise ValueError("x0 contains NaN or inf.")
     if not bool(jnp.all((x0 >= low) & (x0 <= high))):
@@ -249,7 +267,7 @@ def _initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
         t0 = _auto_temperature(energy_fn, x0, energy, chain_keys, config, chain_params)
         evaluations = evaluations + config.auto_temperature_rounds
     else:
-        t0 = jnp.full((chains,), config.initial_temperature, jnp.float32)
+        t0 = config.per_chain("initial_temperature", chains)
     zeros = jnp.zeros((chains,), jnp.int32)
     return AnnealState(
         key=chain_keys, iteration=jnp.zeros((), jnp.int32),
@@ -305,7 +323,8 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     cool = accepts >= config.accepts_per_temperature
     annealing_steps = state.annealing_steps + cool
     accepts = jnp.where(cool, 0, accepts)
-    temperature = state.initial_temperature * jnp.float32(config.cooling_factor) ** annealing_steps.astype(jnp.float32)
+    cooling = config.per_chain("cooling_factor", state.energy.shape[0])
+    temperature = state.initial_temperature * cooling ** annealing_steps.astype(jnp.float32)
 
     window_proposals = state.window_proposals + 1
     window_rejections = state.window_rejections + (~accept)

@@ -78,18 +78,36 @@ class Replay:
 
 @dataclasses.dataclass(frozen=True)
 class Sweep:
-    """Sweep objective weights and annealing settings as one population (TOML config)."""
+    """Sweep objective weights and annealing settings as one population (TOML config, see README)."""
 
     config: tyro.conf.Positional[Path]
+    """TOML sweep config (experiments/*.toml are the paper's)."""
     out: Path = Path("runs/sweep")
+    """Run directory to write (refused if it exists and is not empty, unless --overwrite)."""
+    overwrite: bool = False
+    """Allow writing into an existing, non-empty run directory."""
     smoke: bool = False
+    """Shrink the sweep to seconds (2 chains per setting, 4 iterations, 0.2 s rollouts) for tests."""
+    backend: Literal["auto", "mjx", "mujoco"] = "auto"
+    """Simulator of the mjx model."""
+    progress: bool = True
+    """Show a progress bar."""
+    checkpoint_every: int = 4
+    """Chunks between checkpoints (resume with `spider-mjx anneal --resume DIR`)."""
+    rerun: Literal["save", "spawn", "off"] = "save"
+    """Rerun recording of the chains and the best gaits."""
+    replays: int = 3
+    """Best chains replayed in 3-D in the recording."""
 
 
 @dataclasses.dataclass(frozen=True)
 class Bench:
-    """Benchmark the evaluators and the annealer against their peers."""
+    """Benchmark the evaluators and the annealer against their peers (prints a table, writes JSON)."""
 
     smoke: bool = False
+    """Every row at a tiny size (seconds on a CPU): for tests, not for numbers."""
+    out: Path | None = Path("runs/bench.json")
+    """Where the JSON of every row goes (None: print only)."""
 
 
 Command = Union[
@@ -114,8 +132,12 @@ def main(argv: list[str] | None = None) -> int:
             commands.anneal(command)
         elif isinstance(command, Replay):
             commands.replay(command)
-        else:
-            raise UserError(f"`spider-mjx {type(command).__name__.lower()}` is not available in this version yet.")
+        elif isinstance(command, Sweep):
+            commands.sweep(command)
+        elif isinstance(command, Bench):
+            from spider_mjx import bench
+
+            bench.run(command.smoke, command.out)
     except (UserError, ValueError, FileNotFoundError) as err:
         print(f"spider-mjx: error: {err}", file=sys.stderr)
         return 2

@@ -13,8 +13,8 @@ import numpy as np
 
 from spider_mjx import anneal as annealer
 from spider_mjx import models, objective, runs
-from spider_mjx.cli import Anneal, Replay, UserError
-from spider_mjx.viz import recording as viz_recording
+from spider_mjx.cli import Anneal, Replay, Sweep, UserError
+
 
 # Per-term units, for summaries and tables.
 TERM_UNITS = {
@@ -77,82 +77,124 @@ def versions() -> dict:
             "python": platform.python_version()}
 
 
-def _resolved_config(args: Anneal, model, weights, config) -> dict:
-    return {
-        "command": "anneal", "model": model.name, "model_config": dataclasses.asdict(model.config),
-        "weights": dataclasses.asdict(weights), "chains": args.chains, "seed": args.seed,
-        "annealing": {k: (np.asarray(v).tolist() if k in ("low", "high") else v)
-                      for k, v in dataclasses.asdict(config).items()},
-    }
+@dataclasses.dataclass
+class Population:
+    """Everything that defines a run: the model, the annealer, and each chain's objective weights."""
 
+    command: str
+    model: object
+    config: annealer.AnnealConfig
+    chain_weights: np.ndarray  # (chains, 4)
+    chain_labels: list[str]
+    seed: int
+    extra: dict = dataclasses.field(default_factory=dict)  # e.g. a sweep's settings
 
-def _start(args: Anneal):
-    """Validate, build the model and the initial state (or the resumed one) before any compile."""
-    if args.checkpoint_every <= 0 or args.replays < 0 or args.rerun_chains < 0:
-        raise UserError("--checkpoint-every must be positive; --replays and --rerun-chains must be >= 0.")
-    if args.resume is not None:
-        out = Path(args.resume)
-        if not (out / "config.json").is_file():
-            raise FileNotFoundError(f"{out / 'config.json'} does not exist; is {out} a run directory?")
-        saved = json.loads((out / "config.json").read_text())
-        weights = objective.Weights(**saved["weights"])
+    @property
+    def chains(self) -> int:
+        return self.chain_weights.shape[0]
+
+    def resolved(self) -> dict:
+        return {
+            "command": self.command, "model": self.model.name, "model_config": dataclasses.asdict(self.model.config),
+            "seed": self.seed, "chains": self.chains, "chain_weights": self.chain_weights.tolist(),
+            "chain_labels": self.chain_labels,
+            "annealing": {k: (np.asarray(v).tolist() if isinstance(v, (tuple, np.ndarray)) else v)
+                          for k, v in dataclasses.asdict(self.config).items()},
+            **self.extra,
+        }
+
+    @classmethod
+    def from_resolved(cls, saved: dict) -> "Population":
         model = models.load(saved["model"], **saved["model_config"])
         annealing = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["annealing"].items()}
-        config = annealer.AnnealConfig(**annealing)
-        args = dataclasses.replace(args, chains=saved["chains"], seed=saved["seed"], model=saved["model"])
-        state, history, used = runs.load_checkpoint(out)
-        print(f"resuming {out} from {used.name} at iteration {int(state.iteration)} of {config.iterations}")
-        return args, model, weights, config, out, state, history
-    if args.chains <= 0 or args.top <= 0:
-        raise UserError("--chains and --top must be positive.")
+        extra = {k: v for k, v in saved.items() if k not in {"command", "model", "model_config", "seed", "chains",
+                                                              "chain_weights", "chain_labels", "annealing"}}
+        return cls(saved["command"], model, annealer.AnnealConfig(**annealing),
+                   np.asarray(saved["chain_weights"], np.float32), list(saved["chain_labels"]), saved["seed"], extra)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunOptions:
+    progress: bool = True
+    checkpoint_every: int = 4
+    rerun: str = "save"
+    replays: int = 3
+    rerun_chains: int = 64
+    top: int = 5
+
+    def __post_init__(self):
+        if self.checkpoint_every <= 0 or self.replays < 0 or self.rerun_chains < 0 or self.top <= 0:
+            raise UserError("--checkpoint-every and --top must be positive; --replays and --rerun-chains >= 0.")
+
+
+def resume_population(out: Path):
+    """(population, state, history) of an interrupted run directory."""
+    out = Path(out)
+    if not (out / "config.json").is_file():
+        raise FileNotFoundError(f"{out / 'config.json'} does not exist; is {out} a run directory?")
+    population = Population.from_resolved(json.loads((out / "config.json").read_text()))
+    state, history, used = runs.load_checkpoint(out)
+    print(f"resuming {out} from {used.name} at iteration {int(state.iteration)} of {population.config.iterations}")
+    return population, state, history
+
+
+def anneal(args: Anneal) -> dict:
+    options = RunOptions(args.progress, args.checkpoint_every, args.rerun, args.replays, args.rerun_chains, args.top)
+    if args.resume is not None:
+        population, state, history = resume_population(args.resume)
+        return run_population(population, Path(args.resume), options, state, history)
+    if args.chains <= 0:
+        raise UserError("--chains must be positive.")
     if args.duration_s is not None and not args.duration_s > 0:
         raise UserError("--duration-s must be positive.")
     weights = resolve_weights(args)
     model = load_model(args.model, args.duration_s, args.backend)
     config = dataclasses.replace(args.annealing, low=model.control_low, high=model.control_high)
-    out = runs.prepare(args.out, args.overwrite)
-    runs.atomic_write_json(out / "config.json", _resolved_config(args, model, weights, config))
-    return args, model, weights, config, out, None, {}
+    population = Population("anneal", model, config, objective.weight_matrix(weights, args.chains),
+                            [weights.label()] * args.chains, args.seed)
+    return run_population(population, runs.prepare(args.out, args.overwrite), options)
 
 
-def anneal(args: Anneal) -> dict:
-    args, model, weights, config, out, state, history = _start(args)
-    key_controls, key_anneal = jax.random.split(jax.random.key(args.seed))
-    x0 = initial_controls(model, args.chains, key_controls)
-    chain_weights = objective.weight_matrix(weights, args.chains)
+def run_population(population: Population, out: Path, options: RunOptions, state=None, history=None) -> dict:
+    """Anneal a population into ``out``: checkpoints as it goes, then every result file."""
+    model, config, chains = population.model, population.config, population.chains
+    key_controls, key_anneal = jax.random.split(jax.random.key(population.seed))
+    x0 = initial_controls(model, chains, key_controls)
     energy_fn = objective.energy_function(model)
+    chain_weights = population.chain_weights
     if state is None:
+        runs.atomic_write_json(out / "config.json", population.resolved())
         state = annealer.init(energy_fn, x0, key=key_anneal, config=config, chain_params=chain_weights)
-        runs.save_checkpoint(out, state, history)
+        runs.save_checkpoint(out, state, {})
     where = f"{model.backend} backend" if hasattr(model, "backend") else jax.devices()[0].platform
-    print(f"annealing {args.chains} chains of the {model.name} spider for {config.iterations} iterations "
-          f"({weights.label()}) on {where}")
+    print(f"annealing {chains} chains of the {model.name} spider for {config.iterations} iterations on {where}")
 
-    live = viz_recording.open_recording("spawn", None) if args.rerun == "spawn" else None
-    logged = list(range(min(args.rerun_chains, args.chains)))
+    live = _viz().open_recording("spawn", None) if options.rerun == "spawn" else None
+    logged = list(range(min(options.rerun_chains, chains)))
+    labels = [population.chain_labels[i] for i in logged]
     if live is not None:
-        viz_recording.label_chains(live, logged, [weights.label()] * len(logged))
-    history = {k: list(v) for k, v in history.items()}
+        _viz().label_chains(live, logged, labels)
+    rows_so_far = {k: list(v) for k, v in (history or {}).items()}
     last = {"state": state, "chunks": 0}
 
     def after_chunk(new_state, summary):
         for name, value in summary.items():
-            history.setdefault(name, []).append(np.asarray(value))
+            rows_so_far.setdefault(name, []).append(np.asarray(value))
         last["state"], last["chunks"] = new_state, last["chunks"] + 1
-        if last["chunks"] % args.checkpoint_every == 0:
-            runs.save_checkpoint(out, new_state, stacked(history))
+        if last["chunks"] % options.checkpoint_every == 0:
+            runs.save_checkpoint(out, new_state, stacked(rows_so_far))
         if live is not None:
-            viz_recording.log_chain_history(live, {k: np.asarray(v)[None] for k, v in summary.items()}, logged)
+            _viz().log_chain_history(live, {k: np.asarray(v)[None] for k, v in summary.items()}, logged)
 
     started = time.perf_counter()
     try:
         result = annealer.run(energy_fn, x0, key=key_anneal, config=config, chain_params=chain_weights,
-                              state=state, callback=after_chunk, progress=args.progress)
+                              state=state, callback=after_chunk, progress=options.progress)
     except KeyboardInterrupt:
-        runs.save_checkpoint(out, last["state"], stacked(history))
+        runs.save_checkpoint(out, last["state"], stacked(rows_so_far))
         raise UserError(f"interrupted at iteration {int(last['state'].iteration)}; the checkpoint is saved: "
                         f"continue with `spider-mjx anneal --resume {out}`.") from None
-    history = stacked(history)
+    history = stacked(rows_so_far)
     runs.save_checkpoint(out, result.state, history)
     wall_time_s = time.perf_counter() - started
 
@@ -161,43 +203,70 @@ def anneal(args: Anneal) -> dict:
     best = int(order[0])
     terms = jax.device_get(result.best_aux)
     rows = [{"chain": int(i), "E": float(best_energy[i]), **term_row(terms, i, model.body_length_m)} for i in order]
+    controls_out = np.asarray(result.best_x).reshape((chains,) + model.control_shape)
     summary = {
+        "command": population.command,
         "model": model.name,
         "best_chain": best,
+        "best_label": population.chain_labels[best],
         "best_energy": float(best_energy[best]),
         "evaluations": result.evaluations,
         "forward_velocity_m_per_s": rows[0]["forward_velocity_m_per_s"],
         "speed_body_lengths_per_s": rows[0]["speed_body_lengths_per_s"],
         "best_terms": rows[0],
-        "weights": dataclasses.asdict(weights),
+        "weights_of_best": dict(zip(objective.TERMS, map(float, chain_weights[best]))),
         "term_scales": model.term_scales,
         "body_length_m": model.body_length_m,
-        "chains": args.chains,
+        "chains": chains,
         "iterations": config.iterations,
-        "seed": args.seed,
+        "seed": population.seed,
         "wall_time_s": wall_time_s,
-        "evaluations_per_s": result.evaluations / wall_time_s,
+        "evaluations_per_s": (result.evaluations - int(np.sum(np.asarray(state.evaluations)))) / wall_time_s,
         "restarts": int(np.sum(np.asarray(result.state.restarts))),
         "device": str(jax.devices()[0]),
         "versions": versions(),
     }
-    controls_out = np.asarray(result.best_x).reshape((args.chains,) + model.control_shape)
     runs.atomic_write_npz(out / "best_controls.npz", controls=controls_out, best_energy=best_energy,
                           weights=chain_weights)
     runs.atomic_write_npz(out / "history.npz", **history)
-    replayed = [int(i) for i in order[: args.replays]]
-    if args.rerun == "save":
-        write_recording(out / "recording.rrd", model, history, logged, [weights.label()] * len(logged),
+    if population.command == "sweep":
+        from spider_mjx import sweep
+
+        table = sweep.settings_table(population, result, controls_out)
+        sweep.write_table(out / "sweep.csv", table)
+        summary["settings"] = len(table)
+        print(sweep.format_table(table))
+    replayed = [int(i) for i in order[: options.replays]]
+    if options.rerun == "save":
+        write_recording(out / "recording.rrd", model, history, logged, labels,
                         [controls_out[i] for i in replayed], replayed)
     elif live is not None:
-        viz_recording.log_replays(live, model, [controls_out[i] for i in replayed], replayed)
+        _viz().log_replays(live, model, [controls_out[i] for i in replayed], replayed)
         live.flush()
     runs.atomic_write_json(out / "summary.json", summary)
-    print_table(rows[: args.top])
-    print(f"best chain {best}: E = {summary['best_energy']:.4g}, forward {summary['forward_velocity_m_per_s']:.4f} m/s "
-          f"({summary['speed_body_lengths_per_s']:.3f} body lengths/s); {result.evaluations} evaluations, "
-          f"{wall_time_s:.1f} s this session; wrote {out}")
+    print_table(rows[: options.top])
+    print(f"best chain {best} ({summary['best_label']}): E = {summary['best_energy']:.4g}, forward "
+          f"{summary['forward_velocity_m_per_s']:.4f} m/s ({summary['speed_body_lengths_per_s']:.3f} body lengths/s); "
+          f"{result.evaluations} evaluations, {wall_time_s:.1f} s this session; wrote {out}")
     return summary
+
+
+def sweep(args: Sweep) -> dict:
+    from spider_mjx import sweep as sweeps
+
+    if args.backend != "auto" and sweeps.load(args.config).model != "mjx":
+        raise UserError("--backend applies to the mjx model only.")
+    config = sweeps.load(args.config, smoke=args.smoke)
+    population = sweeps.population(config, args.backend)
+    options = RunOptions(args.progress, args.checkpoint_every, args.rerun, args.replays, 64, 5)
+    return run_population(population, runs.prepare(args.out, args.overwrite), options)
+
+
+def _viz():
+    """The Rerun module, imported only when a recording is asked for."""
+    from spider_mjx.viz import recording
+
+    return recording
 
 
 def stacked(history: dict) -> dict:
@@ -207,11 +276,11 @@ def stacked(history: dict) -> dict:
 def write_recording(path: Path, model, history, logged, labels, tables, replayed) -> None:
     """Chain series and replays into an .rrd, written beside the target and moved into place."""
     tmp = path.with_name(f".{path.name}.tmp")
-    rec = viz_recording.open_recording("save", tmp)
-    viz_recording.label_chains(rec, logged, labels)
+    rec = _viz().open_recording("save", tmp)
+    _viz().label_chains(rec, logged, labels)
     if history:
-        viz_recording.log_chain_history(rec, history, logged)
-    viz_recording.log_replays(rec, model, tables, replayed)
+        _viz().log_chain_history(rec, history, logged)
+    _viz().log_replays(rec, model, tables, replayed)
     rec.flush()
     rec.disconnect()
     tmp.replace(path)
@@ -251,7 +320,7 @@ def replay(args: Replay) -> dict:
         write_recording(run / "replay.rrd", model, {}, [], [], [controls[chain]], [chain])
         print(f"wrote {run / 'replay.rrd'} (open it with `rerun {run / 'replay.rrd'}`)")
     elif args.rerun == "spawn":
-        rec = viz_recording.open_recording("spawn", None)
-        viz_recording.log_replays(rec, model, [controls[chain]], [chain])
+        rec = _viz().open_recording("spawn", None)
+        _viz().log_replays(rec, model, [controls[chain]], [chain])
         rec.flush()
     return row

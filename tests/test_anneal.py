@@ -52,6 +52,15 @@ def test_cooling_is_t0_times_factor_to_the_annealing_steps():
     np.testing.assert_array_equal(np.asarray(result.state.accepts_at_temperature), 137 % 10)
 
 
+def test_per_chain_cooling_and_initial_temperature():
+    cfg = AnnealConfig(low=0.0, high=1.0, initial_temperature=(1.0, 2.0, 4.0), cooling_factor=(0.9, 0.95, 1.0),
+                       iterations=40, chunk_size=40)
+    result = anneal.run(constant(0.0), jnp.full((3, 2), 0.5), key=0, config=cfg)
+    np.testing.assert_allclose(np.asarray(result.temperature), [0.9**4, 2 * 0.95**4, 4.0], rtol=1e-6)
+    with pytest.raises(ValueError, match="3 entries but there are 4 chains"):
+        anneal.init(constant(0.0), jnp.zeros((4, 2)), key=jax.random.key(0), config=cfg)
+
+
 def _accept_then_reject(n_rejections, window, ratio):
     """Accept twice (x0 -> x1 -> x2), then reject n times; return (state, x1, x2)."""
     cfg = AnnealConfig(low=-1.0, high=1.0, initial_temperature=1.0, rejection_window=window, rejection_ratio=ratio)
@@ -199,6 +208,9 @@ def test_rosenbrock_2d_valley_floor():
         {"cooling_factor": 0.0},
         {"cooling_factor": 1.5},
         {"cooling_factor": float("nan")},
+        {"cooling_factor": (0.9, 1.2)},
+        {"initial_temperature": (1.0, -1.0)},
+        {"cooling_factor": [[0.9]]},
         {"iterations": 0},
         {"iterations": -5},
         {"iterations": 2.5},

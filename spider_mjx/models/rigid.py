@@ -29,6 +29,7 @@ import dataclasses
 import functools
 import math
 import os
+import threading
 from pathlib import Path
 
 import jax
@@ -223,11 +224,16 @@ class RigidSpider:
         }
         self._mjx = _mjx_functions(self.config) if backend == "mjx" else None
         self._pool = None
+        # XLA may run independent host callbacks at once; the thread pool and its MjData are shared.
+        self._pool_lock = threading.Lock()
 
     # -- MuJoCo C ---------------------------------------------------------------------------------
     def _rollout_c(self, tables: np.ndarray):
         """Physics-step states and sensor data of a batch through mujoco.rollout (float64)."""
-        tables = np.asarray(tables, np.float64)
+        with self._pool_lock:
+            return self._rollout_c_locked(np.asarray(tables, np.float64))
+
+    def _rollout_c_locked(self, tables: np.ndarray):
         ctrl = _control_steps(tables, self.config, self.substeps, np)
         ctrl_actuator = np.empty_like(ctrl)
         ctrl_actuator[..., self.layout.actuators] = ctrl

@@ -1,0 +1,207 @@
+"""``spider-mjx bench``: throughput of the evaluators and the annealer against their peers.
+
+Every row is timed after a warm-up call (compile time reported apart), with
+``block_until_ready``, as the median of ``repeats`` runs; every ratio compares two things measured
+in the same process on the same machine. Nothing here is asserted: these are measurements.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from spider_mjx import anneal, models, objective
+
+# Peak memory bandwidth (bytes/s) by device kind, for the point-mass row's fraction.
+PEAK_BANDWIDTH = {"H100": 3.35e12, "H200": 4.8e12, "A100": 2.0e12}
+
+
+def timed(fn, *args, repeats: int = 3) -> tuple[float, float]:
+    """(first call incl. compile, median of later calls) in seconds."""
+    t = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - t
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t)
+    return first, statistics.median(times)
+
+
+def random_tables(model, batch: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return rng.uniform(model.control_low, model.control_high, (batch,) + model.control_shape).astype(np.float32)
+
+
+def simulated_seconds(model) -> float:
+    return model.config.settle_s + model.config.duration_s
+
+
+def rigid_mjx_rows(batches, duration_s, repeats) -> list[dict]:
+    model = models.load("mjx", backend="mjx", duration_s=duration_s)
+    steps = (model.config.settle_ticks + model.config.score_ticks) * model.substeps
+    rows = []
+    for batch in batches:
+        tables = jnp.asarray(random_tables(model, batch))
+        try:
+            first, median = timed(model._mjx["jit_terms"], tables, repeats=repeats)
+        except Exception as err:  # out of device memory: the largest batch is reached
+            rows.append({"row": "rigid mjx", "batch": batch, "error": type(err).__name__})
+            break
+        rows.append({"row": "rigid mjx", "batch": batch, "compile_s": first - median, "seconds": median,
+                     "candidate_sim_s_per_s": batch * simulated_seconds(model) / median,
+                     "physics_steps_per_s": batch * steps / median})
+    return rows
+
+
+def bare_rollout(model, tables: np.ndarray, threads: int):
+    """The peer: mujoco.rollout of the same MJCF and commands, nothing else."""
+    import mujoco
+    from mujoco import rollout
+
+    from spider_mjx.models.rigid import _control_steps
+
+    ctrl = _control_steps(tables.astype(np.float64), model.config, model.substeps, np)
+    ordered = np.empty_like(ctrl)
+    ordered[..., model.layout.actuators] = ctrl
+    d = mujoco.MjData(model.mj_model)
+    mujoco.mj_resetDataKeyframe(model.mj_model, d, model.mj_model.key("home").id)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.empty(mujoco.mj_stateSize(model.mj_model, spec))
+    mujoco.mj_getState(model.mj_model, d, state0, spec)
+    datas = [mujoco.MjData(model.mj_model) for _ in range(threads)]
+    initial = np.tile(state0, (len(tables), 1))
+    with rollout.Rollout(nthread=threads) as pool:
+        return timed(lambda: pool.rollout(model.mj_model, datas, initial, ordered), repeats=3)
+
+
+def rigid_peer_rows(batch, duration_s, threads) -> list[dict]:
+    model = models.load("mjx", backend="mujoco", duration_s=duration_s, threads=threads)
+    steps = (model.config.settle_ticks + model.config.score_ticks) * model.substeps
+    tables = random_tables(model, batch)
+    _, bare = bare_rollout(model, tables, threads)
+    _, ours = timed(model._terms_c, tables)
+    return [
+        {"row": f"mujoco.rollout ({threads} threads)", "batch": batch, "seconds": bare,
+         "candidate_sim_s_per_s": batch * simulated_seconds(model) / bare, "physics_steps_per_s": batch * steps / bare},
+        {"row": f"rigid mujoco backend ({threads} threads)", "batch": batch, "seconds": ours,
+         "candidate_sim_s_per_s": batch * simulated_seconds(model) / ours, "physics_steps_per_s": batch * steps / ours,
+         "overhead_vs_bare_rollout": ours / bare},
+    ]
+
+
+def pointmass_rows(batches, duration_s, repeats) -> list[dict]:
+    model = models.load("pointmass", duration_s=duration_s)
+    cfg = model.config
+    substeps = (cfg.settle_ticks + cfg.score_ticks) * cfg.substeps
+    # Bytes each sub-step must read and write per candidate: coordinates, rates (36 each) and
+    # friction anchors (33 x 2), float32.
+    state_bytes = 2 * (36 + 36 + 66) * 4
+    device = jax.devices()[0]
+    peak = next((v for k, v in PEAK_BANDWIDTH.items() if k in device.device_kind), None)
+    rows = []
+    for batch in batches:
+        tables = jnp.asarray(random_tables(model, batch))
+        try:
+            first, median = timed(model._jit_terms, tables, repeats=repeats)
+        except Exception as err:
+            rows.append({"row": "pointmass", "batch": batch, "error": type(err).__name__})
+            break
+        bandwidth = batch * substeps * state_bytes / median
+        rows.append({"row": "pointmass", "batch": batch, "compile_s": first - median, "seconds": median,
+                     "candidate_sim_s_per_s": batch * simulated_seconds(model) / median,
+                     "state_bytes_per_s": bandwidth, "fraction_of_peak_bandwidth": bandwidth / peak if peak else None})
+    return rows
+
+
+def annealer_rows(model, batch, iterations) -> list[dict]:
+    """One annealing iteration (proposal, evaluation, Metropolis, bookkeeping) against the bare evaluation."""
+    energy = objective.energy_function(model)
+    weights = jnp.asarray(objective.weight_matrix(objective.Weights(velocity=1.0), batch))
+    x0 = jnp.asarray(random_tables(model, batch).reshape(batch, -1))
+    config = anneal.AnnealConfig(low=model.control_low, high=model.control_high, iterations=iterations,
+                                 chunk_size=iterations, initial_temperature=1.0)
+    state = anneal.init(energy, x0, key=jax.random.key(0), config=config, chain_params=weights)
+    chunk = anneal.make_chunk(energy, config)
+    _, bare = timed(jax.jit(energy), x0, weights)
+    _, ours = timed(lambda: chunk(state, weights, iterations))
+    rows = [{"row": f"annealer iteration ({model.name})", "batch": batch, "seconds": ours / iterations,
+             "evaluations_per_s": batch * iterations / ours, "ratio_to_bare_evaluation": ours / iterations / bare}]
+    rows.append(evosax_row(model, energy, weights, x0, iterations, ours))
+    return rows
+
+
+def evosax_row(model, energy, weights, x0, iterations, ours_s) -> dict:
+    """evosax's SimulatedAnnealing, one strategy per chain (vmapped), on the same energy function."""
+    from evosax.algorithms import SimulatedAnnealing
+
+    chains, dim = x0.shape
+    strategy = SimulatedAnnealing(population_size=1, solution=jnp.zeros(dim))
+    params = strategy.default_params
+    keys = jax.random.split(jax.random.key(1), chains)
+    states = jax.vmap(strategy.init, in_axes=(0, 0, None))(keys, x0, params)
+
+    def generation(states, key):
+        keys = jax.random.split(key, chains)
+        population, states = jax.vmap(strategy.ask, in_axes=(0, 0, None))(keys, states, params)
+        candidates = jnp.clip(population.reshape(chains, dim), model.control_low, model.control_high)
+        fitness, _ = energy(candidates, weights)
+        states, _ = jax.vmap(strategy.tell, in_axes=(0, 0, 0, 0, None))(keys, population, fitness[:, None], states,
+                                                                       params)
+        return states, None
+
+    run = jax.jit(lambda s: jax.lax.scan(generation, s, jax.random.split(jax.random.key(2), iterations))[0])
+    _, theirs = timed(run, states)
+    return {"row": f"evosax SimulatedAnnealing ({model.name})", "batch": chains, "seconds": theirs / iterations,
+            "evaluations_per_s": chains * iterations / theirs, "ours_over_evosax_evaluations_per_s": theirs / ours_s}
+
+
+def run(smoke: bool, out: Path | None) -> list[dict]:
+    gpu = any(d.platform == "gpu" for d in jax.devices())
+    threads = os.cpu_count() or 1
+    if smoke:
+        mjx_batches, pm_batches, duration, repeats, peer_batch, anneal_batch, iterations = [2], [1, 4], 0.05, 1, 4, 4, 2
+    else:
+        mjx_batches = [1, 1024, 4096, 16384, 65536]
+        pm_batches = [1, 4096, 16384, 65536]
+        duration, repeats, peer_batch, anneal_batch, iterations = 1.0, 3, 1024, 4096 if gpu else 64, 10
+    rows = []
+    rows += rigid_mjx_rows(mjx_batches, duration, repeats)
+    rows += rigid_peer_rows(peer_batch, duration, threads)
+    peer = rows[-2]["physics_steps_per_s"]
+    for row in rows:
+        if row["row"] == "rigid mjx" and "physics_steps_per_s" in row:
+            row["ratio_to_mujoco_rollout"] = row["physics_steps_per_s"] / peer
+    rows += pointmass_rows(pm_batches, duration, repeats)
+    model = models.load("mjx" if gpu else "pointmass", duration_s=duration)
+    rows += annealer_rows(model, anneal_batch, iterations)
+    device = jax.devices()[0]
+    result = {"device": f"{device.platform} {device.device_kind}", "host_threads": threads, "smoke": smoke,
+              "rows": rows}
+    print(format_rows(result))
+    if out is not None:
+        from spider_mjx import runs
+
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        runs.atomic_write_json(Path(out), result)
+    return rows
+
+
+def format_rows(result: dict) -> str:
+    columns = ["batch", "seconds", "compile_s", "candidate_sim_s_per_s", "physics_steps_per_s", "evaluations_per_s",
+               "ratio_to_mujoco_rollout", "overhead_vs_bare_rollout", "ratio_to_bare_evaluation",
+               "ours_over_evosax_evaluations_per_s", "fraction_of_peak_bandwidth"]
+    lines = [f"device: {result['device']}, host threads: {result['host_threads']}"]
+    for row in result["rows"]:
+        cells = [row["row"]] + [f"{c}={row[c]:.4g}" if isinstance(row.get(c), float) else f"{c}={row[c]}"
+                                for c in columns if row.get(c) is not None]
+        cells += [f"error={row['error']}"] if "error" in row else []
+        lines.append("  ".join(cells))
+    return "\n".join(lines)

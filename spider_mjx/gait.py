@@ -1,0 +1,97 @@
+"""Gait analysis from foot contacts: footfall diagrams, duty factor, phases, a gait class, cost of transport.
+
+``contact`` is a boolean (T, 8) array, one row per control tick, legs L1..L4, R1..R4. Gaits are
+periodic with the control cycle (``period_ticks``, 100 ticks = 1 s for both spiders).
+
+Classification (first rule that matches):
+* ``standing``: every foot down at least 95% of the time;
+* ``hopping``: no foot down for at least 10% of the time (the paper's frog-like jumps);
+* ``irregular``: the feet's contact is not periodic with the cycle (mean first-harmonic
+  strength below 0.25 of what a square wave of the same duty factor would have);
+* ``alternating tetrapod``: the tetrapods {L1, L3, R2, R4} and {L2, L4, R1, R3} are each in phase
+  (resultant length > 0.7) and half a cycle apart (0.35..0.65 cycles);
+* ``synchronous``: all eight feet in phase (resultant > 0.8), bounding or pronking;
+* ``wave``: periodic otherwise (metachronal waves and the like).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+TETRAPOD_A = (0, 2, 5, 7)  # L1 L3 R2 R4
+TETRAPOD_B = (1, 3, 4, 6)  # L2 L4 R1 R3
+
+
+def duty_factors(contact) -> np.ndarray:
+    """Fraction of ticks each foot is on the ground, (8,)."""
+    return np.mean(np.asarray(contact, bool), axis=0)
+
+
+def _harmonic(contact, period_ticks: int) -> np.ndarray:
+    c = np.asarray(contact, float)
+    t = np.arange(c.shape[0])
+    return np.mean(c * np.exp(-2j * np.pi * t / period_ticks)[:, None], axis=0)
+
+
+def phase_offsets(contact, period_ticks: int = 100) -> np.ndarray:
+    """Phase of each foot's contact pattern relative to L1, in cycles [0, 1) (NaN: foot never cycles)."""
+    h = _harmonic(contact, period_ticks)
+    phase = -np.angle(h) / (2 * np.pi)
+    offsets = np.mod(phase - phase[0], 1.0)
+    return np.where(np.abs(h) > 1e-6, offsets, np.nan)
+
+
+def periodicity(contact, period_ticks: int = 100) -> float:
+    """Mean first-harmonic strength relative to a square wave of the same duty factor (0..1)."""
+    duty = duty_factors(contact)
+    square = np.abs(np.sin(np.pi * duty)) / np.pi  # |first harmonic| of a duty-d square wave
+    h = np.abs(_harmonic(contact, period_ticks))
+    cycling = square > 1e-6
+    return float(np.mean(h[cycling] / square[cycling])) if np.any(cycling) else 0.0
+
+
+def _resultant(phases) -> tuple[float, float]:
+    z = np.mean(np.exp(2j * np.pi * np.asarray(phases)))
+    return float(np.abs(z)), float(np.mod(np.angle(z) / (2 * np.pi), 1.0))
+
+
+def classify(contact, period_ticks: int = 100) -> str:
+    contact = np.asarray(contact, bool)
+    duty = duty_factors(contact)
+    if np.all(duty >= 0.95):
+        return "standing"
+    if np.mean(~np.any(contact, axis=1)) >= 0.1:
+        return "hopping"
+    if periodicity(contact, period_ticks) < 0.25:
+        return "irregular"
+    phases = np.nan_to_num(phase_offsets(contact, period_ticks))
+    r_a, mean_a = _resultant(phases[list(TETRAPOD_A)])
+    r_b, mean_b = _resultant(phases[list(TETRAPOD_B)])
+    apart = np.mod(mean_b - mean_a, 1.0)
+    if r_a > 0.7 and r_b > 0.7 and 0.35 <= apart <= 0.65:
+        return "alternating tetrapod"
+    if _resultant(phases)[0] > 0.8:
+        return "synchronous"
+    return "wave"
+
+
+def cost_of_transport(energy_j, mass_kg, distance_m, gravity=9.8):
+    """Dimensionless energy per weight per distance; inf when the body did not advance."""
+    distance = np.abs(np.asarray(distance_m, float))
+    with np.errstate(divide="ignore"):
+        return np.where(distance > 0, np.asarray(energy_j) / (mass_kg * gravity * np.maximum(distance, 1e-12)), np.inf)
+
+
+def footfall_diagram(ax, contact, time_s, leg_names):
+    """Hildebrand footfall diagram: a bar where each foot is on the ground."""
+    contact = np.asarray(contact, bool)
+    dt = float(np.median(np.diff(time_s))) if len(time_s) > 1 else 0.01
+    for leg in range(contact.shape[1]):
+        down = contact[:, leg].astype(int)
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], down, [0]])))
+        spans = [(time_s[a], (b - a) * dt) for a, b in zip(edges[::2], edges[1::2])]
+        ax.broken_barh(spans, (leg - 0.4, 0.8), color="0.2")
+    ax.set_yticks(range(contact.shape[1]), leg_names)
+    ax.invert_yaxis()
+    ax.set_xlabel("time (s)")
+    return ax

@@ -1,0 +1,236 @@
+"""Sweeps: a grid or list of settings -> one population (per-chain weights) -> a tidy table.
+
+A sweep config is TOML::
+
+    model = "pointmass"            # or "mjx"
+    chains_per_setting = 16
+    iterations = 2000
+    seed = 0
+
+    [model_settings]               # optional: fields of the model's config (duration_s, ...)
+    duration_s = 3.0
+
+    [annealing]                    # optional: AnnealConfig fields shared by every chain
+    move_fraction = 0.05
+
+    [grid]                         # every combination of these lists ...
+    energy = [0.0, 1.0]
+    velocity = [1.0, 10.0]
+
+    [[settings]]                   # ... and/or explicit settings, each with an optional name
+    name = "paper-best"
+    energy = 1.0
+    velocity = 10.0
+    smoothness = 100.0
+
+A setting's keys are the objective weights (energy, velocity, smoothness, lateral; a missing one
+is 0) and the per-chain annealing settings ``cooling_factor`` and ``initial_temperature``.
+Every setting gets ``chains_per_setting`` chains of one population, annealed in one run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from spider_mjx import gait, models, objective
+from spider_mjx.anneal import AnnealConfig
+
+TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "model_settings", "annealing", "grid", "settings"}
+PER_CHAIN_ANNEALING = ("cooling_factor", "initial_temperature")
+SETTING_KEYS = set(objective.TERMS) | set(PER_CHAIN_ANNEALING) | {"name"}
+SMOKE = {"chains_per_setting": 2, "iterations": 4, "duration_s": 0.2, "chunk_size": 2}
+
+
+@dataclasses.dataclass(frozen=True)
+class Setting:
+    name: str
+    weights: objective.Weights
+    annealing: dict
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepConfig:
+    model: str
+    chains_per_setting: int
+    iterations: int
+    seed: int
+    model_settings: dict
+    annealing: dict
+    settings: tuple[Setting, ...]
+
+
+def _number(key: str, value, integer=False):
+    ok = isinstance(value, int) if integer else isinstance(value, (int, float))
+    if isinstance(value, bool) or not ok or (not integer and not math.isfinite(value)):
+        raise ValueError(f"sweep config key {key!r} must be {'an integer' if integer else 'a finite number'}, got {value!r}.")
+    return value
+
+
+def _setting(raw: dict, where: str) -> Setting:
+    unknown = set(raw) - SETTING_KEYS
+    if unknown:
+        raise ValueError(f"unknown key {sorted(unknown)[0]!r} in {where}; allowed: {', '.join(sorted(SETTING_KEYS))}.")
+    weights = {k: float(_number(f"{where}.{k}", raw.get(k, 0.0))) for k in objective.TERMS}
+    try:
+        w = objective.Weights(**weights)
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
+    annealing = {k: float(_number(f"{where}.{k}", raw[k])) for k in PER_CHAIN_ANNEALING if k in raw}
+    name = raw.get("name")
+    if name is not None and not isinstance(name, str):
+        raise ValueError(f"{where}.name must be a string, got {name!r}.")
+    label = name or " ".join([w.label()] + [f"{k}={v:g}" for k, v in annealing.items()])
+    return Setting(label, w, annealing)
+
+
+def parse(text: str, smoke: bool = False) -> SweepConfig:
+    """Validate a TOML sweep config; any problem is a ValueError naming the key."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"sweep config is not valid TOML: {err}.") from None
+    unknown = set(raw) - TOP_KEYS
+    if unknown:
+        raise ValueError(f"unknown key {sorted(unknown)[0]!r} in sweep config; allowed: {', '.join(sorted(TOP_KEYS))}.")
+    if raw.get("model") not in models.NAMES:
+        raise ValueError(f"sweep config key 'model' must be one of {', '.join(models.NAMES)}, got {raw.get('model')!r}.")
+    chains = _number("chains_per_setting", raw.get("chains_per_setting", 8), integer=True)
+    iterations = _number("iterations", raw.get("iterations", 1000), integer=True)
+    seed = _number("seed", raw.get("seed", 0), integer=True)
+    if chains <= 0 or iterations <= 0:
+        raise ValueError("sweep config keys 'chains_per_setting' and 'iterations' must be positive.")
+    for table in ("model_settings", "annealing", "grid"):
+        if not isinstance(raw.get(table, {}), dict):
+            raise ValueError(f"sweep config key {table!r} must be a table.")
+    annealing = dict(raw.get("annealing", {}))
+    allowed_annealing = {f.name for f in dataclasses.fields(AnnealConfig)} - {"low", "high", "iterations"}
+    bad = set(annealing) - allowed_annealing
+    if bad:
+        raise ValueError(f"unknown key {sorted(bad)[0]!r} in [annealing].")
+    settings = []
+    grid = raw.get("grid", {})
+    if grid:
+        for key, values in grid.items():
+            if key not in SETTING_KEYS - {"name"}:
+                raise ValueError(f"unknown key {key!r} in [grid]; allowed: {', '.join(sorted(SETTING_KEYS - {'name'}))}.")
+            if not isinstance(values, list) or not values:
+                raise ValueError(f"[grid].{key} must be a non-empty list.")
+        for combo in itertools.product(*grid.values()):
+            settings.append(_setting(dict(zip(grid, combo)), f"[grid] {dict(zip(grid, combo))}"))
+    listed = raw.get("settings", [])
+    if not isinstance(listed, list):
+        raise ValueError("sweep config key 'settings' must be an array of tables ([[settings]]).")
+    for i, entry in enumerate(listed):
+        if not isinstance(entry, dict):
+            raise ValueError(f"settings[{i}] must be a table.")
+        settings.append(_setting(entry, f"settings[{i}]"))
+    if not settings:
+        raise ValueError("sweep config has an empty grid: give [grid] lists or [[settings]] tables.")
+    model_settings = dict(raw.get("model_settings", {}))
+    if smoke:
+        chains, iterations = SMOKE["chains_per_setting"], SMOKE["iterations"]
+        model_settings["duration_s"] = SMOKE["duration_s"]
+        annealing["chunk_size"] = SMOKE["chunk_size"]
+    return SweepConfig(raw["model"], chains, iterations, seed, model_settings, annealing, tuple(settings))
+
+
+def population(sweep: SweepConfig, backend: str = "auto"):
+    """The one population holding every setting, as blocks of chains_per_setting chains."""
+    from spider_mjx.commands import Population
+
+    overrides = dict(sweep.model_settings)
+    if backend != "auto":
+        overrides["backend"] = backend
+    model = models.load(sweep.model, **overrides)
+    n = sweep.chains_per_setting
+    per_chain = {}
+    for key in PER_CHAIN_ANNEALING:
+        if any(key in s.annealing for s in sweep.settings):
+            default = sweep.annealing.get(key, getattr(AnnealConfig(), key))
+            if default is None:
+                raise ValueError(f"settings give {key} for some chains: give [annealing].{key} for the others.")
+            per_chain[key] = tuple(float(s.annealing.get(key, default)) for s in sweep.settings for _ in range(n))
+    config = AnnealConfig(**{**sweep.annealing, **per_chain, "iterations": sweep.iterations,
+                             "low": model.control_low, "high": model.control_high})
+    weights = objective.weight_matrix([s.weights for s in sweep.settings], n * len(sweep.settings))
+    labels = [s.name for s in sweep.settings for _ in range(n)]
+    extra = {"sweep": {"settings": [s.name for s in sweep.settings], "chains_per_setting": n}}
+    return Population("sweep", model, config, weights, labels, sweep.seed, extra)
+
+
+def settings_table(population, result, controls) -> list[dict]:
+    """One row per setting: weights, best and median energy, terms and gait metrics of its best chain."""
+    model = population.model
+    n = population.extra["sweep"]["chains_per_setting"]
+    best_energy = np.asarray(result.best_energy)
+    aux = {k: np.asarray(v) for k, v in result.best_aux.items()}
+    rows = []
+    for s, name in enumerate(population.extra["sweep"]["settings"]):
+        block = np.arange(s * n, (s + 1) * n)
+        best = int(block[np.argmin(best_energy[block])])
+        record = model.trajectory(controls[best])
+        scored = np.asarray(record["time_s"]) > 0
+        contact = np.asarray(record["foot_contact"])[scored]
+        distance = aux["forward_velocity"][best] * model.config.duration_s
+        energy = aux["energy"][best]
+        row = {
+            "setting": name,
+            **{f"w_{k}": float(population.chain_weights[best][i]) for i, k in enumerate(objective.TERMS)},
+            "best_chain": best,
+            "best_E": float(best_energy[best]),
+            "median_E": float(np.median(best_energy[block])),
+            "energy_J": float(energy),
+            "forward_velocity_m_per_s": float(aux["forward_velocity"][best]),
+            "speed_body_lengths_per_s": float(aux["forward_velocity"][best] / model.body_length_m),
+            "energy_per_metre_J_per_m": float(energy / distance) if distance > 0 else float("inf"),
+            "cost_of_transport": float(gait.cost_of_transport(energy, model.total_mass_kg, distance)),
+            "height_mean_m": float(aux["height_mean"][best]),
+            "lateral_drift_m": float(aux["lateral_drift"][best]),
+            "heading_change_rad": float(aux["heading_change"][best]),
+            "airborne_fraction": float(aux["airborne_fraction"][best]),
+            "roughness": float(aux["smoothness"][best]),
+            "duty_factor": float(gait.duty_factors(contact).mean()),
+            "gait": gait.classify(contact),
+        }
+        for key in PER_CHAIN_ANNEALING:
+            value = getattr(population.config, key)
+            if isinstance(value, tuple):
+                row[key] = value[best]
+        rows.append(row)
+    return rows
+
+
+def write_table(path: Path, rows: list[dict]) -> None:
+    import csv
+    import io
+
+    from spider_mjx import runs
+
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    runs.atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def format_table(rows: list[dict]) -> str:
+    columns = ["setting", "best_E", "forward_velocity_m_per_s", "speed_body_lengths_per_s", "energy_J", "roughness",
+               "height_mean_m", "lateral_drift_m", "heading_change_rad", "airborne_fraction", "duty_factor", "gait"]
+    cells = [[f"{row[c]:.4g}" if isinstance(row[c], float) else str(row[c]) for c in columns] for row in rows]
+    widths = [max(len(c), *(len(r[i]) for r in cells)) for i, c in enumerate(columns)]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(columns, widths))]
+    lines += ["  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in cells]
+    return "\n".join(lines)
+
+
+def load(path: Path, smoke: bool = False) -> SweepConfig:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"sweep config {path} does not exist.")
+    return parse(path.read_text(), smoke)
