@@ -1,0 +1,89 @@
+"""Sweep configs, the one-population sweep run and its table."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from spider_mjx import cli, sweep
+
+GRID = """
+model = "pointmass"
+chains_per_setting = 2
+iterations = 4
+[model_settings]
+duration_s = 0.2
+[annealing]
+chunk_size = 2
+[grid]
+energy = [0.0, 1.0]
+velocity = [1.0, 10.0]
+[[settings]]
+name = "cool-fast"
+velocity = 1.0
+cooling_factor = 0.5
+"""
+
+
+def test_grid_and_list_expand_to_settings():
+    config = sweep.parse(GRID)
+    assert [s.name for s in config.settings][-1] == "cool-fast"
+    assert len(config.settings) == 5
+    assert {(s.weights.energy, s.weights.velocity) for s in config.settings[:4]} == {(0, 1), (0, 10), (1, 1), (1, 10)}
+    population = sweep.population(config)
+    assert population.chains == 10
+    np.testing.assert_array_equal(population.chain_weights[8:, 1], 1.0)
+    assert population.config.cooling_factor == (0.95,) * 8 + (0.5, 0.5)
+
+
+@pytest.mark.parametrize(
+    "text, key",
+    [
+        ('model = "pointmass"\nbogus = 1\n[grid]\nvelocity = [1.0]', "bogus"),
+        ('model = "hexapod"\n[grid]\nvelocity = [1.0]', "model"),
+        ('model = "pointmass"\nchains_per_setting = "many"\n[grid]\nvelocity = [1.0]', "chains_per_setting"),
+        ('model = "pointmass"\n[grid]\nspeed = [1.0]', "speed"),
+        ('model = "pointmass"\n[grid]\nvelocity = []', "velocity"),
+        ('model = "pointmass"\n[[settings]]\nvelocity = "fast"', "velocity"),
+        ('model = "pointmass"\n[[settings]]\nvelocity = -1.0', "velocity"),
+        ('model = "pointmass"\n[annealing]\ntemperature = 1.0\n[grid]\nvelocity = [1.0]', "temperature"),
+        ('model = "pointmass"', "empty grid"),
+        ('model = "pointmass"\n[grid', "TOML"),
+    ],
+)
+def test_config_errors_name_the_key(text, key):
+    with pytest.raises(ValueError, match=key):
+        sweep.parse(text)
+
+
+def test_sweep_runs_as_one_population_and_writes_a_table(tmp_path, capsys):
+    config = tmp_path / "sweep.toml"
+    config.write_text(GRID)
+    out = tmp_path / "run"
+    assert cli.main(["sweep", str(config), "--out", str(out), "--no-progress", "--rerun", "off"]) == 0
+    with open(out / "sweep.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 5
+    for column in ("setting", "w_energy", "w_velocity", "best_E", "median_E", "energy_J", "forward_velocity_m_per_s",
+                   "speed_body_lengths_per_s", "energy_per_metre_J_per_m", "height_mean_m", "lateral_drift_m",
+                   "heading_change_rad", "airborne_fraction", "roughness", "duty_factor", "gait", "cooling_factor"):
+        assert column in rows[0]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["chains"] == 10 and summary["settings"] == 5
+    assert summary["evaluations"] == 10 * (1 + 8 + 4)
+    # The best chain of each setting lies in that setting's block of chains.
+    for i, row in enumerate(rows):
+        assert 2 * i <= int(row["best_chain"]) < 2 * i + 2
+
+
+def test_smoke_shrinks_the_paper_sweeps():
+    for path in ("experiments/exp1_pointmass.toml", "experiments/exp2_rigid.toml"):
+        config = sweep.load(path, smoke=True)
+        assert config.chains_per_setting == 2 and config.iterations == 4
+        assert len(config.settings) == 4
+
+
+def test_missing_config_is_one_sentence(tmp_path, capsys):
+    assert cli.main(["sweep", str(tmp_path / "none.toml")]) == 2
+    assert "does not exist" in capsys.readouterr().err
