@@ -6,8 +6,8 @@ Usage:
     python experiments/paper_findings.py runs/exp1 runs/exp2 --out experiments/findings.md
 
 Each finding of the paper is turned into a measurable claim on the best chain of each setting;
-the table says whether it holds. "How good is the best gait" replays the best chain of each
-experiment for 20 s (MuJoCo C for the rigid spider) and reports speed, straightness, whether it
+the table says whether it holds. "How good is the best gait" replays the best chain of the
+paper-best setting (Experiment I) and of ev-lateral (Experiment II, the straight-gait goal) for 20 s (MuJoCo C for the rigid spider) and reports speed, straightness, whether it
 stays upright, and cost of transport.
 """
 
@@ -70,10 +70,10 @@ def experiment_two(t: dict, model) -> list[dict]:
     return [
         claim("II. Ev only: frog-like hopping", "airborne fraction of ev-only >= 0.1",
               f"{ev['airborne_fraction']:.3g} ({ev['gait']})", ev["airborne_fraction"] >= 0.1),
-        claim("II. Ev only: veers left or right", "|heading change| > 0.2 rad or |drift| > 1 body length",
+        claim("II. Ev only: veers left or right", "abs(heading change) > 0.2 rad or abs(drift) > 1 body length",
               f"{ev['heading_change_rad']:.3g} rad, drift {ev['lateral_drift_m']:.3g} m",
               abs(ev["heading_change_rad"]) > 0.2 or abs(ev["lateral_drift_m"]) > model.body_length_m),
-        claim("II. lateral penalty: straighter", "|drift| and |heading change| of ev-lateral below ev-only's",
+        claim("II. lateral penalty: straighter", "abs(drift) and abs(heading change) of ev-lateral below ev-only's",
               f"drift {lat['lateral_drift_m']:.3g} vs {ev['lateral_drift_m']:.3g} m; heading "
               f"{lat['heading_change_rad']:.3g} vs {ev['heading_change_rad']:.3g} rad",
               abs(lat["lateral_drift_m"]) < abs(ev["lateral_drift_m"])
@@ -85,17 +85,20 @@ def experiment_two(t: dict, model) -> list[dict]:
     ]
 
 
-def best_gait(run: Path, seconds: float = 20.0) -> dict:
-    """Replay the best chain of a run for ``seconds`` and measure it."""
+def best_gait(run: Path, setting: str, seconds: float = 20.0) -> dict:
+    """Replay the lowest-energy chain of one setting of a run for ``seconds`` and measure it."""
     config = json.loads((run / "config.json").read_text())
     summary = json.loads((run / "summary.json").read_text())
     saved = np.load(run / "best_controls.npz")
+    labels = np.asarray(config["chain_labels"])
+    chains = np.flatnonzero(labels == setting)
+    best_chain = int(chains[np.argmin(saved["best_energy"][chains])])
     model_config = dict(config["model_config"], duration_s=seconds)
     if config["model"] == "mjx":
         model_config["backend"] = "mujoco"
     model = models.load(config["model"], **model_config)
-    terms = {k: float(np.asarray(v)[0]) for k, v in model.evaluate(saved["controls"][summary["best_chain"]][None]).items()}
-    record = model.trajectory(saved["controls"][summary["best_chain"]])
+    terms = {k: float(np.asarray(v)[0]) for k, v in model.evaluate(saved["controls"][best_chain][None]).items()}
+    record = model.trajectory(saved["controls"][best_chain])
     scored = np.asarray(record["time_s"]) > 0
     if config["model"] == "mjx":
         quat = np.asarray(record["qpos"])[scored, 3:7]
@@ -105,7 +108,7 @@ def best_gait(run: Path, seconds: float = 20.0) -> dict:
         upright = bool(np.all(np.asarray(record["positions"])[scored, 0, 2] > 0.02))
     distance = terms["forward_velocity"] * seconds
     return {
-        "model": config["model"], "setting": summary["best_label"],
+        "model": config["model"], "setting": setting,
         "speed_body_lengths_per_s": terms["forward_velocity"] / model.body_length_m,
         "heading_change_over_20_s_rad": terms["heading_change"],
         "lateral_drift_over_20_s_m": terms["lateral_drift"],
@@ -141,7 +144,8 @@ def main(argv=None) -> str:
             parser.error(f"{run / 'sweep.csv'} does not exist; run the sweep first.")
     claims = experiment_one(read_table(args.exp1), models.load("pointmass"))
     claims += experiment_two(read_table(args.exp2), models.load("mjx", backend="mujoco"))
-    text = markdown(claims, [best_gait(args.exp1, args.seconds), best_gait(args.exp2, args.seconds)])
+    gaits = [best_gait(args.exp1, "paper-best", args.seconds), best_gait(args.exp2, "ev-lateral", args.seconds)]
+    text = markdown(claims, gaits)
     if args.out is not None:
         from spider_mjx import runs
 
