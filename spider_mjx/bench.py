@@ -188,9 +188,11 @@ def run(smoke: bool, out: Path | None) -> list[dict]:
     print(format_rows(result))
     if out is not None:
         from spider_mjx import runs
+        from spider_mjx.viz.plots import throughput_plot
 
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         runs.atomic_write_json(Path(out), result)
+        throughput_plot(result, Path(out).with_suffix(".png"))
     return rows
 
 

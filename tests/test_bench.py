@@ -17,3 +17,4 @@ def test_bench_smoke_runs_every_row(tmp_path, capsys):
         assert "error" not in row, row
         assert row["seconds"] > 0
     assert "device:" in capsys.readouterr().out
+    assert out.with_suffix(".png").stat().st_size > 0  # the throughput plot

@@ -63,6 +63,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from spider_mjx import controls
+from spider_mjx.models.contract import ScoredWindow, check_controls
 
 LEG_NAMES = ("L1", "L2", "L3", "L4", "R1", "R2", "R3", "R4")
 LEG_AZIMUTH_DEG = (20.0, 60.0, 100.0, 140.0, -20.0, -60.0, -100.0, -140.0)
@@ -71,7 +72,7 @@ N_LEGS, N_MUSCLES_PER_LEG, N_POINTS = 8, 4, 33
 
 
 @dataclasses.dataclass(frozen=True)
-class PointMassConfig:
+class PointMassConfig(ScoredWindow):
     """Every physical constant of the point-mass spider, in SI units, in one place."""
 
     # Geometry (m) and rest pose (deg, elevation of each segment in the leg plane).
@@ -136,14 +137,6 @@ class PointMassConfig:
         for name in ("hip_limit_deg", "knee_limit_deg", "ankle_limit_deg"):
             if not 0 < getattr(self, name) < 90:
                 raise ValueError(f"{name} must lie in (0, 90) degrees (eq. 2 is monotonic there).")
-
-    @property
-    def settle_ticks(self) -> int:
-        return int(round(self.settle_s / self.tick_s))
-
-    @property
-    def score_ticks(self) -> int:
-        return int(round(self.duration_s / self.tick_s))
 
     @property
     def body_length_m(self) -> float:
@@ -377,26 +370,16 @@ class PointMassSpider:
         """Pure, jittable: (B, 32, V) commands -> dict of (B,) terms (see the module docstring)."""
         return self._terms(controls_batch)
 
-    def _check(self, controls_batch, batched=True):
-        arr = np.asarray(controls_batch)
-        shape = (arr.shape[1:] if batched else arr.shape)
-        if (arr.ndim != (3 if batched else 2)) or shape != self.control_shape:
-            want = ("(B, " if batched else "(") + ", ".join(map(str, self.control_shape)) + ")"
-            raise ValueError(f"controls must have shape {want}, got {arr.shape}.")
-        if not np.all(np.isfinite(arr)) or arr.min() < self.control_low or arr.max() > self.control_high:
-            raise ValueError(f"controls must be finite and lie in [{self.control_low}, {self.control_high}].")
-        return jnp.asarray(arr, jnp.float32)
-
     def evaluate(self, controls_batch) -> dict:
         """Validated, jitted ``terms``: (B, 32, V) -> dict of (B,) numpy-convertible arrays."""
-        return self._jit_terms(self._check(controls_batch))
+        return self._jit_terms(check_controls(self, controls_batch))
 
     def trajectory(self, table, seconds: float | None = None) -> dict:
         """Replay one (32, V) table: positions (T, 33, 3) of every point mass at each tick, and more.
 
         ``seconds`` replaces the scored duration (the settle phase is kept before it).
         """
-        table = self._check(table, batched=False)
+        table = check_controls(self, table, batched=False)
         if seconds is not None and seconds != self.config.duration_s:
             return load_with(dataclasses.replace(self.config, duration_s=seconds)).trajectory(table)
         records = jax.device_get(self._trajectory(table))

@@ -40,6 +40,7 @@ from mujoco import mjx
 from mujoco import rollout as mj_rollout
 
 from spider_mjx import controls
+from spider_mjx.models.contract import ScoredWindow, check_controls
 
 XML_PATH = Path(__file__).parent / "xmls" / "spider.xml"
 LEG_NAMES = ("L1", "L2", "L3", "L4", "R1", "R2", "R3", "R4")
@@ -55,7 +56,7 @@ def default_backend() -> str:
 
 
 @dataclasses.dataclass(frozen=True)
-class RigidConfig:
+class RigidConfig(ScoredWindow):
     """Simulation settings of the rigid spider; the body itself lives in the MJCF."""
 
     backend: str = "auto"
@@ -95,14 +96,6 @@ class RigidConfig:
             value = getattr(self, name)
             if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
                 raise ValueError(f"{name} must be a positive integer, got {value!r}.")
-
-    @property
-    def settle_ticks(self) -> int:
-        return int(round(self.settle_s / self.tick_s))
-
-    @property
-    def score_ticks(self) -> int:
-        return int(round(self.duration_s / self.tick_s))
 
     @property
     def ticks_per_value(self) -> int:
@@ -271,25 +264,15 @@ class RigidSpider:
         shapes = {k: jax.ShapeDtypeStruct((batch,), jnp.float32) for k in TERM_NAMES}
         return jax.pure_callback(self._terms_c, shapes, controls_batch, vmap_method="sequential")
 
-    def _check(self, controls_batch, batched=True):
-        arr = np.asarray(controls_batch, np.float32)
-        shape = arr.shape[1:] if batched else arr.shape
-        if arr.ndim != (3 if batched else 2) or shape != self.control_shape:
-            want = ("(B, " if batched else "(") + ", ".join(map(str, self.control_shape)) + ")"
-            raise ValueError(f"controls must have shape {want}, got {arr.shape}.")
-        if not np.all(np.isfinite(arr)) or arr.min() < self.control_low or arr.max() > self.control_high:
-            raise ValueError(f"controls must be finite and lie in [{self.control_low:.4g}, {self.control_high:.4g}] rad/s.")
-        return arr
-
     def evaluate(self, controls_batch) -> dict:
-        tables = self._check(controls_batch)
+        tables = check_controls(self, controls_batch, unit=" rad/s")
         if self.backend == "mjx":
             return self._mjx["jit_terms"](jnp.asarray(tables))
         return self._terms_c(tables)
 
     def trajectory(self, table, seconds: float | None = None) -> dict:
         """Replay one (16, 4) table: qpos (T, nq) at every tick, foot contacts, body path."""
-        table = self._check(table, batched=False)
+        table = check_controls(self, table, batched=False, unit=" rad/s")
         if seconds is not None and seconds != self.config.duration_s:
             return RigidSpider(dataclasses.replace(self.config, duration_s=seconds)).trajectory(table)
         if self.backend == "mjx":
