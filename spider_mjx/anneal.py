@@ -399,6 +399,13 @@ def run(
     started = time.perf_counter()
     if state is None:
         state = init(energy_fn, x0, key=key, config=config, chain_params=chain_params)
+    if len(jax.devices()) > 1:
+        from spider_mjx import sharding
+
+        mesh = sharding.chain_mesh()
+        chains = state.energy.shape[0]
+        sharding.check_divisible(chains, mesh)
+        state, chain_params = sharding.shard_chains((state, chain_params), mesh, chains)
     chunk = make_chunk(energy_fn, config)
     history: dict[str, list] = {}
     done = int(state.iteration)

@@ -1,0 +1,50 @@
+"""Chains sharded over 4 forced host devices give the results of one device."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+
+SCRIPT = r'''
+import sys, jax, numpy as np
+from spider_mjx import anneal, functions, models, objective
+assert len(jax.devices()) == DEVICES, jax.devices()
+cfg = anneal.AnnealConfig(low=-5.12, high=5.12, iterations=60, chunk_size=20)
+x0 = jax.random.uniform(jax.random.key(4), (8, 3), minval=-5, maxval=5)
+r = anneal.run(functions.rastrigin, x0, key=11, config=cfg)
+model = models.load("pointmass", duration_s=0.2, settle_s=0.1)
+weights = objective.weight_matrix(objective.Weights(velocity=1.0), 8)
+cfg = anneal.AnnealConfig(low=0.0, high=1.0, iterations=6, chunk_size=3, move_fraction=0.05)
+p = anneal.run(objective.energy_function(model), jax.random.uniform(jax.random.key(0), (8, 3200)), key=1,
+               config=cfg, chain_params=weights)
+try:
+    anneal.run(functions.rastrigin, x0[:6], key=11, config=anneal.AnnealConfig(low=-5.12, high=5.12, iterations=2))
+    message = "accepted"
+except ValueError as err:
+    message = str(err)
+np.savez(sys.argv[1], rastrigin_x=np.asarray(r.state.x), rastrigin_best=np.asarray(r.best_energy),
+         pointmass_x=np.asarray(p.state.x), pointmass_best=np.asarray(p.best_energy), message=np.asarray(message))
+'''
+
+
+def run_with_devices(devices, out):
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
+    code = SCRIPT.replace("DEVICES", str(devices))
+    done = subprocess.run([sys.executable, "-c", code, str(out)], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return np.load(out)
+
+
+def test_four_devices_match_one(tmp_path):
+    one = run_with_devices(1, tmp_path / "one.npz")
+    four = run_with_devices(4, tmp_path / "four.npz")
+    for name in ("rastrigin_x", "rastrigin_best", "pointmass_x"):
+        np.testing.assert_array_equal(four[name], one[name])
+    # XLA's CPU code for the point-mass physics differs in the last bits with the per-device batch
+    # width (vectorised against scalar lanes), so its energies agree to float32 rounding only.
+    np.testing.assert_allclose(four["pointmass_best"], one["pointmass_best"], rtol=1e-5, atol=1e-5)
+    assert str(one["message"]) == "accepted"
+    assert "6 chains do not divide over 4 devices" in str(four["message"])
