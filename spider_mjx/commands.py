@@ -162,6 +162,10 @@ def run_population(population: Population, out: Path, options: RunOptions, state
     x0 = initial_controls(model, chains, key_controls)
     energy_fn = objective.energy_function(model)
     chain_weights = population.chain_weights
+    if len(jax.devices()) > 1:
+        from spider_mjx import sharding
+
+        sharding.check_divisible(chains, sharding.chain_mesh())  # before anything compiles
     if state is None:
         runs.atomic_write_json(out / "config.json", population.resolved())
         state = annealer.init(energy_fn, x0, key=key_anneal, config=config, chain_params=chain_weights)
