@@ -7,9 +7,9 @@ turn, each for an equal share of the cycle, and the table repeats (the paper's c
 import jax.numpy as jnp
 
 
-def value_at(table, step, steps_per_value: int = 1):
-    """Column of ``table`` (..., F, V) in force at control tick ``step`` (the cycle repeats)."""
-    index = (step // steps_per_value) % table.shape[-1]
+def value_at(table, step):
+    """Column of ``table`` (..., F, V) in force at control tick ``step`` (one value per tick, repeating)."""
+    index = step % table.shape[-1]
     return jnp.take(table, index, axis=-1)
 
 

@@ -16,6 +16,3 @@ def rastrigin(x):
 def rosenbrock(x):
     """Rosenbrock's banana valley; minimum 0 at (1, ..., 1)."""
     return jnp.sum(100.0 * (x[..., 1:] - x[..., :-1] ** 2) ** 2 + (1.0 - x[..., :-1]) ** 2, axis=-1)
-
-
-REGISTRY = {"sphere": sphere, "rastrigin": rastrigin, "rosenbrock": rosenbrock}

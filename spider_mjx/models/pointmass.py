@@ -381,14 +381,10 @@ class PointMassSpider:
         """
         table = check_controls(self, table, batched=False)
         if seconds is not None and seconds != self.config.duration_s:
-            return load_with(dataclasses.replace(self.config, duration_s=seconds)).trajectory(table)
+            return PointMassSpider(dataclasses.replace(self.config, duration_s=seconds)).trajectory(table)
         records = jax.device_get(self._trajectory(table))
         records["time_s"] = (np.arange(records["positions"].shape[0]) + 1) * self.config.tick_s - self.config.settle_s
         return records
-
-
-def load_with(config: PointMassConfig) -> PointMassSpider:
-    return PointMassSpider(config)
 
 
 def load(**overrides) -> PointMassSpider:
