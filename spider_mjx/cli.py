@@ -59,6 +59,8 @@ class Anneal:
     """Best chains replayed in 3-D in the recording."""
     rerun_chains: int = 64
     """Chains whose time series go into the recording (the first ones)."""
+    micro_batch: int = 0
+    """Candidates simulated at a time (0: the whole population, split automatically if it would not fit)."""
     annealing: Annotated[AnnealConfig, tyro.conf.arg(name="")] = DEFAULT_ANNEALING
 
 
@@ -98,6 +100,8 @@ class Sweep:
     """Rerun recording of the chains and the best gaits."""
     replays: int = 3
     """Best chains replayed in 3-D in the recording."""
+    micro_batch: int = 0
+    """Candidates simulated at a time (0: the whole population, split automatically if it would not fit)."""
 
 
 @dataclasses.dataclass(frozen=True)

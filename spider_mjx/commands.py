@@ -121,10 +121,18 @@ class RunOptions:
     replays: int = 3
     rerun_chains: int = 64
     top: int = 5
+    micro_batch: int = 0
 
     def __post_init__(self):
         if self.checkpoint_every <= 0 or self.replays < 0 or self.rerun_chains < 0 or self.top <= 0:
             raise UserError("--checkpoint-every and --top must be positive; --replays and --rerun-chains >= 0.")
+        if self.micro_batch < 0:
+            raise UserError("--micro-batch must be >= 0 (0 chooses automatically).")
+
+
+def check_micro_batch(micro_batch: int | None, chains: int) -> None:
+    if micro_batch and chains % micro_batch:
+        raise UserError(f"--micro-batch {micro_batch} does not divide the {chains} chains.")
 
 
 def resume_population(out: Path):
@@ -139,7 +147,8 @@ def resume_population(out: Path):
 
 
 def anneal(args: Anneal) -> dict:
-    options = RunOptions(args.progress, args.checkpoint_every, args.rerun, args.replays, args.rerun_chains, args.top)
+    options = RunOptions(args.progress, args.checkpoint_every, args.rerun, args.replays, args.rerun_chains, args.top,
+                         args.micro_batch)
     if args.resume is not None:
         population, state, history = resume_population(args.resume)
         return run_population(population, Path(args.resume), options, state, history)
@@ -152,6 +161,7 @@ def anneal(args: Anneal) -> dict:
     config = dataclasses.replace(args.annealing, low=model.control_low, high=model.control_high)
     population = Population("anneal", model, config, objective.weight_matrix(weights, args.chains),
                             [weights.label()] * args.chains, args.seed)
+    check_micro_batch(options.micro_batch, args.chains)
     return run_population(population, runs.prepare(args.out, args.overwrite), options)
 
 
@@ -160,7 +170,9 @@ def run_population(population: Population, out: Path, options: RunOptions, state
     model, config, chains = population.model, population.config, population.chains
     key_controls, key_anneal = jax.random.split(jax.random.key(population.seed))
     x0 = initial_controls(model, chains, key_controls)
-    energy_fn = objective.energy_function(model)
+    micro_batch = options.micro_batch or objective.auto_micro_batch(model, chains)
+    check_micro_batch(micro_batch, chains)
+    energy_fn = objective.energy_function(model, micro_batch if micro_batch and micro_batch < chains else None)
     chain_weights = population.chain_weights
     if len(jax.devices()) > 1:
         from spider_mjx import sharding
@@ -171,7 +183,8 @@ def run_population(population: Population, out: Path, options: RunOptions, state
         state = annealer.init(energy_fn, x0, key=key_anneal, config=config, chain_params=chain_weights)
         runs.save_checkpoint(out, state, {})
     where = f"{model.backend} backend" if hasattr(model, "backend") else jax.devices()[0].platform
-    print(f"annealing {chains} chains of the {model.name} spider for {config.iterations} iterations on {where}")
+    split = f", {micro_batch} candidates at a time" if micro_batch and micro_batch < chains else ""
+    print(f"annealing {chains} chains of the {model.name} spider for {config.iterations} iterations on {where}{split}")
 
     live = _viz().open_recording("spawn", None) if options.rerun == "spawn" else None
     logged = list(range(min(options.rerun_chains, chains)))
@@ -262,7 +275,8 @@ def sweep(args: Sweep) -> dict:
         raise UserError("--backend applies to the mjx model only.")
     config = sweeps.load(args.config, smoke=args.smoke)
     population = sweeps.population(config, args.backend)
-    options = RunOptions(args.progress, args.checkpoint_every, args.rerun, args.replays, 64, 5)
+    options = RunOptions(args.progress, args.checkpoint_every, args.rerun, args.replays, 64, 5, args.micro_batch)
+    check_micro_batch(options.micro_batch, population.chains)
     return run_population(population, runs.prepare(args.out, args.overwrite), options)
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -86,11 +87,47 @@ def combine(terms: dict, weights, scales: dict):
     return sum(jnp.where(w[:, i] > 0, w[:, i] * part, 0.0) for i, part in enumerate(parts))
 
 
-def energy_function(model):
-    """The annealer's batched energy: (B, D) flat controls and (B, 4) weights -> (E, terms)."""
+def auto_micro_batch(model, population: int, memory_fraction: float = 0.5) -> int | None:
+    """A micro-batch that keeps one evaluation within ``memory_fraction`` of each device's memory.
+
+    None when the whole population fits, or on a CPU (no device memory limit is reported). The
+    per-candidate memory comes from XLA's memory analysis of ``model.terms`` at a probe batch.
+    """
+    devices = jax.devices()
+    stats = devices[0].memory_stats() if hasattr(devices[0], "memory_stats") else None
+    if not stats or "bytes_limit" not in stats:
+        return None
+    probe = min(population, 256)
+    shape = jax.ShapeDtypeStruct((probe,) + model.control_shape, jnp.float32)
+    analysis = jax.jit(model.terms).lower(shape).compile().memory_analysis()
+    per_candidate = (analysis.temp_size_in_bytes + analysis.output_size_in_bytes + analysis.argument_size_in_bytes) / probe
+    fits = int(memory_fraction * stats["bytes_limit"] * len(devices) / max(per_candidate, 1.0))
+    if population <= fits:
+        return None
+    return max(d for d in range(1, population + 1) if population % d == 0 and d <= max(fits, 1))
+
+
+def energy_function(model, micro_batch: int | None = None):
+    """The annealer's batched energy: (B, D) flat controls and (B, 4) weights -> (E, terms).
+
+    With ``micro_batch`` the population is simulated ``micro_batch`` candidates at a time (a
+    ``lax.map`` over equal slices), so populations larger than device memory still run in one call.
+    """
+
+    def simulate(tables):
+        batch = tables.shape[0]
+        if micro_batch is None or micro_batch >= batch:
+            return model.terms(tables)
+        if batch % micro_batch:
+            raise ValueError(f"a population of {batch} does not split into micro-batches of {micro_batch}.")
+        # Strided slices (candidates s, s + n, s + 2n, ...) keep every slice spread over all
+        # devices when the population is sharded in contiguous blocks.
+        n = batch // micro_batch
+        slices = jnp.swapaxes(tables.reshape((micro_batch, n) + tables.shape[1:]), 0, 1)
+        return jax.tree.map(lambda t: jnp.swapaxes(t, 0, 1).reshape(batch), jax.lax.map(model.terms, slices))
 
     def fn(x, weights):
-        terms = model.terms(x.reshape((x.shape[0],) + model.control_shape))
+        terms = simulate(x.reshape((x.shape[0],) + model.control_shape))
         e = combine(terms, weights, model.term_scales)
         # A blown-up simulation may leave finite-looking terms beside NaN ones: any NaN -> +inf.
         bad = jnp.zeros_like(e, dtype=bool)

@@ -37,6 +37,8 @@ def test_bad_flag_exits_2_without_traceback():
         (["--cooling-factor", "1.5"], "cooling_factor"),
         (["--initial-temperature", "-2"], "initial_temperature"),
         (["--duration-s", "0"], "duration"),
+        (["--chains", "4", "--micro-batch", "3"], "does not divide"),
+        (["--micro-batch", "-1"], "micro-batch"),
     ],
 )
 def test_bad_values_refused_before_anything_is_written(tmp_path, capsys, args, message):

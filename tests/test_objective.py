@@ -57,3 +57,21 @@ def test_weight_matrix_blocks():
 def test_bad_weights_refused(kw):
     with pytest.raises(ValueError):
         Weights(**kw)
+
+
+def test_micro_batches_give_the_whole_population_s_energies():
+    import jax
+
+    from spider_mjx import models
+
+    model = models.load("pointmass", duration_s=0.2)
+    x = jax.random.uniform(jax.random.key(0), (8, 3200))
+    w = objective.weight_matrix(objective.Weights(energy=1.0, velocity=10.0), 8)
+    whole, terms_whole = jax.jit(objective.energy_function(model))(x, w)
+    split, terms_split = jax.jit(objective.energy_function(model, micro_batch=2))(x, w)
+    # Same candidates in the same order; only float32 rounding of the batched physics differs.
+    np.testing.assert_allclose(np.asarray(split), np.asarray(whole), rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(np.asarray(terms_split["smoothness"]), np.asarray(terms_whole["smoothness"]))
+    with pytest.raises(ValueError, match="micro-batches of 3"):
+        jax.jit(objective.energy_function(model, micro_batch=3))(x, w)
+    assert objective.auto_micro_batch(model, 8) is None  # a CPU reports no device memory limit
