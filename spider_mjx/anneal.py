@@ -399,9 +399,9 @@ def run(
     started = time.perf_counter()
     if state is None:
         state = init(energy_fn, x0, key=key, config=config, chain_params=chain_params)
-    if len(jax.devices()) > 1:
-        from spider_mjx import sharding
+    from spider_mjx import sharding
 
+    if len(jax.devices()) > 1:
         mesh = sharding.chain_mesh()
         chains = state.energy.shape[0]
         sharding.check_divisible(chains, mesh)
@@ -418,7 +418,7 @@ def run(
         length = min(config.chunk_size, config.iterations - done)
         t = time.perf_counter()
         state, summary = chunk(state, chain_params, length)
-        summary = jax.device_get(summary)
+        summary = sharding.to_host(summary)
         done += length
         for name, value in summary.items():
             history.setdefault(name, []).append(np.asarray(value))
@@ -430,6 +430,8 @@ def run(
             callback(state, summary)
     if bar is not None:
         bar.close()
+    if jax.process_count() > 1:
+        state = sharding.to_host(state)
     return Result(
         best_x=state.best_x, best_energy=state.best_energy, best_aux=state.best_aux,
         x=state.x, energy=state.energy, aux=state.aux, temperature=state.temperature,

@@ -61,6 +61,12 @@ class Anneal:
     """Chains whose time series go into the recording (the first ones)."""
     micro_batch: int = 0
     """Candidates simulated at a time (0: the whole population, split automatically if it would not fit)."""
+    coordinator_address: str | None = None
+    """Multi-process run: host:port of process 0 (else read from the environment, e.g. SLURM)."""
+    num_processes: int | None = None
+    """Multi-process run: how many processes take part."""
+    process_id: int | None = None
+    """Multi-process run: this process's rank (0 writes the run directory)."""
     annealing: Annotated[AnnealConfig, tyro.conf.arg(name="")] = DEFAULT_ANNEALING
 
 
@@ -102,6 +108,12 @@ class Sweep:
     """Best chains replayed in 3-D in the recording."""
     micro_batch: int = 0
     """Candidates simulated at a time (0: the whole population, split automatically if it would not fit)."""
+    coordinator_address: str | None = None
+    """Multi-process run: host:port of process 0 (else read from the environment, e.g. SLURM)."""
+    num_processes: int | None = None
+    """Multi-process run: how many processes take part."""
+    process_id: int | None = None
+    """Multi-process run: this process's rank (0 writes the run directory)."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -147,6 +147,9 @@ def resume_population(out: Path):
 
 
 def anneal(args: Anneal) -> dict:
+    from spider_mjx import sharding
+
+    sharding.initialize(args.coordinator_address, args.num_processes, args.process_id)
     options = RunOptions(args.progress, args.checkpoint_every, args.rerun, args.replays, args.rerun_chains, args.top,
                          args.micro_batch)
     if args.resume is not None:
@@ -206,7 +209,7 @@ def run_population(population: Population, out: Path, options: RunOptions, state
     started = time.perf_counter()
     try:
         result = annealer.run(energy_fn, x0, key=key_anneal, config=config, chain_params=chain_weights,
-                              state=state, callback=after_chunk, progress=options.progress)
+                              state=state, callback=after_chunk, progress=options.progress and jax.process_index() == 0)
     except KeyboardInterrupt:
         runs.save_checkpoint(out, last["state"], stacked(rows_so_far))
         raise UserError(f"interrupted at iteration {int(last['state'].iteration)}; the checkpoint is saved: "
@@ -254,7 +257,7 @@ def run_population(population: Population, out: Path, options: RunOptions, state
         summary["settings"] = len(table)
         print(sweep.format_table(table))
     replayed = [int(i) for i in order[: options.replays]]
-    if options.rerun == "save":
+    if options.rerun == "save" and jax.process_index() == 0:
         write_recording(out / "recording.rrd", model, history, logged, labels,
                         [controls_out[i] for i in replayed], replayed)
     elif live is not None:
@@ -269,7 +272,10 @@ def run_population(population: Population, out: Path, options: RunOptions, state
 
 
 def sweep(args: Sweep) -> dict:
+    from spider_mjx import sharding
     from spider_mjx import sweep as sweeps
+
+    sharding.initialize(args.coordinator_address, args.num_processes, args.process_id)
 
     if args.backend != "auto" and sweeps.load(args.config).model != "mjx":
         raise UserError("--backend applies to the mjx model only.")

@@ -94,7 +94,8 @@ def auto_micro_batch(model, population: int, memory_fraction: float = 0.5) -> in
     per-candidate memory comes from XLA's memory analysis of ``model.terms`` at a probe batch.
     """
     devices = jax.devices()
-    stats = devices[0].memory_stats() if hasattr(devices[0], "memory_stats") else None
+    local = jax.local_devices()[0]
+    stats = local.memory_stats() if hasattr(local, "memory_stats") else None
     if not stats or "bytes_limit" not in stats:
         return None
     probe = min(population, 256)

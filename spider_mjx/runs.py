@@ -11,7 +11,14 @@ import numpy as np
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that a reader sees the old file or the new one, never a torn one."""
+    """Write ``data`` to ``path`` so that a reader sees the old file or the new one, never a torn one.
+
+    In a multi-process run only process 0 writes; the others return at once.
+    """
+    from spider_mjx import sharding
+
+    if not sharding.is_writer():
+        return
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -49,8 +56,12 @@ def _jsonable(obj):
 
 
 def prepare(out: Path, overwrite: bool) -> Path:
-    """Create the run directory, refusing to reuse a non-empty one unless ``overwrite``."""
+    """Create the run directory, refusing to reuse a non-empty one unless ``overwrite`` (process 0 only)."""
+    from spider_mjx import sharding
+
     out = Path(out)
+    if not sharding.is_writer():
+        return out
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out} exists and is not a directory.")
     if out.is_dir() and any(out.iterdir()) and not overwrite:
@@ -98,7 +109,15 @@ def _digest(arrays: dict) -> str:
 
 
 def save_checkpoint(out: Path, state, history: dict) -> None:
-    """Write the state and history atomically, keeping the previous checkpoint beside it."""
+    """Write the state and history atomically, keeping the previous checkpoint beside it.
+
+    Every process must call it (the state is gathered from all of them); process 0 writes.
+    """
+    from spider_mjx import sharding
+
+    state = sharding.to_host(state)
+    if not sharding.is_writer():
+        return
     arrays = _flatten_state(state)
     arrays.update({f"history/{k}": np.asarray(v) for k, v in history.items()})
     arrays["sha256"] = np.asarray(_digest(arrays))

@@ -75,8 +75,8 @@ def test_recording_holds_chain_series_and_replays(reference):
         assert rows[path.replace("/points", "/legs")] == ticks + 1
 
 
-def interrupted_run(out, monkeypatch, at_iteration):
-    """Run RUN into ``out`` and press Ctrl-C right after the chunk ending at ``at_iteration``."""
+def interrupted_run(out, monkeypatch, at_iteration, args=RUN):
+    """Run ``args`` into ``out`` and press Ctrl-C right after the chunk ending at ``at_iteration``."""
     real_run = commands.annealer.run
 
     def run_then_interrupt(*args, callback, **kwargs):
@@ -89,7 +89,7 @@ def interrupted_run(out, monkeypatch, at_iteration):
 
     with monkeypatch.context() as patch:
         patch.setattr(commands.annealer, "run", run_then_interrupt)
-        assert cli.main(["anneal", "--out", str(out), *RUN]) == 2
+        assert cli.main(["anneal", "--out", str(out), *args]) == 2
 
 
 def test_resume_after_interrupt_at_a_chunk_boundary_is_exact(reference, tmp_path, monkeypatch):

@@ -48,3 +48,50 @@ def test_four_devices_match_one(tmp_path):
     np.testing.assert_allclose(four["pointmass_best"], one["pointmass_best"], rtol=1e-5, atol=1e-5)
     assert str(one["message"]) == "accepted"
     assert "6 chains do not divide over 4 devices" in str(four["message"])
+
+
+def free_port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+RUN = ["--chains", "4", "--iterations", "6", "--chunk-size", "3", "--duration-s", "0.2", "--no-progress",
+       "--checkpoint-every", "1", "--seed", "3", "--rerun", "off"]
+
+
+def two_processes(*args):
+    """Run `spider-mjx anneal ARGS` as a 2-process jax.distributed job on this machine's CPU."""
+    port = free_port()
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    procs = [subprocess.Popen([sys.executable, "-m", "spider_mjx.cli", "anneal", *args, "--coordinator-address",
+                               f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", str(rank)],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for rank in (0, 1)]
+    outputs = [p.communicate(timeout=600)[0] for p in procs]
+    for p, out in zip(procs, outputs):
+        assert p.returncode == 0, out[-3000:]
+
+
+def test_two_processes_match_one_and_resume(tmp_path, monkeypatch):
+    from test_runs import interrupted_run
+
+    from spider_mjx import cli, runs
+
+    reference, distributed = tmp_path / "one", tmp_path / "two"
+    assert cli.main(["anneal", "--out", str(reference), *RUN]) == 0
+    two_processes("--out", str(distributed), *RUN)
+    one, _, _ = runs.load_checkpoint(reference)
+    two, _, _ = runs.load_checkpoint(distributed)
+    np.testing.assert_array_equal(np.asarray(two.x), np.asarray(one.x))
+    np.testing.assert_array_equal(np.asarray(two.accepted), np.asarray(one.accepted))
+    np.testing.assert_allclose(np.asarray(two.best_energy), np.asarray(one.best_energy), rtol=1e-5, atol=1e-5)
+    # A run interrupted after its first chunk, resumed by two processes, ends where one process does.
+    interrupted = tmp_path / "interrupted"
+    interrupted_run(interrupted, monkeypatch, at_iteration=3, args=RUN)
+    two_processes("--resume", str(interrupted), "--no-progress")
+    resumed, _, _ = runs.load_checkpoint(interrupted)
+    np.testing.assert_array_equal(np.asarray(resumed.x), np.asarray(one.x))
+    assert (interrupted / "summary.json").is_file()
