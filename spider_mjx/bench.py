@@ -62,24 +62,15 @@ def rigid_mjx_rows(batches, duration_s, repeats) -> list[dict]:
 
 
 def bare_rollout(model, tables: np.ndarray, threads: int):
-    """The peer: mujoco.rollout of the same MJCF and commands, nothing else."""
+    """The peer: mujoco.rollout of the same MJCF, start and commands, nothing else."""
     import mujoco
     from mujoco import rollout
 
-    from spider_mjx.models.rigid import _control_steps
-
-    ctrl = _control_steps(tables.astype(np.float64), model.config, model.substeps, np)
-    ordered = np.empty_like(ctrl)
-    ordered[..., model.layout.actuators] = ctrl
-    d = mujoco.MjData(model.mj_model)
-    mujoco.mj_resetDataKeyframe(model.mj_model, d, model.mj_model.key("home").id)
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    state0 = np.empty(mujoco.mj_stateSize(model.mj_model, spec))
-    mujoco.mj_getState(model.mj_model, d, state0, spec)
+    ctrl = model.actuator_controls(tables)
+    initial = np.tile(model.initial_state(), (len(tables), 1))
     datas = [mujoco.MjData(model.mj_model) for _ in range(threads)]
-    initial = np.tile(state0, (len(tables), 1))
     with rollout.Rollout(nthread=threads) as pool:
-        return timed(lambda: pool.rollout(model.mj_model, datas, initial, ordered), repeats=3)
+        return timed(lambda: pool.rollout(model.mj_model, datas, initial, ctrl), repeats=3)
 
 
 def rigid_peer_rows(batch, duration_s, threads) -> list[dict]:

@@ -277,9 +277,9 @@ def sweep(args: Sweep) -> dict:
 
     sharding.initialize(args.coordinator_address, args.num_processes, args.process_id)
 
-    if args.backend != "auto" and sweeps.load(args.config).model != "mjx":
-        raise UserError("--backend applies to the mjx model only.")
     config = sweeps.load(args.config, smoke=args.smoke)
+    if args.backend != "auto" and config.model != "mjx":
+        raise UserError("--backend applies to the mjx model only.")
     population = sweeps.population(config, args.backend)
     options = RunOptions(args.progress, args.checkpoint_every, args.rerun, args.replays, 64, 5, args.micro_batch)
     check_micro_batch(options.micro_batch, population.chains)

@@ -221,32 +221,37 @@ class RigidSpider:
         self._pool_lock = threading.Lock()
 
     # -- MuJoCo C ---------------------------------------------------------------------------------
-    def _rollout_c(self, tables: np.ndarray):
-        """Physics-step states and sensor data of a batch through mujoco.rollout (float64)."""
-        with self._pool_lock:
-            return self._rollout_c_locked(np.asarray(tables, np.float64))
-
-    def _rollout_c_locked(self, tables: np.ndarray):
-        ctrl = _control_steps(tables, self.config, self.substeps, np)
-        ctrl_actuator = np.empty_like(ctrl)
-        ctrl_actuator[..., self.layout.actuators] = ctrl
-        if self._pool is None:
-            threads = self.config.threads or os.cpu_count() or 1
-            self._pool = mj_rollout.Rollout(nthread=threads)
-            self._datas = [mujoco.MjData(self.mj_model) for _ in range(threads)]
-            atexit.register(self._pool.close)
-        d = self._datas[0]
+    def initial_state(self) -> np.ndarray:
+        """The ``home`` keyframe as a MuJoCo FULLPHYSICS state vector (what every rollout starts from)."""
+        d = mujoco.MjData(self.mj_model)
         mujoco.mj_resetDataKeyframe(self.mj_model, d, self.mj_model.key("home").id)
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-        state0 = np.empty(mujoco.mj_stateSize(self.mj_model, spec))
-        mujoco.mj_getState(self.mj_model, d, state0, spec)
-        mujoco.mj_resetData(self.mj_model, d)
-        states, sensors = self._pool.rollout(self.mj_model, self._datas, np.tile(state0, (ctrl.shape[0], 1)), ctrl_actuator)
-        return state0, states, sensors
+        state = np.empty(mujoco.mj_stateSize(self.mj_model, spec))
+        mujoco.mj_getState(self.mj_model, d, state, spec)
+        return state
+
+    def actuator_controls(self, tables: np.ndarray) -> np.ndarray:
+        """(B, 16, 4) tables -> (B, steps, nu) float64 commands per physics step, in actuator order."""
+        ctrl = _control_steps(np.asarray(tables, np.float64), self.config, self.substeps, np)
+        ordered = np.empty_like(ctrl)
+        ordered[..., self.layout.actuators] = ctrl
+        return ordered
+
+    def _rollout_c(self, tables: np.ndarray):
+        """Physics-step states and sensor data of a batch through mujoco.rollout (float64)."""
+        ctrl = self.actuator_controls(tables)
+        with self._pool_lock:
+            if self._pool is None:
+                threads = self.config.threads or os.cpu_count() or 1
+                self._pool = mj_rollout.Rollout(nthread=threads)
+                self._datas = [mujoco.MjData(self.mj_model) for _ in range(threads)]
+                self._state0 = self.initial_state()
+                atexit.register(self._pool.close)
+            return self._pool.rollout(self.mj_model, self._datas, np.tile(self._state0, (ctrl.shape[0], 1)), ctrl)
 
     def _terms_c(self, tables: np.ndarray) -> dict:
         tables = np.asarray(tables, np.float32)
-        _, states, sensors = self._rollout_c(tables)
+        states, sensors = self._rollout_c(tables)
         terms = _terms_from_sensors(sensors, tables, self.layout, self.config, self.substeps, self.dt, np)
         # MuJoCo C resets a diverging simulation (time jumps back to 0) instead of returning NaN:
         # such candidates, and any with non-finite readings, are reported as NaN.
@@ -278,7 +283,7 @@ class RigidSpider:
         if self.backend == "mjx":
             qpos, sensors = jax.device_get(self._mjx["trajectory"](jnp.asarray(table)))
         else:
-            _, states, sensors = self._rollout_c(table[None])
+            states, sensors = self._rollout_c(table[None])
             qpos = states[0][:, 1 : 1 + self.mj_model.nq]  # FULLPHYSICS state: time, qpos, qvel, ...
             sensors = sensors[0]
         qpos = np.asarray(qpos)[self.substeps - 1 :: self.substeps]
