@@ -34,7 +34,7 @@ The rules, per chain:
   falls back to the mean |E| of its samples (or 1). These evaluations are counted.
 
 The pure functions ``init`` and ``step`` work on an explicit :class:`AnnealState` pytree; ``run``
-drives them in ``lax.scan`` chunks of ``chunk_size`` iterations and returns a :class:`Result`.
+drives them (through :mod:`spider_mjx.driver`) in ``lax.scan`` chunks of ``chunk_size`` iterations.
 Randomness is per chain (``fold_in(chain_key, iteration)``), so results are bitwise independent of
 the chunk size and of how chains are laid out over devices.
 """
@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
+import sys
 from collections.abc import Callable
 from typing import Annotated, Any, NamedTuple
 
@@ -52,21 +52,16 @@ import jax.numpy as jnp
 import numpy as np
 import tyro
 
+from spider_mjx import driver
+
 Array = jax.Array
 EnergyFn = Callable[..., Any]
 
 
 @dataclasses.dataclass(frozen=True)
-class AnnealConfig:
+class AnnealConfig(driver.SearchConfig):
     """Hyper-parameters of the annealer. Defaults follow the paper where it gives a number."""
 
-    # The bounds come from the model on the command line, so they are not flags there.
-    low: Annotated[float | tuple[float, ...], tyro.conf.Suppress] = 0.0
-    """Lower bound of every coordinate (scalar or (D,); numpy arrays are accepted)."""
-    high: Annotated[float | tuple[float, ...], tyro.conf.Suppress] = 1.0
-    """Upper bound of every coordinate (scalar or (D,); numpy arrays are accepted)."""
-    iterations: int = 2000
-    """Proposal rounds per chain (each is one batched evaluation of all chains)."""
     initial_temperature: float | tuple[float, ...] | None = None
     """T0 in energy units (one, or one per chain); None picks it from sampled uphill moves."""
     cooling_factor: float | tuple[float, ...] = 0.95
@@ -87,20 +82,9 @@ class AnnealConfig:
     """Proposals per chain used to pick T0 when initial_temperature is None."""
     auto_acceptance: float = 0.8
     """Acceptance probability of the mean uphill move at T0 when it is picked automatically."""
-    chunk_size: int = 100
-    """Iterations per jitted lax.scan chunk; the host logs/checkpoints between chunks."""
 
     def __post_init__(self):
-        low = np.asarray(self.low, dtype=np.float64)
-        high = np.asarray(self.high, dtype=np.float64)
-        if low.ndim > 1 or high.ndim > 1:
-            raise ValueError(f"low and high must be scalars or 1-D arrays, got shapes {low.shape} and {high.shape}.")
-        if low.ndim == 1 and high.ndim == 1 and low.shape != high.shape:
-            raise ValueError(f"low and high must have the same shape, got {low.shape} and {high.shape}.")
-        if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
-            raise ValueError("low and high must be finite numbers (no NaN or inf).")
-        if not np.all(low < high):
-            raise ValueError("low must be strictly below high in every coordinate.")
+        super().__post_init__()
         floats = {
             "rejection_ratio": self.rejection_ratio,
             "step_size": self.step_size,
@@ -108,13 +92,8 @@ class AnnealConfig:
             "move_fraction": self.move_fraction,
             "auto_acceptance": self.auto_acceptance,
         }
-        for name, value in floats.items():
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
-                raise ValueError(f"{name} must be a number, got {value!r}.")
-        for name in ("iterations", "accepts_per_temperature", "rejection_window", "auto_temperature_rounds", "chunk_size"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}.")
+        driver.check_numbers(floats)
+        driver.check_positive_integers(self, ("accepts_per_temperature", "rejection_window", "auto_temperature_rounds"))
         per_chain = {"cooling_factor": self.cooling_factor}
         if self.initial_temperature is not None:
             per_chain["initial_temperature"] = self.initial_temperature
@@ -153,14 +132,10 @@ class AnnealConfig:
             raise ValueError(f"{name} has {value.shape[0]} entries but there are {chains} chains.")
         return jnp.broadcast_to(jnp.asarray(value), (chains,))
 
-    def bounds(self, dim: int) -> tuple[Array, Array]:
-        """(low, high) broadcast to (dim,) float32, refusing a bound of the wrong length."""
-        low, high = np.asarray(self.low), np.asarray(self.high)
-        for name, b in (("low", low), ("high", high)):
-            if b.ndim == 1 and b.shape[0] != dim:
-                raise ValueError(f"{name} has {b.shape[0]} entries but candidates have {dim} coordinates.")
-        return (jnp.broadcast_to(jnp.asarray(low, jnp.float32), (dim,)),
-                jnp.broadcast_to(jnp.asarray(high, jnp.float32), (dim,)))
+    @property
+    def initial_evaluations(self) -> int:
+        """Evaluations per chain spent by ``init``: x0, plus the proposals that pick an automatic T0."""
+        return 1 + (self.auto_temperature_rounds if self.initial_temperature is None else 0)
 
 
 class AnnealState(NamedTuple):
@@ -189,37 +164,6 @@ class AnnealState(NamedTuple):
     nonfinite: Array  # (chains,) proposals whose energy was NaN or inf
 
 
-class Result(NamedTuple):
-    best_x: Array
-    best_energy: Array
-    best_aux: dict
-    x: Array
-    energy: Array
-    aux: dict
-    temperature: Array
-    evaluations: int
-    history: dict  # name -> (chunks, chains) array, one row per lax.scan chunk
-    state: AnnealState
-    wall_time_s: float
-
-
-def _evaluate(energy_fn: EnergyFn, x: Array, chain_params) -> tuple[Array, dict]:
-    out = energy_fn(x) if chain_params is None else energy_fn(x, chain_params)
-    energies, aux = out if isinstance(out, tuple) else (out, {})
-    energies = jnp.asarray(energies, jnp.float32)
-    if energies.shape != x.shape[:1]:
-        raise ValueError(f"energy_fn must return energies of shape {x.shape[:1]}, got {energies.shape}.")
-    energies = jnp.where(jnp.isfinite(energies), energies, jnp.inf)
-    return energies, dict(aux)
-
-
-def _reflect(x: Array, low: Array, high: Array) -> Array:
-    """Fold x into [low, high] by mirror reflection at both bounds (a triangle wave)."""
-    span = high - low
-    t = jnp.mod(x - low, 2.0 * span)
-    return low + jnp.where(t > span, 2.0 * span - t, t)
-
-
 def _propose(keys: Array, x: Array, config: AnnealConfig) -> Array:
     low, high = config.bounds(x.shape[1])
     log_range = math.log(config.min_step_size / config.step_size)
@@ -230,7 +174,7 @@ def _propose(keys: Array, x: Array, config: AnnealConfig) -> Array:
         noise = jax.random.normal(k_move, xi.shape, xi.dtype) * frac * (high - low)
         if config.move_fraction < 1.0:
             noise = jnp.where(jax.random.uniform(k_mask, xi.shape) < config.move_fraction, noise, 0.0)
-        return _reflect(xi + noise, low, high)
+        return driver.reflect(xi + noise, low, high)
 
     return jax.vmap(one)(keys, x)
 
@@ -243,17 +187,10 @@ def _iteration_keys(state_key: Array, iteration: Array) -> tuple[Array, Array]:
 
 def init(energy_fn: EnergyFn, x0: Array, *, key: Array, config: AnnealConfig, chain_params=None) -> AnnealState:
     """Evaluate x0 (and, for an automatic T0, a few proposals from it) and build the state."""
-    x0 = jnp.asarray(x0, jnp.float32)
-    if x0.ndim != 2:
-        raise ValueError(f"x0 must have shape (chains, D), got {x0.shape}.")
-    low, high = config.bounds(x0.shape[1])
+    x0 = driver.check_start(x0, config)
     config.per_chain("cooling_factor", x0.shape[0])
     if config.initial_temperature is not None:
         config.per_chain("initial_temperature", x0.shape[0])
-    if not bool(jnp.all(jnp.isfinite(x0))):
-        raise ValueError("x0 contains NaN or inf.")
-    if not bool(jnp.all((x0 >= low) & (x0 <= high))):
-        raise ValueError("x0 lies outside [low, high].")
     key = jax.random.key(key) if isinstance(key, int) else key
     return jax.jit(lambda x, k, p: _initial_state(energy_fn, x, k, config, p))(x0, key, chain_params)
 
@@ -261,7 +198,7 @@ def init(energy_fn: EnergyFn, x0: Array, *, key: Array, config: AnnealConfig, ch
 def _initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
     chains = x0.shape[0]
     chain_keys = jax.random.split(key, chains)
-    energy, aux = _evaluate(energy_fn, x0, chain_params)
+    energy, aux = driver.evaluate(energy_fn, x0, chain_params)
     evaluations = jnp.ones((chains,), jnp.int32)
     if config.initial_temperature is None:
         t0 = _auto_temperature(energy_fn, x0, energy, chain_keys, config, chain_params)
@@ -284,7 +221,7 @@ def _auto_temperature(energy_fn, x0, energy, chain_keys, config, chain_params) -
     def sample(r):
         # Negative iteration indices keep these streams apart from the annealing iterations.
         keys, _ = _iteration_keys(chain_keys, -1 - r)
-        return _evaluate(energy_fn, _propose(keys, x0, config), chain_params)[0]
+        return driver.evaluate(energy_fn, _propose(keys, x0, config), chain_params)[0]
 
     e = jax.lax.map(sample, jnp.arange(config.auto_temperature_rounds, dtype=jnp.int32)).T  # (chains, rounds)
     de = e - energy[:, None]
@@ -301,7 +238,7 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     """One proposal round for every chain. Returns the new state and per-chain metrics."""
     k_prop, k_acc = _iteration_keys(state.key, state.iteration)
     candidate = _propose(k_prop, state.x, config)
-    cand_energy, cand_aux = _evaluate(energy_fn, candidate, chain_params)
+    cand_energy, cand_aux = driver.evaluate(energy_fn, candidate, chain_params)
 
     finite = jnp.isfinite(cand_energy)
     u = jax.vmap(jax.random.uniform)(k_acc)
@@ -309,9 +246,7 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     uphill_ok = (state.energy - cand_energy) / state.temperature > jnp.log(u)
     accept = finite & ((cand_energy < state.energy) | uphill_ok)
 
-    def pick(mask, new, old):
-        return jax.tree.map(lambda n, o: jnp.where(mask.reshape(mask.shape + (1,) * (n.ndim - 1)), n, o), new, old)
-
+    pick = driver.pick
     x = pick(accept, candidate, state.x)
     energy = pick(accept, cand_energy, state.energy)
     aux = pick(accept, cand_aux, state.aux)
@@ -336,13 +271,11 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     energy = pick(revert, previous_energy, energy)
     aux = pick(revert, previous_aux, aux)
 
-    better = energy < state.best_energy
     new_state = AnnealState(
         key=state.key, iteration=state.iteration + 1,
         x=x, energy=energy, aux=aux,
         previous_x=previous_x, previous_energy=previous_energy, previous_aux=previous_aux,
-        best_x=pick(better, x, state.best_x), best_energy=pick(better, energy, state.best_energy),
-        best_aux=pick(better, aux, state.best_aux),
+        **driver.keep_best(state, x, energy, aux),
         initial_temperature=state.initial_temperature, temperature=temperature,
         annealing_steps=annealing_steps, accepts_at_temperature=accepts,
         window_proposals=window_proposals, window_rejections=window_rejections,
@@ -380,62 +313,11 @@ def make_chunk(energy_fn: EnergyFn, config: AnnealConfig) -> Callable:
     return jax.jit(chunk, static_argnums=2)
 
 
-def run(
-    energy_fn: EnergyFn,
-    x0: Array,
-    *,
-    key: Array | int,
-    config: AnnealConfig,
-    chain_params=None,
-    state: AnnealState | None = None,
-    callback: Callable[[AnnealState, dict], None] | None = None,
-    progress: bool = False,
-) -> Result:
-    """Anneal every chain for ``config.iterations`` iterations (or what is left of a given state).
+def run(energy_fn: EnergyFn, x0: Array, **kwargs) -> driver.Result:
+    """Anneal every chain for ``config.iterations`` iterations: :func:`spider_mjx.driver.run` of this module."""
+    return driver.run(sys.modules[__name__], energy_fn, x0, **kwargs)
 
-    ``callback(state, summary)`` runs on the host after every chunk with the chunk's per-chain
-    summary (numpy arrays); ``progress`` shows a tqdm bar. Passing ``state`` resumes from it.
-    """
-    started = time.perf_counter()
-    if state is None:
-        state = init(energy_fn, x0, key=key, config=config, chain_params=chain_params)
-    from spider_mjx import sharding
 
-    if len(jax.devices()) > 1:
-        mesh = sharding.chain_mesh()
-        chains = state.energy.shape[0]
-        sharding.check_divisible(chains, mesh)
-        state, chain_params = sharding.shard_chains((state, chain_params), mesh, chains)
-    chunk = make_chunk(energy_fn, config)
-    history: dict[str, list] = {}
-    done = int(state.iteration)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=config.iterations, initial=done, unit="it", dynamic_ncols=True)
-    while done < config.iterations:
-        length = min(config.chunk_size, config.iterations - done)
-        t = time.perf_counter()
-        state, summary = chunk(state, chain_params, length)
-        summary = sharding.to_host(summary)
-        done += length
-        for name, value in summary.items():
-            history.setdefault(name, []).append(np.asarray(value))
-        if bar is not None:
-            rate = length * state.energy.shape[0] / max(time.perf_counter() - t, 1e-9)
-            bar.set_postfix(best=f"{float(np.min(summary['best_energy'])):.4g}", evals_per_s=f"{rate:.3g}")
-            bar.update(length)
-        if callback is not None:
-            callback(state, summary)
-    if bar is not None:
-        bar.close()
-    if jax.process_count() > 1:
-        state = sharding.to_host(state)
-    return Result(
-        best_x=state.best_x, best_energy=state.best_energy, best_aux=state.best_aux,
-        x=state.x, energy=state.energy, aux=state.aux, temperature=state.temperature,
-        evaluations=int(jnp.sum(state.evaluations)),
-        history={k: np.stack(v) for k, v in history.items()},
-        state=state, wall_time_s=time.perf_counter() - started,
-    )
+State = AnnealState
+Config = AnnealConfig
+SERIES = ("energy", "best_energy", "temperature", "acceptance_ratio", "rejection_ratio", "restarts")

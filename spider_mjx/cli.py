@@ -19,7 +19,7 @@ DEFAULT_ANNEALING = AnnealConfig(iterations=300, chunk_size=25, move_fraction=0.
 
 @dataclasses.dataclass(frozen=True)
 class Anneal:
-    """Anneal a population of spiders and write a run directory (summary.json, best controls, histories)."""
+    """Anneal (or optimise) a population of spiders and write a run directory (summary.json, best controls, histories)."""
 
     model: ModelName = "pointmass"
     """Which spider: the point-mass Experiment I or the rigid-body MJX Experiment II."""
@@ -35,8 +35,18 @@ class Anneal:
     """v3 (overrides the preset)."""
     lateral_weight: float | None = None
     """v4 (overrides the preset)."""
+    optimizer: Literal["sa", "cmaes", "sep-cmaes", "openes", "gradient"] = "sa"
+    """Search method: the paper's simulated annealing, evosax CMA-ES / separable CMA-ES / OpenES, or Adam on
+    gradients through the physics (pointmass, or mjx with --backend mjx). Same budget: one evaluation per chain
+    and iteration."""
+    population_size: int = 16
+    """cmaes, sep-cmaes, openes: chains per strategy (consecutive chains form one strategy)."""
+    std_init: float = 0.25
+    """cmaes, sep-cmaes, openes: initial search standard deviation, as a fraction of the control range."""
+    learning_rate: float | None = None
+    """gradient, openes: Adam's learning rate as a fraction of the control range (default 0.01 and 0.05)."""
     chains: int = 32
-    """Independent annealing chains (the population; one batched evaluation per iteration)."""
+    """Independent chains (the population; one batched evaluation of every chain per iteration)."""
     seed: int = 0
     """PRNG seed of the initial controls and of the annealer."""
     out: Path = Path("runs/anneal")

@@ -11,8 +11,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from spider_mjx import anneal as annealer
-from spider_mjx import models, objective, runs
+from spider_mjx import driver, models, objective, runs
 from spider_mjx.cli import Anneal, Replay, Sweep, UserError
 
 
@@ -79,14 +78,15 @@ def versions() -> dict:
 
 @dataclasses.dataclass
 class Population:
-    """Everything that defines a run: the model, the annealer, and each chain's objective weights."""
+    """Everything that defines a run: the model, the optimizer and its config, each chain's objective weights."""
 
     command: str
     model: object
-    config: annealer.AnnealConfig
+    config: driver.SearchConfig  # the optimizer's own config class
     chain_weights: np.ndarray  # (chains, 4)
     chain_labels: list[str]
     seed: int
+    optimizer: str = "sa"
     extra: dict = dataclasses.field(default_factory=dict)  # e.g. a sweep's settings
 
     @property
@@ -97,20 +97,22 @@ class Population:
         return {
             "command": self.command, "model": self.model.name, "model_config": dataclasses.asdict(self.model.config),
             "seed": self.seed, "chains": self.chains, "chain_weights": self.chain_weights.tolist(),
-            "chain_labels": self.chain_labels,
-            "annealing": {k: (np.asarray(v).tolist() if isinstance(v, (tuple, np.ndarray)) else v)
-                          for k, v in dataclasses.asdict(self.config).items()},
+            "chain_labels": self.chain_labels, "optimizer": self.optimizer,
+            "optimizer_config": {k: (np.asarray(v).tolist() if isinstance(v, (tuple, np.ndarray)) else v)
+                                 for k, v in dataclasses.asdict(self.config).items()},
             **self.extra,
         }
 
     @classmethod
     def from_resolved(cls, saved: dict) -> "Population":
         model = models.load(saved["model"], **saved["model_config"])
-        annealing = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["annealing"].items()}
+        settings = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["optimizer_config"].items()}
         extra = {k: v for k, v in saved.items() if k not in {"command", "model", "model_config", "seed", "chains",
-                                                              "chain_weights", "chain_labels", "annealing"}}
-        return cls(saved["command"], model, annealer.AnnealConfig(**annealing),
-                   np.asarray(saved["chain_weights"], np.float32), list(saved["chain_labels"]), saved["seed"], extra)
+                                                              "chain_weights", "chain_labels", "optimizer",
+                                                              "optimizer_config"}}
+        return cls(saved["command"], model, driver.module(saved["optimizer"]).Config(**settings),
+                   np.asarray(saved["chain_weights"], np.float32), list(saved["chain_labels"]), saved["seed"],
+                   saved["optimizer"], extra)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -161,16 +163,41 @@ def anneal(args: Anneal) -> dict:
         raise UserError("--duration-s must be positive.")
     weights = resolve_weights(args)
     model = load_model(args.model, args.duration_s, args.backend)
-    config = dataclasses.replace(args.annealing, low=model.control_low, high=model.control_high)
+    config = optimizer_config(args, model)
     population = Population("anneal", model, config, objective.weight_matrix(weights, args.chains),
-                            [weights.label()] * args.chains, args.seed)
+                            [weights.label()] * args.chains, args.seed, args.optimizer)
     check_micro_batch(options.micro_batch, args.chains)
     return run_population(population, runs.prepare(args.out, args.overwrite), options)
 
 
+def optimizer_config(args: Anneal, model) -> driver.SearchConfig:
+    """The chosen optimizer's config: the budget and chunking of --iterations/--chunk-size, the model's box."""
+    shared = {"low": model.control_low, "high": model.control_high, "iterations": args.annealing.iterations,
+              "chunk_size": args.annealing.chunk_size}
+    if args.optimizer == "sa":
+        return dataclasses.replace(args.annealing, low=model.control_low, high=model.control_high)
+    if args.optimizer == "gradient":
+        if getattr(model, "backend", None) == "mujoco":
+            raise UserError("--optimizer gradient needs gradients through the physics: MuJoCo C has none; "
+                            "use --backend mjx (or the pointmass model).")
+        from spider_mjx.gradient import GradientConfig
+
+        rate = {} if args.learning_rate is None else {"learning_rate": args.learning_rate}
+        return GradientConfig(**shared, **rate)
+    from spider_mjx.evolution import EvolutionConfig
+
+    if args.chains % args.population_size:
+        raise UserError(f"--chains {args.chains} must be a multiple of --population-size {args.population_size} "
+                        "(consecutive chains form one strategy).")
+    rate = {} if args.learning_rate is None else {"learning_rate": args.learning_rate}
+    return EvolutionConfig(**shared, algorithm=args.optimizer, population_size=args.population_size,
+                           std_init=args.std_init, **rate)
+
+
 def run_population(population: Population, out: Path, options: RunOptions, state=None, history=None) -> dict:
-    """Anneal a population into ``out``: checkpoints as it goes, then every result file."""
+    """Optimise a population into ``out``: checkpoints as it goes, then every result file."""
     model, config, chains = population.model, population.config, population.chains
+    method = driver.module(population.optimizer)
     key_controls, key_anneal = jax.random.split(jax.random.key(population.seed))
     x0 = initial_controls(model, chains, key_controls)
     micro_batch = options.micro_batch or objective.auto_micro_batch(model, chains)
@@ -183,17 +210,18 @@ def run_population(population: Population, out: Path, options: RunOptions, state
         sharding.check_divisible(chains, sharding.chain_mesh())  # before anything compiles
     if state is None:
         runs.atomic_write_json(out / "config.json", population.resolved())
-        state = annealer.init(energy_fn, x0, key=key_anneal, config=config, chain_params=chain_weights)
-        runs.save_checkpoint(out, state, {})
+        state = method.init(energy_fn, x0, key=key_anneal, config=config, chain_params=chain_weights)
+        runs.save_checkpoint(out, state, {}, population.optimizer)
     where = f"{model.backend} backend" if hasattr(model, "backend") else jax.devices()[0].platform
     split = f", {micro_batch} candidates at a time" if micro_batch and micro_batch < chains else ""
-    print(f"annealing {chains} chains of the {model.name} spider for {config.iterations} iterations on {where}{split}")
+    verb = "annealing" if population.optimizer == "sa" else f"optimising ({population.optimizer})"
+    print(f"{verb} {chains} chains of the {model.name} spider for {config.iterations} iterations on {where}{split}")
 
-    live = _viz().open_recording("spawn", None) if options.rerun == "spawn" else None
+    live = _viz().open_recording("spawn", None, method.SERIES) if options.rerun == "spawn" else None
     logged = list(range(min(options.rerun_chains, chains)))
     labels = [population.chain_labels[i] for i in logged]
     if live is not None:
-        _viz().label_chains(live, logged, labels)
+        _viz().label_chains(live, logged, labels, method.SERIES)
     rows_so_far = {k: list(v) for k, v in (history or {}).items()}
     last = {"state": state, "chunks": 0}
 
@@ -202,20 +230,20 @@ def run_population(population: Population, out: Path, options: RunOptions, state
             rows_so_far.setdefault(name, []).append(np.asarray(value))
         last["state"], last["chunks"] = new_state, last["chunks"] + 1
         if last["chunks"] % options.checkpoint_every == 0:
-            runs.save_checkpoint(out, new_state, stacked(rows_so_far))
+            runs.save_checkpoint(out, new_state, stacked(rows_so_far), population.optimizer)
         if live is not None:
-            _viz().log_chain_history(live, {k: np.asarray(v)[None] for k, v in summary.items()}, logged)
+            _viz().log_chain_history(live, {k: np.asarray(v)[None] for k, v in summary.items()}, logged, method.SERIES)
 
     started = time.perf_counter()
     try:
-        result = annealer.run(energy_fn, x0, key=key_anneal, config=config, chain_params=chain_weights,
-                              state=state, callback=after_chunk, progress=options.progress and jax.process_index() == 0)
+        result = driver.run(method, energy_fn, x0, key=key_anneal, config=config, chain_params=chain_weights,
+                            state=state, callback=after_chunk, progress=options.progress and jax.process_index() == 0)
     except KeyboardInterrupt:
-        runs.save_checkpoint(out, last["state"], stacked(rows_so_far))
+        runs.save_checkpoint(out, last["state"], stacked(rows_so_far), population.optimizer)
         raise UserError(f"interrupted at iteration {int(last['state'].iteration)}; the checkpoint is saved: "
                         f"continue with `spider-mjx anneal --resume {out}`.") from None
     history = stacked(rows_so_far)
-    runs.save_checkpoint(out, result.state, history)
+    runs.save_checkpoint(out, result.state, history, population.optimizer)
     wall_time_s = time.perf_counter() - started
 
     best_energy = np.asarray(result.best_energy)
@@ -227,6 +255,7 @@ def run_population(population: Population, out: Path, options: RunOptions, state
     summary = {
         "command": population.command,
         "model": model.name,
+        "optimizer": population.optimizer,
         "best_chain": best,
         "best_label": population.chain_labels[best],
         "best_energy": float(best_energy[best]),
@@ -242,7 +271,7 @@ def run_population(population: Population, out: Path, options: RunOptions, state
         "seed": population.seed,
         "wall_time_s": wall_time_s,
         "evaluations_per_s": (result.evaluations - int(np.sum(np.asarray(state.evaluations)))) / wall_time_s,
-        "restarts": int(np.sum(np.asarray(result.state.restarts))),
+        "restarts": int(np.sum(np.asarray(result.state.restarts))) if population.optimizer == "sa" else 0,
         "device": str(jax.devices()[0]),
         "versions": versions(),
     }
@@ -259,7 +288,7 @@ def run_population(population: Population, out: Path, options: RunOptions, state
     replayed = [int(i) for i in order[: options.replays]]
     if options.rerun == "save" and jax.process_index() == 0:
         write_recording(out / "recording.rrd", model, history, logged, labels,
-                        [controls_out[i] for i in replayed], replayed)
+                        [controls_out[i] for i in replayed], replayed, method.SERIES)
     elif live is not None:
         _viz().log_replays(live, model, [controls_out[i] for i in replayed], replayed)
         live.flush()
@@ -297,13 +326,14 @@ def stacked(history: dict) -> dict:
     return {k: np.stack(v) for k, v in history.items()}
 
 
-def write_recording(path: Path, model, history, logged, labels, tables, replayed) -> None:
+def write_recording(path: Path, model, history, logged, labels, tables, replayed, series=None) -> None:
     """Chain series and replays into an .rrd, written beside the target and moved into place."""
+    series = series or driver.module("sa").SERIES
     tmp = path.with_name(f".{path.name}.tmp")
-    rec = _viz().open_recording("save", tmp)
-    _viz().label_chains(rec, logged, labels)
+    rec = _viz().open_recording("save", tmp, series)
+    _viz().label_chains(rec, logged, labels, series)
     if history:
-        _viz().log_chain_history(rec, history, logged)
+        _viz().log_chain_history(rec, history, logged, series)
     _viz().log_replays(rec, model, tables, replayed)
     rec.flush()
     rec.disconnect()

@@ -71,10 +71,10 @@ def prepare(out: Path, overwrite: bool) -> Path:
 
 
 # -- checkpoints ---------------------------------------------------------------------------------
-# A checkpoint is one .npz holding every leaf of the annealer state (PRNG keys as raw key data),
-# the history rows so far, and a SHA-256 of all of it. The newest is checkpoint.npz; the one
-# before it is kept as checkpoint.prev.npz, so a checkpoint that fails its checksum (a torn copy,
-# a bad disk) falls back to the previous one.
+# A checkpoint is one .npz holding every leaf of the optimizer's state (PRNG keys as raw key
+# data), the optimizer's name, the history rows so far, and a SHA-256 of all of it. The newest is
+# checkpoint.npz; the one before it is kept as checkpoint.prev.npz, so a checkpoint that fails its
+# checksum (a torn copy, a bad disk) falls back to the previous one.
 
 CHECKPOINT = "checkpoint.npz"
 PREVIOUS_CHECKPOINT = "checkpoint.prev.npz"
@@ -108,7 +108,7 @@ def _digest(arrays: dict) -> str:
     return h.hexdigest()
 
 
-def save_checkpoint(out: Path, state, history: dict) -> None:
+def save_checkpoint(out: Path, state, history: dict, optimizer: str = "sa") -> None:
     """Write the state and history atomically, keeping the previous checkpoint beside it.
 
     Every process must call it (the state is gathered from all of them); process 0 writes.
@@ -119,6 +119,7 @@ def save_checkpoint(out: Path, state, history: dict) -> None:
     if not sharding.is_writer():
         return
     arrays = _flatten_state(state)
+    arrays["optimizer"] = np.asarray(optimizer)
     arrays.update({f"history/{k}": np.asarray(v) for k, v in history.items()})
     arrays["sha256"] = np.asarray(_digest(arrays))
     latest = Path(out) / CHECKPOINT
@@ -131,15 +132,16 @@ def _read_checkpoint(path: Path):
     import jax
     import jax.numpy as jnp
 
-    from spider_mjx.anneal import AnnealState
+    from spider_mjx import driver
 
     with np.load(path) as f:
         arrays = {k: f[k] for k in f.files}
     digest = str(arrays.pop("sha256"))
     if digest != _digest(arrays):
         raise ValueError(f"{path} fails its checksum")
+    state_type = driver.module(str(arrays["optimizer"])).State
     fields = {}
-    for name in AnnealState._fields:
+    for name in state_type._fields:
         if f"state/{name}" in arrays:
             value = arrays[f"state/{name}"]
             if f"keyimpl/{name}" in arrays:
@@ -150,7 +152,7 @@ def _read_checkpoint(path: Path):
             prefix = f"state/{name}/"
             fields[name] = {k[len(prefix):]: jnp.asarray(v) for k, v in arrays.items() if k.startswith(prefix)}
     history = {k[len("history/"):]: v for k, v in arrays.items() if k.startswith("history/")}
-    return AnnealState(**fields), history
+    return state_type(**fields), history
 
 
 def load_checkpoint(out: Path):

@@ -161,7 +161,7 @@ def population(sweep: SweepConfig, backend: str = "auto"):
     weights = objective.weight_matrix([s.weights for s in sweep.settings], n * len(sweep.settings))
     labels = [s.name for s in sweep.settings for _ in range(n)]
     extra = {"sweep": {"settings": [s.name for s in sweep.settings], "chains_per_setting": n}}
-    return Population("sweep", model, config, weights, labels, sweep.seed, extra)
+    return Population("sweep", model, config, weights, labels, sweep.seed, extra=extra)
 
 
 def settings_table(population, result, controls) -> list[dict]:

@@ -48,7 +48,7 @@ def test_cooling_is_t0_times_factor_to_the_annealing_steps():
     result = anneal.run(constant(1.0), jnp.full((4, 2), 0.5), key=0, config=cfg)
     steps = np.asarray(result.state.annealing_steps)
     np.testing.assert_array_equal(steps, 137 // 10)
-    np.testing.assert_allclose(np.asarray(result.temperature), 2.0 * 0.95**13, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(result.state.temperature), 2.0 * 0.95**13, rtol=1e-6)
     np.testing.assert_array_equal(np.asarray(result.state.accepts_at_temperature), 137 % 10)
 
 
@@ -56,7 +56,7 @@ def test_per_chain_cooling_and_initial_temperature():
     cfg = AnnealConfig(low=0.0, high=1.0, initial_temperature=(1.0, 2.0, 4.0), cooling_factor=(0.9, 0.95, 1.0),
                        iterations=40, chunk_size=40)
     result = anneal.run(constant(0.0), jnp.full((3, 2), 0.5), key=0, config=cfg)
-    np.testing.assert_allclose(np.asarray(result.temperature), [0.9**4, 2 * 0.95**4, 4.0], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(result.state.temperature), [0.9**4, 2 * 0.95**4, 4.0], rtol=1e-6)
     with pytest.raises(ValueError, match="3 entries but there are 4 chains"):
         anneal.init(constant(0.0), jnp.zeros((4, 2)), key=jax.random.key(0), config=cfg)
 
@@ -133,7 +133,7 @@ def test_nan_region_never_accepted_and_other_chains_untouched():
     dirty = anneal.run(poisoned, x0, key=9, config=cfg, chain_params={"bad": bad})
     good = ~np.asarray(bad)
     for name in ("x", "energy", "best_x", "best_energy", "temperature"):
-        np.testing.assert_array_equal(np.asarray(getattr(dirty, name))[good], np.asarray(getattr(clean, name))[good])
+        np.testing.assert_array_equal(np.asarray(getattr(dirty.state, name))[good], np.asarray(getattr(clean.state, name))[good])
     assert np.all(np.asarray(dirty.state.accepted)[~good] == 0)
     assert np.all(np.asarray(dirty.state.nonfinite)[~good] == 300)
     assert np.all(np.isinf(np.asarray(dirty.best_energy)[~good]))

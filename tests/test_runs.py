@@ -77,7 +77,7 @@ def test_recording_holds_chain_series_and_replays(reference):
 
 def interrupted_run(out, monkeypatch, at_iteration, args=RUN):
     """Run ``args`` into ``out`` and press Ctrl-C right after the chunk ending at ``at_iteration``."""
-    real_run = commands.annealer.run
+    real_run = commands.driver.run
 
     def run_then_interrupt(*args, callback, **kwargs):
         def stop(state, summary):
@@ -88,7 +88,7 @@ def interrupted_run(out, monkeypatch, at_iteration, args=RUN):
         return real_run(*args, callback=stop, **kwargs)
 
     with monkeypatch.context() as patch:
-        patch.setattr(commands.annealer, "run", run_then_interrupt)
+        patch.setattr(commands.driver, "run", run_then_interrupt)
         assert cli.main(["anneal", "--out", str(out), *args]) == 2
 
 

@@ -1,7 +1,8 @@
 """Rerun recordings of annealing runs: per-chain time series and 3-D replays of the best gaits.
 
 Timelines: ``iteration`` (chain scalars, one row per annealing chunk) and ``sim_time`` (replays).
-Entities: ``chains/cNNN/{energy,best_energy,temperature,acceptance_ratio,rejection_ratio,restarts}``
+Entities: ``chains/cNNN/<series>`` for every series of the run's history (the annealer's: energy,
+best_energy, temperature, acceptance_ratio, rejection_ratio, restarts, ...)
 and ``replay/cNNN/...`` (point masses and legs for the point-mass spider; one transform per rigid
 body with its sphere and capsules for the rigid spider; the cephalothorax path and the feet on
 the ground for both). Geometry is logged once as static; trajectories are sent as columns.
@@ -15,7 +16,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-CHAIN_SERIES = ("energy", "best_energy", "temperature", "acceptance_ratio", "rejection_ratio", "restarts")
+from spider_mjx.anneal import SERIES as CHAIN_SERIES  # the annealer's; other optimizers pass their own
 APPLICATION = "spider_mjx"
 
 
@@ -25,34 +26,28 @@ def mj_to_rerun_quat(quat_wxyz) -> np.ndarray:
     return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
 
 
-def blueprint() -> rrb.Blueprint:
-    """Open on the 3-D replay beside the chain time series."""
+def blueprint(series=CHAIN_SERIES) -> rrb.Blueprint:
+    """Open on the 3-D replay beside one time-series view per chain series."""
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin="/replay", name="best gaits"),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="/chains", contents="/chains/*/energy", name="energy"),
-                rrb.TimeSeriesView(origin="/chains", contents="/chains/*/best_energy", name="best energy"),
-                rrb.TimeSeriesView(origin="/chains", contents="/chains/*/temperature", name="temperature"),
-                rrb.TimeSeriesView(origin="/chains", contents=["/chains/*/acceptance_ratio",
-                                                               "/chains/*/rejection_ratio"], name="acceptance"),
-                rrb.TimeSeriesView(origin="/chains", contents="/chains/*/restarts", name="restarts"),
-            ),
+            rrb.Vertical(*(rrb.TimeSeriesView(origin="/chains", contents=f"/chains/*/{name}", name=name.replace("_", " "))
+                           for name in series)),
             column_shares=[3, 2],
         ),
         collapse_panels=True,
     )
 
 
-def open_recording(mode: str, path: Path | None) -> rr.RecordingStream | None:
+def open_recording(mode: str, path: Path | None, series=CHAIN_SERIES) -> rr.RecordingStream | None:
     """A recording stream that saves to ``path`` (mode 'save') or feeds a viewer ('spawn')."""
     if mode == "off":
         return None
     rec = rr.RecordingStream(APPLICATION)
     if mode == "save":
-        rec.save(path, default_blueprint=blueprint())
+        rec.save(path, default_blueprint=blueprint(series))
     elif mode == "spawn":
-        rec.spawn(default_blueprint=blueprint())
+        rec.spawn(default_blueprint=blueprint(series))
     else:
         raise ValueError(f"rerun mode must be save, spawn or off, got {mode!r}.")
     rec.log("replay", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -63,20 +58,20 @@ def chain_path(chain: int) -> str:
     return f"chains/c{chain:03d}"
 
 
-def label_chains(rec: rr.RecordingStream, chains: list[int], labels: list[str]) -> None:
+def label_chains(rec: rr.RecordingStream, chains: list[int], labels: list[str], series=CHAIN_SERIES) -> None:
     for chain, label in zip(chains, labels):
-        for series in CHAIN_SERIES:
-            rec.log(f"{chain_path(chain)}/{series}", rr.SeriesLines(names=f"c{chain:03d} {label}"), static=True)
+        for name in series:
+            rec.log(f"{chain_path(chain)}/{name}", rr.SeriesLines(names=f"c{chain:03d} {label}"), static=True)
 
 
-def log_chain_history(rec: rr.RecordingStream, history: dict, chains: list[int]) -> None:
+def log_chain_history(rec: rr.RecordingStream, history: dict, chains: list[int], series=CHAIN_SERIES) -> None:
     """Send (rows, chains) history arrays as columns on the ``iteration`` timeline."""
     iterations = np.asarray(history["iteration"])[:, 0]
     index = [rr.TimeColumn("iteration", sequence=iterations)]
     for chain in chains:
-        for series in CHAIN_SERIES:
-            values = np.asarray(history[series])[:, chain].astype(np.float64)
-            rec.send_columns(f"{chain_path(chain)}/{series}", indexes=index, columns=rr.Scalars.columns(scalars=values))
+        for name in (name for name in series if name in history):
+            values = np.asarray(history[name])[:, chain].astype(np.float64)
+            rec.send_columns(f"{chain_path(chain)}/{name}", indexes=index, columns=rr.Scalars.columns(scalars=values))
 
 
 def _time_index(time_s) -> list:
