@@ -32,14 +32,14 @@ def final_state(out):
     return state, history
 
 
-def assert_same_run(a, b):
+def assert_same_run(a, b, series=("energy", "best_energy", "temperature", "iteration")):
     sa, ha = final_state(a)
     sb, hb = final_state(b)
     for x, y in zip(jax.tree.leaves(sa), jax.tree.leaves(sb)):
         if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
             x, y = jax.random.key_data(x), jax.random.key_data(y)
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    for name in ("energy", "best_energy", "temperature", "iteration"):
+    for name in series:
         np.testing.assert_array_equal(ha[name], hb[name])
     np.testing.assert_array_equal(np.load(a / "best_controls.npz")["controls"], np.load(b / "best_controls.npz")["controls"])
 

@@ -1,0 +1,140 @@
+"""The baselines (evosax strategies, Adam through the physics): they improve, count exactly, resume exactly."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from test_runs import assert_same_run, interrupted_run
+
+from spider_mjx import anneal, cli, driver, evolution, functions, gradient, models, objective
+
+BUDGET = 24  # evaluations per chain
+
+
+def configs(low, high, budget=BUDGET, **evolution_settings):
+    """One config per optimizer, each with iterations chosen so that every chain spends ``budget`` evaluations."""
+    made = {"sa": anneal.AnnealConfig(low=low, high=high, iterations=1, chunk_size=5)}
+    for name in ("cmaes", "sep-cmaes", "openes"):
+        made[name] = evolution.EvolutionConfig(low=low, high=high, iterations=1, chunk_size=5, algorithm=name,
+                                               **evolution_settings)
+    made["gradient"] = gradient.GradientConfig(low=low, high=high, iterations=1, chunk_size=5)
+    return {name: type(c)(**{**c.__dict__, "iterations": budget - c.initial_evaluations}) for name, c in made.items()}
+
+
+@pytest.fixture(scope="module")
+def pointmass_runs():
+    """Every optimizer on the point-mass spider (0.3 s scored) for the same budget, from the same start."""
+    model = models.load("pointmass", duration_s=0.3)
+    energy = objective.energy_function(model)
+    chains = 8
+    weights = objective.weight_matrix(objective.PRESETS["pointmass"]["velocity-only"], chains)
+    x0 = jax.random.uniform(jax.random.key(0), (chains, 3200))
+    e0 = np.asarray(energy(x0, weights)[0])
+    settings = configs(0.0, 1.0, population_size=4)
+    settings["cmaes"] = None  # a 3200 x 3200 eigendecomposition per generation: too slow for CI; see the rigid test
+    results = {name: driver.run(driver.module(name), energy, x0, key=3, config=c, chain_params=weights)
+               for name, c in settings.items() if c is not None}
+    return e0, results, chains
+
+
+@pytest.mark.parametrize("name", ["sa", "sep-cmaes", "openes", "gradient"])
+def test_every_optimizer_improves_on_the_pointmass_spider(pointmass_runs, name):
+    e0, results, _ = pointmass_runs
+    best = np.asarray(results[name].best_energy)
+    assert np.all(best <= e0 + 1e-6)
+    assert np.mean(e0 - best) > 0.05, f"{name}: mean improvement {np.mean(e0 - best):.4f}"
+
+
+def test_equal_budgets_cost_exactly_equal_evaluations(pointmass_runs):
+    _, results, chains = pointmass_runs
+    for name, result in results.items():
+        assert result.evaluations == chains * BUDGET, name
+        np.testing.assert_array_equal(np.asarray(result.state.evaluations), BUDGET)
+
+
+def test_cmaes_improves_on_the_rigid_spider():
+    model = models.load("mjx", backend="mujoco", duration_s=0.3)
+    energy = objective.energy_function(model)
+    chains = 16
+    weights = objective.weight_matrix(objective.PRESETS["mjx"]["ev-only"], chains)
+    x0 = jax.random.uniform(jax.random.key(1), (chains, 64), minval=model.control_low, maxval=model.control_high)
+    config = evolution.EvolutionConfig(low=model.control_low, high=model.control_high, iterations=8, chunk_size=4,
+                                       population_size=8)
+    result = evolution.run(energy, x0, key=2, config=config, chain_params=weights)
+    e0 = np.asarray(energy(x0, weights)[0])
+    assert result.evaluations == chains * 9
+    assert np.asarray(result.best_energy).min() < e0.min()
+    x = np.asarray(result.state.x)
+    assert np.all((x >= model.control_low) & (x <= model.control_high))
+
+
+@pytest.mark.parametrize("algorithm", ["cmaes", "sep-cmaes"])
+def test_cma_converges_on_the_sphere(algorithm):
+    config = evolution.EvolutionConfig(low=-5.0, high=5.0, iterations=300, chunk_size=100, algorithm=algorithm,
+                                       population_size=12)
+    x0 = jax.random.uniform(jax.random.key(0), (24, 8), minval=-5.0, maxval=5.0)
+    result = evolution.run(functions.sphere, x0, key=0, config=config)
+    assert float(jnp.max(result.best_energy.reshape(2, 12).min(axis=1))) < 1e-6
+
+
+def test_adam_converges_on_the_sphere_and_respects_the_box():
+    config = gradient.GradientConfig(low=-5.0, high=5.0, iterations=400, chunk_size=100, learning_rate=0.01)
+    x0 = jax.random.uniform(jax.random.key(0), (6, 8), minval=-5.0, maxval=5.0)
+    result = gradient.run(functions.sphere, x0, key=0, config=config)
+    assert float(jnp.max(result.best_energy)) < 1e-3
+    # A minimum outside the box: projected Adam ends on the boundary, never beyond it.
+    shifted = gradient.run(lambda x: jnp.sum((x - 7.0) ** 2, axis=1), x0, key=0, config=config)
+    np.testing.assert_allclose(np.asarray(shifted.x), 5.0, atol=1e-5)
+
+
+def test_evolution_results_do_not_depend_on_the_chunk_size():
+    x0 = jax.random.uniform(jax.random.key(4), (16, 5), minval=-5.12, maxval=5.12)
+    runs = [evolution.run(functions.rastrigin, x0, key=5, config=evolution.EvolutionConfig(
+        low=-5.12, high=5.12, iterations=30, chunk_size=size, population_size=8)) for size in (30, 7)]
+    for a, b in zip(jax.tree.leaves(runs[0].state), jax.tree.leaves(runs[1].state)):
+        if jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
+            a, b = jax.random.key_data(a), jax.random.key_data(b)
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_a_strategy_must_not_mix_objective_weights():
+    config = evolution.EvolutionConfig(low=0.0, high=1.0, iterations=2, population_size=4)
+    weights = np.repeat(np.eye(4, dtype=np.float32)[:2], [3, 5], axis=0)  # 3 chains of one, 5 of another
+    with pytest.raises(ValueError, match="share their objective weights"):
+        evolution.init(lambda x, w: jnp.sum(x, axis=1), jnp.zeros((8, 2)), key=0, config=config, chain_params=weights)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--optimizer", "cmaes", "--chains", "10"], "multiple of --population-size"),
+        (["--optimizer", "cmaes", "--population-size", "2"], "population_size must be at least 4"),
+        (["--optimizer", "openes", "--population-size", "5", "--chains", "10"], "must be even"),
+        (["--optimizer", "sep-cmaes", "--std-init", "-1"], "std_init"),
+        (["--optimizer", "gradient", "--learning-rate", "nan"], "learning_rate"),
+        (["--optimizer", "gradient", "--model", "mjx", "--backend", "mujoco"], "MuJoCo C has none"),
+    ],
+)
+def test_bad_optimizer_settings_are_one_sentence(args, message, tmp_path, capsys):
+    assert cli.main(["anneal", "--out", str(tmp_path / "run"), "--no-progress", *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "run" / "config.json").exists()
+
+
+BASELINE_RUN = ["--optimizer", "sep-cmaes", "--population-size", "4", "--chains", "8", "--iterations", "12",
+                "--chunk-size", "3", "--duration-s", "0.3", "--no-progress", "--checkpoint-every", "1", "--seed", "3"]
+
+
+def test_a_baseline_run_resumes_exactly(tmp_path, monkeypatch):
+    reference = tmp_path / "reference"
+    assert cli.main(["anneal", "--out", str(reference), *BASELINE_RUN]) == 0
+    summary = json.loads((reference / "summary.json").read_text())
+    assert summary["optimizer"] == "sep-cmaes" and summary["evaluations"] == 8 * 13
+    assert set(np.load(reference / "history.npz").files) >= {"energy", "best_energy", "search_std"}
+    out = tmp_path / "interrupted"
+    interrupted_run(out, monkeypatch, at_iteration=6, args=BASELINE_RUN)
+    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert_same_run(reference, out, series=("energy", "best_energy", "search_std", "iteration"))
