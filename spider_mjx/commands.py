@@ -177,9 +177,10 @@ def optimizer_config(args: Anneal, model) -> driver.SearchConfig:
     if args.optimizer == "sa":
         return dataclasses.replace(args.annealing, low=model.control_low, high=model.control_high)
     if args.optimizer == "gradient":
-        if getattr(model, "backend", None) == "mujoco":
-            raise UserError("--optimizer gradient needs gradients through the physics: MuJoCo C has none; "
-                            "use --backend mjx (or the pointmass model).")
+        if model.name == "mjx":
+            raise UserError("--optimizer gradient needs gradients through the physics, which only the pointmass "
+                            "model gives: MuJoCo C has none, and MJX's constraint solver blocks reverse mode "
+                            "(a while_loop; with one iteration its line search returns NaN gradients).")
         from spider_mjx.gradient import GradientConfig
 
         rate = {} if args.learning_rate is None else {"learning_rate": args.learning_rate}

@@ -10,12 +10,17 @@ annealer's one proposal per chain; a reverse pass costs a few forward passes, wh
 wall-clock comparison shows). ``init`` evaluates ``x0`` with its gradient: one evaluation.
 
 The objective is the annealer's, unchanged: its ``|.|`` terms (lateral drift, the roughness Eu)
-are differentiated by their subgradients. What breaks gradients is contact: the point-mass
-ground's stick-slip switch and MJX's contact solver make the energy piecewise smooth with
-jumps, so gradients are either tiny (a leg not touching moves nothing) or huge (a touchdown
-moved in time). Both show in the histories: ``gradient_norm`` (per chain, of the last step) and
-``nonfinite_gradients`` (steps whose gradient had a NaN or inf, which are then skipped). MuJoCo C
-(``backend='mujoco'``) has no gradients at all and is refused.
+are differentiated by their subgradients. Where gradients can fail is contact: the point-mass
+ground's stick-slip switch makes the energy piecewise smooth with jumps, so a gradient can be
+tiny (a leg not touching moves nothing) or huge (a touchdown moved in time). That shows in the
+histories: ``gradient_norm`` (per chain, of the last step) and ``nonfinite_gradients`` (steps whose
+gradient had a NaN or inf, which are then skipped).
+
+Only the point-mass spider is differentiable. The rigid spider is not: MuJoCo C has no gradients,
+and MJX 3.17's constraint solver runs a ``lax.while_loop`` that reverse mode cannot cross unless
+the solver makes exactly one iteration; with one iteration the line search takes the norm of a
+zero search direction (``solver._linesearch``) and every gradient is NaN, in the air as on the
+ground (measured: 40 steps of the spider 1 m above the floor, all 16 control gradients NaN).
 """
 
 from __future__ import annotations

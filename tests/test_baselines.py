@@ -114,7 +114,8 @@ def test_a_strategy_must_not_mix_objective_weights():
         (["--optimizer", "openes", "--population-size", "5", "--chains", "10"], "must be even"),
         (["--optimizer", "sep-cmaes", "--std-init", "-1"], "std_init"),
         (["--optimizer", "gradient", "--learning-rate", "nan"], "learning_rate"),
-        (["--optimizer", "gradient", "--model", "mjx", "--backend", "mujoco"], "MuJoCo C has none"),
+        (["--optimizer", "gradient", "--model", "mjx", "--backend", "mujoco"], "only the pointmass"),
+        (["--optimizer", "gradient", "--model", "mjx", "--backend", "mjx"], "only the pointmass"),
     ],
 )
 def test_bad_optimizer_settings_are_one_sentence(args, message, tmp_path, capsys):
