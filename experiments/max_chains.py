@@ -1,0 +1,112 @@
+"""How many chains fit on one GPU, per model: one evaluation at a time, and with micro-batches.
+
+Usage (on the GPU):
+    python experiments/max_chains.py --out experiments/max_chains_h100.json
+
+For each model: XLA's memory analysis of one batched evaluation at two probe batches gives the
+bytes per candidate (the slope) and the fixed part; with the device's ``bytes_limit`` that gives
+the largest population one evaluation can hold. Then it is checked for real: one evaluation at
+90% of that size, and one at the next power of two above it, are run (or only compiled where a
+run would take longer than ``--max-run-s``): a fit, or the out-of-memory error. With micro-batches
+(``--micro-batch``, chosen automatically) the population is bounded instead by the annealer's
+state, whose bytes per chain are reported too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def evaluation_bytes(model, batch: int) -> int:
+    import jax
+    import jax.numpy as jnp
+
+    shape = jax.ShapeDtypeStruct((batch,) + model.control_shape, jnp.float32)
+    analysis = jax.jit(model.terms).lower(shape).compile().memory_analysis()
+    return analysis.temp_size_in_bytes + analysis.output_size_in_bytes + analysis.argument_size_in_bytes
+
+
+def try_batch(model, batch: int, run: bool) -> dict:
+    """Run one evaluation of ``batch`` candidates (or, when ``run`` is False, only compile it)."""
+    import jax
+    import jax.numpy as jnp
+
+    shape = jax.ShapeDtypeStruct((batch,) + model.control_shape, jnp.float32)
+    t = time.perf_counter()
+    try:
+        compiled = jax.jit(model.terms).lower(shape).compile()
+        if not run:
+            return {"batch": batch, "compiled": True, "ran": False}
+        tables = jnp.full(shape.shape, 0.5 * (model.control_low + model.control_high), jnp.float32)
+        jax.block_until_ready(compiled(tables))
+        return {"batch": batch, "ran": True, "fits": True, "seconds_with_compile": time.perf_counter() - t}
+    except Exception as err:  # XLA reports running out of memory as a runtime error
+        return {"batch": batch, "ran": run, "fits": False, "error": str(err).splitlines()[0][:200]}
+
+
+def state_bytes_per_chain(model) -> float:
+    """Bytes of the annealer's state per chain (x, previous, best, their aux, counters), by abstract evaluation."""
+    import jax
+
+    from spider_mjx import anneal, objective
+
+    chains = 64
+    dim = int(np.prod(model.control_shape))
+    energy = objective.energy_function(model)
+    config = anneal.AnnealConfig(low=model.control_low, high=model.control_high)
+    weights = jax.ShapeDtypeStruct((chains, 4), np.float32)
+    x0 = jax.ShapeDtypeStruct((chains, dim), np.float32)
+    state = jax.eval_shape(lambda x, w: anneal._initial_state(energy, x, jax.random.key(0), config, w), x0, weights)
+    total = sum(np.prod(leaf.shape) * (8 if "key" in str(leaf.dtype) else leaf.dtype.itemsize)
+                for leaf in jax.tree.leaves(state))
+    return float(total) / chains
+
+
+def main() -> None:
+    import jax
+
+    from spider_mjx import models
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("runs/max_chains.json"))
+    parser.add_argument("--duration-s", type=float, default=None, help="scored seconds (default: the model's)")
+    parser.add_argument("--max-run-s", type=float, default=60.0, help="only compile sizes that would run longer")
+    args = parser.parse_args()
+    device = jax.local_devices()[0]
+    limit = device.memory_stats()["bytes_limit"]
+    rows = []
+    for name, overrides in (("pointmass", {}), ("mjx", {"backend": "mjx"})):
+        if args.duration_s:
+            overrides["duration_s"] = args.duration_s
+        model = models.load(name, **overrides)
+        small, large = 1024, 8192
+        b_small, b_large = evaluation_bytes(model, small), evaluation_bytes(model, large)
+        per_candidate = (b_large - b_small) / (large - small)
+        fixed = b_small - per_candidate * small
+        estimate = int((limit - fixed) / per_candidate)
+        # A real run only where it takes about a minute at the throughput of the largest probe.
+        probe = try_batch(model, large, run=True)
+        seconds = probe["seconds_with_compile"] * estimate / large
+        run = seconds < args.max_run_s
+        checks = [probe, try_batch(model, int(0.9 * estimate), run),
+                  try_batch(model, 1 << int(np.ceil(np.log2(estimate))), run)]
+        row = {"model": name, "scored_s": model.config.duration_s, "settle_s": model.config.settle_s,
+               "evaluation_bytes_per_candidate": per_candidate, "fixed_bytes": fixed,
+               "max_chains_one_evaluation_estimate": estimate, "checks": checks,
+               "annealer_state_bytes_per_chain": state_bytes_per_chain(model),
+               "max_chains_with_micro_batches_estimate": int(0.5 * limit / state_bytes_per_chain(model))}
+        print(json.dumps(row), flush=True)
+        rows.append(row)
+    result = {"device": str(device), "bytes_limit": limit, "rows": rows}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
