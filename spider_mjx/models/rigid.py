@@ -75,6 +75,8 @@ class RigidConfig(ScoredWindow):
     """Objective reference: about the motor power of a random table (W)."""
     threads: int | None = None
     """Threads of the mujoco backend; None uses every CPU."""
+    scan_unroll: int = 1
+    """Physics steps per iteration of the mjx backend's lax.scan (a speed knob; same results)."""
 
     def __post_init__(self):
         if self.backend not in BACKENDS + ("auto",):
@@ -92,7 +94,7 @@ class RigidConfig(ScoredWindow):
             sub = self.tick_s / self.timestep_s
             if not self.timestep_s > 0 or abs(sub - round(sub)) > 1e-6:
                 raise ValueError("timestep_s must divide tick_s into a whole number of sub-steps.")
-        for name in ("solver_iterations", "line_search_iterations", "threads", "values_per_cycle"):
+        for name in ("solver_iterations", "line_search_iterations", "threads", "values_per_cycle", "scan_unroll"):
             value = getattr(self, name)
             if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
                 raise ValueError(f"{name} must be a positive integer, got {value!r}.")
@@ -333,7 +335,7 @@ def _mjx_functions(config: RigidConfig) -> dict:
             d = mjx.step(model, d)
             return d, (d.qpos, d.sensordata)
 
-        _, (qpos, sensors) = jax.lax.scan(physics_step, data0, ctrl)
+        _, (qpos, sensors) = jax.lax.scan(physics_step, data0, ctrl, unroll=config.scan_unroll)
         return qpos, sensors
 
     def terms_one(table):

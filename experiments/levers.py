@@ -1,0 +1,89 @@
+"""Speed levers of the rigid spider on MJX, one at a time, each with its fidelity against MuJoCo C.
+
+Usage (on the GPU, with the host's CPUs for MuJoCo C):
+    python experiments/levers.py --out experiments/levers_h100.json
+
+Per variant of the simulation settings: MJX throughput at one batch size (candidate-simulated
+seconds per second, median of 3 after a compile), and fidelity: the forward velocity of 8
+perturbed walking gaits and 8 random tables over a full evaluation, MJX with the variant against
+MuJoCo C with the DEFAULT settings (the physics we claim) and against MuJoCo C with the same
+variant, plus the count of candidates that one side reports unstable (NaN) and the other not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+VARIANTS = {
+    "default (Newton 4/8, dt 5 ms)": {},
+    "scan unroll 4": {"scan_unroll": 4},
+    "Newton 2/4": {"solver_iterations": 2, "line_search_iterations": 4},
+    "Newton 1/4": {"solver_iterations": 1, "line_search_iterations": 4},
+    "dt 10 ms": {"timestep_s": 0.01},
+    "Newton 2/4 + unroll 4": {"solver_iterations": 2, "line_search_iterations": 4, "scan_unroll": 4},
+}
+
+
+def fidelity_tables(model, seed: int = 0) -> np.ndarray:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from conftest import alternating_gait
+
+    rng = np.random.default_rng(seed)
+    walking = alternating_gait()[None] + rng.normal(0.0, 0.2, (8, 16, 4))
+    random = rng.uniform(model.control_low, model.control_high, (8, 16, 4))
+    return np.clip(np.concatenate([walking, random]), model.control_low, model.control_high).astype(np.float32)
+
+
+def compare(a: np.ndarray, b: np.ndarray) -> dict:
+    finite = np.isfinite(a) & np.isfinite(b)
+    walking = finite[:8]
+    rel = np.abs(a[:8] - b[:8])[walking] / np.maximum(np.abs(b[:8][walking]), 1e-3)
+    return {"walking_max_rel_error": float(rel.max()) if rel.size else None,
+            "walking_median_rel_error": float(np.median(rel)) if rel.size else None,
+            "random_max_abs_error_m_per_s": float(np.abs(a[8:] - b[8:])[finite[8:]].max()) if finite[8:].any() else None,
+            "unstable_disagreements": int(np.sum(np.isfinite(a) != np.isfinite(b)))}
+
+
+def main() -> None:
+    import jax
+    import jax.numpy as jnp
+
+    from spider_mjx import bench, models
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--batch", type=int, default=16384)
+    parser.add_argument("--duration-s", type=float, default=1.5, help="scored seconds of the throughput rows")
+    parser.add_argument("--variants", nargs="*", default=list(VARIANTS))
+    parser.add_argument("--out", type=Path, default=Path("runs/levers.json"))
+    args = parser.parse_args()
+    reference = models.load("mjx", backend="mujoco")
+    tables = fidelity_tables(reference)
+    c_default = np.asarray(reference.evaluate(tables)["forward_velocity"])
+    rows = []
+    for name in args.variants:
+        settings = VARIANTS[name]
+        fast = models.load("mjx", backend="mjx", duration_s=args.duration_s, **settings)
+        batch = jnp.asarray(bench.random_tables(fast, args.batch))
+        first, median = bench.timed(fast._mjx["jit_terms"], batch)
+        steps = (fast.config.settle_ticks + fast.config.score_ticks) * fast.substeps
+        mjx_v = np.asarray(models.load("mjx", backend="mjx", **settings).evaluate(tables)["forward_velocity"])
+        c_same = np.asarray(models.load("mjx", backend="mujoco", **settings).evaluate(tables)["forward_velocity"])
+        row = {"variant": name, "settings": settings, "batch": args.batch, "compile_s": first - median,
+               "seconds": median, "candidate_sim_s_per_s": args.batch * bench.simulated_seconds(fast) / median,
+               "physics_steps_per_s": args.batch * steps / median,
+               "vs_c_default": compare(mjx_v, c_default), "vs_c_same_settings": compare(mjx_v, c_same)}
+        print(json.dumps(row), flush=True)
+        rows.append(row)
+        result = {"device": str(jax.devices()[0]), "rows": rows}
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
