@@ -218,6 +218,34 @@ def reflect(x, low, high):
     return low + jnp.where(t > span, 2.0 * span - t, t)
 
 
+def to_unit(x, config):
+    """Box-normalised coordinates: (x - low) / (high - low)."""
+    low, high = config.bounds(x.shape[-1])
+    return (x - low) / (high - low)
+
+
+def from_unit(u, config):
+    low, high = config.bounds(u.shape[-1])
+    return low + u * (high - low)
+
+
+def scan_chunk(step: Callable, energy_fn: Callable, config, summarise: Callable) -> Callable:
+    """A jitted ``(state, chain_params, length) -> (state, summary)`` scanning ``step`` ``length`` times.
+
+    ``step(state, energy_fn, config, chain_params) -> (state, per_step)``; the summary holds the
+    iteration, energy, best energy and evaluations of every chain, and ``summarise(state, per_step)``.
+    """
+
+    def chunk(state, chain_params, length):
+        state, per_step = jax.lax.scan(lambda s, _: step(s, energy_fn, config, chain_params), state, None,
+                                       length=length)
+        return state, {"iteration": jnp.broadcast_to(state.iteration, state.energy.shape), "energy": state.energy,
+                       "best_energy": state.best_energy, **summarise(state, per_step),
+                       "evaluations": state.evaluations}
+
+    return jax.jit(chunk, static_argnums=2)
+
+
 def as_leaf_dict(tree) -> dict:
     """A pytree as {"000": leaf, "001": ...}: a checkpoint stores it by name, ``from_leaf_dict`` restores it."""
     return {f"{i:03d}": leaf for i, leaf in enumerate(jax.tree.leaves(tree))}

@@ -132,22 +132,12 @@ def init(energy_fn: Callable, x0, *, key, config: EvolutionConfig, chain_params=
     return jax.jit(lambda x, k, p: initial_state(energy_fn, x, k, config, p))(x0, key, chain_params)
 
 
-def _unit(x, config):
-    low, high = config.bounds(x.shape[-1])
-    return (x - low) / (high - low)
-
-
-def _box(u, config):
-    low, high = config.bounds(u.shape[-1])
-    return low + u * (high - low)
-
-
 def initial_state(energy_fn, x0, key, config: EvolutionConfig, chain_params) -> EvolutionState:
     chains, dim = x0.shape
     groups = chains // config.population_size
     strategy, params = _strategy_and_params(config, dim)
     keys = jax.random.split(key, groups)
-    means = _unit(x0[:: config.population_size], config)
+    means = driver.to_unit(x0[:: config.population_size], config)
     states = jax.vmap(lambda k, m: strategy.init(k, m, params))(keys, means)
     energy, aux = driver.evaluate(energy_fn, x0, chain_params)
     return EvolutionState(
@@ -166,7 +156,7 @@ def step(state: EvolutionState, energy_fn, config: EvolutionConfig, chain_params
     keys = jax.vmap(lambda k: jax.random.split(jax.random.fold_in(k, state.iteration)))(state.key)
     asked, states = jax.vmap(lambda k, s: strategy.ask(k, s, params))(keys[:, 0], states)
     unit = driver.reflect(asked, 0.0, 1.0)  # (groups, population_size, D)
-    candidate = _box(unit.reshape(chains, dim), config)
+    candidate = driver.from_unit(unit.reshape(chains, dim), config)
     energy, aux = driver.evaluate(energy_fn, candidate, chain_params)
     states, _ = jax.vmap(lambda k, u, f, s: strategy.tell(k, u, f, s, params))(
         keys[:, 1], unit, energy.reshape(groups, config.population_size), states)
@@ -175,25 +165,12 @@ def step(state: EvolutionState, energy_fn, config: EvolutionConfig, chain_params
         x=candidate, energy=energy, aux=aux, **driver.keep_best(state, candidate, energy, aux),
         evaluations=state.evaluations + 1,
     )
-    std = jnp.repeat(jnp.mean(jnp.reshape(states.std, (groups, -1)), axis=1), config.population_size)
-    return new_state, {"std": std}
+    return new_state, jnp.repeat(jnp.mean(jnp.reshape(states.std, (groups, -1)), axis=1), config.population_size)
 
 
 def make_chunk(energy_fn: Callable, config: EvolutionConfig) -> Callable:
     """A jitted ``(state, chain_params, length) -> (state, chunk_summary)`` running ``length`` generations."""
-
-    def chunk(state, chain_params, length):
-        state, std = jax.lax.scan(lambda s, _: step(s, energy_fn, config, chain_params), state, None, length=length)
-        summary = {
-            "iteration": jnp.broadcast_to(state.iteration, state.energy.shape),
-            "energy": state.energy,
-            "best_energy": state.best_energy,
-            "search_std": std["std"][-1],
-            "evaluations": state.evaluations,
-        }
-        return state, summary
-
-    return jax.jit(chunk, static_argnums=2)
+    return driver.scan_chunk(step, energy_fn, config, lambda state, std: {"search_std": std[-1]})
 
 
 def run(energy_fn: Callable, x0, **kwargs) -> driver.Result:

@@ -77,21 +77,11 @@ Config = GradientConfig
 SERIES = ("energy", "best_energy", "gradient_norm", "nonfinite_gradients")
 
 
-def _unit(x, config):
-    low, high = config.bounds(x.shape[-1])
-    return (x - low) / (high - low)
-
-
-def _box(u, config):
-    low, high = config.bounds(u.shape[-1])
-    return low + u * (high - low)
-
-
 def _value_and_gradient(energy_fn, u, config, chain_params):
     """Energies, aux, per-chain gradients dE/du (non-finite ones zeroed) and which were finite."""
 
     def total(v):
-        energy, aux = driver.evaluate(energy_fn, _box(v, config), chain_params)
+        energy, aux = driver.evaluate(energy_fn, driver.from_unit(v, config), chain_params)
         # Chains are independent, so the gradient of the sum is every chain's own gradient.
         return jnp.sum(jnp.where(jnp.isfinite(energy), energy, 0.0)), (energy, aux)
 
@@ -107,7 +97,7 @@ def init(energy_fn: Callable, x0, *, key=None, config: GradientConfig, chain_par
 
 
 def initial_state(energy_fn, x0, config: GradientConfig, chain_params) -> GradientState:
-    u = _unit(x0, config)
+    u = driver.to_unit(x0, config)
     energy, aux, gradient, finite = _value_and_gradient(energy_fn, u, config, chain_params)
     return GradientState(
         iteration=jnp.zeros((), jnp.int32), x=x0, energy=energy, aux=aux, gradient=gradient,
@@ -119,11 +109,11 @@ def initial_state(energy_fn, x0, config: GradientConfig, chain_params) -> Gradie
 
 def step(state: GradientState, energy_fn, config: GradientConfig, chain_params=None):
     optimizer = config.optimizer()
-    u = _unit(state.x, config)
+    u = driver.to_unit(state.x, config)
     opt_state = driver.from_leaf_dict(state.optimizer, jax.eval_shape(optimizer.init, u))
     updates, opt_state = optimizer.update(state.gradient, opt_state, u)
-    x = _box(jnp.clip(u + updates, 0.0, 1.0), config)
-    energy, aux, gradient, finite = _value_and_gradient(energy_fn, _unit(x, config), config, chain_params)
+    x = driver.from_unit(jnp.clip(u + updates, 0.0, 1.0), config)
+    energy, aux, gradient, finite = _value_and_gradient(energy_fn, driver.to_unit(x, config), config, chain_params)
     new_state = state._replace(
         iteration=state.iteration + 1, x=x, energy=energy, aux=aux, gradient=gradient,
         optimizer=driver.as_leaf_dict(opt_state), **driver.keep_best(state, x, energy, aux),
@@ -134,20 +124,8 @@ def step(state: GradientState, energy_fn, config: GradientConfig, chain_params=N
 
 def make_chunk(energy_fn: Callable, config: GradientConfig) -> Callable:
     """A jitted ``(state, chain_params, length) -> (state, chunk_summary)`` running ``length`` updates."""
-
-    def chunk(state, chain_params, length):
-        state, norms = jax.lax.scan(lambda s, _: step(s, energy_fn, config, chain_params), state, None, length=length)
-        summary = {
-            "iteration": jnp.broadcast_to(state.iteration, state.energy.shape),
-            "energy": state.energy,
-            "best_energy": state.best_energy,
-            "gradient_norm": norms[-1],
-            "nonfinite_gradients": state.nonfinite_gradients,
-            "evaluations": state.evaluations,
-        }
-        return state, summary
-
-    return jax.jit(chunk, static_argnums=2)
+    return driver.scan_chunk(step, energy_fn, config, lambda state, norms: {
+        "gradient_norm": norms[-1], "nonfinite_gradients": state.nonfinite_gradients})
 
 
 def run(energy_fn: Callable, x0, **kwargs) -> driver.Result:
