@@ -90,7 +90,7 @@ def measure(args) -> None:
                                       args.chains)
     dim = int(np.prod(model.control_shape))
     meta = {"model": args.model, "chains": args.chains, "budget_per_chain": args.budget, "seeds": args.seeds,
-            "population_size": args.population_size, "device": str(jax.devices()[0]),
+            "population_size": args.population_size, "device": device_name(),
             "duration_s": model.config.duration_s, "preset": objective.DEFAULT_PRESET[args.model]}
     curves, finals = [], []
     for name in args.optimizers or OPTIMIZERS[args.model]:
@@ -110,6 +110,15 @@ def measure(args) -> None:
             print(json.dumps(final), flush=True)
         write(Path(args.out), meta, curves, finals)  # after every optimizer: a cut-off run keeps what it measured
     print(f"wrote {args.out}")
+
+
+def device_name() -> str:
+    import os
+
+    import jax
+
+    device = jax.devices()[0]
+    return device.device_kind if device.platform != "cpu" else f"CPU, {os.cpu_count()} threads"
 
 
 def write(out: Path, meta: dict, curves: list[dict], finals: list[dict]) -> None:
@@ -148,6 +157,16 @@ def report(dirs: list[Path], figure: Path | None) -> str:
                 note = f" (non-finite gradients {100 * np.mean([r['nonfinite_gradient_fraction'] for r in rows]):.1f}%)"
             lines.append(f"| {name}{note} | {e.mean():.4g} ± {e.std(ddof=1) if len(e) > 1 else 0:.2g} | {e.min():.4g} "
                          f"| {v.mean():.4f} | {w.mean():.1f} |")
+        means = {name: (np.mean([r["best_energy"] for r in finals if r["optimizer"] == name]),
+                        np.mean([r["best_forward_velocity_m_per_s"] for r in finals if r["optimizer"] == name]))
+                 for name in dict.fromkeys(r["optimizer"] for r in finals)}
+        rivals = [name for name in means if name != "sa"]
+        if "sa" in means and rivals:
+            rival = min(rivals, key=lambda name: means[name][0])
+            verdict = "at least as good as" if means["sa"][0] <= means[rival][0] else "worse than"
+            lines.append(f"\nSA is {verdict} the best rival ({rival}) at equal evaluations: mean best E "
+                         f"{means['sa'][0]:.4g} vs {means[rival][0]:.4g} (difference {means['sa'][0] - means[rival][0]:+.3g}); "
+                         f"forward speed of the best chain {means['sa'][1]:.3f} vs {means[rival][1]:.3f} m/s.")
         panels.append((meta, curves))
     if figure is not None:
         import matplotlib

@@ -1,6 +1,8 @@
 """The baselines (evosax strategies, Adam through the physics): they improve, count exactly, resume exactly."""
 
+import csv
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -139,3 +141,23 @@ def test_a_baseline_run_resumes_exactly(tmp_path, monkeypatch):
     interrupted_run(out, monkeypatch, at_iteration=6, args=BASELINE_RUN)
     assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
     assert_same_run(reference, out, series=("energy", "best_energy", "search_std", "iteration"))
+
+
+@pytest.mark.slow
+def test_the_comparison_script_measures_and_reports(tmp_path):
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "experiments" / "compare_optimizers.py"
+    out = tmp_path / "cmp"
+    measure = subprocess.run([sys.executable, str(script), "--model", "pointmass", "--chains", "8", "--population-size",
+                              "4", "--budget", "17", "--seeds", "2", "--duration-s", "0.1", "--optimizers", "sa",
+                              "sep-cmaes", "--cache", str(tmp_path / "cache"), "--out", str(out)],
+                             capture_output=True, text=True, timeout=900)
+    assert measure.returncode == 0, measure.stderr[-2000:]
+    finals = list(csv.DictReader(open(out / "final.csv")))
+    assert [(r["optimizer"], int(r["evaluations"])) for r in finals] == [("sa", 136), ("sa", 136),
+                                                                         ("sep-cmaes", 136), ("sep-cmaes", 136)]
+    report = subprocess.run([sys.executable, str(script), "--report", str(out), "--figure", str(tmp_path / "f.png")],
+                            capture_output=True, text=True, timeout=300)
+    assert report.returncode == 0 and "| sep-cmaes |" in report.stdout and (tmp_path / "f.png").stat().st_size > 0
