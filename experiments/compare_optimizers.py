@@ -29,7 +29,8 @@ import numpy as np
 # Full CMA-ES needs a 3200 x 3200 eigendecomposition per generation on the point-mass spider; gradients exist on
 # the point-mass spider only (see spider_mjx/gradient.py).
 OPTIMIZERS = {"pointmass": ("sa", "sep-cmaes", "openes", "gradient"), "mjx": ("sa", "cmaes", "openes")}
-CHUNKS = 8  # budgets of 8k + 1 evaluations give every optimizer whole chunks
+TITLES = {"pointmass": "point-mass spider", "mjx": "rigid spider"}
+CHUNKS = 8  # budgets of 8k + 1 evaluations give every optimizer 8 whole chunks (SA's init takes 9, the others' 1)
 
 
 def config_for(name: str, model, budget: int, population_size: int):
@@ -43,8 +44,7 @@ def config_for(name: str, model, budget: int, population_size: int):
     else:
         config = evolution.EvolutionConfig(**box, algorithm=name, population_size=population_size)
     iterations = budget - config.initial_evaluations
-    chunk = iterations // CHUNKS if iterations % CHUNKS == 0 else iterations
-    return type(config)(**{**config.__dict__, "iterations": iterations, "chunk_size": max(chunk, 1)})
+    return type(config)(**{**config.__dict__, "iterations": iterations, "chunk_size": iterations // CHUNKS})
 
 
 def run_one(name, model, energy, weights, x0, seed, config):
@@ -180,11 +180,11 @@ def report(dirs: list[Path], figure: Path | None) -> str:
                 for seed in sorted({r["seed"] for r in curves if r["optimizer"] == name}):
                     pts = [r for r in curves if r["optimizer"] == name and r["seed"] == seed]
                     style = {"color": f"C{list(OPTIMIZERS[meta['model']]).index(name) if name in OPTIMIZERS[meta['model']] else 5}",
-                             "label": name if seed == 0 else None, "alpha": 0.8}
+                             "label": name if seed == 0 else None, "alpha": 0.8, "marker": "o", "markersize": 3}
                     row[0].plot([p["evaluations"] / meta["chains"] for p in pts], [p["best_energy"] for p in pts], **style)
                     row[1].plot([p["wall_time_s"] for p in pts], [p["best_energy"] for p in pts], **style)
-            row[0].set(xlabel="evaluations per chain", ylabel="best energy E", title=f"{meta['model']}: against evaluations")
-            row[1].set(xlabel="wall time (s)", ylabel="best energy E", xscale="log", title=f"{meta['model']}: against wall time")
+            row[0].set(xlabel="evaluations per chain", ylabel="best energy E", title=f"{TITLES[meta['model']]}: against evaluations")
+            row[1].set(xlabel="wall time (s)", ylabel="best energy E", xscale="log", title=f"{TITLES[meta['model']]}: against wall time")
             for ax in row:
                 ax.grid(alpha=0.3)
                 ax.legend(fontsize=8)
@@ -214,8 +214,8 @@ def main() -> None:
     if args.report:
         print(report(args.report, args.figure))
         return
-    if args.chains <= 0 or args.budget < 10 or args.seeds <= 0:
-        parser.error("--chains and --seeds must be positive and --budget at least 10.")
+    if args.chains <= 0 or args.budget < 17 or args.budget % CHUNKS != 1 or args.seeds <= 0:
+        parser.error(f"--chains and --seeds must be positive and --budget one of 17, 25, 33, ... ({CHUNKS}k + 1).")
     if args.chains % args.population_size:
         parser.error(f"--chains {args.chains} must be a multiple of --population-size {args.population_size}.")
     measure(args)
