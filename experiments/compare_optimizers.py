@@ -143,7 +143,7 @@ def report(dirs: list[Path], figure: Path | None) -> str:
     for d in dirs:
         meta = json.loads((d / "meta.json").read_text())
         finals, curves = read_rows(d / "final.csv"), read_rows(d / "curves.csv")
-        lines.append(f"\n{meta['model']} spider ({meta['preset']} weights, {meta['chains']} chains, "
+        lines.append(f"\n{TITLES[meta['model']]} ({meta['preset']} weights, {meta['chains']} chains, "
                      f"{meta['budget_per_chain']} evaluations per chain, {meta['seeds']} seeds, {meta['device']}):\n")
         lines.append("| optimizer | best E (mean ± sd) | best E (min) | forward m/s of best (mean) | wall s (mean) |")
         lines.append("|---|---|---|---|---|")
