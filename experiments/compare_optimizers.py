@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -44,10 +45,10 @@ def config_for(name: str, model, budget: int, population_size: int):
     else:
         config = evolution.EvolutionConfig(**box, algorithm=name, population_size=population_size)
     iterations = budget - config.initial_evaluations
-    return type(config)(**{**config.__dict__, "iterations": iterations, "chunk_size": iterations // CHUNKS})
+    return dataclasses.replace(config, iterations=iterations, chunk_size=iterations // CHUNKS)
 
 
-def run_one(name, model, energy, weights, x0, seed, config):
+def run_one(name, energy, weights, x0, seed, config):
     import jax
 
     from spider_mjx import driver
@@ -78,6 +79,7 @@ def measure(args) -> None:
     import jax
 
     from spider_mjx import models, objective
+    from spider_mjx.commands import initial_controls
 
     jax.config.update("jax_compilation_cache_dir", str(args.cache))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
@@ -88,23 +90,20 @@ def measure(args) -> None:
     energy = objective.energy_function(model)
     weights = objective.weight_matrix(objective.PRESETS[args.model][objective.DEFAULT_PRESET[args.model]],
                                       args.chains)
-    dim = int(np.prod(model.control_shape))
     meta = {"model": args.model, "chains": args.chains, "budget_per_chain": args.budget, "seeds": args.seeds,
             "population_size": args.population_size, "device": device_name(),
             "duration_s": model.config.duration_s, "preset": objective.DEFAULT_PRESET[args.model]}
     curves, finals = [], []
     for name in args.optimizers or OPTIMIZERS[args.model]:
         config = config_for(name, model, args.budget, args.population_size)
-        warm = type(config)(**{**config.__dict__, "iterations": config.chunk_size})
-        x_warm = jax.random.uniform(jax.random.key(999), (args.chains, dim), minval=model.control_low,
-                                    maxval=model.control_high)
+        warm = dataclasses.replace(config, iterations=config.chunk_size)
         t = time.perf_counter()
-        run_one(name, model, energy, weights, x_warm, -1, warm)  # compiles into the persistent cache
+        x_warm = initial_controls(model, args.chains, jax.random.key(999))
+        run_one(name, energy, weights, x_warm, -1, warm)  # compiles into the persistent cache
         print(f"{name}: warm-up (compilation) {time.perf_counter() - t:.1f} s", flush=True)
         for seed in range(args.seeds):
-            x0 = jax.random.uniform(jax.random.key(seed), (args.chains, dim), minval=model.control_low,
-                                    maxval=model.control_high)
-            rows, final = run_one(name, model, energy, weights, x0, seed, config)
+            x0 = initial_controls(model, args.chains, jax.random.key(seed))
+            rows, final = run_one(name, energy, weights, x0, seed, config)
             curves += rows
             finals.append(final)
             print(json.dumps(final), flush=True)
@@ -125,10 +124,8 @@ def write(out: Path, meta: dict, curves: list[dict], finals: list[dict]) -> None
     from spider_mjx import runs
 
     out.mkdir(parents=True, exist_ok=True)
-    for filename, table in (("curves.csv", curves), ("final.csv", finals)):
-        fields = list(dict.fromkeys(k for row in table for k in row))
-        lines = [",".join(fields)] + [",".join(str(row.get(k, "")) for k in fields) for row in table]
-        runs.atomic_write_bytes(out / filename, ("\n".join(lines) + "\n").encode())
+    runs.atomic_write_csv(out / "curves.csv", curves)
+    runs.atomic_write_csv(out / "final.csv", finals)
     runs.atomic_write_json(out / "meta.json", meta)
 
 

@@ -22,15 +22,6 @@ from pathlib import Path
 import numpy as np
 
 
-def evaluation_bytes(model, batch: int) -> int:
-    import jax
-    import jax.numpy as jnp
-
-    shape = jax.ShapeDtypeStruct((batch,) + model.control_shape, jnp.float32)
-    analysis = jax.jit(model.terms).lower(shape).compile().memory_analysis()
-    return analysis.temp_size_in_bytes + analysis.output_size_in_bytes + analysis.argument_size_in_bytes
-
-
 def try_batch(model, batch: int, run: bool) -> dict:
     """Run one evaluation of ``batch`` candidates (or, when ``run`` is False, only compile it)."""
     import jax
@@ -71,6 +62,7 @@ def main() -> None:
     import jax
 
     from spider_mjx import models
+    from spider_mjx.objective import evaluation_bytes
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, default=Path("runs/max_chains.json"))

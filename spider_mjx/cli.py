@@ -37,8 +37,7 @@ class Anneal:
     """v4 (overrides the preset)."""
     optimizer: Literal["sa", "cmaes", "sep-cmaes", "openes", "gradient"] = "sa"
     """Search method: the paper's simulated annealing, evosax CMA-ES / separable CMA-ES / OpenES, or Adam on
-    gradients through the physics (pointmass, or mjx with --backend mjx). Same budget: one evaluation per chain
-    and iteration."""
+    gradients through the physics (pointmass only). Same budget: one evaluation per chain and iteration."""
     population_size: int = 16
     """cmaes, sep-cmaes, openes: chains per strategy (consecutive chains form one strategy)."""
     std_init: float = 0.25

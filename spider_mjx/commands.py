@@ -174,6 +174,8 @@ def optimizer_config(args: Anneal, model) -> driver.SearchConfig:
     """The chosen optimizer's config: the budget and chunking of --iterations/--chunk-size, the model's box."""
     shared = {"low": model.control_low, "high": model.control_high, "iterations": args.annealing.iterations,
               "chunk_size": args.annealing.chunk_size}
+    if args.learning_rate is not None:
+        shared["learning_rate"] = args.learning_rate
     if args.optimizer == "sa":
         return dataclasses.replace(args.annealing, low=model.control_low, high=model.control_high)
     if args.optimizer == "gradient":
@@ -183,16 +185,14 @@ def optimizer_config(args: Anneal, model) -> driver.SearchConfig:
                             "(a while_loop; with one iteration its line search returns NaN gradients).")
         from spider_mjx.gradient import GradientConfig
 
-        rate = {} if args.learning_rate is None else {"learning_rate": args.learning_rate}
-        return GradientConfig(**shared, **rate)
+        return GradientConfig(**shared)
     from spider_mjx.evolution import EvolutionConfig
 
     if args.chains % args.population_size:
         raise UserError(f"--chains {args.chains} must be a multiple of --population-size {args.population_size} "
                         "(consecutive chains form one strategy).")
-    rate = {} if args.learning_rate is None else {"learning_rate": args.learning_rate}
     return EvolutionConfig(**shared, algorithm=args.optimizer, population_size=args.population_size,
-                           std_init=args.std_init, **rate)
+                           std_init=args.std_init)
 
 
 def run_population(population: Population, out: Path, options: RunOptions, state=None, history=None) -> dict:
@@ -283,7 +283,7 @@ def run_population(population: Population, out: Path, options: RunOptions, state
         from spider_mjx import sweep
 
         table = sweep.settings_table(population, result, controls_out)
-        sweep.write_table(out / "sweep.csv", table)
+        runs.atomic_write_csv(out / "sweep.csv", table)
         summary["settings"] = len(table)
         print(sweep.format_table(table))
     replayed = [int(i) for i in order[: options.replays]]

@@ -99,13 +99,18 @@ def auto_micro_batch(model, population: int, memory_fraction: float = 0.5) -> in
     if not stats or "bytes_limit" not in stats:
         return None
     probe = min(population, 256)
-    shape = jax.ShapeDtypeStruct((probe,) + model.control_shape, jnp.float32)
-    analysis = jax.jit(model.terms).lower(shape).compile().memory_analysis()
-    per_candidate = (analysis.temp_size_in_bytes + analysis.output_size_in_bytes + analysis.argument_size_in_bytes) / probe
+    per_candidate = evaluation_bytes(model, probe) / probe
     fits = int(memory_fraction * stats["bytes_limit"] * len(devices) / max(per_candidate, 1.0))
     if population <= fits:
         return None
     return max(d for d in range(1, population + 1) if population % d == 0 and d <= max(fits, 1))
+
+
+def evaluation_bytes(model, batch: int) -> int:
+    """Device memory of one evaluation of ``batch`` candidates (arguments, temporaries, outputs), by XLA's analysis."""
+    shape = jax.ShapeDtypeStruct((batch,) + model.control_shape, jnp.float32)
+    analysis = jax.jit(model.terms).lower(shape).compile().memory_analysis()
+    return analysis.temp_size_in_bytes + analysis.output_size_in_bytes + analysis.argument_size_in_bytes
 
 
 def energy_function(model, micro_batch: int | None = None):

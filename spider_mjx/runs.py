@@ -45,6 +45,18 @@ def atomic_write_npz(path: Path, **arrays) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def atomic_write_csv(path: Path, rows: list[dict]) -> None:
+    """Rows as CSV, with a column for every key of any row (empty where a row lacks it)."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(k for row in rows for k in row)), restval="")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_bytes(path, buf.getvalue().encode())
+
+
 def _jsonable(obj):
     if isinstance(obj, (np.generic,)):
         return obj.item()

@@ -206,19 +206,6 @@ def settings_table(population, result, controls) -> list[dict]:
     return rows
 
 
-def write_table(path: Path, rows: list[dict]) -> None:
-    import csv
-    import io
-
-    from spider_mjx import runs
-
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    writer.writeheader()
-    writer.writerows(rows)
-    runs.atomic_write_bytes(path, buf.getvalue().encode())
-
-
 def format_table(rows: list[dict]) -> str:
     columns = ["setting", "best_E", "forward_velocity_m_per_s", "speed_body_lengths_per_s", "energy_J", "roughness",
                "height_mean_m", "lateral_drift_m", "heading_change_rad", "airborne_fraction", "duty_factor", "gait"]

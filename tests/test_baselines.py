@@ -1,6 +1,7 @@
 """The baselines (evosax strategies, Adam through the physics): they improve, count exactly, resume exactly."""
 
 import csv
+import dataclasses
 import json
 from pathlib import Path
 
@@ -22,7 +23,7 @@ def configs(low, high, budget=BUDGET, **evolution_settings):
         made[name] = evolution.EvolutionConfig(low=low, high=high, iterations=1, chunk_size=5, algorithm=name,
                                                **evolution_settings)
     made["gradient"] = gradient.GradientConfig(low=low, high=high, iterations=1, chunk_size=5)
-    return {name: type(c)(**{**c.__dict__, "iterations": budget - c.initial_evaluations}) for name, c in made.items()}
+    return {name: dataclasses.replace(c, iterations=budget - c.initial_evaluations) for name, c in made.items()}
 
 
 @pytest.fixture(scope="module")
