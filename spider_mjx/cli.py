@@ -91,6 +91,15 @@ class Replay:
     """Scored seconds to simulate (default: the run's)."""
     rerun: Literal["save", "spawn", "off"] = "save"
     """Record the replay into DIR/replay.rrd, stream it to a spawned viewer, or neither."""
+    mp4: Path | None = None
+    """Also render the replay (settle phase included) into this H.264 video; needs PyAV (the `video` extra) and
+    MuJoCo's offscreen renderer (EGL is used on a Linux machine without a display unless MUJOCO_GL is set)."""
+    width: int = 640
+    """Video width in pixels (even)."""
+    height: int = 480
+    """Video height in pixels (even)."""
+    fps: int = 30
+    """Video frames per simulated second (real time when played)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,6 +159,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"spider-mjx: error: {err}", file=sys.stderr)
         return 2
+    if isinstance(command, Replay) and command.mp4 is not None:
+        from spider_mjx.viz import video
+
+        video.use_headless_gl()  # before anything imports mujoco
     from spider_mjx import commands
 
     try:

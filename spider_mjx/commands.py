@@ -364,6 +364,8 @@ def replay(args: Replay) -> dict:
     chain = int(np.argmin(best_energy)) if args.chain is None else args.chain
     if not 0 <= chain < controls.shape[0]:
         raise UserError(f"--chain must lie in [0, {controls.shape[0] - 1}], got {chain}.")
+    if args.mp4 is not None:
+        check_video_request(args)
     model = models.load(config["model"], **config["model_config"])
     if args.seconds is not None:
         model = models.load(config["model"], **{**config["model_config"], "duration_s": args.seconds})
@@ -378,4 +380,29 @@ def replay(args: Replay) -> dict:
         rec = _viz().open_recording("spawn", None)
         _viz().log_replays(rec, model, [controls[chain]], [chain])
         rec.flush()
+    if args.mp4 is not None:
+        from spider_mjx.viz import video
+
+        frames = video.write_mp4(args.mp4, model, controls[chain], None, args.width, args.height, args.fps)
+        print(f"wrote {args.mp4} ({frames} frames at {args.fps} fps, {args.width}x{args.height})")
     return row
+
+
+def check_video_request(args: Replay) -> None:
+    """One sentence for a video that cannot be written, before anything is simulated."""
+    from spider_mjx.viz import video
+
+    mp4 = Path(args.mp4)
+    if mp4.suffix.lower() != ".mp4":
+        raise UserError(f"--mp4 must name a .mp4 file, got {mp4}.")
+    if not mp4.parent.is_dir():
+        raise UserError(f"the folder of --mp4 does not exist: {mp4.parent}.")
+    for name, value in (("--width", args.width), ("--height", args.height)):
+        if not (16 <= value <= 4096 and value % 2 == 0):
+            raise UserError(f"{name} must be an even number of pixels in [16, 4096], got {value}.")
+    if not 1 <= args.fps <= 240:
+        raise UserError(f"--fps must lie in [1, 240], got {args.fps}.")
+    try:
+        video.check_available(args.width, args.height)
+    except video.VideoUnavailable as err:
+        raise UserError(str(err)) from None

@@ -7,7 +7,11 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 import numpy as np
 import pytest
 
-from spider_mjx import models
+from spider_mjx.viz import video
+
+video.use_headless_gl()  # MuJoCo reads MUJOCO_GL once, when first imported (below)
+
+from spider_mjx import models  # noqa: E402
 
 
 @pytest.fixture(scope="session")

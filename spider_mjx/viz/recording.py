@@ -16,7 +16,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from spider_mjx.anneal import SERIES as CHAIN_SERIES  # the annealer's; other optimizers pass their own
+from spider_mjx.anneal import SERIES as CHAIN_SERIES
+from spider_mjx.models.pointmass import LEG_POINT_CHAINS  # the annealer's; other optimizers pass their own
 APPLICATION = "spider_mjx"
 
 
@@ -95,8 +96,7 @@ def log_pointmass_replay(rec, root: str, model, record: dict, offset) -> None:
     rec.log(f"{root}/points", rr.Points3D.from_fields(radii=radii, colors=[[90, 60, 40]]), static=True)
     rec.send_columns(f"{root}/points", indexes=_time_index(time_s),
                      columns=rr.Points3D.columns(positions=positions.reshape(-1, 3)).partition(lengths=[33] * frames))
-    chain = np.stack([np.zeros(8, int)] + [1 + 8 * j + np.arange(8) for j in range(4)], axis=1)  # (8 legs, 5)
-    strips = positions[:, chain]  # (T, 8, 5, 3)
+    strips = positions[:, LEG_POINT_CHAINS]  # (T, 8 legs, 5, 3)
     rec.log(f"{root}/legs", rr.LineStrips3D.from_fields(radii=0.002, colors=[[120, 80, 50]]), static=True)
     rec.send_columns(f"{root}/legs", indexes=_time_index(time_s),
                      columns=rr.LineStrips3D.columns(strips=list(strips.reshape(-1, 5, 3))).partition(lengths=[8] * frames))
