@@ -79,7 +79,7 @@ def main() -> None:
                "vs_c_default": compare(mjx_v, c_default), "vs_c_same_settings": compare(mjx_v, c_same)}
         print(json.dumps(row), flush=True)
         rows.append(row)
-        result = {"device": str(jax.devices()[0]), "rows": rows}
+        result = {"device": jax.devices()[0].device_kind, "rows": rows}
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")

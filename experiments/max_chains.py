@@ -34,8 +34,10 @@ def try_batch(model, batch: int, run: bool) -> dict:
         if not run:
             return {"batch": batch, "compiled": True, "ran": False}
         tables = jnp.full(shape.shape, 0.5 * (model.control_low + model.control_high), jnp.float32)
+        compile_s = time.perf_counter() - t
+        t = time.perf_counter()
         jax.block_until_ready(compiled(tables))
-        return {"batch": batch, "ran": True, "fits": True, "seconds_with_compile": time.perf_counter() - t}
+        return {"batch": batch, "ran": True, "fits": True, "compile_s": compile_s, "run_s": time.perf_counter() - t}
     except Exception as err:  # XLA reports running out of memory as a runtime error
         return {"batch": batch, "ran": run, "fits": False, "error": str(err).splitlines()[0][:200]}
 
@@ -68,11 +70,13 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/max_chains.json"))
     parser.add_argument("--duration-s", type=float, default=None, help="scored seconds (default: the model's)")
     parser.add_argument("--max-run-s", type=float, default=60.0, help="only compile sizes that would run longer")
+    parser.add_argument("--models", nargs="*", choices=("pointmass", "mjx"), default=["pointmass", "mjx"])
     args = parser.parse_args()
     device = jax.local_devices()[0]
     limit = device.memory_stats()["bytes_limit"]
     rows = []
-    for name, overrides in (("pointmass", {}), ("mjx", {"backend": "mjx"})):
+    for name in args.models:
+        overrides = {"backend": "mjx"} if name == "mjx" else {}
         if args.duration_s:
             overrides["duration_s"] = args.duration_s
         model = models.load(name, **overrides)
@@ -81,9 +85,9 @@ def main() -> None:
         per_candidate = (b_large - b_small) / (large - small)
         fixed = b_small - per_candidate * small
         estimate = int((limit - fixed) / per_candidate)
-        # A real run only where it takes about a minute at the throughput of the largest probe.
+        # A real run only where it would take at most --max-run-s at the throughput of the largest probe.
         probe = try_batch(model, large, run=True)
-        seconds = probe["seconds_with_compile"] * estimate / large
+        seconds = probe["run_s"] * estimate / large
         run = seconds < args.max_run_s
         checks = [probe, try_batch(model, int(0.9 * estimate), run),
                   try_batch(model, 1 << int(np.ceil(np.log2(estimate))), run)]
@@ -94,7 +98,7 @@ def main() -> None:
                "max_chains_with_micro_batches_estimate": int(0.5 * limit / state_bytes_per_chain(model))}
         print(json.dumps(row), flush=True)
         rows.append(row)
-    result = {"device": str(device), "bytes_limit": limit, "rows": rows}
+    result = {"device": device.device_kind, "bytes_limit": limit, "rows": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")

@@ -198,6 +198,19 @@ def keep_best(state, x, energy, aux) -> dict:
             "best_aux": pick(better, aux, state.best_aux)}
 
 
+def check_groups(chains: int, group_size: int, chain_params, what: str) -> int:
+    """The number of groups of ``group_size`` consecutive chains; refuses a remainder or a group mixing weights."""
+    if chains % group_size:
+        raise ValueError(f"{chains} chains do not split into {what} of {group_size}; use a multiple of it.")
+    groups = chains // group_size
+    for leaf in jax.tree.leaves(chain_params):
+        block = np.asarray(leaf).reshape((groups, group_size, -1))
+        if np.any(block != block[:, :1]):
+            raise ValueError(f"the chains of one of the {what} must share their objective weights: give each setting "
+                             f"a multiple of {group_size} chains.")
+    return groups
+
+
 def check_start(x0, config) -> jax.Array:
     """x0 as float32 (chains, D), refused (one sentence) if misshapen, non-finite or out of bounds."""
     x0 = jnp.asarray(x0, jnp.float32)

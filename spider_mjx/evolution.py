@@ -111,23 +111,10 @@ def _strategy_and_params(config: EvolutionConfig, dim: int):
     return strategy, params
 
 
-def _groups(chains: int, config: EvolutionConfig) -> int:
-    if chains % config.population_size:
-        raise ValueError(f"{chains} chains do not split into strategies of population_size "
-                         f"{config.population_size}; use a multiple of it.")
-    return chains // config.population_size
-
-
 def init(energy_fn: Callable, x0, *, key, config: EvolutionConfig, chain_params=None) -> EvolutionState:
     """Evaluate every chain's x0 and start one strategy per group at its first chain's x0."""
     x0 = driver.check_start(x0, config)
-    groups = _groups(x0.shape[0], config)
-    if chain_params is not None:
-        for leaf in jax.tree.leaves(chain_params):
-            block = np.asarray(leaf).reshape((groups, config.population_size, -1))
-            if np.any(block != block[:, :1]):
-                raise ValueError("every strategy's chains must share their objective weights: give each setting "
-                                 "a multiple of population_size chains.")
+    driver.check_groups(x0.shape[0], config.population_size, chain_params, "strategies (population_size)")
     key = jax.random.key(key) if isinstance(key, int) else key
     return jax.jit(lambda x, k, p: initial_state(energy_fn, x, k, config, p))(x0, key, chain_params)
 
