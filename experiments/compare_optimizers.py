@@ -30,19 +30,16 @@ import numpy as np
 # Full CMA-ES needs a 3200 x 3200 eigendecomposition per generation on the point-mass spider; gradients exist on
 # the point-mass spider only (see spider_mjx/gradient.py).
 OPTIMIZERS = {"pointmass": ("sa", "sep-cmaes", "openes", "gradient"), "mjx": ("sa", "cmaes", "openes")}
-REPLICA_EXCHANGE = "sa-pt"  # the annealer with replica exchange (--exchange-* settings); not a default entry
 TITLES = {"pointmass": "point-mass spider", "mjx": "rigid spider"}
 CHUNKS = 8  # budgets of 8k + 1 evaluations give every optimizer 8 whole chunks (SA's init takes 9, the others' 1)
 
 
-def config_for(name: str, model, budget: int, population_size: int, exchange: dict | None = None):
+def config_for(name: str, model, budget: int, population_size: int):
     from spider_mjx import anneal, evolution, gradient
 
     box = {"low": model.control_low, "high": model.control_high}
     if name == "sa":
         config = anneal.AnnealConfig(**box, move_fraction=0.05)
-    elif name == REPLICA_EXCHANGE:
-        config = anneal.AnnealConfig(**box, move_fraction=0.05, **(exchange or {}))
     elif name == "gradient":
         config = gradient.GradientConfig(**box)
     else:
@@ -67,7 +64,7 @@ def run_one(name, energy, weights, x0, seed, config):
                      "wall_time_s": time.perf_counter() - started, "best_energy": float(best[i]),
                      "best_forward_velocity_m_per_s": float(np.asarray(state.best_aux["forward_velocity"])[i])})
 
-    result = driver.run(driver.module("sa" if name == REPLICA_EXCHANGE else name), energy, x0, key=jax.random.key(seed + 1000), config=config,
+    result = driver.run(driver.module(name), energy, x0, key=jax.random.key(seed + 1000), config=config,
                         chain_params=weights, callback=record)
     jax.block_until_ready(result.best_energy)
     extra = {}
@@ -96,13 +93,9 @@ def measure(args) -> None:
     meta = {"model": args.model, "chains": args.chains, "budget_per_chain": args.budget, "seeds": args.seeds,
             "population_size": args.population_size, "device": device_name(),
             "duration_s": model.config.duration_s, "preset": objective.DEFAULT_PRESET[args.model]}
-    if REPLICA_EXCHANGE in (args.optimizers or ()):
-        meta.update(exchange_group_size=args.exchange_group_size, exchange_temperature_ratio=args.exchange_temperature_ratio)
     curves, finals = [], []
     for name in args.optimizers or OPTIMIZERS[args.model]:
-        exchange = {"exchange_group_size": args.exchange_group_size,
-                    "exchange_temperature_ratio": args.exchange_temperature_ratio}
-        config = config_for(name, model, args.budget, args.population_size, exchange)
+        config = config_for(name, model, args.budget, args.population_size)
         warm = dataclasses.replace(config, iterations=config.chunk_size)
         t = time.perf_counter()
         x_warm = initial_controls(model, args.chains, jax.random.key(999))
@@ -209,9 +202,6 @@ def main() -> None:
     parser.add_argument("--budget", type=int, default=201, help="evaluations per chain (8k + 1)")
     parser.add_argument("--population-size", type=int, default=16, help="chains per evolution strategy")
     parser.add_argument("--seeds", type=int, default=3)
-    parser.add_argument("--exchange-group-size", type=int, default=8, help=f"{REPLICA_EXCHANGE}: chains per ladder")
-    parser.add_argument("--exchange-temperature-ratio", type=float, default=10.0,
-                        help=f"{REPLICA_EXCHANGE}: hottest over coldest temperature of a ladder")
     parser.add_argument("--duration-s", type=float, default=None, help="scored seconds (default: the model's)")
     parser.add_argument("--cache", type=Path, default=Path("/tmp/spider_mjx_xla_cache"))
     parser.add_argument("--out", type=Path, default=Path("runs/optimizers"))

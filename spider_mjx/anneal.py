@@ -27,13 +27,6 @@ The rules, per chain:
   chains of the test). Out-of-bounds values are *reflected* back into ``[low, high]``: the
   reflected kernel stays symmetric, so the chain samples the Boltzmann distribution inside the box
   without the pile-up on the boundary that clipping causes.
-* **Replica exchange** (parallel tempering, off by default): with ``exchange_group_size`` G > 1,
-  consecutive chains form groups of G (a group must not mix objective weights) whose initial
-  temperatures are spread geometrically over a factor ``exchange_temperature_ratio`` (slot 0
-  coldest). Every ``exchange_every`` iterations, neighbouring slots (pairs starting at even and at
-  odd slots in turn) swap their current solutions with probability
-  ``min(1, exp((1/T_i - 1/T_j) (E_i - E_j)))``; temperatures, counters and best-so-far stay with
-  the slot. Swaps cost no evaluation.
 * **Automatic initial temperature** (``initial_temperature=None``): each chain makes
   ``auto_temperature_rounds`` proposals from ``x0``; ``T0`` is set so
   that the mean uphill move would be accepted with probability ``auto_acceptance`` (Kirkpatrick
@@ -89,12 +82,6 @@ class AnnealConfig(driver.SearchConfig):
     """Proposals per chain used to pick T0 when initial_temperature is None."""
     auto_acceptance: float = 0.8
     """Acceptance probability of the mean uphill move at T0 when it is picked automatically."""
-    exchange_group_size: int = 1
-    """Replica exchange: consecutive chains of this many form one temperature ladder (1: no exchange)."""
-    exchange_temperature_ratio: float = 10.0
-    """Replica exchange: hottest over coldest initial temperature of a ladder."""
-    exchange_every: int = 1
-    """Replica exchange: iterations between swap attempts."""
 
     def __post_init__(self):
         super().__post_init__()
@@ -104,11 +91,9 @@ class AnnealConfig(driver.SearchConfig):
             "min_step_size": self.min_step_size,
             "move_fraction": self.move_fraction,
             "auto_acceptance": self.auto_acceptance,
-            "exchange_temperature_ratio": self.exchange_temperature_ratio,
         }
         driver.check_numbers(floats)
-        driver.check_positive_integers(self, ("accepts_per_temperature", "rejection_window", "auto_temperature_rounds",
-                                                 "exchange_group_size", "exchange_every"))
+        driver.check_positive_integers(self, ("accepts_per_temperature", "rejection_window", "auto_temperature_rounds"))
         per_chain = {"cooling_factor": self.cooling_factor}
         if self.initial_temperature is not None:
             per_chain["initial_temperature"] = self.initial_temperature
@@ -134,8 +119,6 @@ class AnnealConfig(driver.SearchConfig):
             raise ValueError(f"move_fraction must lie in (0, 1], got {self.move_fraction!r}.")
         if not 0 < self.auto_acceptance < 1:
             raise ValueError(f"auto_acceptance must lie in (0, 1), got {self.auto_acceptance!r}.")
-        if not 1 <= self.exchange_temperature_ratio < math.inf:
-            raise ValueError(f"exchange_temperature_ratio must be finite and at least 1, got {self.exchange_temperature_ratio!r}.")
 
     @property
     def max_window_rejections(self) -> int:
@@ -179,7 +162,6 @@ class AnnealState(NamedTuple):
     accepted: Array  # (chains,) accepted proposals in total
     restarts: Array  # (chains,) rejection-ratio reverts
     nonfinite: Array  # (chains,) proposals whose energy was NaN or inf
-    exchanges: Array  # (chains,) replica-exchange swaps this slot took part in
 
 
 def _propose(keys: Array, x: Array, config: AnnealConfig) -> Array:
@@ -206,8 +188,6 @@ def _iteration_keys(state_key: Array, iteration: Array) -> tuple[Array, Array]:
 def init(energy_fn: EnergyFn, x0: Array, *, key: Array, config: AnnealConfig, chain_params=None) -> AnnealState:
     """Evaluate x0 (and, for an automatic T0, a few proposals from it) and build the state."""
     x0 = driver.check_start(x0, config)
-    if config.exchange_group_size > 1:
-        driver.check_groups(x0.shape[0], config.exchange_group_size, chain_params, "replica-exchange groups")
     config.per_chain("cooling_factor", x0.shape[0])
     if config.initial_temperature is not None:
         config.per_chain("initial_temperature", x0.shape[0])
@@ -225,7 +205,6 @@ def _initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
         evaluations = evaluations + config.auto_temperature_rounds
     else:
         t0 = config.per_chain("initial_temperature", chains)
-    t0 = t0 * _ladder(chains, config)
     zeros = jnp.zeros((chains,), jnp.int32)
     return AnnealState(
         key=chain_keys, iteration=jnp.zeros((), jnp.int32),
@@ -234,38 +213,8 @@ def _initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
         best_x=x0, best_energy=energy, best_aux=aux,
         initial_temperature=t0, temperature=t0, annealing_steps=zeros, accepts_at_temperature=zeros,
         window_proposals=zeros, window_rejections=zeros, evaluations=evaluations,
-        accepted=zeros, restarts=zeros, nonfinite=zeros, exchanges=zeros,
+        accepted=zeros, restarts=zeros, nonfinite=zeros,
     )
-
-
-def _ladder(chains: int, config: AnnealConfig) -> Array:
-    """Per-chain temperature factors: geometric from 1 to exchange_temperature_ratio within each group."""
-    size = config.exchange_group_size
-    if size == 1:
-        return jnp.ones((chains,), jnp.float32)
-    slot = jnp.arange(chains) % size
-    return (config.exchange_temperature_ratio ** (slot / (size - 1))).astype(jnp.float32)
-
-
-def _exchange(state: AnnealState, config: AnnealConfig) -> AnnealState:
-    """One replica-exchange pass: neighbouring slots (from even or odd slots, alternating) may swap solutions."""
-    chains = state.energy.shape[0]
-    index = jnp.arange(chains)
-    slot = index % config.exchange_group_size
-    attempt = state.iteration // config.exchange_every
-    lower = (slot % 2 == attempt % 2) & (slot + 1 < config.exchange_group_size)  # first chain of a pair
-    upper = jnp.roll(lower, 1)
-    partner = jnp.where(lower, index + 1, jnp.where(upper, index - 1, index)) % chains
-    beta = 1.0 / state.temperature
-    log_ratio = (beta - beta[partner]) * (state.energy - state.energy[partner])
-    # The pair's draw comes from its lower chain's stream: no key is shared between chains.
-    u = jax.vmap(lambda k: jax.random.uniform(jax.random.fold_in(jax.random.fold_in(k, state.iteration), 2)))(state.key)
-    swap_lower = lower & (jnp.log(u) < log_ratio)  # NaN (inf - inf) never swaps
-    swap = swap_lower | (upper & jnp.roll(swap_lower, 1))
-    source = jnp.where(swap, partner, index)
-    moved = {name: jax.tree.map(lambda a: a[source], getattr(state, name))
-             for name in ("x", "energy", "aux", "previous_x", "previous_energy", "previous_aux")}
-    return state._replace(**moved, exchanges=state.exchanges + swap)
 
 
 def _auto_temperature(energy_fn, x0, energy, chain_keys, config, chain_params) -> Array:
@@ -332,11 +281,7 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
         window_proposals=window_proposals, window_rejections=window_rejections,
         evaluations=state.evaluations + 1, accepted=state.accepted + accept,
         restarts=state.restarts + revert, nonfinite=state.nonfinite + (~finite),
-        exchanges=state.exchanges,
     )
-    if config.exchange_group_size > 1:
-        exchange_now = (state.iteration + 1) % config.exchange_every == 0
-        new_state = jax.lax.cond(exchange_now, lambda s: _exchange(s, config), lambda s: s, new_state)
     metrics = {"accepted": accept, "reverted": revert, "nonfinite": ~finite, "candidate_energy": cand_energy}
     return new_state, metrics
 
@@ -362,7 +307,6 @@ def make_chunk(energy_fn: EnergyFn, config: AnnealConfig) -> Callable:
             "nonfinite": state.nonfinite,
             "annealing_steps": state.annealing_steps,
             "evaluations": state.evaluations,
-            "exchanges": state.exchanges,
         }
         return state, summary
 

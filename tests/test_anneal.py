@@ -223,10 +223,6 @@ def test_rosenbrock_2d_valley_floor():
         {"min_step_size": 0.5, "step_size": 0.1},
         {"move_fraction": 0.0},
         {"auto_acceptance": 1.0},
-        {"exchange_group_size": 0},
-        {"exchange_every": 0},
-        {"exchange_temperature_ratio": 0.5},
-        {"exchange_temperature_ratio": float("inf")},
     ],
 )
 def test_invalid_config_refused_with_one_sentence(kwargs):
@@ -248,47 +244,3 @@ def test_bad_shapes_refused_before_compiling():
         anneal.init(functions.sphere, jnp.full((4, 2), jnp.nan), key=jax.random.key(0), config=cfg)
     with pytest.raises(ValueError, match="energies of shape"):
         anneal.init(lambda x: jnp.zeros((1,)), jnp.zeros((4, 2)), key=jax.random.key(0), config=cfg)
-
-
-@pytest.mark.parametrize("cold_energy, hot_energy", [(0.0, 1.0), (1.0, 0.0)])
-def test_replica_exchange_swaps_with_the_metropolis_probability(cold_energy, hot_energy):
-    pairs = 10000
-    cfg = AnnealConfig(low=0.0, high=1e6, initial_temperature=1.0, exchange_group_size=2, exchange_temperature_ratio=2.0)
-    x0 = jnp.arange(2 * pairs, dtype=jnp.float32)[:, None]
-    state = anneal.init(constant(0.0), x0, key=jax.random.key(5), config=cfg)
-    np.testing.assert_allclose(np.asarray(state.temperature)[:4], [1.0, 2.0, 1.0, 2.0])
-    energy = jnp.tile(jnp.array([cold_energy, hot_energy], jnp.float32), pairs)
-    swapped = anneal._exchange(state._replace(energy=energy, previous_energy=energy), cfg)
-    # p = min(1, exp((1/T_cold - 1/T_hot) (E_cold - E_hot))) = exp(-0.5), or 1 when the hot chain is lower.
-    p = min(1.0, math.exp(0.5 * (cold_energy - hot_energy)))
-    took = np.asarray(swapped.exchanges)
-    np.testing.assert_array_equal(took[0::2], took[1::2])
-    assert abs(took[0::2].mean() - p) < 4 * math.sqrt(p * (1 - p) / pairs) + 1e-9
-    # Solutions and their energies travel together; temperatures stay with the slot.
-    x = np.asarray(swapped.x[:, 0]).astype(int)
-    np.testing.assert_array_equal(x, np.where(took == 1, np.arange(2 * pairs) ^ 1, np.arange(2 * pairs)))
-    np.testing.assert_array_equal(np.asarray(swapped.energy), np.asarray(energy)[x])
-    np.testing.assert_array_equal(np.asarray(swapped.temperature), np.asarray(state.temperature))
-
-
-def test_replica_exchange_keeps_energies_true_counts_and_chunk_independence():
-    cfg = AnnealConfig(low=-5.12, high=5.12, initial_temperature=0.5, exchange_group_size=4,
-                       exchange_temperature_ratio=8.0, exchange_every=3, iterations=120, chunk_size=7)
-    x0 = jax.random.uniform(jax.random.key(4), (16, 2), minval=-5, maxval=5)
-    a = anneal.run(functions.rastrigin, x0, key=2, config=cfg)
-    b = anneal.run(functions.rastrigin, x0, key=2, config=AnnealConfig(**{**cfg.__dict__, "chunk_size": 120}))
-    leaves_equal(a.state, b.state)
-    np.testing.assert_allclose(np.asarray(a.state.initial_temperature)[:4], [0.5, 1.0, 2.0, 4.0], rtol=1e-6)
-    assert a.evaluations == 16 * (1 + 120)  # swaps cost no evaluation
-    np.testing.assert_allclose(np.asarray(a.energy), np.asarray(functions.rastrigin(a.x)), rtol=1e-6)
-    np.testing.assert_allclose(np.asarray(a.best_energy), np.asarray(functions.rastrigin(a.best_x)), rtol=1e-6)
-    assert np.all(np.asarray(a.state.exchanges) > 0) and np.all(np.asarray(a.state.exchanges) <= 120 // 3)
-
-
-def test_replica_exchange_groups_must_divide_the_chains_and_share_weights():
-    cfg = AnnealConfig(low=0.0, high=1.0, initial_temperature=1.0, exchange_group_size=4)
-    with pytest.raises(ValueError, match="do not split into replica-exchange groups of 4"):
-        anneal.init(constant(0.0), jnp.zeros((6, 2)), key=jax.random.key(0), config=cfg)
-    weights = {"w": jnp.array([1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0, 2.0])}
-    with pytest.raises(ValueError, match="share their objective weights"):
-        anneal.init(lambda x, p: p["w"], jnp.zeros((8, 2)), key=jax.random.key(0), config=cfg, chain_params=weights)
