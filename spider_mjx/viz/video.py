@@ -26,6 +26,9 @@ class VideoUnavailable(RuntimeError):
     """This machine cannot write an mp4 (no PyAV, or no working MuJoCo offscreen renderer)."""
 
 
+OTHER_BACKENDS = "MUJOCO_GL=egl (a GPU's or Mesa's EGL) or MUJOCO_GL=osmesa (software) may work instead"
+
+
 def use_headless_gl() -> None:
     """Pick EGL for MuJoCo's renderer on a Linux machine without a display, unless MUJOCO_GL says otherwise.
 
@@ -44,9 +47,12 @@ def check_available(width: int, height: int) -> None:
         raise VideoUnavailable("writing an mp4 needs PyAV: pip install 'spider-mjx[video]'.") from None
     if "libx264" not in av.codecs_available:
         raise VideoUnavailable("this PyAV build has no libx264 encoder for the mp4.")
-    import mujoco
-
     backend = os.environ.get("MUJOCO_GL") or "glfw"
+    try:
+        import mujoco  # loads the GL backend MUJOCO_GL names, which may fail on more than ImportError
+    except Exception as err:  # noqa: BLE001
+        raise VideoUnavailable(f"MuJoCo could not load its renderer with MUJOCO_GL={backend} "
+                               f"({type(err).__name__}); {OTHER_BACKENDS}.") from None
     if not hasattr(mujoco, "Renderer"):
         raise VideoUnavailable(f"MuJoCo's renderer could not be loaded with MUJOCO_GL={backend} (is PyOpenGL installed?).")
     scene_model = _scene_spec(width, height).compile()
@@ -54,7 +60,7 @@ def check_available(width: int, height: int) -> None:
         mujoco.Renderer(scene_model, height, width).close()
     except Exception as err:  # noqa: BLE001 - every GL failure means the same thing to the user
         raise VideoUnavailable(f"MuJoCo's offscreen renderer does not work here with MUJOCO_GL={backend} "
-                               f"({type(err).__name__}); try MUJOCO_GL=egl or MUJOCO_GL=osmesa.") from None
+                               f"({type(err).__name__}); {OTHER_BACKENDS}.") from None
 
 
 def _scene_spec(width: int, height: int, spec=None):
@@ -141,6 +147,8 @@ def render_frames(model, table, seconds: float | None, width: int, height: int, 
                 data.qpos[:] = record["qpos"][t]
             mujoco.mj_forward(scene_model, data)
             renderer.update_scene(data, _camera(body_path[t], span))
+            for light in renderer.scene.lights[: renderer.scene.nlight]:
+                light.pos[:2] = body_path[t][:2]  # shadows are drawn around the light: keep it above the spider
             if model.name == "pointmass":
                 _draw_pointmass(renderer.scene, positions[t], contact[t], model.body_length_m / 2)
             yield renderer.render()
