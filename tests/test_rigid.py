@@ -72,6 +72,19 @@ def test_backends_agree_on_forward_velocity_of_full_evaluations(rigid_c, rigid_m
     np.testing.assert_allclose(vx, vc, rtol=0.05)
 
 
+def test_mjx_terms_reduced_in_the_loop_equal_terms_from_every_physics_step(rigid_mjx):
+    from spider_mjx.models import rigid
+
+    tables = np.stack([alternating_gait(), alternating_gait(direction=-1.0)])
+    reduced = jax.device_get(rigid_mjx.evaluate(tables))
+    # Batched like the evaluation: a lone candidate's physics rounds differently, and gaits are chaotic.
+    _, sensors = jax.device_get(jax.jit(jax.vmap(rigid_mjx._mjx["trajectory"]))(jnp.asarray(tables)))
+    records = rigid._tick_records(np.asarray(sensors), rigid_mjx.substeps, rigid_mjx.layout, rigid_mjx.dt, np)
+    full = rigid._terms_from_records(records, tables, rigid_mjx.layout, rigid_mjx.config, np)
+    for name, value in full.items():
+        np.testing.assert_allclose(reduced[name], value, rtol=1e-5, atol=1e-7, err_msg=name)
+
+
 @pytest.mark.parametrize("backend", ["mujoco", "mjx"])
 def test_nan_candidate_gets_infinite_energy_and_spreads_nowhere(backend, rigid_c, rigid_mjx):
     model = rigid_c if backend == "mujoco" else rigid_mjx

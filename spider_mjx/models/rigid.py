@@ -76,7 +76,8 @@ class RigidConfig(ScoredWindow):
     threads: int | None = None
     """Threads of the mujoco backend; None uses every CPU."""
     scan_unroll: int = 1
-    """Physics steps per iteration of the mjx backend's lax.scan (a speed knob; same results)."""
+    """Ticks per iteration of the mjx backend's lax.scan: a speed knob that changes float rounding (on a GPU
+    enough to move chaotic gaits, see the README's levers)."""
 
     def __post_init__(self):
         if self.backend not in BACKENDS + ("auto",):
@@ -147,17 +148,22 @@ def _yaw(quat, xp):
     return xp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+def _motor_work(sensors, layout: _Layout, dt: float, xp):
+    """Work of all motors in one physics step, sum of |torque x rate| dt (J), from its sensor data (..., nsensor)."""
+    return xp.sum(xp.abs(sensors[..., layout.torque] * sensors[..., layout.rate]), axis=-1) * dt
+
+
+def _readings(sensors, layout: _Layout) -> dict:
+    """What the terms read of a tick's last sensor data (..., nsensor): body position and quaternion, foot heights."""
+    return {"body": sensors[..., layout.body_pos], "quat": sensors[..., layout.body_quat],
+            "foot_z": sensors[..., layout.foot_z]}
+
+
 def _tick_records(sensors, substeps: int, layout: _Layout, dt: float, xp):
-    """Per-tick readings from per-physics-step sensor data (..., steps, nsensor)."""
-    at_tick = sensors[..., substeps - 1 :: substeps, :]
-    power = xp.sum(xp.abs(sensors[..., layout.torque] * sensors[..., layout.rate]), axis=-1) * dt
-    work = power.reshape(power.shape[:-1] + (-1, substeps)).sum(axis=-1)
-    return {
-        "body": at_tick[..., layout.body_pos],
-        "quat": at_tick[..., layout.body_quat],
-        "foot_z": at_tick[..., layout.foot_z],
-        "work": work,
-    }
+    """Per-tick records from per-physics-step sensor data (..., steps, nsensor)."""
+    work = _motor_work(sensors, layout, dt, xp)
+    return {**_readings(sensors[..., substeps - 1 :: substeps, :], layout),
+            "work": work.reshape(work.shape[:-1] + (-1, substeps)).sum(axis=-1)}
 
 
 def _terms(records, table, start_body, start_quat, layout: _Layout, cfg: RigidConfig, xp):
@@ -254,7 +260,8 @@ class RigidSpider:
     def _terms_c(self, tables: np.ndarray) -> dict:
         tables = np.asarray(tables, np.float32)
         states, sensors = self._rollout_c(tables)
-        terms = _terms_from_sensors(sensors, tables, self.layout, self.config, self.substeps, self.dt, np)
+        records = _tick_records(sensors, self.substeps, self.layout, self.dt, np)
+        terms = _terms_from_records(records, tables, self.layout, self.config, np)
         # MuJoCo C resets a diverging simulation (time jumps back to 0) instead of returning NaN:
         # such candidates, and any with non-finite readings, are reported as NaN.
         expected = (np.arange(states.shape[1]) + 1) * self.dt
@@ -303,9 +310,8 @@ TERM_NAMES = ("forward_velocity", "lateral_drift", "heading_change", "energy", "
               "airborne_fraction", "duty_factor")
 
 
-def _terms_from_sensors(sensors, tables, layout: _Layout, cfg: RigidConfig, substeps: int, dt: float, xp):
-    """Terms from per-physics-step sensor data (..., steps, nsensor) of a settled-then-scored run."""
-    records = _tick_records(sensors, substeps, layout, dt, xp)
+def _terms_from_records(records, tables, layout: _Layout, cfg: RigidConfig, xp):
+    """Terms from the per-tick records (..., ticks, ...) of a settled-then-scored run."""
     settle = cfg.settle_ticks
     if settle > 0:
         start_body, start_quat = records["body"][..., settle - 1, :], records["quat"][..., settle - 1, :]
@@ -327,20 +333,34 @@ def _mjx_functions(config: RigidConfig) -> dict:
     data0 = mjx.make_data(model).replace(qpos=jnp.asarray(layout.home_qpos, jnp.float32))
     actuators = jnp.asarray(layout.actuators)
 
-    def simulate(table):
-        ctrl = _control_steps(table, config, substeps, jnp)  # (steps, 16)
+    def physics_step(d, u):
+        return mjx.step(model, d.replace(ctrl=jnp.zeros(mj_model.nu, jnp.float32).at[actuators].set(u)))
 
-        def physics_step(d, u):
-            d = d.replace(ctrl=jnp.zeros(mj_model.nu, jnp.float32).at[actuators].set(u))
-            d = mjx.step(model, d)
+    def simulate(table):
+        """qpos and every sensor at every physics step of one candidate (replays)."""
+
+        def record(d, u):
+            d = physics_step(d, u)
             return d, (d.qpos, d.sensordata)
 
-        _, (qpos, sensors) = jax.lax.scan(physics_step, data0, ctrl, unroll=config.scan_unroll)
-        return qpos, sensors
+        return jax.lax.scan(record, data0, _control_steps(table, config, substeps, jnp))[1]
+
+    def tick_records(table):
+        """The per-tick records of one candidate, reduced inside the loop: a few floats per tick, not every sensor
+        at every physics step, so that a candidate's memory does not grow with what is not scored."""
+        ctrl = _control_steps(table, config, substeps, jnp).reshape(-1, substeps, len(MOTOR_NAMES))
+
+        def tick(d, u_tick):
+            work = 0.0
+            for u in u_tick:  # the sub-steps of one tick (a static handful)
+                d = physics_step(d, u)
+                work = work + _motor_work(d.sensordata, layout, dt, jnp)
+            return d, {**_readings(d.sensordata, layout), "work": work}
+
+        return jax.lax.scan(tick, data0, ctrl, unroll=config.scan_unroll)[1]
 
     def terms_one(table):
-        _, sensors = simulate(table)
-        return _terms_from_sensors(sensors, table, layout, config, substeps, dt, jnp)
+        return _terms_from_records(tick_records(table), table, layout, config, jnp)
 
     terms = jax.vmap(terms_one)
     return {"terms": terms, "jit_terms": jax.jit(terms), "trajectory": jax.jit(simulate)}
