@@ -77,15 +77,18 @@ Config = GradientConfig
 SERIES = ("energy", "best_energy", "gradient_norm", "nonfinite_gradients")
 
 
-def _value_and_gradient(energy_fn, u, config, chain_params):
-    """Energies, aux, per-chain gradients dE/du (non-finite ones zeroed) and which were finite."""
+def _value_and_gradient(energy_fn, x, config, chain_params):
+    """Energies and aux at exactly ``x``, per-chain gradients dE/du in box-normalised coordinates (non-finite ones
+    zeroed) and which were finite."""
 
     def total(v):
-        energy, aux = driver.evaluate(energy_fn, driver.from_unit(v, config), chain_params)
+        energy, aux = driver.evaluate(energy_fn, v, chain_params)
         # Chains are independent, so the gradient of the sum is every chain's own gradient.
         return jnp.sum(jnp.where(jnp.isfinite(energy), energy, 0.0)), (energy, aux)
 
-    (_, (energy, aux)), gradient = jax.value_and_grad(total, has_aux=True)(u)
+    (_, (energy, aux)), gradient = jax.value_and_grad(total, has_aux=True)(x)
+    low, high = config.bounds(x.shape[-1])
+    gradient = gradient * (high - low)  # dE/du = dE/dx dx/du
     finite = jnp.all(jnp.isfinite(gradient), axis=1) & jnp.isfinite(energy)
     return energy, aux, jnp.where(finite[:, None], gradient, 0.0), finite
 
@@ -98,7 +101,7 @@ def init(energy_fn: Callable, x0, *, key=None, config: GradientConfig, chain_par
 
 def initial_state(energy_fn, x0, config: GradientConfig, chain_params) -> GradientState:
     u = driver.to_unit(x0, config)
-    energy, aux, gradient, finite = _value_and_gradient(energy_fn, u, config, chain_params)
+    energy, aux, gradient, finite = _value_and_gradient(energy_fn, x0, config, chain_params)
     return GradientState(
         iteration=jnp.zeros((), jnp.int32), x=x0, energy=energy, aux=aux, gradient=gradient,
         optimizer=driver.as_leaf_dict(config.optimizer().init(u)),
@@ -113,7 +116,7 @@ def step(state: GradientState, energy_fn, config: GradientConfig, chain_params=N
     opt_state = driver.from_leaf_dict(state.optimizer, jax.eval_shape(optimizer.init, u))
     updates, opt_state = optimizer.update(state.gradient, opt_state, u)
     x = driver.from_unit(jnp.clip(u + updates, 0.0, 1.0), config)
-    energy, aux, gradient, finite = _value_and_gradient(energy_fn, driver.to_unit(x, config), config, chain_params)
+    energy, aux, gradient, finite = _value_and_gradient(energy_fn, x, config, chain_params)
     new_state = state._replace(
         iteration=state.iteration + 1, x=x, energy=energy, aux=aux, gradient=gradient,
         optimizer=driver.as_leaf_dict(opt_state), **driver.keep_best(state, x, energy, aux),

@@ -92,6 +92,20 @@ def test_adam_converges_on_the_sphere_and_respects_the_box():
     np.testing.assert_allclose(np.asarray(shifted.x), 5.0, atol=1e-5)
 
 
+@pytest.mark.parametrize("name", ["sa", "cmaes", "openes", "gradient"])
+def test_the_stored_controls_are_the_evaluated_ones(name):
+    # The energy function hands back what it was given: the best (and current) controls must be exactly the
+    # points whose energies are stored, also where the box normalisation does not round-trip in float32.
+    def rastrigin_seeing(x):
+        return functions.rastrigin(x), {"seen": x}
+
+    config = configs((-5.3,) * 8, (2.9,) * 8, budget=41, population_size=4)[name]
+    x0 = jax.random.uniform(jax.random.key(1), (8, 8), minval=-5.3, maxval=2.9)
+    result = driver.run(driver.module(name), rastrigin_seeing, x0, key=0, config=config)
+    np.testing.assert_array_equal(np.asarray(result.best_aux["seen"]), np.asarray(result.best_x))
+    np.testing.assert_array_equal(np.asarray(result.aux["seen"]), np.asarray(result.x))
+
+
 def test_evolution_results_do_not_depend_on_the_chunk_size():
     x0 = jax.random.uniform(jax.random.key(4), (16, 5), minval=-5.12, maxval=5.12)
     runs = [evolution.run(functions.rastrigin, x0, key=5, config=evolution.EvolutionConfig(
