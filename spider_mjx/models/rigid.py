@@ -76,7 +76,7 @@ class RigidConfig(ScoredWindow):
     threads: int | None = None
     """Threads of the mujoco backend; None uses every CPU."""
     scan_unroll: int = 1
-    """Ticks per iteration of the mjx backend's lax.scan: a speed knob that changes float rounding (on a GPU
+    """Physics steps per iteration of the mjx backend's lax.scan: a speed knob that changes float rounding (on a GPU
     enough to move chaotic gaits, see the README's levers)."""
 
     def __post_init__(self):
@@ -159,11 +159,16 @@ def _readings(sensors, layout: _Layout) -> dict:
             "foot_z": sensors[..., layout.foot_z]}
 
 
+def _per_tick(readings: dict, work, substeps: int) -> dict:
+    """Per-tick records from per-physics-step readings (..., steps, k) and work (..., steps): the readings at each
+    tick's last step, the work summed over its steps."""
+    return {**{k: v[..., substeps - 1 :: substeps, :] for k, v in readings.items()},
+            "work": work.reshape(work.shape[:-1] + (-1, substeps)).sum(axis=-1)}
+
+
 def _tick_records(sensors, substeps: int, layout: _Layout, dt: float, xp):
     """Per-tick records from per-physics-step sensor data (..., steps, nsensor)."""
-    work = _motor_work(sensors, layout, dt, xp)
-    return {**_readings(sensors[..., substeps - 1 :: substeps, :], layout),
-            "work": work.reshape(work.shape[:-1] + (-1, substeps)).sum(axis=-1)}
+    return _per_tick(_readings(sensors, layout), _motor_work(sensors, layout, dt, xp), substeps)
 
 
 def _terms(records, table, start_body, start_quat, layout: _Layout, cfg: RigidConfig, xp):
@@ -346,18 +351,16 @@ def _mjx_functions(config: RigidConfig) -> dict:
         return jax.lax.scan(record, data0, _control_steps(table, config, substeps, jnp))[1]
 
     def tick_records(table):
-        """The per-tick records of one candidate, reduced inside the loop: a few floats per tick, not every sensor
-        at every physics step, so that a candidate's memory does not grow with what is not scored."""
-        ctrl = _control_steps(table, config, substeps, jnp).reshape(-1, substeps, len(MOTOR_NAMES))
+        """The per-tick records of one candidate from only what the terms read at each physics step (15 readings
+        and the motors' work), not every sensor: a candidate's memory does not grow with what is not scored."""
 
-        def tick(d, u_tick):
-            work = 0.0
-            for u in u_tick:  # the sub-steps of one tick (a static handful)
-                d = physics_step(d, u)
-                work = work + _motor_work(d.sensordata, layout, dt, jnp)
-            return d, {**_readings(d.sensordata, layout), "work": work}
+        def read(d, u):
+            d = physics_step(d, u)
+            return d, {**_readings(d.sensordata, layout), "work": _motor_work(d.sensordata, layout, dt, jnp)}
 
-        return jax.lax.scan(tick, data0, ctrl, unroll=config.scan_unroll)[1]
+        steps = jax.lax.scan(read, data0, _control_steps(table, config, substeps, jnp), unroll=config.scan_unroll)[1]
+        work = steps.pop("work")
+        return _per_tick(steps, work, substeps)
 
     def terms_one(table):
         return _terms_from_records(tick_records(table), table, layout, config, jnp)
