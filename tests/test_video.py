@@ -19,7 +19,8 @@ def renderer_missing() -> str | None:
     return None
 
 
-needs_renderer = pytest.mark.skipif(renderer_missing() is not None, reason=f"no offscreen renderer: {renderer_missing()}")
+RENDERER_MISSING = renderer_missing()
+needs_renderer = pytest.mark.skipif(RENDERER_MISSING is not None, reason=f"no offscreen renderer: {RENDERER_MISSING}")
 
 
 def decoded(path):
@@ -37,10 +38,9 @@ def run_dir(tmp_path_factory):
 
 
 def test_frame_ticks_follow_simulated_time():
-    time_s = np.arange(80) * 0.01
-    ticks = video._frame_ticks(time_s, 0.01, fps=25)
+    ticks = video._frame_ticks(80, 0.01, fps=25)
     np.testing.assert_array_equal(ticks, np.arange(0, 80, 4))
-    assert video._frame_ticks(time_s, 0.01, fps=1000).max() == 79
+    assert video._frame_ticks(80, 0.01, fps=1000).max() == 79
 
 
 @needs_renderer

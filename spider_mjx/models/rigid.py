@@ -154,7 +154,7 @@ def _motor_work(sensors, layout: _Layout, dt: float, xp):
 
 
 def _readings(sensors, layout: _Layout) -> dict:
-    """What the terms read of a tick's last sensor data (..., nsensor): body position and quaternion, foot heights."""
+    """What the terms read of sensor data (..., nsensor): body position and quaternion, foot heights."""
     return {"body": sensors[..., layout.body_pos], "quat": sensors[..., layout.body_quat],
             "foot_z": sensors[..., layout.foot_z]}
 

@@ -16,8 +16,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from spider_mjx.anneal import SERIES as CHAIN_SERIES
-from spider_mjx.models.pointmass import LEG_POINT_CHAINS  # the annealer's; other optimizers pass their own
+from spider_mjx.anneal import SERIES as CHAIN_SERIES  # the annealer's; other optimizers pass their own
+from spider_mjx.models.pointmass import LEG_POINT_CHAINS
 APPLICATION = "spider_mjx"
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from spider_mjx import runs
+from spider_mjx.models.pointmass import LEG_POINT_CHAINS
 
 FLOOR_SQUARE_M = 0.1
 BODY_RGBA = np.array([0.35, 0.25, 0.2, 1.0], np.float32)
@@ -86,10 +87,10 @@ def _scene_spec(width: int, height: int, spec=None):
     return spec
 
 
-def _frame_ticks(time_s: np.ndarray, tick_s: float, fps: float) -> np.ndarray:
+def _frame_ticks(ticks: int, tick_s: float, fps: float) -> np.ndarray:
     """The tick shown in each video frame: every 1/fps seconds of simulated time from the first tick."""
-    frame_times = np.arange(0.0, len(time_s) * tick_s - 1e-9, 1.0 / fps)
-    return np.minimum(np.round(frame_times / tick_s).astype(int), len(time_s) - 1)
+    frame_times = np.arange(0.0, ticks * tick_s - 1e-9, 1.0 / fps)
+    return np.minimum(np.round(frame_times / tick_s).astype(int), ticks - 1)
 
 
 def _add_geom(scene, geom_type, size, pos, rgba) -> None:
@@ -126,7 +127,7 @@ def render_frames(model, table, seconds: float | None, width: int, height: int, 
     import mujoco
 
     record = model.trajectory(np.asarray(table), seconds)
-    ticks = _frame_ticks(record["time_s"], model.config.tick_s, fps)
+    ticks = _frame_ticks(len(record["time_s"]), model.config.tick_s, fps)
     if model.name == "pointmass":
         scene_model = _scene_spec(width, height).compile()
         positions = np.asarray(record["positions"])  # (T, 33, 3)
@@ -159,8 +160,6 @@ def render_frames(model, table, seconds: float | None, width: int, height: int, 
 def _draw_pointmass(scene, points: np.ndarray, feet_on_ground: np.ndarray, carapace_radius_m: float) -> None:
     """The cephalothorax as a sphere through the hips, each leg as capsules joint to joint."""
     import mujoco
-
-    from spider_mjx.models.pointmass import LEG_POINT_CHAINS
 
     sphere = mujoco.mjtGeom.mjGEOM_SPHERE
     _add_geom(scene, sphere, [carapace_radius_m, 0, 0], points[0], BODY_RGBA)
