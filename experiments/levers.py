@@ -8,12 +8,15 @@ seconds per second, median of 3 after a compile), and fidelity: the forward velo
 perturbed walking gaits and 8 random tables over a full evaluation, MJX with the variant against
 MuJoCo C with the DEFAULT settings (the physics we claim) and against MuJoCo C with the same
 variant, plus the count of candidates that one side reports unstable (NaN) and the other not.
+XLA flags (``XLA_FLAGS``) and the matmul precision (``JAX_DEFAULT_MATMUL_PRECISION``) hold for a
+whole process: run the script once per setting; the JSON records the ones it ran under.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -79,7 +82,9 @@ def main() -> None:
                "vs_c_default": compare(mjx_v, c_default), "vs_c_same_settings": compare(mjx_v, c_same)}
         print(json.dumps(row), flush=True)
         rows.append(row)
-        result = {"device": jax.devices()[0].device_kind, "rows": rows}
+        # XLA flags and the matmul precision are per process: a row says which ones it ran under.
+        result = {"device": jax.devices()[0].device_kind, "xla_flags": os.environ.get("XLA_FLAGS", ""),
+                  "matmul_precision": str(jax.config.jax_default_matmul_precision), "rows": rows}
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")

@@ -289,28 +289,13 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
 def make_chunk(energy_fn: EnergyFn, config: AnnealConfig) -> Callable:
     """A jitted ``(state, chain_params, length) -> (state, chunk_summary)`` running ``length`` steps."""
 
-    def chunk(state, chain_params, length):
-        def body(s, _):
-            s, m = step(s, energy_fn, config, chain_params)
-            return s, (m["accepted"], m["reverted"], m["nonfinite"])
+    def summarise(state, metrics):
+        accepted = jnp.mean(metrics["accepted"], axis=0)
+        return {"temperature": state.temperature, "acceptance_ratio": accepted, "rejection_ratio": 1.0 - accepted,
+                "restarts": state.restarts, "reverts_in_chunk": jnp.sum(metrics["reverted"], axis=0),
+                "nonfinite": state.nonfinite, "annealing_steps": state.annealing_steps}
 
-        state, (acc, rev, bad) = jax.lax.scan(body, state, None, length=length)
-        summary = {
-            "iteration": jnp.broadcast_to(state.iteration, state.energy.shape),
-            "energy": state.energy,
-            "best_energy": state.best_energy,
-            "temperature": state.temperature,
-            "acceptance_ratio": jnp.mean(acc, axis=0),
-            "rejection_ratio": 1.0 - jnp.mean(acc, axis=0),
-            "restarts": state.restarts,
-            "reverts_in_chunk": jnp.sum(rev, axis=0),
-            "nonfinite": state.nonfinite,
-            "annealing_steps": state.annealing_steps,
-            "evaluations": state.evaluations,
-        }
-        return state, summary
-
-    return jax.jit(chunk, static_argnums=2)
+    return driver.scan_chunk(step, energy_fn, config, summarise)
 
 
 def run(energy_fn: EnergyFn, x0: Array, **kwargs) -> driver.Result:

@@ -121,8 +121,14 @@ def annealer_rows(model, batch, iterations) -> list[dict]:
                                  chunk_size=iterations, initial_temperature=1.0)
     state = anneal.init(energy, x0, key=jax.random.key(0), config=config, chain_params=weights)
     chunk = anneal.make_chunk(energy, config)
+    latest = {"state": state}
+
+    def iterations_from_latest():  # a chunk consumes (donates) the state it is given
+        latest["state"], summary = chunk(latest["state"], weights, iterations)
+        return summary
+
     _, bare = timed(jax.jit(energy), x0, weights)
-    _, ours = timed(lambda: chunk(state, weights, iterations))
+    _, ours = timed(iterations_from_latest)
     rows = [{"row": f"annealer iteration ({model.name})", "batch": batch, "seconds": ours / iterations,
              "evaluations_per_s": batch * iterations / ours, "ratio_to_bare_evaluation": ours / iterations / bare}]
     rows.append(evosax_row(model, energy, weights, x0, iterations, ours))

@@ -235,11 +235,16 @@ def run_population(population: Population, out: Path, options: RunOptions, state
         if live is not None:
             _viz().log_chain_history(live, {k: np.asarray(v)[None] for k, v in summary.items()}, logged, method.SERIES)
 
+    evaluations_before = int(np.sum(np.asarray(state.evaluations)))  # the run donates ``state``'s buffers
     started = time.perf_counter()
     try:
         result = driver.run(method, energy_fn, x0, key=key_anneal, config=config, chain_params=chain_weights,
                             state=state, callback=after_chunk, progress=options.progress and jax.process_index() == 0)
     except KeyboardInterrupt:
+        if any(leaf.is_deleted() for leaf in jax.tree.leaves(last["state"]) if isinstance(leaf, jax.Array)):
+            # Stopped inside a chunk, whose input state was donated to it: the checkpoint on disk stays.
+            raise UserError(f"interrupted inside a chunk; the last checkpoint (every {options.checkpoint_every} "
+                            f"chunks) is kept: continue with `spider-mjx anneal --resume {out}`.") from None
         runs.save_checkpoint(out, last["state"], stacked(rows_so_far), population.optimizer)
         raise UserError(f"interrupted at iteration {int(last['state'].iteration)}; the checkpoint is saved: "
                         f"continue with `spider-mjx anneal --resume {out}`.") from None
@@ -271,7 +276,7 @@ def run_population(population: Population, out: Path, options: RunOptions, state
         "iterations": config.iterations,
         "seed": population.seed,
         "wall_time_s": wall_time_s,
-        "evaluations_per_s": (result.evaluations - int(np.sum(np.asarray(state.evaluations)))) / wall_time_s,
+        "evaluations_per_s": (result.evaluations - evaluations_before) / wall_time_s,
         "restarts": int(np.sum(np.asarray(result.state.restarts))) if population.optimizer == "sa" else 0,
         "device": str(jax.devices()[0]),
         "versions": versions(),

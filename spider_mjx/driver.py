@@ -16,9 +16,13 @@ Every iteration of every optimizer costs exactly one evaluation per chain (one b
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib
 import math
+import signal
+import sys
+import threading
 import time
 from collections.abc import Callable
 from typing import Annotated, Any, NamedTuple
@@ -127,8 +131,11 @@ def run(
     """Run ``method`` for ``config.iterations`` iterations (or what is left of a given state).
 
     ``callback(state, summary)`` runs on the host after every chunk with the chunk's per-chain
-    summary (numpy arrays); ``progress`` shows a tqdm bar. Passing ``state`` resumes from it.
-    With several devices the chain axis is sharded over all of them.
+    summary (numpy arrays); ``progress`` shows a tqdm bar. Passing ``state`` resumes from it (its
+    buffers are donated to the first chunk, so keep a host copy if it is needed afterwards).
+    With several devices the chain axis is sharded over all of them. Ctrl-C stops the run after
+    the chunk in flight and its callback, with KeyboardInterrupt (a second Ctrl-C stops at once):
+    the chunk's input state is already donated, so the callback's state is the one to save.
     """
     from spider_mjx import sharding
 
@@ -148,20 +155,23 @@ def run(
         from tqdm.auto import tqdm
 
         bar = tqdm(total=config.iterations, initial=done, unit="it", dynamic_ncols=True)
-    while done < config.iterations:
-        length = min(config.chunk_size, config.iterations - done)
-        t = time.perf_counter()
-        state, summary = chunk(state, chain_params, length)
-        summary = sharding.to_host(summary)
-        done += length
-        for name, value in summary.items():
-            history.setdefault(name, []).append(np.asarray(value))
-        if bar is not None:
-            rate = length * state.energy.shape[0] / max(time.perf_counter() - t, 1e-9)
-            bar.set_postfix(best=f"{float(np.min(summary['best_energy'])):.4g}", evals_per_s=f"{rate:.3g}")
-            bar.update(length)
-        if callback is not None:
-            callback(state, summary)
+    with interrupt_after_chunk() as interrupted:
+        while done < config.iterations:
+            length = min(config.chunk_size, config.iterations - done)
+            t = time.perf_counter()
+            state, summary = chunk(state, chain_params, length)
+            summary = sharding.to_host(summary)
+            done += length
+            for name, value in summary.items():
+                history.setdefault(name, []).append(np.asarray(value))
+            if bar is not None:
+                rate = length * state.energy.shape[0] / max(time.perf_counter() - t, 1e-9)
+                bar.set_postfix(best=f"{float(np.min(summary['best_energy'])):.4g}", evals_per_s=f"{rate:.3g}")
+                bar.update(length)
+            if callback is not None:
+                callback(state, summary)
+            if interrupted():
+                raise KeyboardInterrupt
     if bar is not None:
         bar.close()
     if jax.process_count() > 1:
@@ -173,6 +183,30 @@ def run(
         history={k: np.stack(v) for k, v in history.items()},
         state=state, wall_time_s=time.perf_counter() - started,
     )
+
+
+@contextlib.contextmanager
+def interrupt_after_chunk():
+    """Within it, a first Ctrl-C only sets the flag it yields (a callable); a second one interrupts at once.
+
+    Outside the main thread, where signal handlers cannot be set, Ctrl-C behaves as usual.
+    """
+    pressed = []
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: False
+        return
+
+    def on_interrupt(signum, frame):
+        if pressed:
+            raise KeyboardInterrupt
+        pressed.append(signum)
+        print("\nstopping after the running chunk (press Ctrl-C again to stop at once, losing it)", file=sys.stderr)
+
+    previous = signal.signal(signal.SIGINT, on_interrupt)
+    try:
+        yield lambda: bool(pressed)
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def evaluate(energy_fn: Callable, x, chain_params) -> tuple[jax.Array, dict]:
@@ -247,6 +281,8 @@ def scan_chunk(step: Callable, energy_fn: Callable, config, summarise: Callable)
 
     ``step(state, energy_fn, config, chain_params) -> (state, per_step)``; the summary holds the
     iteration, energy, best energy and evaluations of every chain, and ``summarise(state, per_step)``.
+    The state passed in is donated: XLA writes the new state into its buffers (one state in device
+    memory instead of two), so the old one cannot be read after the call.
     """
 
     def chunk(state, chain_params, length):
@@ -256,7 +292,7 @@ def scan_chunk(step: Callable, energy_fn: Callable, config, summarise: Callable)
                        "best_energy": state.best_energy, **summarise(state, per_step),
                        "evaluations": state.evaluations}
 
-    return jax.jit(chunk, static_argnums=2)
+    return jax.jit(chunk, static_argnums=2, donate_argnums=0)
 
 
 def as_leaf_dict(tree) -> dict:

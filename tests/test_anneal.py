@@ -244,3 +244,18 @@ def test_bad_shapes_refused_before_compiling():
         anneal.init(functions.sphere, jnp.full((4, 2), jnp.nan), key=jax.random.key(0), config=cfg)
     with pytest.raises(ValueError, match="energies of shape"):
         anneal.init(lambda x: jnp.zeros((1,)), jnp.zeros((4, 2)), key=jax.random.key(0), config=cfg)
+
+
+def test_a_chunk_writes_its_new_state_into_the_state_it_is_given():
+    cfg = AnnealConfig(low=-5.12, high=5.12, iterations=6, chunk_size=3)
+    state = anneal.init(functions.rastrigin, jnp.zeros((64, 50)), key=jax.random.key(0), config=cfg)
+    chunk = anneal.make_chunk(functions.rastrigin, cfg)
+    state_bytes = sum(leaf.nbytes if not jnp.issubdtype(leaf.dtype, jax.dtypes.prng_key)
+                      else jax.random.key_data(leaf).nbytes for leaf in jax.tree.leaves(state))
+    analysis = chunk.lower(state, None, 3).compile().memory_analysis()
+    # Every buffer of the state is reused for the new one (not a second copy in device memory) ...
+    assert analysis.alias_size_in_bytes == state_bytes
+    new, _ = chunk(state, None, 3)
+    # ... so the given state is gone, and the new one is the one to keep.
+    assert all(leaf.is_deleted() for leaf in jax.tree.leaves(state))
+    assert int(new.iteration) == 3

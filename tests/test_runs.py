@@ -75,15 +75,22 @@ def test_recording_holds_chain_series_and_replays(reference):
         assert rows[path.replace("/points", "/legs")] == ticks + 1
 
 
-def interrupted_run(out, monkeypatch, at_iteration, args=RUN):
-    """Run ``args`` into ``out`` and press Ctrl-C right after the chunk ending at ``at_iteration``."""
+def interrupted_run(out, monkeypatch, at_iteration, args=RUN, presses=1):
+    """Run ``args`` into ``out`` and press Ctrl-C ``presses`` times once the chunk ending at ``at_iteration`` is done.
+
+    One press comes after the chunk's callback (as during the next chunk's dispatch); two come before
+    it, as when both land inside a chunk, so the second one interrupts at once.
+    """
     real_run = commands.driver.run
 
     def run_then_interrupt(*args, callback, **kwargs):
         def stop(state, summary):
+            if int(state.iteration) == at_iteration and presses == 2:
+                signal.raise_signal(signal.SIGINT)
+                signal.raise_signal(signal.SIGINT)
             callback(state, summary)
             if int(state.iteration) == at_iteration:
-                raise KeyboardInterrupt
+                signal.raise_signal(signal.SIGINT)
 
         return real_run(*args, callback=stop, **kwargs)
 
@@ -97,6 +104,19 @@ def test_resume_after_interrupt_at_a_chunk_boundary_is_exact(reference, tmp_path
     interrupted_run(out, monkeypatch, at_iteration=6)
     assert int(runs.load_checkpoint(out)[0].iteration) == 6
     assert not (out / "summary.json").exists()
+    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert_same_run(reference, out)
+
+
+def test_a_second_ctrl_c_stops_at_once_and_keeps_the_last_checkpoint(reference, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "twice"
+    args = list(RUN)
+    args[args.index("--checkpoint-every") + 1] = "2"  # checkpoints after iterations 6 and 12
+    interrupted_run(out, monkeypatch, at_iteration=9, args=args, presses=2)
+    assert "interrupted inside a chunk" in capsys.readouterr().err
+    # The chunk ending at 9 was in flight: its input state (iteration 6) was donated to it, so the
+    # checkpoint written after iteration 6 is what remains, and resuming from it is exact.
+    assert int(runs.load_checkpoint(out)[0].iteration) == 6
     assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
     assert_same_run(reference, out)
 
