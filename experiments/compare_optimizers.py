@@ -141,9 +141,9 @@ def report(dirs: list[Path], figure: Path | None) -> str:
         meta = json.loads((d / "meta.json").read_text())
         finals, curves = read_rows(d / "final.csv"), read_rows(d / "curves.csv")
         lines.append(f"\n{TITLES[meta['model']]} ({meta['preset']} weights, {meta['chains']} chains, "
-                     f"{meta['budget_per_chain']} evaluations per chain, {meta['seeds']} seeds, {meta['device']}):\n")
-        lines.append("| optimizer | best E (mean ± sd) | best E (min) | forward m/s of best (mean) | wall s (mean) |")
-        lines.append("|---|---|---|---|---|")
+                     f"{meta['budget_per_chain']} evaluations per chain, {meta['device']}):\n")
+        lines.append("| optimizer | seeds | best E (mean ± sd) | best E (min) | forward m/s of best (mean) | wall s (mean) |")
+        lines.append("|---|---|---|---|---|---|")
         for name in dict.fromkeys(r["optimizer"] for r in finals):
             rows = [r for r in finals if r["optimizer"] == name]
             e = np.array([r["best_energy"] for r in rows])
@@ -152,7 +152,8 @@ def report(dirs: list[Path], figure: Path | None) -> str:
             note = ""
             if "nonfinite_gradient_fraction" in rows[0]:
                 note = f" (non-finite gradients {100 * np.mean([r['nonfinite_gradient_fraction'] for r in rows]):.1f}%)"
-            lines.append(f"| {name}{note} | {e.mean():.4g} ± {e.std(ddof=1) if len(e) > 1 else 0:.2g} | {e.min():.4g} "
+            spread = f" ± {e.std(ddof=1):.2g}" if len(e) > 1 else ""
+            lines.append(f"| {name}{note} | {len(e)} | {e.mean():.4g}{spread} | {e.min():.4g} "
                          f"| {v.mean():.4f} | {w.mean():.1f} |")
         means = {name: (np.mean([r["best_energy"] for r in finals if r["optimizer"] == name]),
                         np.mean([r["best_forward_velocity_m_per_s"] for r in finals if r["optimizer"] == name]))

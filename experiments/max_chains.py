@@ -7,9 +7,10 @@ For each model: XLA's memory analysis of one batched evaluation at two probe bat
 bytes per candidate (the slope) and the fixed part; with the device's ``bytes_limit`` that gives
 the largest population one evaluation can hold. Then it is checked for real: one evaluation at
 90% of that size, and one at the next power of two above it, are run (or only compiled where a
-run would take longer than ``--max-run-s``): a fit, or the out-of-memory error. With micro-batches
-(``--micro-batch``, chosen automatically) the population is bounded instead by the annealer's
-state, whose bytes per chain are reported too.
+run would take longer than ``--max-run-s``): a fit, or the out-of-memory error. The annealer needs
+more: XLA's analysis of a whole annealing chunk (state, proposals, evaluation, with the state
+donated) gives its bytes per chain and the chains that fit, with the population evaluated at once
+and in micro-batches of 1,024 candidates (``--micro-batch``), where the state bounds it.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+MICRO_BATCH = 1024  # candidates per slice of the micro-batched annealer row
 
 
 def try_batch(model, batch: int, run: bool) -> dict:
@@ -42,22 +45,53 @@ def try_batch(model, batch: int, run: bool) -> dict:
         return {"batch": batch, "ran": run, "fits": False, "error": str(err).splitlines()[0][:200]}
 
 
-def state_bytes_per_chain(model) -> float:
-    """Bytes of the annealer's state per chain (x, previous, best, their aux, counters), by abstract evaluation."""
+def _annealer(model, chains: int, micro_batch: int | None):
+    """The energy, config, abstract state and weights of an annealer over ``chains`` chains."""
     import jax
 
     from spider_mjx import anneal, objective
 
-    chains = 64
     dim = int(np.prod(model.control_shape))
-    energy = objective.energy_function(model)
-    config = anneal.AnnealConfig(low=model.control_low, high=model.control_high)
+    energy = objective.energy_function(model, micro_batch)
+    config = anneal.AnnealConfig(low=model.control_low, high=model.control_high, iterations=2, chunk_size=2,
+                                 initial_temperature=1.0)
     weights = jax.ShapeDtypeStruct((chains, 4), np.float32)
     x0 = jax.ShapeDtypeStruct((chains, dim), np.float32)
     state = jax.eval_shape(lambda x, w: anneal._initial_state(energy, x, jax.random.key(0), config, w), x0, weights)
+    return energy, config, state, weights
+
+
+def state_bytes_per_chain(model) -> float:
+    """Bytes of the annealer's state per chain (x, previous, best, their aux, counters), by abstract evaluation."""
+    import jax
+
+    chains = 64
+    _, _, state, _ = _annealer(model, chains, None)
     total = sum(np.prod(leaf.shape) * (8 if "key" in str(leaf.dtype) else leaf.dtype.itemsize)
                 for leaf in jax.tree.leaves(state))
     return float(total) / chains
+
+
+def chunk_bytes(model, chains: int, micro_batch: int | None) -> int:
+    """Device memory of one annealing chunk over ``chains`` chains, by XLA's analysis.
+
+    The chunk writes its new state into the state it is given (donated), so aliased bytes count once.
+    """
+    from spider_mjx import anneal
+
+    energy, config, state, weights = _annealer(model, chains, micro_batch)
+    analysis = anneal.make_chunk(energy, config).lower(state, weights, 2).compile().memory_analysis()
+    return (analysis.argument_size_in_bytes + analysis.output_size_in_bytes + analysis.temp_size_in_bytes
+            - analysis.alias_size_in_bytes)
+
+
+def annealer_limit(model, limit: int, micro_batch: int | None) -> dict:
+    """Bytes per chain of an annealing chunk (slope between two chain counts) and the chains that fit."""
+    small, large = 2048, 16384
+    b_small, b_large = chunk_bytes(model, small, micro_batch), chunk_bytes(model, large, micro_batch)
+    per_chain = (b_large - b_small) / (large - small)
+    return {"micro_batch": micro_batch, "chunk_bytes_per_chain": per_chain,
+            "max_chains_estimate": int((limit - (b_small - per_chain * small)) / per_chain)}
 
 
 def main() -> None:
@@ -95,7 +129,7 @@ def main() -> None:
                "evaluation_bytes_per_candidate": per_candidate, "fixed_bytes": fixed,
                "max_chains_one_evaluation_estimate": estimate, "checks": checks,
                "annealer_state_bytes_per_chain": state_bytes_per_chain(model),
-               "max_chains_with_micro_batches_estimate": int(0.5 * limit / state_bytes_per_chain(model))}
+               "annealer": [annealer_limit(model, limit, None), annealer_limit(model, limit, MICRO_BATCH)]}
         print(json.dumps(row), flush=True)
         rows.append(row)
     result = {"device": device.device_kind, "bytes_limit": limit, "rows": rows}

@@ -36,7 +36,7 @@ Forces
     swept backwards pushes the body forward, a foot at rest does not creep, and the weight is
     carried by whatever touches the ground.
 
-Integration: semi-implicit Euler, ``substeps`` per 10 ms control tick (default 10, dt = 1 ms).
+Integration: semi-implicit Euler, ``substeps`` per 10 ms control tick (default 5, dt = 2 ms).
 
 Control: (32, 100) table of commands in [0, 1], muscle order per leg (vertical hip, horizontal
 hip, upper leg, lower leg), legs L1..L4 then R1..R4 front to back; column j is applied during
