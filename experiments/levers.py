@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -33,8 +32,7 @@ VARIANTS = {
 
 
 def fidelity_tables(model, seed: int = 0) -> np.ndarray:
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from conftest import alternating_gait
+    from spider_mjx.models.rigid import alternating_gait
 
     rng = np.random.default_rng(seed)
     walking = alternating_gait()[None] + rng.normal(0.0, 0.2, (8, 16, 4))

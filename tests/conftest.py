@@ -53,16 +53,3 @@ def rigid_c():
 def rigid_mjx():
     """The rigid spider on MJX (compiled once for the session)."""
     return models.load("mjx", backend="mjx")
-
-
-def alternating_gait(direction=1.0, yaw_rate=3.0, pitch_rate=2.0):
-    """(16, 4) hip rates of an alternating tetrapod: swing forward lifted, push back down."""
-    table = np.zeros((16, 4), np.float32)
-    for leg in range(8):
-        forward = -1.0 if leg < 4 else 1.0  # left hips swing forward clockwise, right ones anticlockwise
-        yaw = direction * forward * yaw_rate * np.array([1, 1, -1, -1.0])
-        pitch = pitch_rate * np.array([1, -1, 0, 0.0])
-        if leg in (1, 3, 4, 6):  # L2 L4 R1 R3 half a cycle later
-            yaw, pitch = np.roll(yaw, 2), np.roll(pitch, 2)
-        table[2 * leg], table[2 * leg + 1] = yaw, pitch
-    return table

@@ -175,4 +175,4 @@ def test_the_comparison_script_measures_and_reports(tmp_path):
                                                                          ("sep-cmaes", 136), ("sep-cmaes", 136)]
     report = subprocess.run([sys.executable, str(script), "--report", str(out), "--figure", str(tmp_path / "f.png")],
                             capture_output=True, text=True, timeout=300)
-    assert report.returncode == 0 and "| sep-cmaes |" in report.stdout and (tmp_path / "f.png").stat().st_size > 0
+    assert report.returncode == 0 and "| sep-cmaes | 2 |" in report.stdout and (tmp_path / "f.png").stat().st_size > 0

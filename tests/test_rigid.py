@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from conftest import alternating_gait
+from spider_mjx.models.rigid import alternating_gait
 
 from spider_mjx import models, objective
 from spider_mjx.models import rigid

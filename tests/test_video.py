@@ -60,7 +60,7 @@ def test_pointmass_replay_writes_an_mp4_with_the_spider_in_it(run_dir, capsys):
 
 @needs_renderer
 def test_rigid_replay_renders_the_mujoco_bodies(rigid_c, tmp_path):
-    from conftest import alternating_gait
+    from spider_mjx.models.rigid import alternating_gait
 
     path = tmp_path / "rigid.mp4"
     assert video.write_mp4(path, rigid_c, alternating_gait(), seconds=0.2, width=96, height=64, fps=20) == 14

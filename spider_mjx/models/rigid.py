@@ -311,6 +311,20 @@ class RigidSpider:
         }
 
 
+def alternating_gait(direction=1.0, yaw_rate=3.0, pitch_rate=2.0):
+    """A hand-written gait: (16, 4) hip rates (rad/s) of an alternating tetrapod, swinging forward lifted and pushing
+    back down (``direction=-1`` walks backwards). The reference walking gait of the tests and of the speed levers."""
+    table = np.zeros((16, 4), np.float32)
+    for leg in range(8):
+        forward = -1.0 if leg < 4 else 1.0  # left hips swing forward clockwise, right ones anticlockwise
+        yaw = direction * forward * yaw_rate * np.array([1, 1, -1, -1.0])
+        pitch = pitch_rate * np.array([1, -1, 0, 0.0])
+        if leg in (1, 3, 4, 6):  # L2 L4 R1 R3 half a cycle later
+            yaw, pitch = np.roll(yaw, 2), np.roll(pitch, 2)
+        table[2 * leg], table[2 * leg + 1] = yaw, pitch
+    return table
+
+
 TERM_NAMES = ("forward_velocity", "lateral_drift", "heading_change", "energy", "smoothness", "height_mean",
               "airborne_fraction", "duty_factor")
 
