@@ -5,10 +5,10 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from spider_mjx.models.rigid import alternating_gait
 
 from spider_mjx import models, objective
 from spider_mjx.models import rigid
+from spider_mjx.models.rigid import alternating_gait
 
 
 def test_mjcf_structure(rigid_c):
@@ -124,3 +124,11 @@ def test_bad_settings_refused():
         models.load("mjx", legs=6)
     with pytest.raises(ValueError, match="lie in"):
         models.load("mjx", backend="mujoco").evaluate(np.full((1, 16, 4), 9.0, np.float32))
+
+
+def test_evenly_spaced_sensor_addresses_are_read_as_slices_and_others_as_indices():
+    addresses = [9, 12, 15, 18]
+    view = rigid._strided(addresses)
+    assert isinstance(view, slice) and np.arange(40)[view].tolist() == addresses
+    for uneven in ([1, 2, 4], [5], [3, 2, 1]):
+        np.testing.assert_array_equal(rigid._strided(uneven), uneven)

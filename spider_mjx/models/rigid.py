@@ -116,6 +116,15 @@ def load_mj_model(config: RigidConfig) -> mujoco.MjModel:
     return model
 
 
+def _strided(addresses):
+    """Sensor addresses as a slice where they are evenly spaced (a view, not a gathered copy), else an index array."""
+    addresses = np.asarray(addresses)
+    steps = np.diff(addresses)
+    if steps.size and steps[0] > 0 and np.all(steps == steps[0]):
+        return slice(int(addresses[0]), int(addresses[-1]) + 1, int(steps[0]))
+    return addresses
+
+
 class _Layout:
     """Sensor slices and other indices, looked up by name once per model."""
 
@@ -126,10 +135,11 @@ class _Layout:
 
         self.body_pos = sensor("body_pos")
         self.body_quat = sensor("body_quat")
-        self.foot_z = np.array([sensor(f"{leg}_foot_pos").start + 2 for leg in LEG_NAMES])
-        self.torque = np.array([sensor(f"{m}_torque").start for m in MOTOR_NAMES])
-        self.rate = np.array([sensor(f"{m}_rate").start for m in MOTOR_NAMES])
+        self.foot_z = _strided([sensor(f"{leg}_foot_pos").start + 2 for leg in LEG_NAMES])
+        self.torque = _strided([sensor(f"{m}_torque").start for m in MOTOR_NAMES])
+        self.rate = _strided([sensor(f"{m}_rate").start for m in MOTOR_NAMES])
         self.actuators = np.array([model.actuator(m).id for m in MOTOR_NAMES])
+        self.motor_of_actuator = np.argsort(self.actuators)
         foot_geom = model.geom(f"{LEG_NAMES[0]}_tarsus")
         self.foot_radius = float(foot_geom.size[0])
         body_geom = model.geom(ROOT_BODY)
@@ -159,16 +169,26 @@ def _readings(sensors, layout: _Layout) -> dict:
             "foot_z": sensors[..., layout.foot_z]}
 
 
+def _tick_last(steps, substeps: int):
+    """Each tick's last physics step of (..., steps, k)."""
+    return steps[..., substeps - 1 :: substeps, :]
+
+
+def _tick_sums(work, substeps: int):
+    """Per-tick sums of per-physics-step work (..., steps)."""
+    return work.reshape(work.shape[:-1] + (-1, substeps)).sum(axis=-1)
+
+
 def _per_tick(readings: dict, work, substeps: int) -> dict:
     """Per-tick records from per-physics-step readings (..., steps, k) and work (..., steps): the readings at each
     tick's last step, the work summed over its steps."""
-    return {**{k: v[..., substeps - 1 :: substeps, :] for k, v in readings.items()},
-            "work": work.reshape(work.shape[:-1] + (-1, substeps)).sum(axis=-1)}
+    return {**{k: _tick_last(v, substeps) for k, v in readings.items()}, "work": _tick_sums(work, substeps)}
 
 
 def _tick_records(sensors, substeps: int, layout: _Layout, dt: float, xp):
-    """Per-tick records from per-physics-step sensor data (..., steps, nsensor)."""
-    return _per_tick(_readings(sensors, layout), _motor_work(sensors, layout, dt, xp), substeps)
+    """Per-tick records from per-physics-step sensor data (..., steps, nsensor); readings only where kept."""
+    return {**_readings(_tick_last(sensors, substeps), layout),
+            "work": _tick_sums(_motor_work(sensors, layout, dt, xp), substeps)}
 
 
 def _terms(records, table, start_body, start_quat, layout: _Layout, cfg: RigidConfig, xp):
@@ -245,10 +265,9 @@ class RigidSpider:
 
     def actuator_controls(self, tables: np.ndarray) -> np.ndarray:
         """(B, 16, 4) tables -> (B, steps, nu) float64 commands per physics step, in actuator order."""
-        ctrl = _control_steps(np.asarray(tables, np.float64), self.config, self.substeps, np)
-        ordered = np.empty_like(ctrl)
-        ordered[..., self.layout.actuators] = ctrl
-        return ordered
+        # Rows put in actuator order first: the (B, 16, 4) table, not the (B, steps, 16) commands, is permuted.
+        rows = np.asarray(tables, np.float64)[..., self.layout.motor_of_actuator, :]
+        return _control_steps(rows, self.config, self.substeps, np)
 
     def _rollout_c(self, tables: np.ndarray):
         """Physics-step states and sensor data of a batch through mujoco.rollout (float64)."""
