@@ -160,7 +160,7 @@ def run(
             length = min(config.chunk_size, config.iterations - done)
             t = time.perf_counter()
             state, summary = chunk(state, chain_params, length)
-            summary = sharding.to_host(summary)
+            summary = sharding.to_host(jax.block_until_ready(summary))  # a wait that lets Ctrl-C in
             done += length
             for name, value in summary.items():
                 history.setdefault(name, []).append(np.asarray(value))
