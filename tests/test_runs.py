@@ -78,8 +78,8 @@ def test_recording_holds_chain_series_and_replays(reference):
 def interrupted_run(out, monkeypatch, at_iteration, args=RUN, presses=1):
     """Run ``args`` into ``out`` and press Ctrl-C ``presses`` times once the chunk ending at ``at_iteration`` is done.
 
-    One press comes after the chunk's callback (as during the next chunk's dispatch); two come before
-    it, as when both land inside a chunk, so the second one interrupts at once.
+    One press comes after the chunk's callback, as if during the chunk: the run stops after it. Two come
+    before the callback, as when both land inside a chunk: the second one interrupts at once.
     """
     real_run = commands.driver.run
 
