@@ -54,7 +54,7 @@ def main() -> None:
     import jax
     import jax.numpy as jnp
 
-    from spider_mjx import bench, models
+    from spider_mjx import bench, models, runs
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--batch", type=int, default=16384)
@@ -84,7 +84,7 @@ def main() -> None:
         result = {"device": jax.devices()[0].device_kind, "xla_flags": os.environ.get("XLA_FLAGS", ""),
                   "matmul_precision": str(jax.config.jax_default_matmul_precision), "rows": rows}
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(result, indent=2) + "\n")
+        runs.atomic_write_json(args.out, result)
     print(f"wrote {args.out}")
 
 

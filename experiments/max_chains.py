@@ -97,7 +97,7 @@ def annealer_limit(model, limit: int, micro_batch: int | None) -> dict:
 def main() -> None:
     import jax
 
-    from spider_mjx import models
+    from spider_mjx import models, runs
     from spider_mjx.objective import evaluation_bytes
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -134,7 +134,7 @@ def main() -> None:
         rows.append(row)
     result = {"device": device.device_kind, "bytes_limit": limit, "rows": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    runs.atomic_write_json(args.out, result)
     print(f"wrote {args.out}")
 
 

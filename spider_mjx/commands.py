@@ -244,7 +244,8 @@ def run_population(population: Population, out: Path, options: RunOptions, state
         if any(leaf.is_deleted() for leaf in jax.tree.leaves(last["state"]) if isinstance(leaf, jax.Array)):
             # Stopped inside a chunk, whose input state was donated to it: the checkpoint on disk stays.
             raise UserError(f"interrupted inside a chunk; the last periodic checkpoint (--checkpoint-every "
-                            f"{options.checkpoint_every}) is kept: continue with `spider-mjx anneal --resume {out}`.") from None
+                            f"{options.checkpoint_every}) is kept: continue with "
+                            f"`spider-mjx anneal --resume {out}`.") from None
         runs.save_checkpoint(out, last["state"], stacked(rows_so_far), population.optimizer)
         raise UserError(f"interrupted at iteration {int(last['state'].iteration)}; the checkpoint is saved: "
                         f"continue with `spider-mjx anneal --resume {out}`.") from None

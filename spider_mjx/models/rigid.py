@@ -210,8 +210,10 @@ def _terms(records, table, start_body, start_quat, layout: _Layout, cfg: RigidCo
     }
 
 
-def _control_steps(table, cfg: RigidConfig, substeps: int, xp):
-    """(..., 16, 4) table -> (..., steps, 16) commands per physics step (zero while settling)."""
+def _control_steps(table, layout: _Layout, cfg: RigidConfig, substeps: int, xp):
+    """(..., 16, 4) table -> (..., steps, nu) commands per physics step in actuator order (zero while settling)."""
+    # Rows put in actuator order first: the (..., 16, 4) table, not the (..., steps, 16) commands, is permuted.
+    table = table[..., layout.motor_of_actuator, :]
     ticks = xp.arange(cfg.settle_ticks + cfg.score_ticks)
     scored = xp.maximum(ticks - cfg.settle_ticks, 0)
     columns = (scored // cfg.ticks_per_value) % table.shape[-1]
@@ -265,9 +267,7 @@ class RigidSpider:
 
     def actuator_controls(self, tables: np.ndarray) -> np.ndarray:
         """(B, 16, 4) tables -> (B, steps, nu) float64 commands per physics step, in actuator order."""
-        # Rows put in actuator order first: the (B, 16, 4) table, not the (B, steps, 16) commands, is permuted.
-        rows = np.asarray(tables, np.float64)[..., self.layout.motor_of_actuator, :]
-        return _control_steps(rows, self.config, self.substeps, np)
+        return _control_steps(np.asarray(tables, np.float64), self.layout, self.config, self.substeps, np)
 
     def _rollout_c(self, tables: np.ndarray):
         """Physics-step states and sensor data of a batch through mujoco.rollout (float64)."""
@@ -369,10 +369,8 @@ def _mjx_functions(config: RigidConfig) -> dict:
     dt = float(mj_model.opt.timestep)
     substeps = int(round(config.tick_s / dt))
     data0 = mjx.make_data(model).replace(qpos=jnp.asarray(layout.home_qpos, jnp.float32))
-    actuators = jnp.asarray(layout.actuators)
-
     def physics_step(d, u):
-        return mjx.step(model, d.replace(ctrl=jnp.zeros(mj_model.nu, jnp.float32).at[actuators].set(u)))
+        return mjx.step(model, d.replace(ctrl=u))
 
     def simulate(table):
         """qpos and every sensor at every physics step of one candidate (replays)."""
@@ -381,7 +379,7 @@ def _mjx_functions(config: RigidConfig) -> dict:
             d = physics_step(d, u)
             return d, (d.qpos, d.sensordata)
 
-        return jax.lax.scan(record, data0, _control_steps(table, config, substeps, jnp))[1]
+        return jax.lax.scan(record, data0, _control_steps(table, layout, config, substeps, jnp))[1]
 
     def tick_records(table):
         """The per-tick records of one candidate from only what the terms read at each physics step (15 readings
@@ -391,7 +389,8 @@ def _mjx_functions(config: RigidConfig) -> dict:
             d = physics_step(d, u)
             return d, {**_readings(d.sensordata, layout), "work": _motor_work(d.sensordata, layout, dt, jnp)}
 
-        steps = jax.lax.scan(read, data0, _control_steps(table, config, substeps, jnp), unroll=config.scan_unroll)[1]
+        ctrl = _control_steps(table, layout, config, substeps, jnp)
+        steps = jax.lax.scan(read, data0, ctrl, unroll=config.scan_unroll)[1]
         work = steps.pop("work")
         return _per_tick(steps, work, substeps)
 
