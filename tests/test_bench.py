@@ -18,3 +18,27 @@ def test_bench_smoke_runs_every_row(tmp_path, capsys):
         assert row["seconds"] > 0
     assert "device:" in capsys.readouterr().out
     assert out.with_suffix(".png").stat().st_size > 0  # the throughput plot
+
+
+def test_kernel_profile_sums_device_kernels_only(tmp_path, monkeypatch):
+    import gzip
+    from pathlib import Path
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "experiments"))
+    import profile_kernels
+
+    events = [{"ph": "M", "name": "process_name", "pid": 1, "args": {"name": "/host:CPU"}},
+              {"ph": "M", "name": "process_name", "pid": 2, "args": {"name": "/device:GPU:0"}},
+              {"ph": "X", "pid": 1, "name": "cuGraphLaunch", "dur": 500.0},
+              {"ph": "X", "pid": 2, "name": "loop_add_fusion", "dur": 30.0},
+              {"ph": "X", "pid": 2, "name": "loop_add_fusion", "dur": 50.0},
+              {"ph": "X", "pid": 2, "name": "input_reduce_fusion", "dur": 20.0}]
+    trace = tmp_path / "perfetto_trace.json.gz"
+    with gzip.open(trace, "wt") as f:
+        json.dump({"traceEvents": events}, f)
+    kernels = profile_kernels.kernel_times(trace)
+    assert kernels == {"loop_add_fusion": (2, 80.0), "input_reduce_fusion": (1, 20.0)}
+    result = profile_kernels.summary(kernels, {"substeps_per_evaluation": 2}, top=1)
+    assert result["device_time_ms"] == 0.1 and result["kernel_launches"] == 3
+    assert result["kernels"] == [{"kernel": "loop_add_fusion", "launches": 2, "total_ms": 0.08, "mean_us": 40.0,
+                                  "share": 0.8, "launches_per_substep": 1.0}]

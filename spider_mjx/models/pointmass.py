@@ -57,6 +57,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -160,6 +161,27 @@ def muscle_angle(length, radius, gap):
     return jnp.arcsin(jnp.clip(s, -1.0, 1.0))
 
 
+class Coordinates(NamedTuple):
+    """Generalised coordinates, or their rates, forces or inertias: one leaf per kind of coordinate.
+
+    Kept apart rather than in one flat vector so that the forces transposed through the kinematics
+    land in their own arrays: with a flat vector, XLA pads and adds each slice's forces into it, a
+    kernel that took 35% of the GPU's time in a profile (README, Performance).
+    """
+
+    body: jax.Array
+    """(3,) position of the cephalothorax (m)."""
+    yaw: jax.Array
+    """() heading about the vertical (rad)."""
+    theta: jax.Array
+    """(8, 4) joint angles relative to the rest pose (rad), muscle order per leg."""
+
+
+def _zero_coordinates(xp=jnp) -> Coordinates:
+    return Coordinates(xp.zeros(3, np.float32), xp.zeros((), np.float32),
+                       xp.zeros((N_LEGS, N_MUSCLES_PER_LEG), np.float32))
+
+
 class _Geometry:
     """Constants derived from a config: rest pose, masses, inertias, muscle tables (numpy float32)."""
 
@@ -183,8 +205,7 @@ class _Geometry:
         self.length_max = np.asarray(muscle_length(-self.limit, self.radius, self.gap), np.float32)
         self.length_rest = np.asarray(muscle_length(0.0 * self.limit, self.radius, self.gap), np.float32)
         # Rest pose, with its lowest point drop_height_m above the ground.
-        zero = np.zeros(4 + 32, np.float32)
-        pose = np.array(_points(zero, self))
+        pose = np.array(_points(_zero_coordinates(np), self))
         self.start_height = np.float32(cfg.drop_height_m - pose[:, 2].min())
         pose[:, 2] += self.start_height
         self.rest_pose = pose
@@ -196,10 +217,12 @@ class _Geometry:
         hip_horizontal = m * np.sum(distal(0)[..., :2] ** 2, axis=(0, 2))
         knee = m * np.sum(distal(1) ** 2, axis=(0, 2))
         ankle = m * np.sum(distal(2) ** 2, axis=(0, 2))
-        joints = np.stack([hip_vertical, hip_horizontal, knee, ankle], axis=1).reshape(-1)
+        joints = np.stack([hip_vertical, hip_horizontal, knee, ankle], axis=1)
         total = float(self.mass.sum())
         yaw = float(np.sum(self.mass * np.sum((pose[:, :2] - pose[0, :2]) ** 2, axis=1)))
-        self.inertia = np.concatenate([[total] * 3, [yaw], joints]).astype(np.float32)
+        self.inertia = Coordinates(np.full(3, total, np.float32), np.float32(yaw), joints.astype(np.float32))
+        self.gravity_force = np.zeros((N_POINTS, 3), np.float32)
+        self.gravity_force[:, 2] = -cfg.gravity_m_per_s2 * self.mass
 
 
 def _direction(elevation, azimuth):
@@ -207,12 +230,12 @@ def _direction(elevation, azimuth):
                       jnp.sin(elevation)], axis=-1)
 
 
-def _points(q, geo: _Geometry):
-    """Forward kinematics: generalised coordinates (x, y, z, yaw, 32 joint angles) -> (33, 3) points.
+def _points(q: Coordinates, geo: _Geometry):
+    """Forward kinematics: generalised coordinates -> (33, 3) points.
 
     Point order: cephalothorax, then hips, knees, ankles, feet (each L1..L4, R1..R4).
     """
-    body, yaw, theta = q[:3], q[3], q[4:].reshape(N_LEGS, N_MUSCLES_PER_LEG)
+    body, yaw, theta = q
     c, s = jnp.cos(yaw), jnp.sin(yaw)
     off = geo.hip_offset
     hips = body + jnp.stack([c * off[:, 0] - s * off[:, 1], s * off[:, 0] + c * off[:, 1], off[:, 2]], axis=-1)
@@ -258,11 +281,12 @@ def _mechanical_energy(state, target_length, geo: _Geometry, cfg: PointMassConfi
     """Kinetic + gravitational + muscle, stop and ground spring energy (J) of one state."""
     q, dq, anchor = state
     x = _points(q, geo)
-    theta = q[4:].reshape(N_LEGS, N_MUSCLES_PER_LEG)
+    theta = q.theta
     excess = theta - jnp.clip(theta, -geo.limit, geo.limit)
     depth = jnp.maximum(-x[:, 2], 0.0)
     stretch = jnp.where(depth[:, None] > 0, x[:, :2] - anchor, 0.0)
-    return (0.5 * jnp.sum(geo.inertia * dq**2) + cfg.gravity_m_per_s2 * jnp.sum(geo.mass * x[:, 2])
+    kinetic = sum(jnp.sum(inertia * rate**2) for inertia, rate in zip(geo.inertia, dq))
+    return (0.5 * kinetic + cfg.gravity_m_per_s2 * jnp.sum(geo.mass * x[:, 2])
             + jnp.sum(0.5 * geo.k * (muscle_length(theta, geo.radius, geo.gap) - target_length) ** 2)
             + 0.5 * cfg.limit_stiffness_nm_per_rad * jnp.sum(excess**2)
             + 0.5 * cfg.ground_stiffness_n_per_m * (jnp.sum(depth**2) + jnp.sum(stretch**2)))
@@ -274,20 +298,19 @@ def _substep(state, target_length, geo: _Geometry, cfg: PointMassConfig):
     x, linear = jax.linearize(lambda y: _points(y, geo), q)
     v = linear(dq)
     force, anchor = _ground(x, v, anchor, cfg)
-    force = force.at[:, 2].add(-cfg.gravity_m_per_s2 * geo.mass)
-    (generalised,) = jax.linear_transpose(linear, q)(force)
-    theta = q[4:].reshape(N_LEGS, N_MUSCLES_PER_LEG)
-    theta_rate = dq[4:].reshape(N_LEGS, N_MUSCLES_PER_LEG)
-    generalised = generalised.at[4:].add(_joint_forces(theta, theta_rate, target_length, geo, cfg).reshape(-1))
-    dq = dq + dt * generalised / geo.inertia
-    return q + dt * dq, dq, anchor
+    (generalised,) = jax.linear_transpose(linear, q)(force + geo.gravity_force)
+    generalised = generalised._replace(
+        theta=generalised.theta + _joint_forces(q.theta, dq.theta, target_length, geo, cfg))
+    dq = jax.tree.map(lambda rate, f, inertia: rate + dt * f / inertia, dq, generalised, geo.inertia)
+    q = jax.tree.map(lambda coordinate, rate: coordinate + dt * rate, q, dq)
+    return q, dq, anchor
 
 
 def _rollout(table, geo: _Geometry, cfg: PointMassConfig, keep_positions: bool):
     """Simulate one candidate; per-tick records of the body (and optionally every point)."""
     settle = cfg.settle_ticks
-    q0 = jnp.zeros(4 + 32, jnp.float32).at[2].set(geo.start_height)
-    state0 = (q0, jnp.zeros_like(q0), jnp.asarray(geo.rest_pose)[:, :2])
+    q0 = _zero_coordinates()._replace(body=jnp.array([0.0, 0.0, geo.start_height], jnp.float32))
+    state0 = (q0, _zero_coordinates(), jnp.asarray(geo.rest_pose)[:, :2])
 
     def tick(state, t):
         command = controls.value_at(table, jnp.maximum(t - settle, 0)).reshape(N_LEGS, N_MUSCLES_PER_LEG)
@@ -296,11 +319,11 @@ def _rollout(table, geo: _Geometry, cfg: PointMassConfig, keep_positions: bool):
             state = _substep(state, target, geo, cfg)
         q = state[0]
         x = _points(q, geo)
-        theta = q[4:].reshape(N_LEGS, N_MUSCLES_PER_LEG)
+        theta = q.theta
         stretch = muscle_length(theta, geo.radius, geo.gap) - geo.length_rest
         record = {
-            "body": q[:3],
-            "heading": q[3],
+            "body": q.body,
+            "heading": q.yaw,
             "foot_contact": x[25:33, 2] <= 0.0,
             "muscle_energy": jnp.sum(0.5 * geo.k * stretch**2),
         }
@@ -311,8 +334,8 @@ def _rollout(table, geo: _Geometry, cfg: PointMassConfig, keep_positions: bool):
         return state, record
 
     _, records = jax.lax.scan(tick, state0, jnp.arange(settle + cfg.score_ticks))
-    start = records["body"][settle - 1] if settle > 0 else q0[:3]
-    start_heading = records["heading"][settle - 1] if settle > 0 else q0[3]
+    start = records["body"][settle - 1] if settle > 0 else q0.body
+    start_heading = records["heading"][settle - 1] if settle > 0 else q0.yaw
     return records, start, start_heading
 
 
