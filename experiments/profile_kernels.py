@@ -95,6 +95,8 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             trace, meta = profile(args.model, args.batch, args.duration_s, Path(tmp))
             result = summary(kernel_times(trace), meta, args.top)
+    if not result["kernel_launches"]:
+        raise SystemExit("The trace holds no device kernels (a CPU has none to trace): run this on a GPU.")
     print(f"device time {result['device_time_ms']:.1f} ms in {result['kernel_launches']} kernel launches")
     for row in result["kernels"]:
         per_substep = f"{row['launches_per_substep']:.1f}/sub-step" if row["launches_per_substep"] else ""
