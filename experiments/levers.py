@@ -6,8 +6,10 @@ Usage (on the GPU, with the host's CPUs for MuJoCo C):
 Per variant of the simulation settings: MJX throughput at one batch size (candidate-simulated
 seconds per second, median of 3 after a compile), and fidelity: the forward velocity of 8
 perturbed walking gaits and 8 random tables over a full evaluation, MJX with the variant against
-MuJoCo C with the DEFAULT settings (the physics we claim) and against MuJoCo C with the same
-variant, plus the count of candidates that one side reports unstable (NaN) and the other not.
+MuJoCo C with the DEFAULT settings (the physics we claim), against MuJoCo C with the same variant,
+and against MuJoCo C with a converged solver (Newton up to 100 iterations: the MJCF's 4 stop short
+of convergence, so this is the physics the settings approximate), plus the count of candidates
+that one side reports unstable (NaN) and the other not.
 XLA flags (``XLA_FLAGS``) and the matmul precision (``JAX_DEFAULT_MATMUL_PRECISION``) hold for a
 whole process: run the script once per setting; the JSON records the ones it ran under.
 """
@@ -28,7 +30,11 @@ VARIANTS = {
     "Newton 1/4": {"solver_iterations": 1, "line_search_iterations": 4},
     "dt 10 ms": {"timestep_s": 0.01},
     "Newton 2/4 + unroll 4": {"solver_iterations": 2, "line_search_iterations": 4, "scan_unroll": 4},
+    "Newton 30/8 (converged)": {"solver_iterations": 30},
+    "MuJoCo Warp (Newton 4/8)": {"mjx_impl": "warp"},
+    "MuJoCo Warp, Newton 30/8 (converged)": {"mjx_impl": "warp", "solver_iterations": 30},
 }
+CONVERGED_ITERATIONS = 100  # a cap the converged reference never reaches: Newton stops at its tolerance first
 
 
 def fidelity_tables(model, seed: int = 0) -> np.ndarray:
@@ -62,9 +68,14 @@ def main() -> None:
     parser.add_argument("--variants", nargs="*", default=list(VARIANTS))
     parser.add_argument("--out", type=Path, default=Path("runs/levers.json"))
     args = parser.parse_args()
+    unknown = [name for name in args.variants if name not in VARIANTS]
+    if unknown:
+        parser.error(f"unknown variant(s) {unknown}; known: {list(VARIANTS)}.")
     reference = models.load("mjx", backend="mujoco")
     tables = fidelity_tables(reference)
     c_default = np.asarray(reference.evaluate(tables)["forward_velocity"])
+    converged = models.load("mjx", backend="mujoco", solver_iterations=CONVERGED_ITERATIONS)
+    c_converged = np.asarray(converged.evaluate(tables)["forward_velocity"])
     rows = []
     for name in args.variants:
         settings = VARIANTS[name]
@@ -77,7 +88,8 @@ def main() -> None:
         row = {"variant": name, "settings": settings, "batch": args.batch, "compile_s": first - median,
                "seconds": median, "candidate_sim_s_per_s": args.batch * bench.simulated_seconds(fast) / median,
                "physics_steps_per_s": args.batch * steps / median,
-               "vs_c_default": compare(mjx_v, c_default), "vs_c_same_settings": compare(mjx_v, c_same)}
+               "vs_c_default": compare(mjx_v, c_default), "vs_c_same_settings": compare(mjx_v, c_same),
+               "vs_c_converged": compare(mjx_v, c_converged)}
         print(json.dumps(row), flush=True)
         rows.append(row)
         # XLA flags and the matmul precision are per process: a row says which ones it ran under.

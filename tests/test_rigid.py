@@ -115,9 +115,15 @@ def test_default_backend_is_mujoco_on_cpu():
     assert models.load("mjx").backend == "mujoco"
 
 
-def test_bad_settings_refused():
+def test_bad_settings_refused(monkeypatch):
     with pytest.raises(ValueError, match="backend"):
         models.load("mjx", backend="ode")
+    with pytest.raises(ValueError, match="mjx_impl must be one of jax, warp"):
+        models.load("mjx", mjx_impl="cuda")
+    monkeypatch.setattr(rigid.importlib.util, "find_spec", lambda name: None)
+    with pytest.raises(ValueError, match="warp-lang"):
+        models.load("mjx", mjx_impl="warp")
+    monkeypatch.undo()
     with pytest.raises(ValueError, match="timestep"):
         models.load("mjx", timestep_s=0.003)
     with pytest.raises(ValueError, match="unknown rigid-spider setting"):
@@ -132,3 +138,34 @@ def test_evenly_spaced_sensor_addresses_are_read_as_slices_and_others_as_indices
     assert isinstance(view, slice) and np.arange(40)[view].tolist() == addresses
     for uneven in ([1, 2, 4], [5], [3, 2, 1]):
         np.testing.assert_array_equal(rigid._strided(uneven), uneven)
+
+
+def test_warp_buffers_hold_every_contact_a_rollout_makes(rigid_c):
+    contacts, rows = rigid._warp_capacity(rigid_c.mj_model)
+    assert (contacts, rows) == (8 * 2 + 1, 17 * 3 + 16)  # capsule tarsi 2 each, the body 1; elliptic cones; hip limits
+    m, d = rigid_c.mj_model, mujoco.MjData(rigid_c.mj_model)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+    rng = np.random.default_rng(2)
+    most_contacts = most_rows = 0
+    for step in range(400):  # 2 s of random commands: feet and body on and off the floor
+        d.ctrl[:] = rng.uniform(rigid_c.control_low, rigid_c.control_high, m.nu)
+        mujoco.mj_step(m, d)
+        most_contacts, most_rows = max(most_contacts, d.ncon), max(most_rows, d.nefc)
+    assert 0 < most_contacts <= contacts and 0 < most_rows <= rows
+
+
+def test_warp_physics_agrees_with_mujoco_c_once_the_solver_converges():
+    pytest.importorskip("warp")
+    # At the MJCF's 4 Newton iterations the solver stops short of convergence and MuJoCo Warp's solver, which is
+    # not MuJoCo C's step for step, ends elsewhere (README); converged, the three implementations agree.
+    kw = dict(duration_s=0.5, solver_iterations=30)
+    c, w = models.load("mjx", backend="mujoco", **kw), models.load("mjx", backend="mjx", mjx_impl="warp", **kw)
+    rng = np.random.default_rng(0)
+    tables = np.clip(np.concatenate([alternating_gait()[None] + rng.normal(0, 0.2, (2, 16, 4)),
+                                     rng.uniform(c.control_low, c.control_high, (2, 16, 4))]),
+                     c.control_low, c.control_high).astype(np.float32)
+    tc, tw = c.evaluate(tables), jax.device_get(w.evaluate(tables))
+    assert np.all(np.abs(tc["forward_velocity"]) > 0.01), tc["forward_velocity"]
+    np.testing.assert_allclose(tw["forward_velocity"], tc["forward_velocity"], rtol=1e-3)
+    np.testing.assert_allclose(tw["energy"], tc["energy"], rtol=1e-3)
+    np.testing.assert_allclose(w.trajectory(tables[0])["qpos"], c.trajectory(tables[0])["qpos"], atol=1e-3)

@@ -10,7 +10,9 @@ timestep (default 5 ms). A candidate starts in the ``home`` keyframe, settles fo
 with zero commands, then is scored over ``duration_s``.
 
 Backends (identical terms from identical sensor readings, see ``_terms``):
-* ``mjx``: ``jax.vmap`` over candidates of a ``lax.scan`` of ``mjx.step`` (GPU or CPU);
+* ``mjx``: ``jax.vmap`` over candidates of a ``lax.scan`` of ``mjx.step`` (GPU or CPU), with MJX's
+  own JAX physics (``mjx_impl='jax'``) or MuJoCo Warp's kernels (``mjx_impl='warp'``, needs
+  ``warp-lang``);
 * ``mujoco``: MuJoCo C through ``mujoco.rollout`` on all CPU threads (inside a jitted caller it
   runs through ``jax.pure_callback``).
 
@@ -27,6 +29,7 @@ from __future__ import annotations
 import atexit
 import dataclasses
 import functools
+import importlib.util
 import math
 import os
 import threading
@@ -48,6 +51,9 @@ MOTOR_NAMES = tuple(f"{leg}_{axis}" for leg in LEG_NAMES for axis in ("yaw", "pi
 ROOT_BODY = "cephalothorax"
 CONTACT_TOLERANCE_M = 0.002
 BACKENDS = ("mjx", "mujoco")
+MJX_IMPLS = ("jax", "warp")
+# Most contacts MuJoCo generates between the floor plane and one geom, by geom type.
+_FLOOR_CONTACTS = {mujoco.mjtGeom.mjGEOM_SPHERE: 1, mujoco.mjtGeom.mjGEOM_CAPSULE: 2}
 
 
 def default_backend() -> str:
@@ -78,10 +84,16 @@ class RigidConfig(ScoredWindow):
     scan_unroll: int = 1
     """Physics steps per iteration of the mjx backend's lax.scan: a speed knob that changes float rounding (on a GPU
     enough to move chaotic gaits, see the README's levers)."""
+    mjx_impl: str = "jax"
+    """Physics of the mjx backend: 'jax' (MJX's own) or 'warp' (MuJoCo Warp's kernels, through NVIDIA Warp)."""
 
     def __post_init__(self):
         if self.backend not in BACKENDS + ("auto",):
             raise ValueError(f"backend must be one of mjx, mujoco, auto; got {self.backend!r}.")
+        if self.mjx_impl not in MJX_IMPLS:
+            raise ValueError(f"mjx_impl must be one of {', '.join(MJX_IMPLS)}; got {self.mjx_impl!r}.")
+        if self.mjx_impl == "warp" and importlib.util.find_spec("warp") is None:
+            raise ValueError("mjx_impl='warp' needs NVIDIA Warp: pip install -e '.[warp]' (the warp-lang package).")
         for name in ("settle_s", "duration_s", "tick_s", "seconds_per_value", "reference_power_w"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
@@ -361,14 +373,55 @@ def _terms_from_records(records, tables, layout: _Layout, cfg: RigidConfig, xp):
     return _terms(scored, tables, start_body, start_quat, layout, cfg, xp)
 
 
+def _warp_model(mj_model: mujoco.MjModel):
+    """MJX's model on MuJoCo Warp, without its per-step warning that the solver used all its iterations (true at
+    the MJCF's 4 for MuJoCo C and MJX alike: the iteration cap is a setting here, not an overflow)."""
+    import warp
+
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+
+    warp.config.log_level = warp.LOG_WARNING  # no banner and no line per compiled kernel module
+    model = mjx.put_model(mj_model, impl="warp")
+    quiet = model.opt._impl.replace(warn_overflow=int(OverflowType.ALL & ~OverflowType.ITERATIONS))
+    return model.replace(opt=model.opt.replace(_impl=quiet))
+
+
+def _warp_capacity(mj_model: mujoco.MjModel) -> tuple[int, int]:
+    """(contacts, constraint rows) one candidate can need: MuJoCo Warp allocates them up front."""
+    floor = mj_model.geom("floor")
+    touching = [g for g in range(mj_model.ngeom) if g != floor.id
+                and (mj_model.geom_contype[g] & floor.conaffinity[0] or floor.contype[0] & mj_model.geom_conaffinity[g])]
+    kinds = {int(mj_model.geom_type[g]) for g in touching} - set(_FLOOR_CONTACTS)
+    if kinds:
+        raise ValueError(f"mjx_impl='warp' sizes contacts for spheres and capsules on the floor only, not geom types {kinds}.")
+    contacts = sum(_FLOOR_CONTACTS[int(mj_model.geom_type[g])] for g in touching)
+    condim = int(mj_model.geom_condim[touching].max())
+    rows_per_contact = condim if mj_model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC else 2 * (condim - 1)
+    return contacts, contacts * rows_per_contact + int(np.sum(mj_model.jnt_limited))
+
+
 @functools.lru_cache(maxsize=None)
 def _mjx_functions(config: RigidConfig) -> dict:
     mj_model = load_mj_model(config)
     layout = _Layout(mj_model)
-    model = mjx.put_model(mj_model)
     dt = float(mj_model.opt.timestep)
     substeps = int(round(config.tick_s / dt))
-    data0 = mjx.make_data(model).replace(qpos=jnp.asarray(layout.home_qpos, jnp.float32))
+    home = jnp.asarray(layout.home_qpos, jnp.float32)
+    if config.mjx_impl == "warp":
+        model = _warp_model(mj_model)
+        contacts, rows = _warp_capacity(mj_model)
+
+        def initial_data(batch):
+            """Warp sizes its contact buffer for the whole batch: one candidate's most contacts per candidate."""
+            data = mjx.make_data(mj_model, impl="warp", naconmax=batch * contacts, njmax=rows)
+            return data.replace(qpos=home)
+    else:
+        model = mjx.put_model(mj_model)
+        data_jax = mjx.make_data(model).replace(qpos=home)
+
+        def initial_data(batch):
+            return data_jax
+
     def physics_step(d, u):
         return mjx.step(model, d.replace(ctrl=u))
 
@@ -379,9 +432,9 @@ def _mjx_functions(config: RigidConfig) -> dict:
             d = physics_step(d, u)
             return d, (d.qpos, d.sensordata)
 
-        return jax.lax.scan(record, data0, _control_steps(table, layout, config, substeps, jnp))[1]
+        return jax.lax.scan(record, initial_data(1), _control_steps(table, layout, config, substeps, jnp))[1]
 
-    def tick_records(table):
+    def tick_records(table, data0):
         """The per-tick records of one candidate from only what the terms read at each physics step (15 readings
         and the motors' work), not every sensor: a candidate's memory does not grow with what is not scored."""
 
@@ -394,10 +447,10 @@ def _mjx_functions(config: RigidConfig) -> dict:
         work = steps.pop("work")
         return _per_tick(steps, work, substeps)
 
-    def terms_one(table):
-        return _terms_from_records(tick_records(table), table, layout, config, jnp)
+    def terms(tables):
+        data0 = initial_data(tables.shape[0])
+        return jax.vmap(lambda table: _terms_from_records(tick_records(table, data0), table, layout, config, jnp))(tables)
 
-    terms = jax.vmap(terms_one)
     return {"terms": terms, "jit_terms": jax.jit(terms), "trajectory": jax.jit(simulate)}
 
 
