@@ -412,7 +412,7 @@ def _mjx_functions(config: RigidConfig) -> dict:
         contacts, rows = _warp_capacity(mj_model)
 
         def initial_data(batch):
-            """Warp sizes its contact buffer for the whole batch: one candidate's most contacts per candidate."""
+            """MuJoCo Warp's contact buffer is shared by the whole batch: room for every candidate's most contacts."""
             data = mjx.make_data(mj_model, impl="warp", naconmax=batch * contacts, njmax=rows)
             return data.replace(qpos=home)
     else:
