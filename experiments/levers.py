@@ -56,6 +56,34 @@ def compare(a: np.ndarray, b: np.ndarray) -> dict:
             "unstable_disagreements": int(np.sum(np.isfinite(a) != np.isfinite(b)))}
 
 
+def c_convergence(steps: int = 700, seed: int = 0) -> dict:
+    """How far the MJCF's solver settings are from converged physics, in MuJoCo C alone (no GPU needed).
+
+    The levers' 16 tables at the MJCF's settings against a converged solver, and the Newton iterations
+    MuJoCo C takes when allowed ``CONVERGED_ITERATIONS``, per step of random commands.
+    """
+    import mujoco
+
+    from spider_mjx import models
+
+    default = models.load("mjx", backend="mujoco")
+    converged = models.load("mjx", backend="mujoco", solver_iterations=CONVERGED_ITERATIONS)
+    tables = fidelity_tables(default)
+    m = converged.mj_model
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+    rng = np.random.default_rng(seed)
+    used = []
+    for _ in range(steps):
+        d.ctrl[:] = rng.uniform(converged.control_low, converged.control_high, m.nu)
+        mujoco.mj_step(m, d)
+        used.append(int(d.solver_niter[0]))
+    return {"default_vs_converged": compare(default.evaluate(tables)["forward_velocity"],
+                                            converged.evaluate(tables)["forward_velocity"]),
+            "newton_iterations_used": {"steps": steps, "median": float(np.median(used)),
+                                       "p90": float(np.percentile(used, 90)), "max": int(max(used))}}
+
+
 def main() -> None:
     import jax
     import jax.numpy as jnp
@@ -67,7 +95,12 @@ def main() -> None:
     parser.add_argument("--duration-s", type=float, default=1.5, help="scored seconds of the throughput rows")
     parser.add_argument("--variants", nargs="*", default=list(VARIANTS))
     parser.add_argument("--out", type=Path, default=Path("runs/levers.json"))
+    parser.add_argument("--c-convergence", action="store_true",
+                        help="only print how far the MJCF's solver settings are from converged physics in MuJoCo C")
     args = parser.parse_args()
+    if args.c_convergence:
+        print(json.dumps(c_convergence()))
+        return
     unknown = [name for name in args.variants if name not in VARIANTS]
     if unknown:
         parser.error(f"unknown variant(s) {unknown}; known: {list(VARIANTS)}.")
