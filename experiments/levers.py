@@ -56,6 +56,17 @@ def compare(a: np.ndarray, b: np.ndarray) -> dict:
             "unstable_disagreements": int(np.sum(np.isfinite(a) != np.isfinite(b)))}
 
 
+def c_references() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fidelity tables and MuJoCo C's forward velocities of them at the MJCF's settings and converged."""
+    from spider_mjx import models
+
+    default = models.load("mjx", backend="mujoco")
+    converged = models.load("mjx", backend="mujoco", solver_iterations=CONVERGED_ITERATIONS)
+    tables = fidelity_tables(default)
+    return (tables, np.asarray(default.evaluate(tables)["forward_velocity"]),
+            np.asarray(converged.evaluate(tables)["forward_velocity"]))
+
+
 def c_convergence(steps: int = 700, seed: int = 0) -> dict:
     """How far the MJCF's solver settings are from converged physics, in MuJoCo C alone (no GPU needed).
 
@@ -66,9 +77,8 @@ def c_convergence(steps: int = 700, seed: int = 0) -> dict:
 
     from spider_mjx import models
 
-    default = models.load("mjx", backend="mujoco")
+    _, c_default, c_converged = c_references()
     converged = models.load("mjx", backend="mujoco", solver_iterations=CONVERGED_ITERATIONS)
-    tables = fidelity_tables(default)
     m = converged.mj_model
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
@@ -78,8 +88,7 @@ def c_convergence(steps: int = 700, seed: int = 0) -> dict:
         d.ctrl[:] = rng.uniform(converged.control_low, converged.control_high, m.nu)
         mujoco.mj_step(m, d)
         used.append(int(d.solver_niter[0]))
-    return {"default_vs_converged": compare(default.evaluate(tables)["forward_velocity"],
-                                            converged.evaluate(tables)["forward_velocity"]),
+    return {"default_vs_converged": compare(c_default, c_converged),
             "newton_iterations_used": {"steps": steps, "median": float(np.median(used)),
                                        "p90": float(np.percentile(used, 90)), "max": int(max(used))}}
 
@@ -104,11 +113,7 @@ def main() -> None:
     unknown = [name for name in args.variants if name not in VARIANTS]
     if unknown:
         parser.error(f"unknown variant(s) {unknown}; known: {list(VARIANTS)}.")
-    reference = models.load("mjx", backend="mujoco")
-    tables = fidelity_tables(reference)
-    c_default = np.asarray(reference.evaluate(tables)["forward_velocity"])
-    converged = models.load("mjx", backend="mujoco", solver_iterations=CONVERGED_ITERATIONS)
-    c_converged = np.asarray(converged.evaluate(tables)["forward_velocity"])
+    tables, c_default, c_converged = c_references()
     rows = []
     for name in args.variants:
         settings = VARIANTS[name]
