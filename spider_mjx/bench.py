@@ -160,28 +160,31 @@ def evosax_row(model, energy, weights, x0, iterations, ours_s) -> dict:
             "evaluations_per_s": chains * iterations / theirs, "ours_over_evosax_evaluations_per_s": theirs / ours_s}
 
 
-def run(smoke: bool, out: Path | None) -> list[dict]:
+def run(smoke: bool, out: Path | None, groups=("rigid", "pointmass", "annealer")) -> list[dict]:
     gpu = any(d.platform == "gpu" for d in jax.devices())
     threads = os.cpu_count() or 1
     if smoke:
         mjx_batches, pm_batches, duration, repeats, peer_batch, anneal_batch, iterations = [2], [1, 4], 0.05, 1, 4, 4, 2
     else:
         mjx_batches = [1, 1024, 4096, 16384, 65536]
-        pm_batches = [1, 4096, 16384, 65536]
+        pm_batches = [1, 4096, 16384, 65536] + ([262144] if gpu else [])
         duration, repeats, peer_batch, anneal_batch, iterations = 1.0, 3, 1024, 4096 if gpu else 64, 10
     rows = []
-    rows += rigid_mjx_rows(mjx_batches, duration, repeats)
-    rows += rigid_peer_rows(peer_batch, duration, threads)
-    peer = rows[-2]["physics_steps_per_s"]
-    for row in rows:
-        if row["row"] == "rigid mjx" and "physics_steps_per_s" in row:
-            row["ratio_to_mujoco_rollout"] = row["physics_steps_per_s"] / peer
-    rows += pointmass_rows(pm_batches, duration, repeats)
-    model = models.load("mjx" if gpu else "pointmass", duration_s=duration)
-    rows += annealer_rows(model, anneal_batch, iterations)
+    if "rigid" in groups:
+        rows += rigid_mjx_rows(mjx_batches, duration, repeats)
+        rows += rigid_peer_rows(peer_batch, duration, threads)
+        peer = rows[-2]["physics_steps_per_s"]
+        for row in rows:
+            if row["row"] == "rigid mjx" and "physics_steps_per_s" in row:
+                row["ratio_to_mujoco_rollout"] = row["physics_steps_per_s"] / peer
+    if "pointmass" in groups:
+        rows += pointmass_rows(pm_batches, duration, repeats)
+    if "annealer" in groups:
+        model = models.load("mjx" if gpu else "pointmass", duration_s=duration)
+        rows += annealer_rows(model, anneal_batch, iterations)
     device = jax.devices()[0]
     result = {"device": f"{device.platform} {device.device_kind}", "host_threads": threads, "smoke": smoke,
-              "rows": rows}
+              "groups": list(groups), "rows": rows}
     print(format_rows(result))
     if out is not None:
         from spider_mjx import runs

@@ -142,6 +142,8 @@ class Bench:
     """Every row at a tiny size (seconds on a CPU): for tests, not for numbers."""
     out: Path | None = Path("runs/bench.json")
     """Where the JSON of every row goes (None: print only)."""
+    groups: tuple[Literal["rigid", "pointmass", "annealer"], ...] = ("rigid", "pointmass", "annealer")
+    """Which rows to run: the rigid spider's (mjx and its peers), the point-mass spider's, the annealer's."""
 
 
 Command = Union[
@@ -175,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
         elif isinstance(command, Bench):
             from spider_mjx import bench
 
-            bench.run(command.smoke, command.out)
+            bench.run(command.smoke, command.out, command.groups)
     except (UserError, ValueError, FileNotFoundError) as err:
         print(f"spider-mjx: error: {err}", file=sys.stderr)
         return 2

@@ -7,12 +7,6 @@ turn, each for an equal share of the cycle, and the table repeats (the paper's c
 import jax.numpy as jnp
 
 
-def value_at(table, step):
-    """Column of ``table`` (..., F, V) in force at control tick ``step`` (one value per tick, repeating)."""
-    index = step % table.shape[-1]
-    return jnp.take(table, index, axis=-1)
-
-
 def smoothness(table, xp=jnp):
     """The paper's Eu: sum over control functions of mean |first| + mean |second| cyclic difference.
 

@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from spider_mjx import cli
 
 
@@ -42,3 +44,14 @@ def test_kernel_profile_sums_device_kernels_only(tmp_path, monkeypatch):
     assert result["device_time_ms"] == 0.1 and result["kernel_launches"] == 3
     assert result["kernels"] == [{"kernel": "loop_add_fusion", "launches": 2, "total_ms": 0.08, "mean_us": 40.0,
                                   "share": 0.8, "launches_per_substep": 1.0}]
+
+
+def test_bench_runs_only_the_groups_asked_for(tmp_path):
+    out = tmp_path / "bench.json"
+    assert cli.main(["bench", "--smoke", "--groups", "pointmass", "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["groups"] == ["pointmass"]
+    assert {row["row"] for row in result["rows"]} == {"pointmass"}
+    with pytest.raises(SystemExit) as refused:  # tyro's parser exits 2 on a choice it does not know
+        cli.main(["bench", "--smoke", "--groups", "gpu"])
+    assert refused.value.code == 2

@@ -145,3 +145,17 @@ def test_annealing_improves_forward_velocity_over_random_controls():
     best = np.asarray(result.best_aux["forward_velocity"])
     assert best.max() > start.max() + 0.05
     assert np.median(best) > np.median(start) + 0.05
+
+
+
+def test_gradients_match_finite_differences_in_the_air():
+    # In the air nothing switches (no contact), so the terms are smooth in the commands.
+    model = models.load("pointmass", drop_height_m=0.5, settle_s=0.0, duration_s=0.2)
+    table = jnp.asarray(np.random.default_rng(4).uniform(0.2, 0.8, (1, 32, 100)).astype(np.float32))
+    direction = jnp.asarray(np.random.default_rng(5).normal(size=(1, 32, 100)).astype(np.float32))
+    energy = lambda t: model.terms(t)["energy"].sum()  # internal forces move only the joints in the air
+    analytic = float(jnp.vdot(jax.grad(energy)(table), direction))
+    step = 1e-2
+    numeric = (float(energy(table + step * direction)) - float(energy(table - step * direction))) / (2 * step)
+    assert abs(analytic) > 1e-3
+    assert abs(analytic - numeric) < 0.005 * abs(analytic), (analytic, numeric)

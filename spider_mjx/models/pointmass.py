@@ -161,25 +161,62 @@ def muscle_angle(length, radius, gap):
     return jnp.arcsin(jnp.clip(s, -1.0, 1.0))
 
 
-class Coordinates(NamedTuple):
-    """Generalised coordinates, or their rates, forces or inertias: one leaf per kind of coordinate.
+class Vec3(NamedTuple):
+    """Three components of points or forces, each an array of the same shape."""
 
-    Kept apart rather than in one flat vector so that the forces transposed through the kinematics
-    land in their own arrays: with a flat vector, XLA pads and adds each slice's forces into it, a
-    kernel that took 35% of the GPU's time in a profile (README, Performance).
+    x: jax.Array
+    y: jax.Array
+    z: jax.Array
+
+
+class Coordinates(NamedTuple):
+    """Generalised coordinates, or their rates, forces or inertias, batch axis last.
+
+    Per-candidate quantities are (1, B) arrays and per-leg ones (8, B): every array of the physics
+    has the batch as its contiguous axis. Written for one candidate and vmapped, the batch came
+    first and each candidate's (33, 3) and (8, 4) arrays last, and XLA's GPU kernels ran 2.3-3.7x
+    slower (README, Performance).
     """
 
-    body: jax.Array
-    """(3,) position of the cephalothorax (m)."""
+    body: Vec3
+    """(1, B) each: position of the cephalothorax (m)."""
     yaw: jax.Array
-    """() heading about the vertical (rad)."""
-    theta: jax.Array
-    """(8, 4) joint angles relative to the rest pose (rad), muscle order per leg."""
+    """(1, B) heading about the vertical (rad)."""
+    theta: tuple
+    """Four (8, B) arrays, one per muscle type: joint angles relative to the rest pose (rad)."""
 
 
-def _zero_coordinates(xp=jnp) -> Coordinates:
-    return Coordinates(xp.zeros(3, np.float32), xp.zeros((), np.float32),
-                       xp.zeros((N_LEGS, N_MUSCLES_PER_LEG), np.float32))
+class Points(NamedTuple):
+    """The 33 point masses: the cephalothorax ((1, B) leaves) and four (8, B) groups, one leg each."""
+
+    body: Vec3
+    hips: Vec3
+    knees: Vec3
+    ankles: Vec3
+    feet: Vec3
+
+
+class LegConstants(NamedTuple):
+    """Per-leg constants of the kinematics, (8, 1) float32 each."""
+
+    azimuth: np.ndarray
+    side: np.ndarray
+    hip_x: np.ndarray
+    hip_y: np.ndarray
+    hip_z: np.ndarray
+
+
+class MuscleType(NamedTuple):
+    """Eq. (2) and spring constants of one muscle type (float32 scalars, SI units)."""
+
+    radius: np.float32
+    gap: np.float32
+    stiffness: np.float32
+    damping: np.float32
+    limit: np.float32
+    length_min: np.float32
+    length_max: np.float32
+    length_rest: np.float32
 
 
 class _Geometry:
@@ -204,164 +241,244 @@ class _Geometry:
         self.length_min = np.asarray(muscle_length(self.limit, self.radius, self.gap), np.float32)
         self.length_max = np.asarray(muscle_length(-self.limit, self.radius, self.gap), np.float32)
         self.length_rest = np.asarray(muscle_length(0.0 * self.limit, self.radius, self.gap), np.float32)
+        self.muscles = tuple(MuscleType(*(np.float32(a[0, j]) for a in (
+            self.radius, self.gap, self.k, self.c, self.limit, self.length_min, self.length_max, self.length_rest)))
+            for j in range(N_MUSCLES_PER_LEG))
+        column = lambda v: np.asarray(v, np.float32).reshape(N_LEGS, 1)
+        self.legs = LegConstants(column(self.azimuth), column(self.side), *(column(c) for c in self.hip_offset.T))
         # Rest pose, with its lowest point drop_height_m above the ground.
-        pose = np.array(_points(_zero_coordinates(np), self))
+        pose = _positions(_points(_zero_coordinates((1,), np), self))
         self.start_height = np.float32(cfg.drop_height_m - pose[:, 2].min())
         pose[:, 2] += self.start_height
-        self.rest_pose = pose
         # Constant diagonal inertia of each generalised coordinate, from the rest pose.
-        legs = pose[1:].reshape(4, 8, 3)  # (hip, knee, ankle, foot) x leg
+        legs_pose = pose[1:].reshape(4, 8, 3)  # (hip, knee, ankle, foot) x leg
         m = cfg.joint_mass_kg
-        distal = lambda j: legs[j + 1:] - legs[j]
-        hip_vertical = m * np.sum(distal(0) ** 2, axis=(0, 2))
-        hip_horizontal = m * np.sum(distal(0)[..., :2] ** 2, axis=(0, 2))
-        knee = m * np.sum(distal(1) ** 2, axis=(0, 2))
-        ankle = m * np.sum(distal(2) ** 2, axis=(0, 2))
-        joints = np.stack([hip_vertical, hip_horizontal, knee, ankle], axis=1)
-        total = float(self.mass.sum())
-        yaw = float(np.sum(self.mass * np.sum((pose[:, :2] - pose[0, :2]) ** 2, axis=1)))
-        self.inertia = Coordinates(np.full(3, total, np.float32), np.float32(yaw), joints.astype(np.float32))
-        self.gravity_force = np.zeros((N_POINTS, 3), np.float32)
-        self.gravity_force[:, 2] = -cfg.gravity_m_per_s2 * self.mass
+        distal = lambda j: legs_pose[j + 1:] - legs_pose[j]
+        joints = (m * np.sum(distal(0) ** 2, axis=(0, 2)), m * np.sum(distal(0)[..., :2] ** 2, axis=(0, 2)),
+                  m * np.sum(distal(1) ** 2, axis=(0, 2)), m * np.sum(distal(2) ** 2, axis=(0, 2)))
+        total = np.float32(self.mass.sum())
+        yaw = np.float32(np.sum(self.mass * np.sum((pose[:, :2] - pose[0, :2]) ** 2, axis=1)))
+        self.inertia = Coordinates(Vec3(total, total, total), yaw, tuple(column(j) for j in joints))
+        self.weight_n = (np.float32(-cfg.gravity_m_per_s2 * cfg.body_mass_kg),
+                         np.float32(-cfg.gravity_m_per_s2 * cfg.joint_mass_kg))
 
 
-def _direction(elevation, azimuth):
-    return jnp.stack([jnp.cos(elevation) * jnp.cos(azimuth), jnp.cos(elevation) * jnp.sin(azimuth),
-                      jnp.sin(elevation)], axis=-1)
+def _zero_coordinates(batch_shape, xp=jnp) -> Coordinates:
+    one, leg = xp.zeros((1,) + batch_shape, np.float32), xp.zeros((N_LEGS,) + batch_shape, np.float32)
+    return Coordinates(Vec3(one, one, one), one, (leg,) * N_MUSCLES_PER_LEG)
 
 
-def _points(q: Coordinates, geo: _Geometry):
-    """Forward kinematics: generalised coordinates -> (33, 3) points.
+def _along(origin: Vec3, length, elevation, azimuth) -> Vec3:
+    horizontal = jnp.cos(elevation)
+    return Vec3(origin.x + length * (horizontal * jnp.cos(azimuth)),
+                origin.y + length * (horizontal * jnp.sin(azimuth)), origin.z + length * jnp.sin(elevation))
 
-    Point order: cephalothorax, then hips, knees, ankles, feet (each L1..L4, R1..R4).
-    """
+
+def _points(q: Coordinates, geo: _Geometry) -> Points:
+    """Forward kinematics: generalised coordinates -> the 33 points."""
     body, yaw, theta = q
+    legs = geo.legs
     c, s = jnp.cos(yaw), jnp.sin(yaw)
-    off = geo.hip_offset
-    hips = body + jnp.stack([c * off[:, 0] - s * off[:, 1], s * off[:, 0] + c * off[:, 1], off[:, 2]], axis=-1)
-    azimuth = yaw + geo.azimuth + geo.side * theta[:, 1]
-    e1 = geo.elevation_rest + theta[:, 0]
-    e2 = e1 - (geo.rest_bend[0] + theta[:, 2])
-    e3 = e2 - (geo.rest_bend[1] + theta[:, 3])
-    knees = hips + geo.segment[0] * _direction(e1, azimuth)
-    ankles = knees + geo.segment[1] * _direction(e2, azimuth)
-    feet = ankles + geo.segment[2] * _direction(e3, azimuth)
-    return jnp.concatenate([body[None], hips, knees, ankles, feet])
+    hips = Vec3(body.x + (c * legs.hip_x - s * legs.hip_y), body.y + (s * legs.hip_x + c * legs.hip_y),
+                body.z + legs.hip_z)
+    azimuth = yaw + legs.azimuth + legs.side * theta[1]
+    e1 = geo.elevation_rest + theta[0]
+    e2 = e1 - (geo.rest_bend[0] + theta[2])
+    e3 = e2 - (geo.rest_bend[1] + theta[3])
+    knees = _along(hips, geo.segment[0], e1, azimuth)
+    ankles = _along(knees, geo.segment[1], e2, azimuth)
+    return Points(body, hips, knees, ankles, _along(ankles, geo.segment[2], e3, azimuth))
 
 
-def _joint_forces(theta, theta_rate, target_length, geo: _Geometry, cfg: PointMassConfig):
-    """Generalised forces of the muscles (eq. 2 springs with damping) and joint stops, (8, 4)."""
-    muscle = muscle_length(theta, geo.radius, geo.gap)
+def _positions(x: Points) -> np.ndarray:
+    """(..., 33, 3) positions of ONE candidate (leaves (..., n, 1)), in the point order of the module docstring."""
+    return np.concatenate([np.stack([np.asarray(c)[..., 0] for c in group], axis=-1) for group in x], axis=-2)
+
+
+def _joint_force(theta, theta_rate, target_length, muscle: MuscleType, cfg: PointMassConfig):
+    """Generalised force of one muscle type (eq. 2 spring with damping) and its joint stop."""
+    length = muscle_length(theta, muscle.radius, muscle.gap)
     # dL/dtheta of eq. (2): from L^2 = (a + r)^2 + r^2 - 2 r (a + r) sin(theta).
-    slope = -geo.radius * (geo.gap + geo.radius) * jnp.cos(theta) / muscle
-    excess = theta - jnp.clip(theta, -geo.limit, geo.limit)
-    return -(geo.k * (muscle - target_length) * slope + geo.c * slope**2 * theta_rate
+    slope = -muscle.radius * (muscle.gap + muscle.radius) * jnp.cos(theta) / length
+    excess = theta - jnp.clip(theta, -muscle.limit, muscle.limit)
+    return -(muscle.stiffness * (length - target_length) * slope + muscle.damping * slope**2 * theta_rate
              + cfg.limit_stiffness_nm_per_rad * excess)
 
 
-def _ground(x, v, anchor, cfg: PointMassConfig):
-    """Ground reaction on every point: normal spring-damper and stick-slip Coulomb friction."""
-    depth = -x[:, 2]
-    touching = depth > 0
-    normal = jnp.where(touching, jnp.maximum(cfg.ground_stiffness_n_per_m * depth
-                                             - cfg.ground_damping_ns_per_m * v[:, 2], 0.0), 0.0)
-    anchor = jnp.where(touching[:, None], anchor, x[:, :2])
-    tangential = -cfg.ground_stiffness_n_per_m * (x[:, :2] - anchor) - cfg.ground_damping_ns_per_m * v[:, :2]
+def _ground(x: Vec3, v: Vec3, anchor, cfg: PointMassConfig):
+    """Ground reaction on a group of points: normal spring-damper and stick-slip Coulomb friction."""
+    k, c = cfg.ground_stiffness_n_per_m, cfg.ground_damping_ns_per_m
+    touching = x.z < 0
+    normal = jnp.where(touching, jnp.maximum(k * -x.z - c * v.z, 0.0), 0.0)
+    anchor = tuple(jnp.where(touching, a, p) for a, p in zip(anchor, (x.x, x.y)))
+    tx, ty = (-k * (p - a) - c * rate for p, a, rate in zip((x.x, x.y), anchor, (v.x, v.y)))
     cap = cfg.friction_coefficient * normal
-    size = jnp.sqrt(jnp.sum(tangential**2, axis=-1) + 1e-20)
+    size = jnp.sqrt(tx**2 + ty**2 + 1e-20)
     slipping = size > cap
-    tangential = jnp.where(slipping[:, None], tangential * (cap / size)[:, None], tangential)
+    scale = cap / size
+    tx, ty = jnp.where(slipping, tx * scale, tx), jnp.where(slipping, ty * scale, ty)
     # A slipping point drags its anchor so that the capped force is what the spring would give.
-    anchor = jnp.where(slipping[:, None], x[:, :2] + (tangential + cfg.ground_damping_ns_per_m * v[:, :2])
-                       / cfg.ground_stiffness_n_per_m, anchor)
-    return jnp.concatenate([tangential, normal[:, None]], axis=-1), anchor
+    anchor = tuple(jnp.where(slipping, p + (t + c * rate) / k, a)
+                   for p, t, rate, a in zip((x.x, x.y), (tx, ty), (v.x, v.y), anchor))
+    return Vec3(tx, ty, normal), anchor
 
 
-def _mechanical_energy(state, target_length, geo: _Geometry, cfg: PointMassConfig):
-    """Kinetic + gravitational + muscle, stop and ground spring energy (J) of one state."""
+def _leg_sum(a):
+    return jnp.sum(a, axis=0, keepdims=True)
+
+
+def _muscle_energy(theta, geo: _Geometry):
+    """The paper's muscle energy of one tick (J), (1, B): 1/2 k x^2 from each muscle's rest length."""
+    return sum(_leg_sum(0.5 * m.stiffness * (muscle_length(t, m.radius, m.gap) - m.length_rest) ** 2)
+               for t, m in zip(theta, geo.muscles))
+
+
+def _mechanical_energy(state, target, geo: _Geometry, cfg: PointMassConfig):
+    """Kinetic + gravitational + muscle, stop and ground spring energy (J), (1, B), of a state."""
     q, dq, anchor = state
     x = _points(q, geo)
-    theta = q.theta
-    excess = theta - jnp.clip(theta, -geo.limit, geo.limit)
-    depth = jnp.maximum(-x[:, 2], 0.0)
-    stretch = jnp.where(depth[:, None] > 0, x[:, :2] - anchor, 0.0)
-    kinetic = sum(jnp.sum(inertia * rate**2) for inertia, rate in zip(geo.inertia, dq))
-    return (0.5 * kinetic + cfg.gravity_m_per_s2 * jnp.sum(geo.mass * x[:, 2])
-            + jnp.sum(0.5 * geo.k * (muscle_length(theta, geo.radius, geo.gap) - target_length) ** 2)
-            + 0.5 * cfg.limit_stiffness_nm_per_rad * jnp.sum(excess**2)
-            + 0.5 * cfg.ground_stiffness_n_per_m * (jnp.sum(depth**2) + jnp.sum(stretch**2)))
+    kinetic = sum(_leg_sum(inertia * rate**2) for inertia, rate in zip(jax.tree.leaves(geo.inertia),
+                                                                        jax.tree.leaves(dq)))
+    gravity = -sum(_leg_sum(w * p.z) for w, p in zip((geo.weight_n[0],) + (geo.weight_n[1],) * 4, x))
+    spring = sum(_leg_sum(0.5 * m.stiffness * (muscle_length(t, m.radius, m.gap) - goal) ** 2
+                          + 0.5 * cfg.limit_stiffness_nm_per_rad * (t - jnp.clip(t, -m.limit, m.limit)) ** 2)
+                 for t, goal, m in zip(q.theta, target, geo.muscles))
+    ground = 0.0
+    for p, (ax, ay) in zip(x, anchor):
+        depth = jnp.maximum(-p.z, 0.0)
+        touching = depth > 0
+        ground += _leg_sum(depth**2 + jnp.where(touching, (p.x - ax) ** 2 + (p.y - ay) ** 2, 0.0))
+    return 0.5 * kinetic + gravity + spring + 0.5 * cfg.ground_stiffness_n_per_m * ground
 
 
-def _substep(state, target_length, geo: _Geometry, cfg: PointMassConfig):
+def _substep(state, target, geo: _Geometry, cfg: PointMassConfig):
     q, dq, anchor = state
     dt = cfg.tick_s / cfg.substeps
     x, linear = jax.linearize(lambda y: _points(y, geo), q)
     v = linear(dq)
-    force, anchor = _ground(x, v, anchor, cfg)
-    (generalised,) = jax.linear_transpose(linear, q)(force + geo.gravity_force)
-    generalised = generalised._replace(
-        theta=generalised.theta + _joint_forces(q.theta, dq.theta, target_length, geo, cfg))
+    forces, anchor = zip(*(_ground(*group, cfg) for group in zip(x, v, anchor)))
+    weights = (geo.weight_n[0],) + (geo.weight_n[1],) * 4
+    load = Points(*(f._replace(z=f.z + w) for f, w in zip(forces, weights)))
+    (generalised,) = jax.linear_transpose(linear, q)(load)
+    generalised = generalised._replace(theta=tuple(
+        f + _joint_force(t, rate, goal, m, cfg)
+        for f, t, rate, goal, m in zip(generalised.theta, q.theta, dq.theta, target, geo.muscles)))
     dq = jax.tree.map(lambda rate, f, inertia: rate + dt * f / inertia, dq, generalised, geo.inertia)
     q = jax.tree.map(lambda coordinate, rate: coordinate + dt * rate, q, dq)
-    return q, dq, anchor
+    return q, dq, Points(*anchor)
 
 
-def _rollout(table, geo: _Geometry, cfg: PointMassConfig, keep_positions: bool):
-    """Simulate one candidate; per-tick records of the body (and optionally every point)."""
-    settle = cfg.settle_ticks
-    q0 = _zero_coordinates()._replace(body=jnp.array([0.0, 0.0, geo.start_height], jnp.float32))
-    state0 = (q0, _zero_coordinates(), jnp.asarray(geo.rest_pose)[:, :2])
+def _initial_state(geo: _Geometry, batch_shape):
+    """Rest pose dropped from ``drop_height_m``, at rest, every anchor under its point."""
+    zero = _zero_coordinates(batch_shape)
+    q = zero._replace(body=zero.body._replace(z=zero.body.z + geo.start_height))
+    return q, zero, Points(*((p.x, p.y) for p in _points(q, geo)))
+
+
+def _tick(state, command, geo: _Geometry, cfg: PointMassConfig, unrolled: bool = True):
+    """One 10 ms control tick: command (four (8, B) arrays in [0, 1]) -> muscle targets -> sub-steps."""
+    target = tuple(m.length_min + p * (m.length_max - m.length_min) for p, m in zip(command, geo.muscles))
+    if not unrolled:
+        return jax.lax.fori_loop(0, cfg.substeps, lambda _, s: _substep(s, target, geo, cfg), state), target
+    for _ in range(cfg.substeps):
+        state = _substep(state, target, geo, cfg)
+    return state, target
+
+
+def _command_index(t, cfg: PointMassConfig):
+    """Table column in force at tick t: column 0 while settling, then one column per tick, repeating."""
+    return jax.lax.rem(jnp.maximum(t - cfg.settle_ticks, 0), cfg.values_per_cycle)
+
+
+class _Tally(NamedTuple):
+    """Running sums over the scored ticks, and the body's pose when scoring starts ((1, B) each)."""
+
+    start_x: jax.Array
+    start_y: jax.Array
+    start_yaw: jax.Array
+    energy: jax.Array
+    height: jax.Array
+    airborne: jax.Array
+    contact: jax.Array
+
+
+def _commands_batch_last(tables):
+    """(B, 32, V) -> (V, 4, 8, B): at tick column v and muscle type j, the (8, B) commands of every leg."""
+    batch, _, values = tables.shape
+    return jnp.transpose(tables.reshape(batch, N_LEGS, N_MUSCLES_PER_LEG, values), (3, 2, 1, 0))
+
+
+def _terms(tables, geo: _Geometry, cfg: PointMassConfig, unrolled: bool = True) -> dict:
+    """(B, 32, V) tables -> the scored terms of the module docstring, (B,) each."""
+    settle, ticks = cfg.settle_ticks, cfg.score_ticks
+    commands = _commands_batch_last(tables)
+    state = _initial_state(geo, (tables.shape[0],))
+    body, yaw = state[0].body, state[0].yaw
+    zero = jnp.zeros_like(yaw)
+    tally = _Tally(body.x, body.y, yaw, zero, zero, zero, zero)
+
+    def tick(t, carry):
+        state, tally = carry
+        command = tuple(jax.lax.dynamic_index_in_dim(commands, _command_index(t, cfg), 0, keepdims=False))
+        state, _ = _tick(state, command, geo, cfg, unrolled)
+        q = state[0]
+        contact = (_points(q, geo).feet.z <= 0.0).astype(jnp.float32)
+        scored, starting = t >= settle, t == settle - 1
+        add = lambda total, value: jnp.where(scored, total + value, total)
+        tally = _Tally(jnp.where(starting, q.body.x, tally.start_x), jnp.where(starting, q.body.y, tally.start_y),
+                       jnp.where(starting, q.yaw, tally.start_yaw), add(tally.energy, _muscle_energy(q.theta, geo)),
+                       add(tally.height, q.body.z), add(tally.airborne, 1.0 - jnp.max(contact, axis=0, keepdims=True)),
+                       add(tally.contact, _leg_sum(contact)))
+        return state, tally
+
+    (q, _, _), tally = jax.lax.fori_loop(0, settle + ticks, tick, (state, tally))
+    terms = {
+        "forward_velocity": (q.body.x - tally.start_x) / cfg.duration_s,
+        "lateral_drift": q.body.y - tally.start_y,
+        "heading_change": q.yaw - tally.start_yaw,
+        "energy": tally.energy,
+        "height_mean": tally.height / ticks,
+        "airborne_fraction": tally.airborne / ticks,
+        "duty_factor": tally.contact / (ticks * N_LEGS),
+    }
+    return {**{name: value[0] for name, value in terms.items()}, "smoothness": controls.smoothness(tables)}
+
+
+def _terms_function(geo: _Geometry, cfg: PointMassConfig):
+    """Batched terms, sub-steps unrolled; their gradients from the same physics with its sub-steps in a loop.
+
+    Differentiating the unrolled sub-steps makes XLA's compile time grow steeply with their number
+    (CPU, 8 candidates: 5 s for one sub-step, 21 s for two, minutes for five); the GPU throughput
+    of the README was measured with them unrolled.
+    """
+    unrolled = functools.partial(_terms, geo=geo, cfg=cfg)
+    looped = functools.partial(_terms, geo=geo, cfg=cfg, unrolled=False)
+    terms = jax.custom_vjp(unrolled)
+    terms.defvjp(lambda tables: (unrolled(tables), tables), lambda tables, g: jax.vjp(looped, tables)[1](g))
+    return terms
+
+
+def _trajectory(table, geo: _Geometry, cfg: PointMassConfig):
+    """Per-tick records of one candidate: its points, joint angles, contacts and energies."""
+    commands = _commands_batch_last(table[None])
 
     def tick(state, t):
-        command = controls.value_at(table, jnp.maximum(t - settle, 0)).reshape(N_LEGS, N_MUSCLES_PER_LEG)
-        target = geo.length_min + command * (geo.length_max - geo.length_min)
-        for _ in range(cfg.substeps):
-            state = _substep(state, target, geo, cfg)
+        command = tuple(jax.lax.dynamic_index_in_dim(commands, _command_index(t, cfg), 0, keepdims=False))
+        state, target = _tick(state, command, geo, cfg)
         q = state[0]
-        x = _points(q, geo)
-        theta = q.theta
-        stretch = muscle_length(theta, geo.radius, geo.gap) - geo.length_rest
-        record = {
-            "body": q.body,
-            "heading": q.yaw,
-            "foot_contact": x[25:33, 2] <= 0.0,
-            "muscle_energy": jnp.sum(0.5 * geo.k * stretch**2),
-        }
-        if keep_positions:
-            record["positions"] = x
-            record["joint_angles"] = theta
-            record["mechanical_energy"] = _mechanical_energy(state, target, geo, cfg)
-        return state, record
+        return state, {"points": _points(q, geo), "joint_angles": q.theta, "heading": q.yaw[0, 0],
+                       "muscle_energy": _muscle_energy(q.theta, geo)[0, 0],
+                       "mechanical_energy": _mechanical_energy(state, target, geo, cfg)[0, 0]}
 
-    _, records = jax.lax.scan(tick, state0, jnp.arange(settle + cfg.score_ticks))
-    start = records["body"][settle - 1] if settle > 0 else q0.body
-    start_heading = records["heading"][settle - 1] if settle > 0 else q0.yaw
-    return records, start, start_heading
-
-
-def _terms(table, geo: _Geometry, cfg: PointMassConfig):
-    records, start, start_heading = _rollout(table, geo, cfg, keep_positions=False)
-    settle = cfg.settle_ticks
-    body = records["body"][settle:]
-    contact = records["foot_contact"][settle:]
-    return {
-        "forward_velocity": (body[-1, 0] - start[0]) / cfg.duration_s,
-        "lateral_drift": body[-1, 1] - start[1],
-        "heading_change": records["heading"][-1] - start_heading,
-        "energy": jnp.sum(records["muscle_energy"][settle:]),
-        "smoothness": controls.smoothness(table),
-        "height_mean": jnp.mean(body[:, 2]),
-        "airborne_fraction": jnp.mean(~jnp.any(contact, axis=-1)),
-        "duty_factor": jnp.mean(contact),
-    }
+    _, records = jax.lax.scan(tick, _initial_state(geo, (1,)), jnp.arange(cfg.settle_ticks + cfg.score_ticks))
+    return records
 
 
 @functools.lru_cache(maxsize=None)
 def _compiled(cfg: PointMassConfig):
     geo = _Geometry(cfg)
-    terms = jax.vmap(lambda table: _terms(table, geo, cfg))
-    trajectory = jax.jit(lambda table: _rollout(table, geo, cfg, keep_positions=True)[0])
-    return geo, terms, jax.jit(terms), trajectory
+    terms = _terms_function(geo, cfg)
+    return geo, terms, jax.jit(terms), jax.jit(lambda table: _trajectory(table, geo, cfg))
 
 
 class PointMassSpider:
@@ -408,7 +525,10 @@ class PointMassSpider:
         if seconds is not None and seconds != self.config.duration_s:
             return PointMassSpider(dataclasses.replace(self.config, duration_s=seconds)).trajectory(table)
         records = jax.device_get(self._trajectory(table))
-        records["time_s"] = (np.arange(records["positions"].shape[0]) + 1) * self.config.tick_s - self.config.settle_s
+        positions = _positions(records.pop("points"))
+        records.update(positions=positions, body=positions[:, 0], foot_contact=positions[:, 25:33, 2] <= 0.0,
+                       joint_angles=np.stack([t[..., 0] for t in records["joint_angles"]], axis=-1))
+        records["time_s"] = (np.arange(positions.shape[0]) + 1) * self.config.tick_s - self.config.settle_s
         return records
 
 
