@@ -160,7 +160,7 @@ def evosax_row(model, energy, weights, x0, iterations, ours_s) -> dict:
             "evaluations_per_s": chains * iterations / theirs, "ours_over_evosax_evaluations_per_s": theirs / ours_s}
 
 
-def run(smoke: bool, out: Path | None, groups=("rigid", "pointmass", "annealer")) -> list[dict]:
+def run(smoke: bool, out: Path | None, groups: tuple[str, ...]) -> list[dict]:
     gpu = any(d.platform == "gpu" for d in jax.devices())
     threads = os.cpu_count() or 1
     if smoke:

@@ -70,7 +70,7 @@ LEG_NAMES = ("L1", "L2", "L3", "L4", "R1", "R2", "R3", "R4")
 LEG_AZIMUTH_DEG = (20.0, 60.0, 100.0, 140.0, -20.0, -60.0, -100.0, -140.0)
 MUSCLE_NAMES = ("vertical_hip", "horizontal_hip", "upper_leg", "lower_leg")
 N_LEGS, N_MUSCLES_PER_LEG, N_POINTS = 8, 4, 33
-# Per leg, the points from the cephalothorax to the foot (indices into the point order of ``_points``).
+# Per leg, the points from the cephalothorax to the foot (indices into the (33, 3) positions of ``_positions``).
 LEG_POINT_CHAINS = np.stack([np.zeros(N_LEGS, int)] + [1 + N_LEGS * j + np.arange(N_LEGS) for j in range(4)], axis=1)
 
 
@@ -291,7 +291,8 @@ def _points(q: Coordinates, geo: _Geometry) -> Points:
 
 
 def _positions(x: Points) -> np.ndarray:
-    """(..., 33, 3) positions of ONE candidate (leaves (..., n, 1)), in the point order of the module docstring."""
+    """(..., 33, 3) positions of ONE candidate (leaves (..., n, 1)): cephalothorax, then hips, knees, ankles and
+    feet, each L1..L4, R1..R4."""
     return np.concatenate([np.stack([np.asarray(c)[..., 0] for c in group], axis=-1) for group in x], axis=-2)
 
 
