@@ -259,8 +259,9 @@ class _Geometry:
         total = np.float32(self.mass.sum())
         yaw = np.float32(np.sum(self.mass * np.sum((pose[:, :2] - pose[0, :2]) ** 2, axis=1)))
         self.inertia = Coordinates(Vec3(total, total, total), yaw, tuple(column(j) for j in joints))
-        self.weight_n = (np.float32(-cfg.gravity_m_per_s2 * cfg.body_mass_kg),
-                         np.float32(-cfg.gravity_m_per_s2 * cfg.joint_mass_kg))
+        body_n, joint_n = (np.float32(-cfg.gravity_m_per_s2 * m) for m in (cfg.body_mass_kg, cfg.joint_mass_kg))
+        self.weight_n = Points(body_n, joint_n, joint_n, joint_n, joint_n)
+        """Weight of one point of each group (N, negative: downwards)."""
 
 
 def _zero_coordinates(batch_shape, xp=jnp) -> Coordinates:
@@ -340,7 +341,7 @@ def _mechanical_energy(state, target, geo: _Geometry, cfg: PointMassConfig):
     x = _points(q, geo)
     kinetic = sum(_leg_sum(inertia * rate**2) for inertia, rate in zip(jax.tree.leaves(geo.inertia),
                                                                         jax.tree.leaves(dq)))
-    gravity = -sum(_leg_sum(w * p.z) for w, p in zip((geo.weight_n[0],) + (geo.weight_n[1],) * 4, x))
+    gravity = -sum(_leg_sum(w * p.z) for w, p in zip(geo.weight_n, x))
     spring = sum(_leg_sum(0.5 * m.stiffness * (muscle_length(t, m.radius, m.gap) - goal) ** 2
                           + 0.5 * cfg.limit_stiffness_nm_per_rad * (t - jnp.clip(t, -m.limit, m.limit)) ** 2)
                  for t, goal, m in zip(q.theta, target, geo.muscles))
@@ -358,8 +359,7 @@ def _substep(state, target, geo: _Geometry, cfg: PointMassConfig):
     x, linear = jax.linearize(lambda y: _points(y, geo), q)
     v = linear(dq)
     forces, anchor = zip(*(_ground(*group, cfg) for group in zip(x, v, anchor)))
-    weights = (geo.weight_n[0],) + (geo.weight_n[1],) * 4
-    load = Points(*(f._replace(z=f.z + w) for f, w in zip(forces, weights)))
+    load = Points(*(f._replace(z=f.z + w) for f, w in zip(forces, geo.weight_n)))
     (generalised,) = jax.linear_transpose(linear, q)(load)
     generalised = generalised._replace(theta=tuple(
         f + _joint_force(t, rate, goal, m, cfg)
@@ -386,9 +386,11 @@ def _tick(state, command, geo: _Geometry, cfg: PointMassConfig, unrolled: bool =
     return state, target
 
 
-def _command_index(t, cfg: PointMassConfig):
-    """Table column in force at tick t: column 0 while settling, then one column per tick, repeating."""
-    return jax.lax.rem(jnp.maximum(t - cfg.settle_ticks, 0), cfg.values_per_cycle)
+def _command(commands, t, cfg: PointMassConfig):
+    """The four (8, B) commands in force at tick t, from ``_commands_batch_last``'s (V, 4, 8, B): column 0 while
+    settling, then one column per tick, repeating."""
+    column = jax.lax.rem(jnp.maximum(t - cfg.settle_ticks, 0), cfg.values_per_cycle)
+    return tuple(jax.lax.dynamic_index_in_dim(commands, column, 0, keepdims=False))
 
 
 class _Tally(NamedTuple):
@@ -420,8 +422,7 @@ def _terms(tables, geo: _Geometry, cfg: PointMassConfig, unrolled: bool = True) 
 
     def tick(t, carry):
         state, tally = carry
-        command = tuple(jax.lax.dynamic_index_in_dim(commands, _command_index(t, cfg), 0, keepdims=False))
-        state, _ = _tick(state, command, geo, cfg, unrolled)
+        state, _ = _tick(state, _command(commands, t, cfg), geo, cfg, unrolled)
         q = state[0]
         contact = (_points(q, geo).feet.z <= 0.0).astype(jnp.float32)
         scored, starting = t >= settle, t == settle - 1
@@ -464,8 +465,7 @@ def _trajectory(table, geo: _Geometry, cfg: PointMassConfig):
     commands = _commands_batch_last(table[None])
 
     def tick(state, t):
-        command = tuple(jax.lax.dynamic_index_in_dim(commands, _command_index(t, cfg), 0, keepdims=False))
-        state, target = _tick(state, command, geo, cfg)
+        state, target = _tick(state, _command(commands, t, cfg), geo, cfg)
         q = state[0]
         return state, {"points": _points(q, geo), "joint_angles": q.theta, "heading": q.yaw[0, 0],
                        "muscle_energy": _muscle_energy(q.theta, geo)[0, 0],
