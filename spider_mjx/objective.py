@@ -113,6 +113,23 @@ def evaluation_bytes(model, batch: int) -> int:
     return analysis.temp_size_in_bytes + analysis.output_size_in_bytes + analysis.argument_size_in_bytes
 
 
+def in_slices(terms_fn, tables, largest: int) -> dict:
+    """``terms_fn`` over a batch of tables, at most ``largest`` candidates at a time (``lax.map``).
+
+    The batch is split into the fewest equal slices of at most ``largest`` (padded with copies of
+    its first table, whose results are dropped). Strided slices (candidates s, s + n, s + 2n, ...)
+    keep every slice spread over all devices when the batch is sharded in contiguous blocks.
+    """
+    batch = tables.shape[0]
+    n = -(-batch // largest)
+    if n == 1:
+        return terms_fn(tables)
+    size = -(-batch // n)
+    padded = jnp.concatenate([tables, jnp.broadcast_to(tables[:1], (n * size - batch,) + tables.shape[1:])])
+    slices = jnp.swapaxes(padded.reshape((size, n) + tables.shape[1:]), 0, 1)
+    return jax.tree.map(lambda t: jnp.swapaxes(t, 0, 1).reshape(n * size)[:batch], jax.lax.map(terms_fn, slices))
+
+
 def energy_function(model, micro_batch: int | None = None):
     """The annealer's batched energy: (B, D) flat controls and (B, 4) weights -> (E, terms).
 
@@ -126,11 +143,7 @@ def energy_function(model, micro_batch: int | None = None):
             return model.terms(tables)
         if batch % micro_batch:
             raise ValueError(f"a population of {batch} does not split into micro-batches of {micro_batch}.")
-        # Strided slices (candidates s, s + n, s + 2n, ...) keep every slice spread over all
-        # devices when the population is sharded in contiguous blocks.
-        n = batch // micro_batch
-        slices = jnp.swapaxes(tables.reshape((micro_batch, n) + tables.shape[1:]), 0, 1)
-        return jax.tree.map(lambda t: jnp.swapaxes(t, 0, 1).reshape(batch), jax.lax.map(model.terms, slices))
+        return in_slices(model.terms, tables, micro_batch)
 
     def fn(x, weights):
         terms = simulate(x.reshape((x.shape[0],) + model.control_shape))

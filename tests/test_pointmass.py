@@ -108,6 +108,14 @@ def test_batch_equals_one_by_one(pointmass):
             np.testing.assert_allclose(batch[name][i], single[name][0], rtol=1e-4, atol=1e-6)
 
 
+def test_slices_give_the_whole_batch_s_terms():
+    tables = np.random.default_rng(3).uniform(size=(5, 32, 100)).astype(np.float32)
+    whole = jax.device_get(models.load("pointmass", duration_s=0.2).evaluate(tables))
+    sliced = jax.device_get(models.load("pointmass", duration_s=0.2, slice_candidates=2).evaluate(tables))
+    for name in whole:  # three slices of 2 (one padding table); float32 rounding of the batch width only
+        np.testing.assert_allclose(sliced[name], whole[name], rtol=1e-4, atol=1e-6)
+
+
 def test_trajectory_matches_evaluate(pointmass):
     table = table_from_angles(pointmass, tetrapod_angles(pointmass))
     record = pointmass.trajectory(table)
@@ -130,6 +138,9 @@ def test_bad_controls_and_settings_refused(pointmass):
         models.load("pointmass", legs=6)
     with pytest.raises(ValueError, match="finite number"):
         models.load("pointmass", femur_m=float("nan"))
+    for bad in (0, 2.5):
+        with pytest.raises(ValueError, match="slice_candidates must be a positive integer"):
+            models.load("pointmass", slice_candidates=bad)
     with pytest.raises(ValueError, match="unknown model"):
         models.load("hexapod")
 

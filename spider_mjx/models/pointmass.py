@@ -63,7 +63,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spider_mjx import controls
+from spider_mjx import controls, objective
 from spider_mjx.models.contract import ScoredWindow, check_controls
 
 LEG_NAMES = ("L1", "L2", "L3", "L4", "R1", "R2", "R3", "R4")
@@ -116,6 +116,11 @@ class PointMassConfig(ScoredWindow):
     duration_s: float = 3.0
     drop_height_m: float = 0.001
     """Height of the lowest point above the ground at the start."""
+    # Computation.
+    slice_candidates: int = 32768
+    """Most candidates simulated at once: larger batches run in slices of at most this many, one after
+    another, which is faster on a GPU (H100, 65,536 candidates: 1.30 M candidate-s/s in two slices, 0.84 M
+    at once; README Performance)."""
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -128,6 +133,8 @@ class PointMassConfig(ScoredWindow):
                 raise ValueError(f"{f.name} needs one value per muscle type ({N_MUSCLES_PER_LEG}), got {len(value)}.")
         if self.substeps < 1 or self.values_per_cycle < 1 or int(self.substeps) != self.substeps:
             raise ValueError("substeps and values_per_cycle must be positive integers.")
+        if self.slice_candidates < 1 or int(self.slice_candidates) != self.slice_candidates:
+            raise ValueError(f"slice_candidates must be a positive integer, got {self.slice_candidates!r}.")
         if self.duration_s < self.tick_s or self.settle_s < 0 or self.tick_s <= 0:
             raise ValueError("duration_s must be at least one tick, settle_s >= 0 and tick_s > 0.")
         positive = ("hip_radius_m", "femur_m", "tibia_m", "tarsus_m", "body_mass_kg", "joint_mass_kg",
@@ -478,7 +485,8 @@ def _trajectory(table, geo: _Geometry, cfg: PointMassConfig):
 @functools.lru_cache(maxsize=None)
 def _compiled(cfg: PointMassConfig):
     geo = _Geometry(cfg)
-    terms = _terms_function(geo, cfg)
+    in_one_pass = _terms_function(geo, cfg)
+    terms = lambda tables: objective.in_slices(in_one_pass, tables, cfg.slice_candidates)
     return geo, terms, jax.jit(terms), jax.jit(lambda table: _trajectory(table, geo, cfg))
 
 
