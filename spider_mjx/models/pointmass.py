@@ -118,7 +118,8 @@ class PointMassConfig(ScoredWindow):
     """Height of the lowest point above the ground at the start."""
     # Computation.
     slice_candidates: int = 32768
-    """Most candidates simulated at once: larger batches run in slices of at most this many, one after
+    """Most candidates each device simulates at once: larger batches run in slices of at most this many per
+    device (a batch is taken to be spread over every device, as the annealer shards it), one slice after
     another, which is faster on a GPU (H100, 65,536 candidates: 1.30 M candidate-s/s in two slices, 0.84 M
     at once; README Performance)."""
 
@@ -486,7 +487,7 @@ def _trajectory(table, geo: _Geometry, cfg: PointMassConfig):
 def _compiled(cfg: PointMassConfig):
     geo = _Geometry(cfg)
     in_one_pass = _terms_function(geo, cfg)
-    terms = lambda tables: objective.in_slices(in_one_pass, tables, cfg.slice_candidates)
+    terms = lambda tables: objective.in_slices(in_one_pass, tables, cfg.slice_candidates * jax.device_count())
     return geo, terms, jax.jit(terms), jax.jit(lambda table: _trajectory(table, geo, cfg))
 
 
