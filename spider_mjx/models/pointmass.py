@@ -366,7 +366,7 @@ def _substep(state, target, geo: _Geometry, cfg: PointMassConfig):
     dt = cfg.tick_s / cfg.substeps
     x, linear = jax.linearize(lambda y: _points(y, geo), q)
     v = linear(dq)
-    forces, anchor = zip(*(_ground(*group, cfg) for group in zip(x, v, anchor)))
+    forces, anchor = _ground_on_every_group(x, v, anchor, cfg)
     load = Points(*(f._replace(z=f.z + w) for f, w in zip(forces, geo.weight_n)))
     (generalised,) = jax.linear_transpose(linear, q)(load)
     generalised = generalised._replace(theta=tuple(
@@ -374,7 +374,29 @@ def _substep(state, target, geo: _Geometry, cfg: PointMassConfig):
         for f, t, rate, goal, m in zip(generalised.theta, q.theta, dq.theta, target, geo.muscles)))
     dq = jax.tree.map(lambda rate, f, inertia: rate + dt * f / inertia, dq, generalised, geo.inertia)
     q = jax.tree.map(lambda coordinate, rate: coordinate + dt * rate, q, dq)
-    return q, dq, Points(*anchor)
+    return q, dq, anchor
+
+
+def _ground_on_every_group(x: Points, v: Points, anchor: Points, cfg: PointMassConfig):
+    """``_ground`` on each group of points: per group on a GPU, on all 33 points at once on a CPU.
+
+    The same arithmetic either way. XLA's CPU backend compiles each group's arithmetic into kernels of
+    its own, and small batches pay for every kernel (CPU, 64 candidates: 1.4x faster at once); on the
+    GPU the concatenations cost more than they save (H100: 1.5-2.4x slower at once; README Performance).
+    """
+
+    def per_group(x, v, anchor):
+        forces, anchors = zip(*(_ground(*group, cfg) for group in zip(x, v, anchor)))
+        return Points(*forces), Points(*anchors)
+
+    def at_once(x, v, anchor):
+        sizes = np.cumsum([len(group[0]) for group in x])[:-1]
+        every = lambda groups, parts: tuple(jnp.concatenate([g[i] for g in groups]) for i in range(parts))
+        force, anchors = _ground(Vec3(*every(x, 3)), Vec3(*every(v, 3)), every(anchor, 2), cfg)
+        split = lambda parts: zip(*(jnp.split(c, sizes) for c in parts))
+        return (Points(*(Vec3(*p) for p in split(force))), Points(*split(anchors)))
+
+    return jax.lax.platform_dependent(x, v, anchor, cpu=at_once, default=per_group)
 
 
 def _initial_state(geo: _Geometry, batch_shape):
