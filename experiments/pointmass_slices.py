@@ -4,9 +4,8 @@ Usage (on the GPU):
     python experiments/pointmass_slices.py --populations 65536 262144 --slices 8192 16384 32768 65536 \
         --out runs/pointmass_slices.json
 
-Each row evaluates the same random tables with ``models.load("pointmass", duration_s=...,
-slice_candidates=S)._jit_terms`` (a slice of the population's size: at once), timed by
-``spider_mjx.bench.timed`` (first call incl. compile, median of 3).
+Each row is ``spider-mjx bench``'s point-mass row (``bench.pointmass_rows``: the same random tables,
+median of 3 after the compile) with ``slice_candidates=S`` (a slice of the population's size: at once).
 """
 
 from __future__ import annotations
@@ -28,18 +27,15 @@ def main() -> None:
 
     import jax
 
-    from spider_mjx import bench, models, runs
+    from spider_mjx import bench, runs
 
     result = {"device": jax.devices()[0].device_kind, "duration_s": args.duration_s, "rows": []}
     for population in args.populations:
         for size in sorted({min(s, population) for s in args.slices}):
-            model = models.load("pointmass", duration_s=args.duration_s, slice_candidates=size)
-            tables = jax.numpy.asarray(bench.random_tables(model, population))
-            first, median = bench.timed(model._jit_terms, tables)
-            row = {"population": population, "slice_candidates": size, "first_call_s": first, "median_s": median,
-                   "candidate_sim_s_per_s": population * bench.simulated_seconds(model) / median}
-            result["rows"].append(row)
-            print(json.dumps(row), flush=True)
+            for row in bench.pointmass_rows([population], args.duration_s, 3, slice_candidates=size):
+                row["slice_candidates"] = size
+                result["rows"].append(row)
+                print(json.dumps(row), flush=True)
     runs.atomic_write_json(args.out, result)
     print(f"wrote {args.out}")
 

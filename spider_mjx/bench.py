@@ -88,8 +88,9 @@ def rigid_peer_rows(batch, duration_s, threads) -> list[dict]:
     ]
 
 
-def pointmass_rows(batches, duration_s, repeats) -> list[dict]:
-    model = models.load("pointmass", duration_s=duration_s)
+def pointmass_rows(batches, duration_s, repeats, **settings) -> list[dict]:
+    """Point-mass throughput by batch size; ``settings`` override fields of the model's config."""
+    model = models.load("pointmass", duration_s=duration_s, **settings)
     cfg = model.config
     substeps = (cfg.settle_ticks + cfg.score_ticks) * cfg.substeps
     # Bytes each sub-step must read and write per candidate: coordinates, rates (36 each) and

@@ -158,7 +158,6 @@ def test_annealing_improves_forward_velocity_over_random_controls():
     assert np.median(best) > np.median(start) + 0.05
 
 
-
 def test_gradients_match_finite_differences_in_the_air():
     # In the air nothing switches (no contact), so the terms are smooth in the commands.
     model = models.load("pointmass", drop_height_m=0.5, settle_s=0.0, duration_s=0.2)
