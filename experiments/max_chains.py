@@ -85,13 +85,19 @@ def chunk_bytes(model, chains: int, micro_batch: int | None) -> int:
             - analysis.alias_size_in_bytes)
 
 
-def annealer_limit(model, limit: int, micro_batch: int | None) -> dict:
+def annealer_limit(model, limit: int, micro_batch: int | None, small: int, large: int) -> dict:
     """Bytes per chain of an annealing chunk (slope between two chain counts) and the chains that fit."""
-    small, large = 2048, 16384
     b_small, b_large = chunk_bytes(model, small, micro_batch), chunk_bytes(model, large, micro_batch)
     per_chain = (b_large - b_small) / (large - small)
     return {"micro_batch": micro_batch, "chunk_bytes_per_chain": per_chain,
             "max_chains_estimate": int((limit - (b_small - per_chain * small)) / per_chain)}
+
+
+def probe_batches(model) -> tuple[int, int]:
+    """Two batch sizes whose memory gives the slope: above the slice size of a model that evaluates in slices,
+    where a smaller batch would be evaluated at once and its slope would not be the sliced evaluation's."""
+    slice_candidates = getattr(model.config, "slice_candidates", None)
+    return (2 * slice_candidates, 8 * slice_candidates) if slice_candidates else (1024, 8192)
 
 
 def main() -> None:
@@ -114,7 +120,7 @@ def main() -> None:
         if args.duration_s:
             overrides["duration_s"] = args.duration_s
         model = models.load(name, **overrides)
-        small, large = 1024, 8192
+        small, large = probe_batches(model)
         b_small, b_large = evaluation_bytes(model, small), evaluation_bytes(model, large)
         per_candidate = (b_large - b_small) / (large - small)
         fixed = b_small - per_candidate * small
@@ -129,7 +135,8 @@ def main() -> None:
                "evaluation_bytes_per_candidate": per_candidate, "fixed_bytes": fixed,
                "max_chains_one_evaluation_estimate": estimate, "checks": checks,
                "annealer_state_bytes_per_chain": state_bytes_per_chain(model),
-               "annealer": [annealer_limit(model, limit, None), annealer_limit(model, limit, MICRO_BATCH)]}
+               "annealer": [annealer_limit(model, limit, None, 2 * small, 2 * large),
+                            annealer_limit(model, limit, MICRO_BATCH, 2 * small, 2 * large)]}
         print(json.dumps(row), flush=True)
         rows.append(row)
     result = {"device": device.device_kind, "bytes_limit": limit, "rows": rows}
