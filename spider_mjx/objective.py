@@ -116,18 +116,25 @@ def evaluation_bytes(model, batch: int) -> int:
 def in_slices(terms_fn, tables, largest: int) -> dict:
     """``terms_fn`` over a batch of tables, at most ``largest`` candidates at a time (``lax.map``).
 
-    The batch is split into the fewest equal slices of at most ``largest`` (padded with copies of
-    its first table, whose results are dropped). Strided slices (candidates s, s + n, s + 2n, ...)
-    keep every slice spread over all devices when the batch is sharded in contiguous blocks.
+    The batch is split into the fewest equal slices of at most ``largest``; where it does not
+    divide, the last slice is filled up with copies of the last table, whose results are dropped.
+    Strided slices (candidates s, s + n, s + 2n, ...) keep every slice spread over all devices when
+    the batch is sharded in contiguous blocks. Each slice is cut inside the loop: the slices stacked
+    beforehand, or the batch padded, would be a copy of all the tables (H100: 2 M candidates out of
+    memory in slices, where they fit at once).
     """
     batch = tables.shape[0]
     n = -(-batch // largest)
     if n == 1:
         return terms_fn(tables)
     size = -(-batch // n)
-    padded = jnp.concatenate([tables, jnp.broadcast_to(tables[:1], (n * size - batch,) + tables.shape[1:])])
-    slices = jnp.swapaxes(padded.reshape((size, n) + tables.shape[1:]), 0, 1)
-    return jax.tree.map(lambda t: jnp.swapaxes(t, 0, 1).reshape(n * size)[:batch], jax.lax.map(terms_fn, slices))
+    if n * size == batch:
+        strided = tables.reshape((size, n) + tables.shape[1:])  # candidate s + n k at [k, s]; no copy
+        cut = lambda s: jax.lax.dynamic_index_in_dim(strided, s, axis=1, keepdims=False)
+    else:
+        cut = lambda s: jnp.take(tables, jnp.minimum(s + n * jnp.arange(size), batch - 1), axis=0)
+    return jax.tree.map(lambda t: jnp.swapaxes(t, 0, 1).reshape(n * size)[:batch],
+                        jax.lax.map(lambda s: terms_fn(cut(s)), jnp.arange(n)))
 
 
 def energy_function(model, micro_batch: int | None = None):

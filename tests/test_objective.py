@@ -74,6 +74,10 @@ def test_in_slices_keeps_order_and_pads_to_equal_slices():
     np.testing.assert_array_equal(np.asarray(sliced["first"]), np.asarray(tables[:, 0]))
     assert seen == [3]  # three slices of 3 (two padding rows dropped), traced once by lax.map
     assert objective.in_slices(terms_fn, tables, largest=7)["sum"].shape == (7,) and seen[-1] == 7
+    divisible = tables[:6]
+    sliced = objective.in_slices(terms_fn, divisible, largest=2)
+    np.testing.assert_array_equal(np.asarray(sliced["first"]), np.asarray(divisible[:, 0]))
+    assert seen[-1] == 2
 
 
 def test_micro_batches_give_the_whole_population_s_energies():
