@@ -6,7 +6,7 @@ Usage (the device's copy of the tree has no git history, so the baseline travels
         --out runs/ab_pointmass.json
 
 The baseline module is imported beside the current one (it must run against the current package).
-Both evaluate the same random tables (``models.load("pointmass", duration_s=...)._jit_terms``),
+Both evaluate the same random tables (``models.load("pointmass", duration_s=...).evaluate(tables, validate=False)``),
 timed by ``spider_mjx.bench.timed`` (first call incl. compile, median of 3), alternating A, B, A, B;
 the terms' largest differences are reported per term.
 """
@@ -54,12 +54,12 @@ def main() -> None:
         seconds = bench.simulated_seconds(models["this tree"])
         for _ in range(2):
             for name, model in models.items():
-                first, median = bench.timed(model._jit_terms, tables)
+                first, median = bench.timed(lambda t: model.evaluate(t, validate=False), tables)
                 row = {"module": name, "batch": batch, "first_call_s": first, "median_s": median,
                        "candidate_sim_s_per_s": batch * seconds / median}
                 result["rows"].append(row)
                 print(json.dumps(row), flush=True)
-        terms = [jax.device_get(model._jit_terms(tables)) for model in models.values()]
+        terms = [jax.device_get(model.evaluate(tables, validate=False)) for model in models.values()]
         result["max_term_difference"][str(batch)] = {k: float(np.abs(terms[0][k] - terms[1][k]).max()) for k in terms[1]}
     runs.atomic_write_json(args.out, result)
     print(f"wrote {args.out}")

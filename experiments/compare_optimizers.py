@@ -1,7 +1,7 @@
 """Is simulated annealing the right tool? Every optimizer on both spiders, equal evaluation budgets, several seeds.
 
 Usage (one GPU; a few minutes per model):
-    python experiments/compare_optimizers.py --model mjx --out experiments/optimizers_mjx
+    python experiments/compare_optimizers.py --model rigid --out data/optimizers/rigid
     python experiments/compare_optimizers.py --model pointmass --out experiments/optimizers_pointmass
     python experiments/compare_optimizers.py --report experiments/optimizers_mjx experiments/optimizers_pointmass \
         --figure docs/figures/optimizers.png
@@ -29,8 +29,8 @@ import numpy as np
 
 # Full CMA-ES needs a 3200 x 3200 eigendecomposition per generation on the point-mass spider; gradients exist on
 # the point-mass spider only (see spider_mjx/gradient.py).
-OPTIMIZERS = {"pointmass": ("sa", "sep-cmaes", "openes", "gradient"), "mjx": ("sa", "cmaes", "openes")}
-TITLES = {"pointmass": "point-mass spider", "mjx": "rigid spider"}
+OPTIMIZERS = {"pointmass": ("sa", "sep-cmaes", "openes", "gradient"), "rigid": ("sa", "cmaes", "openes")}
+TITLES = {"pointmass": "point-mass spider", "rigid": "rigid spider", "mjx": "rigid spider"}  # "mjx": its former name
 CHUNKS = 8  # budgets of 8k + 1 evaluations give every optimizer 8 whole chunks (SA's init takes 9, the others' 1)
 
 
@@ -51,7 +51,7 @@ def config_for(name: str, model, budget: int, population_size: int):
 def run_one(name, energy, weights, x0, seed, config):
     import jax
 
-    from spider_mjx import driver
+    from spider_mjx import driver, optimizers
 
     rows = []
     started = time.perf_counter()
@@ -64,7 +64,7 @@ def run_one(name, energy, weights, x0, seed, config):
                      "wall_time_s": time.perf_counter() - started, "best_energy": float(best[i]),
                      "best_forward_velocity_m_per_s": float(np.asarray(state.best_aux["forward_velocity"])[i])})
 
-    result = driver.run(driver.module(name), energy, x0, key=jax.random.key(seed + 1000), config=config,
+    result = driver.run(optimizers.module(name), energy, x0, key=jax.random.key(seed + 1000), config=config,
                         chain_params=weights, callback=record)
     jax.block_until_ready(result.best_energy)
     extra = {}
@@ -79,20 +79,19 @@ def measure(args) -> None:
     import jax
 
     from spider_mjx import models, objective
-    from spider_mjx.commands import initial_controls
+    from spider_mjx.population import initial_controls
 
     jax.config.update("jax_compilation_cache_dir", str(args.cache))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     overrides = {"duration_s": args.duration_s} if args.duration_s else {}
-    if args.model == "mjx":
+    if args.model == "rigid":
         overrides["backend"] = args.backend
     model = models.load(args.model, **overrides)
     energy = objective.energy_function(model)
-    weights = objective.weight_matrix(objective.PRESETS[args.model][objective.DEFAULT_PRESET[args.model]],
-                                      args.chains)
+    weights = objective.weight_matrix(model.presets[model.default_preset], args.chains)
     meta = {"model": args.model, "chains": args.chains, "budget_per_chain": args.budget, "seeds": args.seeds,
             "population_size": args.population_size, "device": device_name(),
-            "duration_s": model.config.duration_s, "preset": objective.DEFAULT_PRESET[args.model]}
+            "duration_s": model.config.duration_s, "preset": model.default_preset}
     curves, finals = [], []
     for name in args.optimizers or OPTIMIZERS[args.model]:
         config = config_for(name, model, args.budget, args.population_size)
@@ -196,8 +195,8 @@ def report(dirs: list[Path], figure: Path | None) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--model", choices=("pointmass", "mjx"), default="mjx")
-    parser.add_argument("--backend", choices=("mjx", "mujoco"), default="mjx", help="simulator of the mjx model")
+    parser.add_argument("--model", choices=("pointmass", "rigid"), default="rigid")
+    parser.add_argument("--backend", choices=("mjx", "mujoco"), default="mjx", help="simulator of the rigid model")
     parser.add_argument("--optimizers", nargs="*", help="default: every optimizer that applies to the model")
     parser.add_argument("--chains", type=int, default=256)
     parser.add_argument("--budget", type=int, default=201, help="evaluations per chain (8k + 1)")

@@ -60,8 +60,8 @@ def c_references() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The fidelity tables and MuJoCo C's forward velocities of them at the MJCF's settings and converged."""
     from spider_mjx import models
 
-    default = models.load("mjx", backend="mujoco")
-    converged = models.load("mjx", backend="mujoco", solver_iterations=CONVERGED_ITERATIONS)
+    default = models.load("rigid", backend="mujoco")
+    converged = models.load("rigid", backend="mujoco", solver_iterations=CONVERGED_ITERATIONS)
     tables = fidelity_tables(default)
     return (tables, np.asarray(default.evaluate(tables)["forward_velocity"]),
             np.asarray(converged.evaluate(tables)["forward_velocity"]))
@@ -78,7 +78,7 @@ def c_convergence(steps: int = 700, seed: int = 0) -> dict:
     from spider_mjx import models
 
     _, c_default, c_converged = c_references()
-    converged = models.load("mjx", backend="mujoco", solver_iterations=CONVERGED_ITERATIONS)
+    converged = models.load("rigid", backend="mujoco", solver_iterations=CONVERGED_ITERATIONS)
     m = converged.mj_model
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
@@ -117,12 +117,12 @@ def main() -> None:
     rows = []
     for name in args.variants:
         settings = VARIANTS[name]
-        fast = models.load("mjx", backend="mjx", duration_s=args.duration_s, **settings)
+        fast = models.load("rigid", backend="mjx", duration_s=args.duration_s, **settings)
         batch = jnp.asarray(bench.random_tables(fast, args.batch))
-        first, median = bench.timed(fast._mjx["jit_terms"], batch)
+        first, median = bench.timed(lambda t: fast.evaluate(t, validate=False), batch)
         steps = (fast.config.settle_ticks + fast.config.score_ticks) * fast.substeps
-        mjx_v = np.asarray(models.load("mjx", backend="mjx", **settings).evaluate(tables)["forward_velocity"])
-        c_same = np.asarray(models.load("mjx", backend="mujoco", **settings).evaluate(tables)["forward_velocity"])
+        mjx_v = np.asarray(models.load("rigid", backend="mjx", **settings).evaluate(tables)["forward_velocity"])
+        c_same = np.asarray(models.load("rigid", backend="mujoco", **settings).evaluate(tables)["forward_velocity"])
         row = {"variant": name, "settings": settings, "batch": args.batch, "compile_s": first - median,
                "seconds": median, "candidate_sim_s_per_s": args.batch * bench.simulated_seconds(fast) / median,
                "physics_steps_per_s": args.batch * steps / median,

@@ -57,7 +57,7 @@ def _annealer(model, chains: int, micro_batch: int | None):
                                  initial_temperature=1.0)
     weights = jax.ShapeDtypeStruct((chains, 4), np.float32)
     x0 = jax.ShapeDtypeStruct((chains, dim), np.float32)
-    state = jax.eval_shape(lambda x, w: anneal._initial_state(energy, x, jax.random.key(0), config, w), x0, weights)
+    state = jax.eval_shape(lambda x, w: anneal.initial_state(energy, x, jax.random.key(0), config, w), x0, weights)
     return energy, config, state, weights
 
 
@@ -104,24 +104,24 @@ def main() -> None:
     import jax
 
     from spider_mjx import models, runs
-    from spider_mjx.objective import evaluation_bytes
+    from spider_mjx.batching import evaluation_bytes
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, default=Path("runs/max_chains.json"))
     parser.add_argument("--duration-s", type=float, default=None, help="scored seconds (default: the model's)")
     parser.add_argument("--max-run-s", type=float, default=60.0, help="only compile sizes that would run longer")
-    parser.add_argument("--models", nargs="*", choices=("pointmass", "mjx"), default=["pointmass", "mjx"])
+    parser.add_argument("--models", nargs="*", choices=("pointmass", "rigid"), default=["pointmass", "rigid"])
     args = parser.parse_args()
     device = jax.local_devices()[0]
     limit = device.memory_stats()["bytes_limit"]
     rows = []
     for name in args.models:
-        overrides = {"backend": "mjx"} if name == "mjx" else {}
+        overrides = {"backend": "mjx"} if name == "rigid" else {}
         if args.duration_s:
             overrides["duration_s"] = args.duration_s
         model = models.load(name, **overrides)
         small, large = probe_batches(model)
-        b_small, b_large = evaluation_bytes(model, small), evaluation_bytes(model, large)
+        b_small, b_large = evaluation_bytes(model.terms, model.control_shape, small), evaluation_bytes(model.terms, model.control_shape, large)
         per_candidate = (b_large - b_small) / (large - small)
         fixed = b_small - per_candidate * small
         estimate = int((limit - fixed) / per_candidate)

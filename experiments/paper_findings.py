@@ -94,27 +94,26 @@ def best_gait(run: Path, setting: str, seconds: float = 20.0) -> dict:
     chains = np.flatnonzero(labels == setting)
     best_chain = int(chains[np.argmin(saved["best_energy"][chains])])
     model_config = dict(config["model_config"], duration_s=seconds)
-    if config["model"] == "mjx":
+    name = models.RENAMED.get(config["model"], config["model"])
+    if name == "rigid":
         model_config["backend"] = "mujoco"
-    model = models.load(config["model"], **model_config)
+    model = models.load(name, **model_config)
     terms = {k: float(np.asarray(v)[0]) for k, v in model.evaluate(saved["controls"][best_chain][None]).items()}
     record = model.trajectory(saved["controls"][best_chain])
-    scored = np.asarray(record["time_s"]) > 0
-    if config["model"] == "mjx":
-        quat = np.asarray(record["qpos"])[scored, 3:7]
-        up_z = 1 - 2 * (quat[:, 1] ** 2 + quat[:, 2] ** 2)  # body z-axis . world z
-        upright = bool(np.all(up_z > 0.5))
-    else:
-        upright = bool(np.all(np.asarray(record["positions"])[scored, 0, 2] > 0.02))
+    scored = record.scored
+    quat = record.body_quaternion[scored]
+    up_z = 1 - 2 * (quat[:, 1] ** 2 + quat[:, 2] ** 2)  # body z-axis . world z
+    # The point-mass body cannot tilt (its up axis is always vertical): it has fallen when it lies on the ground.
+    upright = bool(np.all(up_z > 0.5) and np.all(record.body_position_m[scored, 2] > 0.02))
     distance = terms["forward_velocity"] * seconds
     return {
-        "model": config["model"], "setting": setting,
+        "model": name, "setting": setting,
         "speed_body_lengths_per_s": terms["forward_velocity"] / model.body_length_m,
         "heading_change_over_20_s_rad": terms["heading_change"],
         "lateral_drift_over_20_s_m": terms["lateral_drift"],
         "upright_and_finite_for_20_s": upright and all(np.isfinite(list(terms.values()))),
         "cost_of_transport": float(gait.cost_of_transport(terms["energy"], model.total_mass_kg, distance)),
-        "gait": gait.classify(np.asarray(record["foot_contact"])[scored]),
+        "gait": gait.classify(record.foot_contact[scored]),
         "evaluations": summary["evaluations"], "wall_time_s": summary["wall_time_s"], "device": summary["device"],
     }
 
@@ -143,7 +142,7 @@ def main(argv=None) -> str:
         if not (run / "sweep.csv").is_file():
             parser.error(f"{run / 'sweep.csv'} does not exist; run the sweep first.")
     claims = experiment_one(read_table(args.exp1), models.load("pointmass"))
-    claims += experiment_two(read_table(args.exp2), models.load("mjx", backend="mujoco"))
+    claims += experiment_two(read_table(args.exp2), models.load("rigid", backend="mujoco"))
     gaits = [best_gait(args.exp1, "paper-best", args.seconds), best_gait(args.exp2, "ev-lateral", args.seconds)]
     text = markdown(claims, gaits)
     if args.out is not None:

@@ -71,7 +71,7 @@ def summary(kernels: dict, meta: dict, top: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--model", choices=("pointmass", "mjx"), default="pointmass")
+    parser.add_argument("--model", choices=("pointmass", "rigid"), default="pointmass")
     parser.add_argument("--batch", type=int, default=65536)
     parser.add_argument("--duration-s", type=float, default=1.0, help="scored seconds (after the settle phase)")
     parser.add_argument("--trace", type=Path, help="summarise this saved perfetto_trace.json.gz instead")

@@ -16,9 +16,10 @@ from spider_mjx import gait, models
 
 config = load_config()
 model_config = dict(config["model_config"])
-if config["model"] == "mjx":
+name = models.RENAMED.get(config["model"], config["model"])
+if name == "rigid":
     model_config["backend"] = "mujoco"  # replays on the CPU
-model = models.load(config["model"], **model_config)
+model = models.load(name, **model_config)
 saved = np.load(RUN / "best_controls.npz")
 labels = np.array(config["chain_labels"])
 settings = list(dict.fromkeys(labels))
@@ -29,9 +30,8 @@ records = {s: model.trajectory(saved["controls"][c]) for s, c in best.items()}
 fig, axes = plt.subplots(len(settings), 1, figsize=(9, 2.2 * len(settings)), squeeze=False)
 for ax, setting in zip(axes[:, 0], settings):
     record = records[setting]
-    scored = record["time_s"] > 0
-    contact = record["foot_contact"][scored]
-    gait.footfall_diagram(ax, contact, record["time_s"][scored], model.leg_names)
+    contact = record.foot_contact[record.scored]
+    gait.footfall_diagram(ax, contact, record.time_s[record.scored], model.leg_names)
     ax.set_title(f"{setting}: {gait.classify(contact)}, duty factor {gait.duty_factors(contact).mean():.2f}", fontsize=9)
 fig.tight_layout()
 print(save(fig, "footfall"))
@@ -39,8 +39,7 @@ print(save(fig, "footfall"))
 # %%
 fig, ax = plt.subplots(figsize=(6, 5))
 for k, setting in enumerate(settings):
-    record = records[setting]
-    path = record["positions"][:, 0] if "positions" in record else record["body"]
+    path = records[setting].body_position_m
     ax.plot(path[:, 0], path[:, 1], color=f"C{k}", label=setting)
 ax.set(xlabel="x (m, forward)", ylabel="y (m)", title="cephalothorax paths (top view)")
 ax.axis("equal")
@@ -49,5 +48,5 @@ print(save(fig, "paths"))
 
 # %%
 for setting in settings:
-    contact = records[setting]["foot_contact"][records[setting]["time_s"] > 0]
+    contact = records[setting].foot_contact[records[setting].scored]
     print(setting, "phase offsets (cycles, relative to L1):", np.round(gait.phase_offsets(contact), 2))

@@ -34,7 +34,7 @@ The rules, per chain:
   falls back to the mean |E| of its samples (or 1). These evaluations are counted.
 
 The pure functions ``init`` and ``step`` work on an explicit :class:`AnnealState` pytree; ``run``
-drives them (through :mod:`spider_mjx.driver`) in ``lax.scan`` chunks of ``chunk_size`` iterations.
+drives them (through :func:`spider_mjx.driver.run`) in ``lax.scan`` chunks of ``chunk_size`` iterations.
 Randomness is per chain (``fold_in(chain_key, iteration)``), so results are bitwise independent of
 the chunk size and of how chains are laid out over devices.
 """
@@ -45,21 +45,20 @@ import dataclasses
 import math
 import sys
 from collections.abc import Callable
-from typing import Annotated, Any, NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import tyro
 
-from spider_mjx import driver
+from spider_mjx import driver, search
 
 Array = jax.Array
 EnergyFn = Callable[..., Any]
 
 
 @dataclasses.dataclass(frozen=True)
-class AnnealConfig(driver.SearchConfig):
+class AnnealConfig(search.SearchConfig):
     """Hyper-parameters of the annealer. Defaults follow the paper where it gives a number."""
 
     initial_temperature: float | tuple[float, ...] | None = None
@@ -92,8 +91,8 @@ class AnnealConfig(driver.SearchConfig):
             "move_fraction": self.move_fraction,
             "auto_acceptance": self.auto_acceptance,
         }
-        driver.check_numbers(floats)
-        driver.check_positive_integers(self, ("accepts_per_temperature", "rejection_window", "auto_temperature_rounds"))
+        search.check_numbers(floats)
+        search.check_positive_integers(self, ("accepts_per_temperature", "rejection_window", "auto_temperature_rounds"))
         per_chain = {"cooling_factor": self.cooling_factor}
         if self.initial_temperature is not None:
             per_chain["initial_temperature"] = self.initial_temperature
@@ -174,7 +173,7 @@ def _propose(keys: Array, x: Array, config: AnnealConfig) -> Array:
         noise = jax.random.normal(k_move, xi.shape, xi.dtype) * frac * (high - low)
         if config.move_fraction < 1.0:
             noise = jnp.where(jax.random.uniform(k_mask, xi.shape) < config.move_fraction, noise, 0.0)
-        return driver.reflect(xi + noise, low, high)
+        return search.reflect(xi + noise, low, high)
 
     return jax.vmap(one)(keys, x)
 
@@ -187,18 +186,18 @@ def _iteration_keys(state_key: Array, iteration: Array) -> tuple[Array, Array]:
 
 def init(energy_fn: EnergyFn, x0: Array, *, key: Array, config: AnnealConfig, chain_params=None) -> AnnealState:
     """Evaluate x0 (and, for an automatic T0, a few proposals from it) and build the state."""
-    x0 = driver.check_start(x0, config)
+    x0 = search.check_start(x0, config)
     config.per_chain("cooling_factor", x0.shape[0])
     if config.initial_temperature is not None:
         config.per_chain("initial_temperature", x0.shape[0])
     key = jax.random.key(key) if isinstance(key, int) else key
-    return jax.jit(lambda x, k, p: _initial_state(energy_fn, x, k, config, p))(x0, key, chain_params)
+    return jax.jit(lambda x, k, p: initial_state(energy_fn, x, k, config, p))(x0, key, chain_params)
 
 
-def _initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
+def initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
     chains = x0.shape[0]
     chain_keys = jax.random.split(key, chains)
-    energy, aux = driver.evaluate(energy_fn, x0, chain_params)
+    energy, aux = search.evaluate(energy_fn, x0, chain_params)
     evaluations = jnp.ones((chains,), jnp.int32)
     if config.initial_temperature is None:
         t0 = _auto_temperature(energy_fn, x0, energy, chain_keys, config, chain_params)
@@ -221,7 +220,7 @@ def _auto_temperature(energy_fn, x0, energy, chain_keys, config, chain_params) -
     def sample(r):
         # Negative iteration indices keep these streams apart from the annealing iterations.
         keys, _ = _iteration_keys(chain_keys, -1 - r)
-        return driver.evaluate(energy_fn, _propose(keys, x0, config), chain_params)[0]
+        return search.evaluate(energy_fn, _propose(keys, x0, config), chain_params)[0]
 
     e = jax.lax.map(sample, jnp.arange(config.auto_temperature_rounds, dtype=jnp.int32)).T  # (chains, rounds)
     de = e - energy[:, None]
@@ -238,7 +237,7 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     """One proposal round for every chain. Returns the new state and per-chain metrics."""
     k_prop, k_acc = _iteration_keys(state.key, state.iteration)
     candidate = _propose(k_prop, state.x, config)
-    cand_energy, cand_aux = driver.evaluate(energy_fn, candidate, chain_params)
+    cand_energy, cand_aux = search.evaluate(energy_fn, candidate, chain_params)
 
     finite = jnp.isfinite(cand_energy)
     u = jax.vmap(jax.random.uniform)(k_acc)
@@ -246,7 +245,7 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     uphill_ok = (state.energy - cand_energy) / state.temperature > jnp.log(u)
     accept = finite & ((cand_energy < state.energy) | uphill_ok)
 
-    pick = driver.pick
+    pick = search.pick
     x = pick(accept, candidate, state.x)
     energy = pick(accept, cand_energy, state.energy)
     aux = pick(accept, cand_aux, state.aux)
@@ -275,7 +274,7 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
         key=state.key, iteration=state.iteration + 1,
         x=x, energy=energy, aux=aux,
         previous_x=previous_x, previous_energy=previous_energy, previous_aux=previous_aux,
-        **driver.keep_best(state, x, energy, aux),
+        **search.keep_best(state, x, energy, aux),
         initial_temperature=state.initial_temperature, temperature=temperature,
         annealing_steps=annealing_steps, accepts_at_temperature=accepts,
         window_proposals=window_proposals, window_rejections=window_rejections,
@@ -295,7 +294,7 @@ def make_chunk(energy_fn: EnergyFn, config: AnnealConfig) -> Callable:
                 "restarts": state.restarts, "reverts_in_chunk": jnp.sum(metrics["reverted"], axis=0),
                 "nonfinite": state.nonfinite, "annealing_steps": state.annealing_steps}
 
-    return driver.scan_chunk(step, energy_fn, config, summarise)
+    return search.scan_chunk(step, energy_fn, config, summarise)
 
 
 def run(energy_fn: EnergyFn, x0: Array, **kwargs) -> driver.Result:

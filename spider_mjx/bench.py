@@ -14,9 +14,17 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
+from evosax.algorithms import SimulatedAnnealing
+from mujoco import rollout
 
-from spider_mjx import anneal, models, objective
+from spider_mjx import anneal, models, objective, runs
+from spider_mjx.tables import format_table
+from spider_mjx.viz.plots import throughput_plot
+
+GROUPS = ("rigid", "pointmass", "annealer")
+"""The rows a bench can run: the rigid spider's (MJX and its peers), the point-mass spider's, the annealer's."""
 
 # Peak memory bandwidth (bytes/s) by device kind, for the point-mass row's fraction.
 PEAK_BANDWIDTH = {"H100": 3.35e12, "H200": 4.8e12, "A100": 2.0e12}
@@ -45,13 +53,13 @@ def simulated_seconds(model) -> float:
 
 
 def rigid_mjx_rows(batches, duration_s, repeats) -> list[dict]:
-    model = models.load("mjx", backend="mjx", duration_s=duration_s)
+    model = models.load("rigid", backend="mjx", duration_s=duration_s)
     steps = (model.config.settle_ticks + model.config.score_ticks) * model.substeps
     rows = []
     for batch in batches:
         tables = jnp.asarray(random_tables(model, batch))
         try:
-            first, median = timed(model._mjx["jit_terms"], tables, repeats=repeats)
+            first, median = timed(lambda t: model.evaluate(t, validate=False), tables, repeats=repeats)
         except Exception as err:  # out of device memory: the largest batch is reached
             rows.append({"row": "rigid mjx", "batch": batch, "error": type(err).__name__})
             break
@@ -63,9 +71,6 @@ def rigid_mjx_rows(batches, duration_s, repeats) -> list[dict]:
 
 def bare_rollout(model, tables: np.ndarray, threads: int):
     """The peer: mujoco.rollout of the same MJCF, start and commands, nothing else."""
-    import mujoco
-    from mujoco import rollout
-
     ctrl = model.actuator_controls(tables)
     initial = np.tile(model.initial_state(), (len(tables), 1))
     datas = [mujoco.MjData(model.mj_model) for _ in range(threads)]
@@ -74,11 +79,11 @@ def bare_rollout(model, tables: np.ndarray, threads: int):
 
 
 def rigid_peer_rows(batch, duration_s, threads) -> list[dict]:
-    model = models.load("mjx", backend="mujoco", duration_s=duration_s, threads=threads)
+    model = models.load("rigid", backend="mujoco", duration_s=duration_s, threads=threads)
     steps = (model.config.settle_ticks + model.config.score_ticks) * model.substeps
     tables = random_tables(model, batch)
     _, bare = bare_rollout(model, tables, threads)
-    _, ours = timed(model._terms_c, tables)
+    _, ours = timed(lambda t: model.evaluate(t, validate=False), tables)
     return [
         {"row": f"mujoco.rollout ({threads} threads)", "batch": batch, "seconds": bare,
          "candidate_sim_s_per_s": batch * simulated_seconds(model) / bare, "physics_steps_per_s": batch * steps / bare},
@@ -102,7 +107,7 @@ def pointmass_rows(batches, duration_s, repeats, **settings) -> list[dict]:
     for batch in batches:
         tables = jnp.asarray(random_tables(model, batch))
         try:
-            first, median = timed(model._jit_terms, tables, repeats=repeats)
+            first, median = timed(lambda t: model.evaluate(t, validate=False), tables, repeats=repeats)
         except Exception as err:
             rows.append({"row": "pointmass", "batch": batch, "error": type(err).__name__})
             break
@@ -138,8 +143,6 @@ def annealer_rows(model, batch, iterations) -> list[dict]:
 
 def evosax_row(model, energy, weights, x0, iterations, ours_s) -> dict:
     """evosax's SimulatedAnnealing, one strategy per chain (vmapped), on the same energy function."""
-    from evosax.algorithms import SimulatedAnnealing
-
     chains, dim = x0.shape
     strategy = SimulatedAnnealing(population_size=1, solution=jnp.zeros(dim))
     params = strategy.default_params
@@ -161,7 +164,7 @@ def evosax_row(model, energy, weights, x0, iterations, ours_s) -> dict:
             "evaluations_per_s": chains * iterations / theirs, "ours_over_evosax_evaluations_per_s": theirs / ours_s}
 
 
-def run(smoke: bool, out: Path | None, groups: tuple[str, ...]) -> list[dict]:
+def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = GROUPS) -> list[dict]:
     gpu = any(d.platform == "gpu" for d in jax.devices())
     threads = os.cpu_count() or 1
     if smoke:
@@ -181,30 +184,24 @@ def run(smoke: bool, out: Path | None, groups: tuple[str, ...]) -> list[dict]:
     if "pointmass" in groups:
         rows += pointmass_rows(pm_batches, duration, repeats)
     if "annealer" in groups:
-        model = models.load("mjx" if gpu else "pointmass", duration_s=duration)
+        model = models.load("rigid" if gpu else "pointmass", duration_s=duration)
         rows += annealer_rows(model, anneal_batch, iterations)
     device = jax.devices()[0]
     result = {"device": f"{device.platform} {device.device_kind}", "host_threads": threads, "smoke": smoke,
               "groups": list(groups), "rows": rows}
     print(format_rows(result))
     if out is not None:
-        from spider_mjx import runs
-        from spider_mjx.viz.plots import throughput_plot
-
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         runs.atomic_write_json(Path(out), result)
         throughput_plot(result, Path(out).with_suffix(".png"))
     return rows
 
 
+COLUMNS = ("row", "batch", "seconds", "compile_s", "candidate_sim_s_per_s", "physics_steps_per_s", "evaluations_per_s",
+           "ratio_to_mujoco_rollout", "overhead_vs_bare_rollout", "ratio_to_bare_evaluation",
+           "ours_over_evosax_evaluations_per_s", "fraction_of_peak_bandwidth", "error")
+
+
 def format_rows(result: dict) -> str:
-    columns = ["batch", "seconds", "compile_s", "candidate_sim_s_per_s", "physics_steps_per_s", "evaluations_per_s",
-               "ratio_to_mujoco_rollout", "overhead_vs_bare_rollout", "ratio_to_bare_evaluation",
-               "ours_over_evosax_evaluations_per_s", "fraction_of_peak_bandwidth"]
-    lines = [f"device: {result['device']}, host threads: {result['host_threads']}"]
-    for row in result["rows"]:
-        cells = [row["row"]] + [f"{c}={row[c]:.4g}" if isinstance(row.get(c), float) else f"{c}={row[c]}"
-                                for c in columns if row.get(c) is not None]
-        cells += [f"error={row['error']}"] if "error" in row else []
-        lines.append("  ".join(cells))
-    return "\n".join(lines)
+    """The device line, then every row as a table (a row's missing measurements left blank)."""
+    return f"device: {result['device']}, host threads: {result['host_threads']}\n" + format_table(result["rows"], COLUMNS)

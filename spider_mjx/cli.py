@@ -1,20 +1,61 @@
-"""``spider-mjx``: anneal spiders, sweep objective weights, replay gaits, benchmark evaluators."""
+"""``spider-mjx``: anneal spiders, sweep objective weights, replay gaits, benchmark evaluators.
+
+A thin layer: it parses flags into the library's settings and calls :mod:`spider_mjx.experiment`
+(``anneal``, ``sweep``, ``replay``) or :mod:`spider_mjx.bench`. A problem with what was asked
+for is one sentence on stderr and exit status 2.
+"""
 
 from __future__ import annotations
 
-import dataclasses
-import sys
-from pathlib import Path
-from typing import Annotated, Literal, Union
+# MuJoCo fixes its OpenGL backend when first imported, which the modules below do.
+from spider_mjx.viz import gl
 
-import tyro
+gl.use_headless_gl()
 
-from spider_mjx.anneal import AnnealConfig
+import dataclasses  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Annotated, Literal, Union  # noqa: E402
 
-ModelName = Literal["pointmass", "mjx"]
+import tyro  # noqa: E402
 
-# Annealing defaults of the main job: a couple of minutes on a 2-core laptop CPU.
-DEFAULT_ANNEALING = AnnealConfig(iterations=300, chunk_size=25, move_fraction=0.05)
+from spider_mjx import bench, experiment, population, sharding, sweep  # noqa: E402
+from spider_mjx.anneal import AnnealConfig  # noqa: E402
+from spider_mjx.experiment import RunOptions  # noqa: E402
+
+ModelName = Literal["pointmass", "rigid"]
+"""``models.NAMES`` (a test keeps them equal)."""
+OptimizerName = Literal["sa", "cmaes", "sep-cmaes", "openes", "gradient"]
+"""``optimizers.NAMES`` (a test keeps them equal)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class AnnealFlags(AnnealConfig):
+    """The annealer's settings as flags; its box comes from the model, so low and high are none."""
+
+    low: Annotated[float | tuple[float, ...], tyro.conf.Suppress] = 0.0
+    high: Annotated[float | tuple[float, ...], tyro.conf.Suppress] = 1.0
+
+    def config(self) -> AnnealConfig:
+        return AnnealConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(AnnealConfig)})
+
+
+@dataclasses.dataclass(frozen=True)
+class RunFlags:
+    """The flags that ``anneal`` and ``sweep`` share: simulator, reporting, checkpoints, several processes."""
+
+    backend: Literal["auto", "mjx", "mujoco"] = "auto"
+    """Simulator of the rigid model: MJX (GPU default) or MuJoCo C on every CPU thread (CPU default)."""
+    options: Annotated[RunOptions, tyro.conf.arg(name="")] = RunOptions()
+    coordinator_address: str | None = None
+    """Multi-process run: host:port of process 0 (else read from the environment, e.g. SLURM)."""
+    num_processes: int | None = None
+    """Multi-process run: how many processes take part."""
+    process_id: int | None = None
+    """Multi-process run: this process's rank (0 writes the run directory)."""
+
+    def join_processes(self) -> None:
+        sharding.initialize(self.coordinator_address, self.num_processes, self.process_id)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -22,11 +63,10 @@ class Anneal:
     """Anneal (or optimise) a population of spiders and write a run directory (summary.json, best controls, histories)."""
 
     model: ModelName = "pointmass"
-    """Which spider: the point-mass Experiment I or the rigid-body MJX Experiment II."""
-    backend: Literal["auto", "mjx", "mujoco"] = "auto"
-    """Simulator of the mjx model: MJX (GPU default) or MuJoCo C on every CPU thread (CPU default)."""
+    """Which spider: the point-mass Experiment I or the rigid-body Experiment II."""
     preset: str | None = None
-    """Named objective weights of the paper's settings (see README); default: the model's own."""
+    """Named objective weights of the paper's settings: pointmass velocity-only, energy-heavy, velocity-heavy,
+    paper-best (its default); rigid ev-only, ev-lateral (its default), em-ev, with-eu."""
     energy_weight: float | None = None
     """v1 (overrides the preset)."""
     velocity_weight: float | None = None
@@ -35,7 +75,7 @@ class Anneal:
     """v3 (overrides the preset)."""
     lateral_weight: float | None = None
     """v4 (overrides the preset)."""
-    optimizer: Literal["sa", "cmaes", "sep-cmaes", "openes", "gradient"] = "sa"
+    optimizer: OptimizerName = "sa"
     """Search method: the paper's simulated annealing, evosax CMA-ES / separable CMA-ES / OpenES, or Adam on
     gradients through the physics (pointmass only). Same budget: one evaluation per chain and iteration."""
     population_size: int = 16
@@ -54,29 +94,26 @@ class Anneal:
     """Allow writing into an existing, non-empty run directory."""
     duration_s: float | None = None
     """Scored simulated seconds per candidate (default: the model's)."""
-    top: int = 5
-    """Chains listed in the printed table."""
-    progress: bool = True
-    """Show a progress bar."""
     resume: Path | None = None
     """Continue the run in this directory from its last checkpoint (all settings come from it)."""
-    checkpoint_every: int = 4
-    """Chunks between checkpoints of the full annealer state."""
-    rerun: Literal["save", "spawn", "off"] = "save"
-    """Rerun recording: saved into the run directory, streamed to a spawned viewer, or none."""
-    replays: int = 3
-    """Best chains replayed in 3-D in the recording."""
-    rerun_chains: int = 64
-    """Chains whose time series go into the recording (the first ones)."""
-    micro_batch: int = 0
-    """Candidates simulated at a time (0: the whole population, split automatically if it would not fit)."""
-    coordinator_address: str | None = None
-    """Multi-process run: host:port of process 0 (else read from the environment, e.g. SLURM)."""
-    num_processes: int | None = None
-    """Multi-process run: how many processes take part."""
-    process_id: int | None = None
-    """Multi-process run: this process's rank (0 writes the run directory)."""
-    annealing: Annotated[AnnealConfig, tyro.conf.arg(name="")] = DEFAULT_ANNEALING
+    run: Annotated[RunFlags, tyro.conf.arg(name="")] = RunFlags()
+    annealing: Annotated[AnnealFlags, tyro.conf.arg(name="")] = AnnealFlags(
+        **dataclasses.asdict(population.DEFAULT_ANNEALING))
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """Sweep objective weights and annealing settings as one population (TOML config, see README)."""
+
+    config: tyro.conf.Positional[Path]
+    """TOML sweep config (experiments/*.toml are the paper's)."""
+    out: Path = Path("runs/sweep")
+    """Run directory to write (refused if it exists and is not empty, unless --overwrite)."""
+    overwrite: bool = False
+    """Allow writing into an existing, non-empty run directory."""
+    smoke: bool = False
+    """Shrink the sweep to seconds (2 chains per setting, 4 iterations, 0.2 s rollouts) for tests."""
+    run: Annotated[RunFlags, tyro.conf.arg(name="")] = RunFlags()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,7 +121,7 @@ class Replay:
     """Re-simulate the saved best controls of a run directory and print their terms."""
 
     run: tyro.conf.Positional[Path]
-    """Run directory written by `spider-mjx anneal`."""
+    """Run directory written by `spider-mjx anneal` or `spider-mjx sweep`."""
     chain: int | None = None
     """Chain to replay (default: the best one)."""
     seconds: float | None = None
@@ -103,38 +140,6 @@ class Replay:
 
 
 @dataclasses.dataclass(frozen=True)
-class Sweep:
-    """Sweep objective weights and annealing settings as one population (TOML config, see README)."""
-
-    config: tyro.conf.Positional[Path]
-    """TOML sweep config (experiments/*.toml are the paper's)."""
-    out: Path = Path("runs/sweep")
-    """Run directory to write (refused if it exists and is not empty, unless --overwrite)."""
-    overwrite: bool = False
-    """Allow writing into an existing, non-empty run directory."""
-    smoke: bool = False
-    """Shrink the sweep to seconds (2 chains per setting, 4 iterations, 0.2 s rollouts) for tests."""
-    backend: Literal["auto", "mjx", "mujoco"] = "auto"
-    """Simulator of the mjx model."""
-    progress: bool = True
-    """Show a progress bar."""
-    checkpoint_every: int = 4
-    """Chunks between checkpoints (resume with `spider-mjx anneal --resume DIR`)."""
-    rerun: Literal["save", "spawn", "off"] = "save"
-    """Rerun recording of the chains and the best gaits."""
-    replays: int = 3
-    """Best chains replayed in 3-D in the recording."""
-    micro_batch: int = 0
-    """Candidates simulated at a time (0: the whole population, split automatically if it would not fit)."""
-    coordinator_address: str | None = None
-    """Multi-process run: host:port of process 0 (else read from the environment, e.g. SLURM)."""
-    num_processes: int | None = None
-    """Multi-process run: how many processes take part."""
-    process_id: int | None = None
-    """Multi-process run: this process's rank (0 writes the run directory)."""
-
-
-@dataclasses.dataclass(frozen=True)
 class Bench:
     """Benchmark the evaluators and the annealer against their peers (prints a table, writes JSON)."""
 
@@ -142,8 +147,8 @@ class Bench:
     """Every row at a tiny size (seconds on a CPU): for tests, not for numbers."""
     out: Path | None = Path("runs/bench.json")
     """Where the JSON of every row goes (None: print only)."""
-    groups: tuple[Literal["rigid", "pointmass", "annealer"], ...] = ("rigid", "pointmass", "annealer")
-    """Which rows to run: the rigid spider's (mjx and its peers), the point-mass spider's, the annealer's."""
+    groups: tuple[Literal["rigid", "pointmass", "annealer"], ...] = bench.GROUPS
+    """Which rows to run: the rigid spider's (MJX and its peers), the point-mass spider's, the annealer's."""
 
 
 Command = Union[
@@ -154,6 +159,38 @@ Command = Union[
 ]
 
 
+def anneal(args: Anneal) -> dict:
+    args.run.join_processes()
+    if args.resume is not None:
+        return experiment.resume(args.resume, args.run.options)
+    if args.chains <= 0:
+        raise ValueError("--chains must be positive.")
+    if args.duration_s is not None and not args.duration_s > 0:
+        raise ValueError("--duration-s must be positive.")
+    weights = population.resolve_weights(args.model, args.preset, energy=args.energy_weight,
+                                         velocity=args.velocity_weight, smoothness=args.smoothness_weight,
+                                         lateral=args.lateral_weight)
+    settings = {} if args.duration_s is None else {"duration_s": args.duration_s}
+    model = population.load_model(args.model, args.run.backend, **settings)
+    config = population.optimizer_config(args.optimizer, model, args.chains, args.annealing.config(),
+                                         args.learning_rate, args.population_size, args.std_init)
+    chains = population.anneal_population(model, weights, args.chains, args.seed, args.optimizer, config)
+    return experiment.run(chains, args.out, args.run.options, args.overwrite)
+
+
+def run_sweep(args: Sweep) -> dict:
+    args.run.join_processes()
+    config = sweep.load(args.config, smoke=args.smoke)
+    if args.run.backend != "auto" and config.model != "rigid":
+        raise ValueError("--backend applies to the rigid model only.")
+    return experiment.run(sweep.population(config, args.run.backend), args.out, args.run.options, args.overwrite)
+
+
+def replay(args: Replay) -> dict:
+    video = None if args.mp4 is None else experiment.VideoRequest(args.mp4, args.width, args.height, args.fps)
+    return experiment.replay(args.run, args.chain, args.seconds, args.rerun, video)
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         # Config dataclasses validate themselves while tyro builds them.
@@ -161,31 +198,19 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"spider-mjx: error: {err}", file=sys.stderr)
         return 2
-    if isinstance(command, Replay) and command.mp4 is not None:
-        from spider_mjx.viz import video
-
-        video.use_headless_gl()  # before anything imports mujoco
-    from spider_mjx import commands
-
     try:
         if isinstance(command, Anneal):
-            commands.anneal(command)
+            anneal(command)
         elif isinstance(command, Replay):
-            commands.replay(command)
+            replay(command)
         elif isinstance(command, Sweep):
-            commands.sweep(command)
+            run_sweep(command)
         elif isinstance(command, Bench):
-            from spider_mjx import bench
-
             bench.run(command.smoke, command.out, command.groups)
-    except (UserError, ValueError, FileNotFoundError) as err:
+    except (ValueError, FileNotFoundError, experiment.RunInterrupted) as err:
         print(f"spider-mjx: error: {err}", file=sys.stderr)
         return 2
     return 0
-
-
-class UserError(Exception):
-    """A problem with what the user asked for, reported as one sentence and exit status 2."""
 
 
 if __name__ == "__main__":

@@ -35,14 +35,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spider_mjx import driver
+from spider_mjx import driver, search
 
 Array = jax.Array
 ALGORITHMS = {"cmaes": "CMA_ES", "sep-cmaes": "Sep_CMA_ES", "openes": "Open_ES"}
 
 
 @dataclasses.dataclass(frozen=True)
-class EvolutionConfig(driver.SearchConfig):
+class EvolutionConfig(search.SearchConfig):
     """Settings of the evolution-strategy baselines (box, budget and chunking as for the annealer)."""
 
     algorithm: Literal["cmaes", "sep-cmaes", "openes"] = "cmaes"
@@ -58,8 +58,8 @@ class EvolutionConfig(driver.SearchConfig):
         super().__post_init__()
         if self.algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}.")
-        driver.check_positive_integers(self, ("population_size",))
-        driver.check_numbers({"std_init": self.std_init, "learning_rate": self.learning_rate})
+        search.check_positive_integers(self, ("population_size",))
+        search.check_numbers({"std_init": self.std_init, "learning_rate": self.learning_rate})
         if self.population_size < 4:
             raise ValueError(f"population_size must be at least 4, got {self.population_size}.")
         if self.algorithm == "openes" and self.population_size % 2:
@@ -73,7 +73,7 @@ class EvolutionConfig(driver.SearchConfig):
 class EvolutionState(NamedTuple):
     key: Array  # (strategies,) PRNG keys
     iteration: Array  # () generations done
-    strategy: dict  # the evosax states' leaves (driver.as_leaf_dict), each with a leading strategy axis
+    strategy: dict  # the evosax states' leaves (search.as_leaf_dict), each with a leading strategy axis
     x: Array  # (chains, D) the candidate each slot evaluated last
     energy: Array
     aux: dict
@@ -113,8 +113,8 @@ def _strategy_and_params(config: EvolutionConfig, dim: int):
 
 def init(energy_fn: Callable, x0, *, key, config: EvolutionConfig, chain_params=None) -> EvolutionState:
     """Evaluate every chain's x0 and start one strategy per group at its first chain's x0."""
-    x0 = driver.check_start(x0, config)
-    driver.check_groups(x0.shape[0], config.population_size, chain_params, "strategies (population_size)")
+    x0 = search.check_start(x0, config)
+    search.check_groups(x0.shape[0], config.population_size, chain_params, "strategies (population_size)")
     key = jax.random.key(key) if isinstance(key, int) else key
     return jax.jit(lambda x, k, p: initial_state(energy_fn, x, k, config, p))(x0, key, chain_params)
 
@@ -124,11 +124,11 @@ def initial_state(energy_fn, x0, key, config: EvolutionConfig, chain_params) -> 
     groups = chains // config.population_size
     strategy, params = _strategy_and_params(config, dim)
     keys = jax.random.split(key, groups)
-    means = driver.to_unit(x0[:: config.population_size], config)
+    means = search.to_unit(x0[:: config.population_size], config)
     states = jax.vmap(lambda k, m: strategy.init(k, m, params))(keys, means)
-    energy, aux = driver.evaluate(energy_fn, x0, chain_params)
+    energy, aux = search.evaluate(energy_fn, x0, chain_params)
     return EvolutionState(
-        key=keys, iteration=jnp.zeros((), jnp.int32), strategy=driver.as_leaf_dict(states),
+        key=keys, iteration=jnp.zeros((), jnp.int32), strategy=search.as_leaf_dict(states),
         x=x0, energy=energy, aux=aux, best_x=x0, best_energy=energy, best_aux=aux,
         evaluations=jnp.ones((chains,), jnp.int32),
     )
@@ -139,17 +139,17 @@ def step(state: EvolutionState, energy_fn, config: EvolutionConfig, chain_params
     groups = chains // config.population_size
     strategy, params = _strategy_and_params(config, dim)
     like = jax.eval_shape(jax.vmap(lambda k: strategy.init(k, jnp.zeros(dim), params)), state.key)
-    states = driver.from_leaf_dict(state.strategy, like)
+    states = search.from_leaf_dict(state.strategy, like)
     keys = jax.vmap(lambda k: jax.random.split(jax.random.fold_in(k, state.iteration)))(state.key)
     asked, states = jax.vmap(lambda k, s: strategy.ask(k, s, params))(keys[:, 0], states)
-    unit = driver.reflect(asked, 0.0, 1.0)  # (groups, population_size, D)
-    candidate = driver.from_unit(unit.reshape(chains, dim), config)
-    energy, aux = driver.evaluate(energy_fn, candidate, chain_params)
+    unit = search.reflect(asked, 0.0, 1.0)  # (groups, population_size, D)
+    candidate = search.from_unit(unit.reshape(chains, dim), config)
+    energy, aux = search.evaluate(energy_fn, candidate, chain_params)
     states, _ = jax.vmap(lambda k, u, f, s: strategy.tell(k, u, f, s, params))(
         keys[:, 1], unit, energy.reshape(groups, config.population_size), states)
     new_state = state._replace(
-        iteration=state.iteration + 1, strategy=driver.as_leaf_dict(states),
-        x=candidate, energy=energy, aux=aux, **driver.keep_best(state, candidate, energy, aux),
+        iteration=state.iteration + 1, strategy=search.as_leaf_dict(states),
+        x=candidate, energy=energy, aux=aux, **search.keep_best(state, candidate, energy, aux),
         evaluations=state.evaluations + 1,
     )
     return new_state, jnp.repeat(jnp.mean(jnp.reshape(states.std, (groups, -1)), axis=1), config.population_size)
@@ -157,7 +157,7 @@ def step(state: EvolutionState, energy_fn, config: EvolutionConfig, chain_params
 
 def make_chunk(energy_fn: Callable, config: EvolutionConfig) -> Callable:
     """A jitted ``(state, chain_params, length) -> (state, chunk_summary)`` running ``length`` generations."""
-    return driver.scan_chunk(step, energy_fn, config, lambda state, std: {"search_std": std[-1]})
+    return search.scan_chunk(step, energy_fn, config, lambda state, std: {"search_std": std[-1]})
 
 
 def run(energy_fn: Callable, x0, **kwargs) -> driver.Result:

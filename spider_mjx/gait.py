@@ -1,6 +1,7 @@
 """Gait analysis from foot contacts: footfall diagrams, duty factor, phases, a gait class, cost of transport.
 
-``contact`` is a boolean (T, 8) array, one row per control tick, legs L1..L4, R1..R4. Gaits are
+``contact`` is a boolean (T, 8) array, one row per control tick, legs in the order of
+``spider_mjx.models.legs`` (L1..L4, R1..R4). Gaits are
 periodic with the control cycle (``period_ticks``, 100 ticks = 1 s for both spiders).
 
 Classification (first rule that matches):
@@ -18,8 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-TETRAPOD_A = (0, 2, 5, 7)  # L1 L3 R2 R4
-TETRAPOD_B = (1, 3, 4, 6)  # L2 L4 R1 R3
+from spider_mjx.models.legs import TETRAPOD_A, TETRAPOD_B
 
 
 def duty_factors(contact) -> np.ndarray:

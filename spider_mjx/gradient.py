@@ -34,13 +34,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spider_mjx import driver
+from spider_mjx import driver, search
 
 Array = jax.Array
 
 
 @dataclasses.dataclass(frozen=True)
-class GradientConfig(driver.SearchConfig):
+class GradientConfig(search.SearchConfig):
     """Settings of the gradient baseline (box, budget and chunking as for the annealer)."""
 
     learning_rate: float = 0.01
@@ -48,7 +48,7 @@ class GradientConfig(driver.SearchConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        driver.check_numbers({"learning_rate": self.learning_rate})
+        search.check_numbers({"learning_rate": self.learning_rate})
         if not 0 < self.learning_rate < np.inf:
             raise ValueError(f"learning_rate must be positive and finite, got {self.learning_rate!r}.")
 
@@ -64,7 +64,7 @@ class GradientState(NamedTuple):
     energy: Array
     aux: dict
     gradient: Array  # (chains, D) dE/du at x (zero where it was not finite)
-    optimizer: dict  # optax state leaves (driver.as_leaf_dict)
+    optimizer: dict  # optax state leaves (search.as_leaf_dict)
     best_x: Array
     best_energy: Array
     best_aux: dict
@@ -82,7 +82,7 @@ def _value_and_gradient(energy_fn, x, config, chain_params):
     zeroed) and which were finite."""
 
     def total(v):
-        energy, aux = driver.evaluate(energy_fn, v, chain_params)
+        energy, aux = search.evaluate(energy_fn, v, chain_params)
         # Chains are independent, so the gradient of the sum is every chain's own gradient.
         return jnp.sum(jnp.where(jnp.isfinite(energy), energy, 0.0)), (energy, aux)
 
@@ -95,16 +95,16 @@ def _value_and_gradient(energy_fn, x, config, chain_params):
 
 def init(energy_fn: Callable, x0, *, key=None, config: GradientConfig, chain_params=None) -> GradientState:
     """Evaluate x0 and its gradient (``key`` is accepted for a uniform call and not used: Adam is deterministic)."""
-    x0 = driver.check_start(x0, config)
+    x0 = search.check_start(x0, config)
     return jax.jit(lambda x, p: initial_state(energy_fn, x, config, p))(x0, chain_params)
 
 
 def initial_state(energy_fn, x0, config: GradientConfig, chain_params) -> GradientState:
-    u = driver.to_unit(x0, config)
+    u = search.to_unit(x0, config)
     energy, aux, gradient, finite = _value_and_gradient(energy_fn, x0, config, chain_params)
     return GradientState(
         iteration=jnp.zeros((), jnp.int32), x=x0, energy=energy, aux=aux, gradient=gradient,
-        optimizer=driver.as_leaf_dict(config.optimizer().init(u)),
+        optimizer=search.as_leaf_dict(config.optimizer().init(u)),
         best_x=x0, best_energy=energy, best_aux=aux,
         evaluations=jnp.ones(x0.shape[:1], jnp.int32), nonfinite_gradients=(~finite).astype(jnp.int32),
     )
@@ -112,14 +112,14 @@ def initial_state(energy_fn, x0, config: GradientConfig, chain_params) -> Gradie
 
 def step(state: GradientState, energy_fn, config: GradientConfig, chain_params=None):
     optimizer = config.optimizer()
-    u = driver.to_unit(state.x, config)
-    opt_state = driver.from_leaf_dict(state.optimizer, jax.eval_shape(optimizer.init, u))
+    u = search.to_unit(state.x, config)
+    opt_state = search.from_leaf_dict(state.optimizer, jax.eval_shape(optimizer.init, u))
     updates, opt_state = optimizer.update(state.gradient, opt_state, u)
-    x = driver.from_unit(jnp.clip(u + updates, 0.0, 1.0), config)
+    x = search.from_unit(jnp.clip(u + updates, 0.0, 1.0), config)
     energy, aux, gradient, finite = _value_and_gradient(energy_fn, x, config, chain_params)
     new_state = state._replace(
         iteration=state.iteration + 1, x=x, energy=energy, aux=aux, gradient=gradient,
-        optimizer=driver.as_leaf_dict(opt_state), **driver.keep_best(state, x, energy, aux),
+        optimizer=search.as_leaf_dict(opt_state), **search.keep_best(state, x, energy, aux),
         evaluations=state.evaluations + 1, nonfinite_gradients=state.nonfinite_gradients + (~finite),
     )
     return new_state, jnp.sqrt(jnp.sum(gradient**2, axis=1))
@@ -127,7 +127,7 @@ def step(state: GradientState, energy_fn, config: GradientConfig, chain_params=N
 
 def make_chunk(energy_fn: Callable, config: GradientConfig) -> Callable:
     """A jitted ``(state, chain_params, length) -> (state, chunk_summary)`` running ``length`` updates."""
-    return driver.scan_chunk(step, energy_fn, config, lambda state, norms: {
+    return search.scan_chunk(step, energy_fn, config, lambda state, norms: {
         "gradient_norm": norms[-1], "nonfinite_gradients": state.nonfinite_gradients})
 
 

@@ -22,6 +22,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from spider_mjx import batching
+
 TERMS = ("energy", "velocity", "smoothness", "lateral")
 
 
@@ -49,23 +51,6 @@ class Weights:
         return " ".join(f"{name[0].upper()}{getattr(self, name):g}" for name in TERMS if getattr(self, name))
 
 
-PRESETS = {
-    "pointmass": {
-        "velocity-only": Weights(velocity=1.0),
-        "energy-heavy": Weights(energy=10.0, velocity=1.0),
-        "velocity-heavy": Weights(energy=1.0, velocity=10.0),
-        "paper-best": Weights(energy=1.0, velocity=10.0, smoothness=100.0),
-    },
-    "mjx": {
-        "ev-only": Weights(velocity=1.0),
-        "ev-lateral": Weights(velocity=1.0, lateral=1.0),
-        "em-ev": Weights(energy=1.0, velocity=1.0),
-        "with-eu": Weights(velocity=1.0, lateral=1.0, smoothness=1.0),
-    },
-}
-DEFAULT_PRESET = {"pointmass": "paper-best", "mjx": "ev-lateral"}
-
-
 def weight_matrix(weights: list[Weights] | Weights, chains: int) -> np.ndarray:
     """(chains, 4) weights: one setting for all chains, or settings repeated in equal blocks."""
     weights = [weights] if isinstance(weights, Weights) else list(weights)
@@ -87,56 +72,6 @@ def combine(terms: dict, weights, scales: dict):
     return sum(jnp.where(w[:, i] > 0, w[:, i] * part, 0.0) for i, part in enumerate(parts))
 
 
-def auto_micro_batch(model, population: int, memory_fraction: float = 0.5) -> int | None:
-    """A micro-batch that keeps one evaluation within ``memory_fraction`` of each device's memory.
-
-    None when the whole population fits, or on a CPU (no device memory limit is reported). The
-    per-candidate memory comes from XLA's memory analysis of ``model.terms`` at a probe batch.
-    """
-    devices = jax.devices()
-    local = jax.local_devices()[0]
-    stats = local.memory_stats() if hasattr(local, "memory_stats") else None
-    if not stats or "bytes_limit" not in stats:
-        return None
-    probe = min(population, 256)
-    per_candidate = evaluation_bytes(model, probe) / probe
-    fits = int(memory_fraction * stats["bytes_limit"] * len(devices) / max(per_candidate, 1.0))
-    if population <= fits:
-        return None
-    return max(d for d in range(1, population + 1) if population % d == 0 and d <= max(fits, 1))
-
-
-def evaluation_bytes(model, batch: int) -> int:
-    """Device memory of one evaluation of ``batch`` candidates (arguments, temporaries, outputs), by XLA's analysis."""
-    shape = jax.ShapeDtypeStruct((batch,) + model.control_shape, jnp.float32)
-    analysis = jax.jit(model.terms).lower(shape).compile().memory_analysis()
-    return analysis.temp_size_in_bytes + analysis.output_size_in_bytes + analysis.argument_size_in_bytes
-
-
-def in_slices(terms_fn, tables, largest: int) -> dict:
-    """``terms_fn`` over a batch of tables, at most ``largest`` candidates at a time (``lax.map``).
-
-    The batch is split into the fewest equal slices of at most ``largest``; where it does not
-    divide, the last slice is filled up with copies of the last table, whose results are dropped.
-    Strided slices (candidates s, s + n, s + 2n, ...) keep every slice spread over all devices when
-    the batch is sharded in contiguous blocks. Each slice is cut inside the loop: the slices stacked
-    beforehand, or the batch padded, would be a copy of all the tables (H100: 2 M candidates out of
-    memory in slices, where they fit at once).
-    """
-    batch = tables.shape[0]
-    n = -(-batch // largest)
-    if n == 1:
-        return terms_fn(tables)
-    size = -(-batch // n)
-    if n * size == batch:
-        strided = tables.reshape((size, n) + tables.shape[1:])  # candidate s + n k at [k, s]; no copy
-        cut = lambda s: jax.lax.dynamic_index_in_dim(strided, s, axis=1, keepdims=False)
-    else:
-        cut = lambda s: jnp.take(tables, jnp.minimum(s + n * jnp.arange(size), batch - 1), axis=0)
-    return jax.tree.map(lambda t: jnp.swapaxes(t, 0, 1).reshape(n * size)[:batch],
-                        jax.lax.map(lambda s: terms_fn(cut(s)), jnp.arange(n)))
-
-
 def energy_function(model, micro_batch: int | None = None):
     """The annealer's batched energy: (B, D) flat controls and (B, 4) weights -> (E, terms).
 
@@ -150,7 +85,7 @@ def energy_function(model, micro_batch: int | None = None):
             return model.terms(tables)
         if batch % micro_batch:
             raise ValueError(f"a population of {batch} does not split into micro-batches of {micro_batch}.")
-        return in_slices(model.terms, tables, micro_batch)
+        return batching.in_slices(model.terms, tables, micro_batch)
 
     def fn(x, weights):
         terms = simulate(x.reshape((x.shape[0],) + model.control_shape))

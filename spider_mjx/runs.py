@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import csv
+import hashlib
+import io
 import json
 import os
 import tempfile
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+
+from spider_mjx import optimizers, sharding
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -15,8 +22,6 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
     In a multi-process run only process 0 writes; the others return at once.
     """
-    from spider_mjx import sharding
-
     if not sharding.is_writer():
         return
     path = Path(path)
@@ -38,8 +43,6 @@ def atomic_write_json(path: Path, obj) -> None:
 
 
 def atomic_write_npz(path: Path, **arrays) -> None:
-    import io
-
     buf = io.BytesIO()
     np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
     atomic_write_bytes(path, buf.getvalue())
@@ -47,9 +50,6 @@ def atomic_write_npz(path: Path, **arrays) -> None:
 
 def atomic_write_csv(path: Path, rows: list[dict]) -> None:
     """Rows as CSV, with a column for every key of any row (empty where a row lacks it)."""
-    import csv
-    import io
-
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(k for row in rows for k in row)), restval="")
     writer.writeheader()
@@ -69,8 +69,6 @@ def _jsonable(obj):
 
 def prepare(out: Path, overwrite: bool) -> Path:
     """Create the run directory, refusing to reuse a non-empty one unless ``overwrite`` (process 0 only)."""
-    from spider_mjx import sharding
-
     out = Path(out)
     if not sharding.is_writer():
         return out
@@ -93,8 +91,6 @@ PREVIOUS_CHECKPOINT = "checkpoint.prev.npz"
 
 
 def _flatten_state(state) -> dict:
-    import jax
-
     arrays = {}
     for field, value in state._asdict().items():
         if isinstance(value, dict):
@@ -109,8 +105,6 @@ def _flatten_state(state) -> dict:
 
 
 def _digest(arrays: dict) -> str:
-    import hashlib
-
     h = hashlib.sha256()
     for name in sorted(arrays):
         a = np.ascontiguousarray(arrays[name])
@@ -125,8 +119,6 @@ def save_checkpoint(out: Path, state, history: dict, optimizer: str = "sa") -> N
 
     Every process must call it (the state is gathered from all of them); process 0 writes.
     """
-    from spider_mjx import sharding
-
     state = sharding.to_host(state)
     if not sharding.is_writer():
         return
@@ -141,17 +133,12 @@ def save_checkpoint(out: Path, state, history: dict, optimizer: str = "sa") -> N
 
 
 def _read_checkpoint(path: Path):
-    import jax
-    import jax.numpy as jnp
-
-    from spider_mjx import driver
-
     with np.load(path) as f:
         arrays = {k: f[k] for k in f.files}
     digest = str(arrays.pop("sha256"))
     if digest != _digest(arrays):
         raise ValueError(f"{path} fails its checksum")
-    state_type = driver.module(str(arrays["optimizer"])).State
+    state_type = optimizers.module(str(arrays["optimizer"])).State
     fields = {}
     for name in state_type._fields:
         if f"state/{name}" in arrays:

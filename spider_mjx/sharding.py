@@ -1,16 +1,19 @@
 """The population axis sharded over every visible device (one mesh axis, ``chains``).
 
 Each chain's computation is independent and seeded by its own PRNG stream, so sharding changes
-where a chain runs, not what it decides: on the CPU with 4 forced host devices the annealer's
-states are bitwise those of one device for Rastrigin and for the point-mass spider, whose
-energies differ only in the last float32 bits (XLA vectorises its physics by batch width). A
-chain count that does not divide over the devices is refused with the numbers to use instead.
+where a chain runs, not what it decides; a simulated spider's energies may still differ in their
+last float32 bits, since XLA vectorises the physics by the batch width each device holds
+(tests/test_sharding.py checks both). A chain count that does not divide over the devices is
+refused with the numbers to use instead.
 """
 
 from __future__ import annotations
 
+import os
+
 import jax
 import numpy as np
+from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 
@@ -52,8 +55,6 @@ def shard_chains(tree, mesh: Mesh, chains: int):
 
 def to_host(tree):
     """Numpy copies of (possibly multi-process) arrays: gathered from every process when needed."""
-    from jax.experimental import multihost_utils
-
     def gather(leaf):
         if _is_key(leaf):
             impl = jax.random.key_impl(leaf)
@@ -72,8 +73,6 @@ def is_writer() -> bool:
 
 def initialize(coordinator_address: str | None, num_processes: int | None, process_id: int | None) -> None:
     """Join a multi-process run: from the flags when given, else from the environment (SLURM, ...)."""
-    import os
-
     if coordinator_address is None and num_processes is None and process_id is None:
         if not any(k in os.environ for k in ("JAX_COORDINATOR_ADDRESS", "SLURM_JOB_ID", "OMPI_COMM_WORLD_SIZE")):
             return

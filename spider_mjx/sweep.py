@@ -2,16 +2,16 @@
 
 A sweep config is TOML::
 
-    model = "pointmass"            # or "mjx"
+    model = "pointmass"            # or "rigid"
     chains_per_setting = 16
-    iterations = 2000
+    iterations = 2000              # default: the annealer's (300)
     seed = 0
 
     [model_settings]               # optional: fields of the model's config (duration_s, ...)
     duration_s = 3.0
 
-    [annealing]                    # optional: AnnealConfig fields shared by every chain
-    move_fraction = 0.05
+    [annealing]                    # optional: AnnealConfig fields shared by every chain, over the
+    move_fraction = 0.05           # defaults of `spider-mjx anneal` (population.DEFAULT_ANNEALING)
 
     [grid]                         # every combination of these lists ...
     energy = [0.0, 1.0]
@@ -40,6 +40,8 @@ import numpy as np
 
 from spider_mjx import gait, models, objective
 from spider_mjx.anneal import AnnealConfig
+from spider_mjx.population import DEFAULT_ANNEALING, Population, SweepBlocks
+from spider_mjx.tables import Column, format_table
 
 TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "model_settings", "annealing", "grid", "settings"}
 PER_CHAIN_ANNEALING = ("cooling_factor", "initial_temperature")
@@ -98,10 +100,12 @@ def parse(text: str, smoke: bool = False) -> SweepConfig:
     unknown = set(raw) - TOP_KEYS
     if unknown:
         raise ValueError(f"unknown key {sorted(unknown)[0]!r} in sweep config; allowed: {', '.join(sorted(TOP_KEYS))}.")
+    if raw.get("model") in models.RENAMED:
+        raise ValueError(f"sweep config key 'model': {raw['model']!r} is now called {models.RENAMED[raw['model']]!r}.")
     if raw.get("model") not in models.NAMES:
         raise ValueError(f"sweep config key 'model' must be one of {', '.join(models.NAMES)}, got {raw.get('model')!r}.")
     chains = _number("chains_per_setting", raw.get("chains_per_setting", 8), integer=True)
-    iterations = _number("iterations", raw.get("iterations", 1000), integer=True)
+    iterations = _number("iterations", raw.get("iterations", DEFAULT_ANNEALING.iterations), integer=True)
     seed = _number("seed", raw.get("seed", 0), integer=True)
     if chains <= 0 or iterations <= 0:
         raise ValueError("sweep config keys 'chains_per_setting' and 'iterations' must be positive.")
@@ -140,10 +144,8 @@ def parse(text: str, smoke: bool = False) -> SweepConfig:
     return SweepConfig(raw["model"], chains, iterations, seed, model_settings, annealing, tuple(settings))
 
 
-def population(sweep: SweepConfig, backend: str = "auto"):
+def population(sweep: SweepConfig, backend: str = "auto") -> Population:
     """The one population holding every setting, as blocks of chains_per_setting chains."""
-    from spider_mjx.commands import Population
-
     overrides = dict(sweep.model_settings)
     if backend != "auto":
         overrides["backend"] = backend
@@ -152,31 +154,30 @@ def population(sweep: SweepConfig, backend: str = "auto"):
     per_chain = {}
     for key in PER_CHAIN_ANNEALING:
         if any(key in s.annealing for s in sweep.settings):
-            default = sweep.annealing.get(key, getattr(AnnealConfig(), key))
+            default = sweep.annealing.get(key, getattr(DEFAULT_ANNEALING, key))
             if default is None:
                 raise ValueError(f"settings give {key} for some chains: give [annealing].{key} for the others.")
             per_chain[key] = tuple(float(s.annealing.get(key, default)) for s in sweep.settings for _ in range(n))
-    config = AnnealConfig(**{**sweep.annealing, **per_chain, "iterations": sweep.iterations,
-                             "low": model.control_low, "high": model.control_high})
+    config = dataclasses.replace(DEFAULT_ANNEALING, **{**sweep.annealing, **per_chain, "iterations": sweep.iterations,
+                                                       "low": model.control_low, "high": model.control_high})
     weights = objective.weight_matrix([s.weights for s in sweep.settings], n * len(sweep.settings))
     labels = [s.name for s in sweep.settings for _ in range(n)]
-    extra = {"sweep": {"settings": [s.name for s in sweep.settings], "chains_per_setting": n}}
-    return Population("sweep", model, config, weights, labels, sweep.seed, extra=extra)
+    blocks = SweepBlocks(tuple(s.name for s in sweep.settings), n)
+    return Population("sweep", model, config, weights, labels, sweep.seed, sweep=blocks)
 
 
-def settings_table(population, result, controls) -> list[dict]:
+def settings_table(population: Population, result, controls) -> list[dict]:
     """One row per setting: weights, best and median energy, terms and gait metrics of its best chain."""
     model = population.model
-    n = population.extra["sweep"]["chains_per_setting"]
+    n = population.sweep.chains_per_setting
     best_energy = np.asarray(result.best_energy)
     aux = {k: np.asarray(v) for k, v in result.best_aux.items()}
     rows = []
-    for s, name in enumerate(population.extra["sweep"]["settings"]):
+    for s, name in enumerate(population.sweep.settings):
         block = np.arange(s * n, (s + 1) * n)
         best = int(block[np.argmin(best_energy[block])])
-        record = model.trajectory(controls[best])
-        scored = np.asarray(record["time_s"]) > 0
-        contact = np.asarray(record["foot_contact"])[scored]
+        trajectory = model.trajectory(controls[best])
+        contact = trajectory.foot_contact[trajectory.scored]
         distance = aux["forward_velocity"][best] * model.config.duration_s
         energy = aux["energy"][best]
         row = {
@@ -206,14 +207,13 @@ def settings_table(population, result, controls) -> list[dict]:
     return rows
 
 
-def format_table(rows: list[dict]) -> str:
-    columns = ["setting", "best_E", "forward_velocity_m_per_s", "speed_body_lengths_per_s", "energy_J", "roughness",
-               "height_mean_m", "lateral_drift_m", "heading_change_rad", "airborne_fraction", "duty_factor", "gait"]
-    cells = [[f"{row[c]:.4g}" if isinstance(row[c], float) else str(row[c]) for c in columns] for row in rows]
-    widths = [max(len(c), *(len(r[i]) for r in cells)) for i, c in enumerate(columns)]
-    lines = ["  ".join(c.rjust(w) for c, w in zip(columns, widths))]
-    lines += ["  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in cells]
-    return "\n".join(lines)
+TABLE_COLUMNS = ("setting", "best_E", "forward_velocity_m_per_s", "speed_body_lengths_per_s", "energy_J", "roughness",
+                 "height_mean_m", "lateral_drift_m", "heading_change_rad", "airborne_fraction", "duty_factor", "gait")
+
+
+def format_settings(rows: list[dict]) -> str:
+    """The settings table as printed at the end of a sweep."""
+    return format_table(rows, [Column(c) for c in TABLE_COLUMNS])
 
 
 def load(path: Path, smoke: bool = False) -> SweepConfig:

@@ -7,9 +7,9 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 import numpy as np
 import pytest
 
-from spider_mjx.viz import video
+from spider_mjx.viz import gl
 
-video.use_headless_gl()  # MuJoCo reads MUJOCO_GL once, when first imported (below)
+gl.use_headless_gl()  # MuJoCo reads MUJOCO_GL once, when first imported (below)
 
 from spider_mjx import models  # noqa: E402
 
@@ -46,10 +46,10 @@ def table_from_angles(model, theta):
 @pytest.fixture(scope="session")
 def rigid_c():
     """The rigid spider on MuJoCo C (the CPU default)."""
-    return models.load("mjx", backend="mujoco")
+    return models.load("rigid", backend="mujoco")
 
 
 @pytest.fixture(scope="session")
 def rigid_mjx():
     """The rigid spider on MJX (compiled once for the session)."""
-    return models.load("mjx", backend="mjx")
+    return models.load("rigid", backend="mjx")

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from test_runs import assert_same_run, interrupted_run
 
-from spider_mjx import anneal, cli, driver, evolution, functions, gradient, models, objective
+from spider_mjx import anneal, cli, driver, evolution, functions, gradient, models, objective, optimizers
 
 BUDGET = 24  # evaluations per chain
 
@@ -32,12 +32,12 @@ def pointmass_runs():
     model = models.load("pointmass", duration_s=0.3)
     energy = objective.energy_function(model)
     chains = 8
-    weights = objective.weight_matrix(objective.PRESETS["pointmass"]["velocity-only"], chains)
+    weights = objective.weight_matrix(models.presets("pointmass")["velocity-only"], chains)
     x0 = jax.random.uniform(jax.random.key(0), (chains, 3200))
     e0 = np.asarray(energy(x0, weights)[0])
     settings = configs(0.0, 1.0, population_size=4)
     settings["cmaes"] = None  # a 3200 x 3200 eigendecomposition per generation: too slow for CI; see the rigid test
-    results = {name: driver.run(driver.module(name), energy, x0, key=3, config=c, chain_params=weights)
+    results = {name: driver.run(optimizers.module(name), energy, x0, key=3, config=c, chain_params=weights)
                for name, c in settings.items() if c is not None}
     return e0, results, chains
 
@@ -58,10 +58,10 @@ def test_equal_budgets_cost_exactly_equal_evaluations(pointmass_runs):
 
 
 def test_cmaes_improves_on_the_rigid_spider():
-    model = models.load("mjx", backend="mujoco", duration_s=0.3)
+    model = models.load("rigid", backend="mujoco", duration_s=0.3)
     energy = objective.energy_function(model)
     chains = 16
-    weights = objective.weight_matrix(objective.PRESETS["mjx"]["ev-only"], chains)
+    weights = objective.weight_matrix(models.presets("rigid")["ev-only"], chains)
     x0 = jax.random.uniform(jax.random.key(1), (chains, 64), minval=model.control_low, maxval=model.control_high)
     config = evolution.EvolutionConfig(low=model.control_low, high=model.control_high, iterations=8, chunk_size=4,
                                        population_size=8)
@@ -101,7 +101,7 @@ def test_the_stored_controls_are_the_evaluated_ones(name):
 
     config = configs((-5.3,) * 8, (2.9,) * 8, budget=41, population_size=4)[name]
     x0 = jax.random.uniform(jax.random.key(1), (8, 8), minval=-5.3, maxval=2.9)
-    result = driver.run(driver.module(name), rastrigin_seeing, x0, key=0, config=config)
+    result = driver.run(optimizers.module(name), rastrigin_seeing, x0, key=0, config=config)
     np.testing.assert_array_equal(np.asarray(result.best_aux["seen"]), np.asarray(result.best_x))
     np.testing.assert_array_equal(np.asarray(result.aux["seen"]), np.asarray(result.x))
 
@@ -131,8 +131,8 @@ def test_a_strategy_must_not_mix_objective_weights():
         (["--optimizer", "openes", "--population-size", "5", "--chains", "10"], "must be even"),
         (["--optimizer", "sep-cmaes", "--std-init", "-1"], "std_init"),
         (["--optimizer", "gradient", "--learning-rate", "nan"], "learning_rate"),
-        (["--optimizer", "gradient", "--model", "mjx", "--backend", "mujoco"], "only the pointmass"),
-        (["--optimizer", "gradient", "--model", "mjx", "--backend", "mjx"], "only the pointmass"),
+        (["--optimizer", "gradient", "--model", "rigid", "--backend", "mujoco"], "only the pointmass"),
+        (["--optimizer", "gradient", "--model", "rigid", "--backend", "mjx"], "only the pointmass"),
     ],
 )
 def test_bad_optimizer_settings_are_one_sentence(args, message, tmp_path, capsys):

@@ -1,8 +1,9 @@
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from spider_mjx import objective
+from spider_mjx import models, objective
 from spider_mjx.objective import Weights
 
 SCALES = {"energy": 10.0, "forward_velocity": 0.1, "smoothness": 32.0, "lateral_drift": 0.1}
@@ -39,7 +40,7 @@ def test_zero_weight_ignores_a_nan_term():
 
 
 def test_paper_best_preset_ratios():
-    w = objective.PRESETS["pointmass"]["paper-best"]
+    w = models.presets("pointmass")["paper-best"]
     assert w.smoothness == 10 * w.velocity and w.velocity == 10 * w.energy
 
 
@@ -59,32 +60,7 @@ def test_bad_weights_refused(kw):
         Weights(**kw)
 
 
-def test_in_slices_keeps_order_and_pads_to_equal_slices():
-    import jax.numpy as jnp
-
-    seen = []
-
-    def terms_fn(t):
-        seen.append(t.shape[0])
-        return {"sum": t.sum(axis=1), "first": t[:, 0]}
-
-    tables = jnp.arange(7 * 2, dtype=jnp.float32).reshape(7, 2)
-    sliced = objective.in_slices(terms_fn, tables, largest=3)
-    np.testing.assert_array_equal(np.asarray(sliced["sum"]), np.asarray(tables.sum(axis=1)))
-    np.testing.assert_array_equal(np.asarray(sliced["first"]), np.asarray(tables[:, 0]))
-    assert seen == [3]  # three slices of 3 (two padding rows dropped), traced once by lax.map
-    assert objective.in_slices(terms_fn, tables, largest=7)["sum"].shape == (7,) and seen[-1] == 7
-    divisible = tables[:6]
-    sliced = objective.in_slices(terms_fn, divisible, largest=2)
-    np.testing.assert_array_equal(np.asarray(sliced["first"]), np.asarray(divisible[:, 0]))
-    assert seen[-1] == 2
-
-
 def test_micro_batches_give_the_whole_population_s_energies():
-    import jax
-
-    from spider_mjx import models
-
     model = models.load("pointmass", duration_s=0.2)
     x = jax.random.uniform(jax.random.key(0), (8, 3200))
     w = objective.weight_matrix(objective.Weights(energy=1.0, velocity=10.0), 8)

@@ -28,11 +28,11 @@ def test_contract(pointmass):
 def test_free_fall_at_g_until_the_feet_land():
     model = models.load("pointmass", drop_height_m=0.5, settle_s=0.0, duration_s=0.5)
     record = model.trajectory(constant_table(model))
-    lowest = record["positions"][:, :, 2].min(axis=1)
+    lowest = record.points_m[:, :, 2].min(axis=1)
     landing = int(np.argmax(lowest <= 0))
     assert landing > 20  # 0.5 m takes about 0.32 s
-    t = record["time_s"][:landing]
-    z = record["positions"][:landing, 0, 2]
+    t = record.time_s[:landing]
+    z = record.body_position_m[:landing, 2]
     acceleration = 2 * np.polyfit(t, z, 2)[0]
     assert abs(acceleration / -9.8 - 1) < 0.01
 
@@ -42,11 +42,11 @@ def test_constant_commands_stand_still_without_energy_gain(pointmass_long):
     terms = pointmass_long.evaluate(constant_table(pointmass_long)[None])
     assert abs(float(terms["forward_velocity"][0])) < 1e-3
     assert abs(float(terms["lateral_drift"][0])) < 1e-3
-    settled = record["time_s"] >= 1.0
-    energy = record["mechanical_energy"][settled]
+    settled = record.time_s >= 1.0
+    energy = record.extra["mechanical_energy"][settled]
     # Semi-implicit Euler with damping: no gain beyond float32 rounding of ~10 J totals.
     assert np.max(energy - energy[0]) < 1e-5
-    assert record["foot_contact"][-1].all()  # standing on all eight feet
+    assert record.foot_contact[-1].all()  # standing on all eight feet
 
 
 @pytest.mark.parametrize("limit_deg", [30.0, 45.0])
@@ -120,11 +120,11 @@ def test_trajectory_matches_evaluate(pointmass):
     table = table_from_angles(pointmass, tetrapod_angles(pointmass))
     record = pointmass.trajectory(table)
     terms = pointmass.evaluate(table[None])
-    scored = record["time_s"] > 0
-    start = record["positions"][~scored][-1, 0]
-    end = record["positions"][scored][-1, 0]
+    scored = record.scored
+    start = record.body_position_m[~scored][-1]
+    end = record.body_position_m[scored][-1]
     np.testing.assert_allclose((end[0] - start[0]) / pointmass.config.duration_s, terms["forward_velocity"][0], rtol=1e-5)
-    assert record["positions"].shape == (len(record["time_s"]), 33, 3)
+    assert record.points_m.shape == (len(record.time_s), 33, 3)
 
 
 def test_bad_controls_and_settings_refused(pointmass):

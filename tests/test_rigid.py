@@ -53,10 +53,10 @@ def test_alternating_gait_walks_forward_and_its_mirror_backward(rigid_c):
 
 def test_backends_agree_on_qpos_over_the_first_fifth_of_a_second():
     kw = dict(settle_s=0.0, duration_s=0.2)
-    c, x = models.load("mjx", backend="mujoco", **kw), models.load("mjx", backend="mjx", **kw)
+    c, x = models.load("rigid", backend="mujoco", **kw), models.load("rigid", backend="mjx", **kw)
     rng = np.random.default_rng(0)
     for table in (alternating_gait(), rng.uniform(c.control_low, c.control_high, (16, 4)).astype(np.float32)):
-        qc, qx = c.trajectory(table)["qpos"], x.trajectory(table)["qpos"]
+        qc, qx = c.trajectory(table).extra["qpos"], x.trajectory(table).extra["qpos"]
         assert qc.shape == qx.shape == (20, c.mj_model.nq)
         np.testing.assert_allclose(qx, qc, atol=1e-4, rtol=0)
 
@@ -78,9 +78,9 @@ def test_mjx_terms_reduced_in_the_loop_equal_terms_from_every_physics_step(rigid
     tables = np.stack([alternating_gait(), alternating_gait(direction=-1.0)])
     reduced = jax.device_get(rigid_mjx.evaluate(tables))
     # Batched like the evaluation: a lone candidate's physics rounds differently, and gaits are chaotic.
-    _, sensors = jax.device_get(jax.jit(jax.vmap(rigid_mjx._mjx["trajectory"]))(jnp.asarray(tables)))
-    records = rigid._tick_records(np.asarray(sensors), rigid_mjx.substeps, rigid_mjx.layout, rigid_mjx.dt, np)
-    full = rigid._terms_from_records(records, tables, rigid_mjx.layout, rigid_mjx.config, np)
+    _, sensors = rigid_mjx.physics_steps(tables)
+    records = rigid.tick_records(np.asarray(sensors), rigid_mjx.substeps, rigid_mjx.layout, rigid_mjx.dt, np)
+    full = rigid.terms_from_records(records, tables, rigid_mjx.layout, rigid_mjx.config, np)
     for name, value in full.items():
         np.testing.assert_allclose(reduced[name], value, rtol=1e-5, atol=1e-7, err_msg=name)
 
@@ -92,7 +92,7 @@ def test_nan_candidate_gets_infinite_energy_and_spreads_nowhere(backend, rigid_c
     dirty = tables.copy()
     dirty[3, 5, 2] = np.nan
     energy = objective.energy_function(model)
-    weights = objective.weight_matrix(objective.PRESETS["mjx"]["ev-lateral"], 8)
+    weights = objective.weight_matrix(rigid.PRESETS["ev-lateral"], 8)
     e_clean, _ = jax.jit(energy)(jnp.asarray(tables.reshape(8, -1)), weights)
     e_dirty, _ = jax.jit(energy)(jnp.asarray(dirty.reshape(8, -1)), weights)
     e_clean, e_dirty = np.asarray(e_clean), np.asarray(e_dirty)
@@ -112,36 +112,36 @@ def test_batch_equals_one_by_one(rigid_c):
 
 def test_default_backend_is_mujoco_on_cpu():
     assert rigid.default_backend() == "mujoco"
-    assert models.load("mjx").backend == "mujoco"
+    assert models.load("rigid").backend == "mujoco"
 
 
 def test_bad_settings_refused(monkeypatch):
     with pytest.raises(ValueError, match="backend"):
-        models.load("mjx", backend="ode")
+        models.load("rigid", backend="ode")
     with pytest.raises(ValueError, match="mjx_impl must be one of jax, warp"):
-        models.load("mjx", mjx_impl="cuda")
+        models.load("rigid", mjx_impl="cuda")
     monkeypatch.setattr(rigid.importlib.util, "find_spec", lambda name: None)
     with pytest.raises(ValueError, match="warp-lang"):
-        models.load("mjx", mjx_impl="warp")
+        models.load("rigid", mjx_impl="warp")
     monkeypatch.undo()
     with pytest.raises(ValueError, match="timestep"):
-        models.load("mjx", timestep_s=0.003)
+        models.load("rigid", timestep_s=0.003)
     with pytest.raises(ValueError, match="unknown rigid-spider setting"):
-        models.load("mjx", legs=6)
+        models.load("rigid", legs=6)
     with pytest.raises(ValueError, match="lie in"):
-        models.load("mjx", backend="mujoco").evaluate(np.full((1, 16, 4), 9.0, np.float32))
+        models.load("rigid", backend="mujoco").evaluate(np.full((1, 16, 4), 9.0, np.float32))
 
 
 def test_evenly_spaced_sensor_addresses_are_read_as_slices_and_others_as_indices():
     addresses = [9, 12, 15, 18]
-    view = rigid._strided(addresses)
+    view = rigid.strided(addresses)
     assert isinstance(view, slice) and np.arange(40)[view].tolist() == addresses
     for uneven in ([1, 2, 4], [5], [3, 2, 1]):
-        np.testing.assert_array_equal(rigid._strided(uneven), uneven)
+        np.testing.assert_array_equal(rigid.strided(uneven), uneven)
 
 
 def test_warp_buffers_hold_every_contact_a_rollout_makes(rigid_c):
-    contacts, rows = rigid._warp_capacity(rigid_c.mj_model)
+    contacts, rows = rigid.warp_capacity(rigid_c.mj_model)
     assert (contacts, rows) == (8 * 2 + 1, 17 * 3 + 16)  # capsule tarsi 2 each, the body 1; elliptic cones; hip limits
     m, d = rigid_c.mj_model, mujoco.MjData(rigid_c.mj_model)
     mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
@@ -159,7 +159,7 @@ def test_warp_physics_agrees_with_mujoco_c_once_the_solver_converges():
     # At the MJCF's 4 Newton iterations the solver stops short of convergence and MuJoCo Warp's solver, which is
     # not MuJoCo C's step for step, ends elsewhere (README); converged, the three implementations agree.
     kw = dict(duration_s=0.5, solver_iterations=30)
-    c, w = models.load("mjx", backend="mujoco", **kw), models.load("mjx", backend="mjx", mjx_impl="warp", **kw)
+    c, w = models.load("rigid", backend="mujoco", **kw), models.load("rigid", backend="mjx", mjx_impl="warp", **kw)
     rng = np.random.default_rng(0)
     tables = np.clip(np.concatenate([alternating_gait()[None] + rng.normal(0, 0.2, (2, 16, 4)),
                                      rng.uniform(c.control_low, c.control_high, (2, 16, 4))]),
@@ -168,4 +168,4 @@ def test_warp_physics_agrees_with_mujoco_c_once_the_solver_converges():
     assert np.all(np.abs(tc["forward_velocity"]) > 0.01), tc["forward_velocity"]
     np.testing.assert_allclose(tw["forward_velocity"], tc["forward_velocity"], rtol=1e-3)
     np.testing.assert_allclose(tw["energy"], tc["energy"], rtol=1e-3)
-    np.testing.assert_allclose(w.trajectory(tables[0])["qpos"], c.trajectory(tables[0])["qpos"], atol=1e-3)
+    np.testing.assert_allclose(w.trajectory(tables[0]).extra["qpos"], c.trajectory(tables[0]).extra["qpos"], atol=1e-3)

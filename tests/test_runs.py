@@ -1,5 +1,6 @@
 """Run directories: every file, atomic checkpoints, exact resume after interruption, Rerun output."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from spider_mjx import cli, commands, runs
+from spider_mjx import cli, driver, experiment, models, population, runs
 from spider_mjx.viz import recording
 
 RUN = ["--chains", "4", "--iterations", "12", "--chunk-size", "3", "--duration-s", "0.3", "--no-progress",
@@ -46,8 +47,14 @@ def assert_same_run(a, b, series=("energy", "best_energy", "temperature", "itera
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
+    """The library's run of what RUN asks the command line for (the runs compared with it go through the CLI)."""
     out = tmp_path_factory.mktemp("runs") / "reference"
-    assert cli.main(["anneal", "--out", str(out), *RUN]) == 0
+    model = models.load("pointmass", duration_s=0.3)
+    annealing = dataclasses.replace(population.DEFAULT_ANNEALING, iterations=12, chunk_size=3)
+    chains = population.anneal_population(model, models.presets("pointmass")["paper-best"], 4, seed=3,
+                                          config=population.optimizer_config("sa", model, 4, annealing))
+    summary = experiment.run(chains, out, experiment.RunOptions(progress=False, checkpoint_every=1))
+    assert summary["evaluations"] == 4 * (1 + 8 + 12)
     return out
 
 
@@ -72,7 +79,8 @@ def test_recording_holds_chain_series_and_replays(reference):
     assert len(replayed) == 3
     for path in replayed:
         assert rows[path] == ticks + 1  # frames + static style
-        assert rows[path.replace("/points", "/legs")] == ticks + 1
+        assert rows[path.replace("/points", "/segments")] == ticks + 1
+        assert rows[path.replace("/points", "/body")] == ticks + 1  # the cephalothorax's frame, and its axes
 
 
 def interrupted_run(out, monkeypatch, at_iteration, args=RUN, presses=1):
@@ -81,7 +89,7 @@ def interrupted_run(out, monkeypatch, at_iteration, args=RUN, presses=1):
     One press comes after the chunk's callback, as if during the chunk: the run stops after it. Two come
     before the callback, as when both land inside a chunk: the second one interrupts at once.
     """
-    real_run = commands.driver.run
+    real_run = driver.run
 
     def run_then_interrupt(*args, callback, **kwargs):
         def stop(state, summary):
@@ -95,7 +103,7 @@ def interrupted_run(out, monkeypatch, at_iteration, args=RUN, presses=1):
         return real_run(*args, callback=stop, **kwargs)
 
     with monkeypatch.context() as patch:
-        patch.setattr(commands.driver, "run", run_then_interrupt)
+        patch.setattr(driver, "run", run_then_interrupt)
         assert cli.main(["anneal", "--out", str(out), *args]) == 2
 
 
@@ -167,16 +175,16 @@ def test_a_corrupted_checkpoint_fails_its_checksum(tmp_path, reference):
         runs.load_checkpoint(tmp_path)
 
 
-def test_rigid_run_records_bodies(tmp_path):
+def test_rigid_run_records_its_drawing(tmp_path):
     out = tmp_path / "rigid"
-    args = ["anneal", "--model", "mjx", "--out", str(out), "--chains", "2", "--iterations", "2", "--chunk-size", "2",
+    args = ["anneal", "--model", "rigid", "--out", str(out), "--chains", "2", "--iterations", "2", "--chunk-size", "2",
             "--duration-s", "0.2", "--replays", "1", "--no-progress"]
     assert cli.main(args) == 0
     rows = entity_rows(out / "recording.rrd")
     best = json.loads((out / "summary.json").read_text())["best_chain"]
     root = f"/replay/c{best:03d}"
-    assert rows[f"{root}/bodies/cephalothorax"] == 70  # 0.5 s settle + 0.2 s at 10 ms
-    assert rows[f"{root}/bodies/L1_leg/L1_tarsus"] == 1  # geometry is static
+    assert rows[f"{root}/points"] == 70 + 1  # 0.5 s settle + 0.2 s at 10 ms, and the static sizes and colours
+    assert rows[f"{root}/segments"] == 70 + 1
     assert rows[f"{root}/feet_on_ground"] == 70
 
 

@@ -38,9 +38,9 @@ def run_dir(tmp_path_factory):
 
 
 def test_frame_ticks_follow_simulated_time():
-    ticks = video._frame_ticks(80, 0.01, fps=25)
+    ticks = video.frame_ticks(80, 0.01, fps=25)
     np.testing.assert_array_equal(ticks, np.arange(0, 80, 4))
-    assert video._frame_ticks(80, 0.01, fps=1000).max() == 79
+    assert video.frame_ticks(80, 0.01, fps=1000).max() == 79
 
 
 @needs_renderer

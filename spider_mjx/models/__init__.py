@@ -1,23 +1,40 @@
-"""Model registry: ``load(name, **overrides)`` returns a spider with a common contract.
+"""Model registry: ``load(name, **overrides)`` returns a spider that keeps the :class:`SpiderModel` contract.
 
-Every model has ``name``, ``control_shape``, ``control_low``, ``control_high``,
-``body_length_m``, ``term_scales`` (reference magnitudes for the objective), a pure jittable
-``terms(controls)`` ((B, *control_shape) -> dict of (B,) arrays), a validated jitted
-``evaluate(controls)`` and ``trajectory(table, seconds=None)`` for replay.
+``pointmass`` is Experiment I (naive physics), ``rigid`` Experiment II (MuJoCo MJX, or MuJoCo C
+with ``backend="mujoco"``). Overrides are fields of the model's config dataclass.
 """
 
 from __future__ import annotations
 
-import importlib
+from spider_mjx.models import pointmass, rigid
+from spider_mjx.models.contract import Drawing, SpiderModel, Trajectory
 
-_REGISTRY = {
-    "pointmass": "spider_mjx.models.pointmass",
-    "mjx": "spider_mjx.models.rigid",
-}
+_REGISTRY = {"pointmass": pointmass, "rigid": rigid}
 NAMES = tuple(_REGISTRY)
+RENAMED = {"mjx": "rigid"}
+"""Names the models had before, and what they are called now."""
+
+__all__ = ["NAMES", "RENAMED", "Drawing", "SpiderModel", "Trajectory", "check_name", "default_preset", "load", "presets"]
 
 
-def load(name: str, **overrides):
+def check_name(name: str) -> str:
+    """``name`` if it names a model, else ValueError in one sentence (naming the new name of an old one)."""
+    if name in RENAMED:
+        raise ValueError(f"the model {name!r} is now called {RENAMED[name]!r}: use --model {RENAMED[name]} "
+                         f"(and --backend mjx|mujoco for its simulator).")
     if name not in _REGISTRY:
         raise ValueError(f"unknown model {name!r}; choose one of: {', '.join(NAMES)}.")
-    return importlib.import_module(_REGISTRY[name]).load(**overrides)
+    return name
+
+
+def load(name: str, **overrides) -> SpiderModel:
+    return _REGISTRY[check_name(name)].load(**overrides)
+
+
+def presets(name: str) -> dict:
+    """The named objective weights of a model (the paper's settings), by preset name."""
+    return _REGISTRY[check_name(name)].PRESETS
+
+
+def default_preset(name: str) -> str:
+    return _REGISTRY[check_name(name)].DEFAULT_PRESET

@@ -1,42 +1,51 @@
 """Experiment I: the naive-physics point-mass spider (paper section 3), batched and jitted.
 
-Body
-    33 point masses: the cephalothorax C and, per leg, hip H, upper-leg (knee) K, lower-leg
-    (ankle) A and foot F joints. The 8 hips sit on a ring of radius ``hip_radius_m`` just below C,
-    at azimuths +-20, +-60, +-100, +-140 degrees from the forward axis +x (40 degree spacing, the
-    layout of the paper's Experiment II). Leg segments H-K, K-A, A-F are massless links, modelled
-    as stiff spring-dampers; C and the hips are braced into a stiff carapace (spokes, ring and
-    cross braces) that defines the body frame: up ``n`` (normal of the hip ring), and per leg the
-    radial ``e_r`` and tangential ``e_t = n x e_r`` directions.
+What is simulated
+    Generalised coordinates, not free particles: the cephalothorax's position (x, y, z), its
+    heading (yaw about the vertical) and 32 joint angles, four per leg (vertical hip, horizontal
+    hip, knee, ankle). Forward kinematics places 33 point masses from them: the cephalothorax C
+    and, per leg, the hip H, knee K, ankle A and foot F. The 8 hips sit on a ring of radius
+    ``hip_radius_m`` just below C, at azimuths +-20, +-60, +-100, +-140 degrees from the forward
+    axis +x (40 degree spacing, the layout of the paper's Experiment II), turning with the yaw.
+    The segments H-K, K-A, A-F have fixed lengths (they are rigid by construction, not springs).
+    The vertical hip angle raises or lowers the femur, the horizontal hip angle swings the leg
+    about the vertical (positive swings towards the front on both sides, so mirror legs share
+    commands for mirror motion), and knee and ankle bend the leg within its vertical plane. Angles
+    are measured from the rest pose; a stiff one-sided spring stops each joint beyond its limit.
 
-Joint angles (all measured from the positions, in radians, relative to the rest pose)
-    * vertical hip  theta_v = asin(u . n) - elevation_rest, u = (K - H)/|K - H| (positive raises)
-    * horizontal hip theta_h = s * atan2(u . e_t, u . e_r), s chosen so positive swings the leg
-      towards the front on both sides (mirror legs share commands for mirror motion)
-    * knee / ankle: signed bend between consecutive segments about the leg-plane normal
-      m = n x u (positive bends down), minus the rest bend. The knee and ankle rotate vertically
-      only: a stiff penalty keeps A and F in the leg plane through H spanned by u and n.
+What it leaves out, and why
+    * The body cannot pitch or roll: its orientation is its heading alone, as in the paper's
+      naive physics, where the cephalothorax is one point carried by the legs. A spider that would
+      tip over in the rigid model here keeps its body level and lets its legs take the load.
+    * The inertia is a constant diagonal: each coordinate's mass or moment of inertia is taken
+      from the rest pose (the whole mass for the body's translation, the masses distal to a joint
+      about that joint), and the coupling terms of a full mass matrix (Coriolis, centrifugal,
+      reaction between coordinates) are dropped. So a leg swung in the air does not shove the
+      body back: only external forces (gravity and the ground, mapped onto every coordinate
+      through the kinematics) move the cephalothorax, which moves as the whole spider's centre
+      of mass would under them, while the legs' momentum relative to it is not carried over. This keeps each
+      sub-step a handful of element-wise operations per coordinate (the batch runs as the last
+      axis of every array), which is what makes large populations cheap on a GPU.
 
 Muscles (4 per leg, 32): the paper's eq. (2) relates a muscle's length to its joint's angle,
     L(theta) = sqrt((a + r (1 - sin theta))^2 + (r cos theta)^2),
     with joint radius r and anchor gap a. Its shortest and longest lengths are L at the joint's
     limits +-theta_max (hip: the paper's 60 degree arc, +-30 degrees), and a command p in [0, 1]
     sets the target length by eq. (1) as intended, L* = Lmin + p (Lmax - Lmin). The muscle is a
-    spring-damper on its own length, U = 1/2 k (L(theta) - L*)^2 with damping c dL/dt; its forces
-    on the point masses are the exact gradients of U through the angle (the spring law of eq. (3)
-    applied to the muscle length), so momentum and angular momentum are conserved. A stiff
-    one-sided spring stops each joint beyond its limit.
+    spring-damper on its own length, U = 1/2 k (L(theta) - L*)^2 with damping c dL/dt, which acts
+    on its joint's angle as the generalised force -dU/dtheta (eq. (3) applied to the muscle
+    length) minus the damping.
 
-Forces
-    gravity 9.8 m/s^2 on every mass; internal springs as above (forces = -grad U, damping =
-    -J^T c J v through ``jax.linearize``); ground z = 0 under every point: a one-sided normal
-    spring-damper (penetration ~1 mm under the body's weight) and Coulomb friction by stick-slip
-    anchors: a point touching down is tied to its touchdown point by a tangential spring-damper,
-    and slides (its anchor dragged along) when that force would exceed mu * F_n. So a stance foot
-    swept backwards pushes the body forward, a foot at rest does not creep, and the weight is
-    carried by whatever touches the ground.
+Forces: gravity 9.8 m/s^2 on every point mass; the ground z = 0 under every point: a one-sided
+    normal spring-damper (penetration about 1 mm under the body's weight) and Coulomb friction by
+    stick-slip anchors: a point touching down is tied to its touchdown point by a tangential
+    spring-damper, and slides (its anchor dragged along) when that force would exceed mu * F_n.
+    So a stance foot swept backwards pushes the body forward, a foot at rest does not creep, and
+    the weight is carried by whatever touches the ground. Each point's force reaches the
+    coordinates through the transpose of the kinematics' Jacobian.
 
-Integration: semi-implicit Euler, ``substeps`` per 10 ms control tick (default 5, dt = 2 ms).
+Integration: semi-implicit Euler on the coordinates, ``substeps`` per 10 ms control tick (default
+5, dt = 2 ms).
 
 Control: (32, 100) table of commands in [0, 1], muscle order per leg (vertical hip, horizontal
 hip, upper leg, lower leg), legs L1..L4 then R1..R4 front to back; column j is applied during
@@ -45,11 +54,11 @@ in its rest pose, settles for ``settle_s`` holding column 0, and is then scored 
 ``duration_s``.
 
 Terms returned by ``evaluate`` (one (B,) array each; scored window only)
-    forward_velocity (m/s, mean +x velocity of C), lateral_drift (m, signed y displacement of C),
-    heading_change (rad), energy (J, the paper's sum over muscles and ticks of 1/2 k x^2 with x
-    the muscle's displacement from its rest length L(0)), smoothness (Eu of the table),
-    height_mean (m, C above ground), airborne_fraction (ticks with no foot on the ground), and
-    duty_factor (mean fraction of ticks each foot is on the ground).
+    forward_velocity (m/s, +x displacement of C over the window / duration), lateral_drift (m,
+    signed y displacement of C), heading_change (rad), energy (J, the paper's sum over muscles and
+    ticks of 1/2 k x^2 with x the muscle's displacement from its rest length L(0)), smoothness (Eu
+    of the table), height_mean (m, C above ground), airborne_fraction (ticks with no foot on the
+    ground), and duty_factor (mean fraction of ticks each foot is on the ground).
 """
 
 from __future__ import annotations
@@ -63,13 +72,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spider_mjx import controls, objective
-from spider_mjx.models.contract import ScoredWindow, check_controls
+from spider_mjx import batching, controls
+from spider_mjx.models.contract import Drawing, ScoredWindow, Trajectory, check_controls, yaw_quaternion
+from spider_mjx.models.legs import LEG_NAMES, N_LEGS
+from spider_mjx.objective import Weights
 
-LEG_NAMES = ("L1", "L2", "L3", "L4", "R1", "R2", "R3", "R4")
 LEG_AZIMUTH_DEG = (20.0, 60.0, 100.0, 140.0, -20.0, -60.0, -100.0, -140.0)
 MUSCLE_NAMES = ("vertical_hip", "horizontal_hip", "upper_leg", "lower_leg")
-N_LEGS, N_MUSCLES_PER_LEG, N_POINTS = 8, 4, 33
+N_MUSCLES_PER_LEG, N_POINTS = 4, 33
 # Per leg, the points from the cephalothorax to the foot (indices into the (33, 3) positions of ``_positions``).
 LEG_POINT_CHAINS = np.stack([np.zeros(N_LEGS, int)] + [1 + N_LEGS * j + np.arange(N_LEGS) for j in range(4)], axis=1)
 
@@ -120,8 +130,8 @@ class PointMassConfig(ScoredWindow):
     slice_candidates: int = 32768
     """Most candidates each device simulates at once: larger batches run in slices of at most this many per
     device (a batch is taken to be spread over every device, as the annealer shards it), one slice after
-    another, which is faster on a GPU (H100, 65,536 candidates: 1.30 M candidate-s/s in two slices, 0.84 M
-    at once; README Performance)."""
+    another, which keeps a GPU's working set small enough to run faster than all at once
+    (docs/performance.md)."""
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -181,9 +191,8 @@ class Coordinates(NamedTuple):
     """Generalised coordinates, or their rates, forces or inertias, batch axis last.
 
     Per-candidate quantities are (1, B) arrays and per-leg ones (8, B): every array of the physics
-    has the batch as its contiguous axis. Written for one candidate and vmapped, the batch came
-    first and each candidate's (33, 3) and (8, 4) arrays last, and XLA's GPU kernels ran 2.3-3.7x
-    slower (README, Performance).
+    has the batch as its contiguous axis, the layout XLA's GPU kernels run fastest (one candidate's
+    physics under ``jax.vmap`` puts the batch first; docs/performance.md).
     """
 
     body: Vec3
@@ -227,7 +236,7 @@ class MuscleType(NamedTuple):
     length_rest: np.float32
 
 
-class _Geometry:
+class Geometry:
     """Constants derived from a config: rest pose, masses, inertias, muscle tables (numpy float32)."""
 
     def __init__(self, cfg: PointMassConfig):
@@ -283,7 +292,7 @@ def _along(origin: Vec3, length, elevation, azimuth) -> Vec3:
                 origin.y + length * (horizontal * jnp.sin(azimuth)), origin.z + length * jnp.sin(elevation))
 
 
-def _points(q: Coordinates, geo: _Geometry) -> Points:
+def _points(q: Coordinates, geo: Geometry) -> Points:
     """Forward kinematics: generalised coordinates -> the 33 points."""
     body, yaw, theta = q
     legs = geo.legs
@@ -337,13 +346,13 @@ def _leg_sum(a):
     return jnp.sum(a, axis=0, keepdims=True)
 
 
-def _muscle_energy(theta, geo: _Geometry):
+def _muscle_energy(theta, geo: Geometry):
     """The paper's muscle energy of one tick (J), (1, B): 1/2 k x^2 from each muscle's rest length."""
     return sum(_leg_sum(0.5 * m.stiffness * (muscle_length(t, m.radius, m.gap) - m.length_rest) ** 2)
                for t, m in zip(theta, geo.muscles))
 
 
-def _mechanical_energy(state, target, geo: _Geometry, cfg: PointMassConfig):
+def _mechanical_energy(state, target, geo: Geometry, cfg: PointMassConfig):
     """Kinetic + gravitational + muscle, stop and ground spring energy (J), (1, B), of a state."""
     q, dq, anchor = state
     x = _points(q, geo)
@@ -361,7 +370,7 @@ def _mechanical_energy(state, target, geo: _Geometry, cfg: PointMassConfig):
     return 0.5 * kinetic + gravity + spring + 0.5 * cfg.ground_stiffness_n_per_m * ground
 
 
-def _substep(state, target, geo: _Geometry, cfg: PointMassConfig):
+def _substep(state, target, geo: Geometry, cfg: PointMassConfig):
     q, dq, anchor = state
     dt = cfg.tick_s / cfg.substeps
     x, linear = jax.linearize(lambda y: _points(y, geo), q)
@@ -381,8 +390,8 @@ def _ground_on_every_group(x: Points, v: Points, anchor: Points, cfg: PointMassC
     """``_ground`` on each group of points: per group on a GPU, on all 33 points at once on a CPU.
 
     The same arithmetic either way. XLA's CPU backend compiles each group's arithmetic into kernels of
-    its own, and small batches pay for every kernel (CPU, 64 candidates: 1.4x faster at once); on the
-    GPU the concatenations cost more than they save (H100: 1.5-2.4x slower at once; README Performance).
+    its own, and small batches pay for every kernel; on the GPU the concatenations cost more than they
+    save (docs/performance.md).
     """
 
     def per_group(x, v, anchor):
@@ -399,14 +408,14 @@ def _ground_on_every_group(x: Points, v: Points, anchor: Points, cfg: PointMassC
     return jax.lax.platform_dependent(x, v, anchor, cpu=at_once, default=per_group)
 
 
-def _initial_state(geo: _Geometry, batch_shape):
+def _initial_state(geo: Geometry, batch_shape):
     """Rest pose dropped from ``drop_height_m``, at rest, every anchor under its point."""
     zero = _zero_coordinates(batch_shape)
     q = zero._replace(body=zero.body._replace(z=zero.body.z + geo.start_height))
     return q, zero, Points(*((p.x, p.y) for p in _points(q, geo)))
 
 
-def _tick(state, command, geo: _Geometry, cfg: PointMassConfig, unrolled: bool = True):
+def _tick(state, command, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True):
     """One 10 ms control tick: command (four (8, B) arrays in [0, 1]) -> muscle targets -> sub-steps."""
     target = tuple(m.length_min + p * (m.length_max - m.length_min) for p, m in zip(command, geo.muscles))
     if not unrolled:
@@ -441,7 +450,7 @@ def _commands_batch_last(tables):
     return jnp.transpose(tables.reshape(batch, N_LEGS, N_MUSCLES_PER_LEG, values), (3, 2, 1, 0))
 
 
-def _terms(tables, geo: _Geometry, cfg: PointMassConfig, unrolled: bool = True) -> dict:
+def _terms(tables, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True) -> dict:
     """(B, 32, V) tables -> the scored terms of the module docstring, (B,) each."""
     settle, ticks = cfg.settle_ticks, cfg.score_ticks
     commands = _commands_batch_last(tables)
@@ -476,12 +485,11 @@ def _terms(tables, geo: _Geometry, cfg: PointMassConfig, unrolled: bool = True) 
     return {**{name: value[0] for name, value in terms.items()}, "smoothness": controls.smoothness(tables)}
 
 
-def _terms_function(geo: _Geometry, cfg: PointMassConfig):
+def _terms_function(geo: Geometry, cfg: PointMassConfig):
     """Batched terms, sub-steps unrolled; their gradients from the same physics with its sub-steps in a loop.
 
-    Differentiating the unrolled sub-steps makes XLA's compile time grow steeply with their number
-    (CPU, 8 candidates: 5 s for one sub-step, 21 s for two, minutes for five); the GPU throughput
-    of the README was measured with them unrolled.
+    Differentiating the unrolled sub-steps makes XLA's compile time grow steeply with their number;
+    the forward pass keeps them unrolled, which runs faster.
     """
     unrolled = functools.partial(_terms, geo=geo, cfg=cfg)
     looped = functools.partial(_terms, geo=geo, cfg=cfg, unrolled=False)
@@ -490,7 +498,7 @@ def _terms_function(geo: _Geometry, cfg: PointMassConfig):
     return terms
 
 
-def _trajectory(table, geo: _Geometry, cfg: PointMassConfig):
+def _trajectory(table, geo: Geometry, cfg: PointMassConfig):
     """Per-tick records of one candidate: its points, joint angles, contacts and energies."""
     commands = _commands_batch_last(table[None])
 
@@ -507,10 +515,35 @@ def _trajectory(table, geo: _Geometry, cfg: PointMassConfig):
 
 @functools.lru_cache(maxsize=None)
 def _compiled(cfg: PointMassConfig):
-    geo = _Geometry(cfg)
+    geo = Geometry(cfg)
     in_one_pass = _terms_function(geo, cfg)
-    terms = lambda tables: objective.in_slices(in_one_pass, tables, cfg.slice_candidates * jax.device_count())
+    terms = lambda tables: batching.in_slices(in_one_pass, tables, cfg.slice_candidates * jax.device_count())
     return geo, terms, jax.jit(terms), jax.jit(lambda table: _trajectory(table, geo, cfg))
+
+
+PRESETS = {
+    "velocity-only": Weights(velocity=1.0),
+    "energy-heavy": Weights(energy=10.0, velocity=1.0),
+    "velocity-heavy": Weights(energy=1.0, velocity=10.0),
+    "paper-best": Weights(energy=1.0, velocity=10.0, smoothness=100.0),
+}
+"""The paper's Experiment I settings (section 3.6); "paper-best" is its Eu 10x Ev, Ev 10x Em."""
+DEFAULT_PRESET = "paper-best"
+FOOT_POINTS = LEG_POINT_CHAINS[:, -1]
+BODY_RGBA = (0.35, 0.25, 0.2, 1.0)
+LEG_RGBA = (0.45, 0.3, 0.2, 1.0)
+
+
+def _drawing(cfg: PointMassConfig) -> Drawing:
+    """The carapace as a sphere through the hips, each leg as capsules joint to joint, a small sphere at each foot."""
+    radii = np.zeros(N_POINTS, np.float32)
+    radii[0] = cfg.hip_radius_m
+    radii[FOOT_POINTS] = 0.005
+    segments = np.concatenate([np.stack([chain[:-1], chain[1:]], axis=1) for chain in LEG_POINT_CHAINS])
+    rgba = lambda colour, n: np.tile(np.asarray(colour, np.float32), (n, 1))
+    return Drawing(point_radii_m=radii, point_rgba=np.concatenate([rgba(BODY_RGBA, 1), rgba(LEG_RGBA, N_POINTS - 1)]),
+                   segments=segments, segment_radii_m=np.full(len(segments), 0.003, np.float32),
+                   segment_rgba=rgba(LEG_RGBA, len(segments)), foot_points=FOOT_POINTS)
 
 
 class PointMassSpider:
@@ -518,6 +551,8 @@ class PointMassSpider:
 
     name = "pointmass"
     control_low, control_high = 0.0, 1.0
+    presets = PRESETS
+    default_preset = DEFAULT_PRESET
 
     def __init__(self, config: PointMassConfig):
         self.config = config
@@ -526,6 +561,7 @@ class PointMassSpider:
         self.body_length_m = config.body_length_m
         self.total_mass_kg = float(self.geometry.mass.sum())
         self.leg_names = LEG_NAMES
+        self.drawing = _drawing(config)
         # Reference magnitudes that make the objective's weights dimensionless (see objective.py).
         self.term_scales = {
             "energy": config.reference_power_w * config.duration_s,
@@ -544,24 +580,29 @@ class PointMassSpider:
         """Pure, jittable: (B, 32, V) commands -> dict of (B,) terms (see the module docstring)."""
         return self._terms(controls_batch)
 
-    def evaluate(self, controls_batch) -> dict:
-        """Validated, jitted ``terms``: (B, 32, V) -> dict of (B,) numpy-convertible arrays."""
-        return self._jit_terms(check_controls(self, controls_batch))
+    def evaluate(self, controls_batch, validate: bool = True) -> dict:
+        """Jitted ``terms``: (B, 32, V) -> dict of (B,) arrays; ``validate`` checks shape and bounds first."""
+        return self._jit_terms(check_controls(self, controls_batch) if validate else controls_batch)
 
-    def trajectory(self, table, seconds: float | None = None) -> dict:
-        """Replay one (32, V) table: positions (T, 33, 3) of every point mass at each tick, and more.
+    def trajectory(self, table, seconds: float | None = None) -> Trajectory:
+        """Replay one (32, V) table; ``seconds`` replaces the scored duration (the settle phase is kept before it).
 
-        ``seconds`` replaces the scored duration (the settle phase is kept before it).
+        ``points_m`` are the 33 point masses (cephalothorax, then hips, knees, ankles and feet, each
+        L1..L4, R1..R4); ``extra`` holds ``joint_angles`` (T, 8, 4) rad, ``heading`` (T,) rad,
+        ``muscle_energy`` (T,) J and ``mechanical_energy`` (T,) J.
         """
         table = check_controls(self, table, batched=False)
         if seconds is not None and seconds != self.config.duration_s:
             return PointMassSpider(dataclasses.replace(self.config, duration_s=seconds)).trajectory(table)
         records = jax.device_get(self._trajectory(table))
         positions = _positions(records.pop("points"))
-        records.update(positions=positions, body=positions[:, 0], foot_contact=positions[:, 25:33, 2] <= 0.0,
-                       joint_angles=np.stack([t[..., 0] for t in records["joint_angles"]], axis=-1))
-        records["time_s"] = (np.arange(positions.shape[0]) + 1) * self.config.tick_s - self.config.settle_s
-        return records
+        feet = positions[:, FOOT_POINTS]
+        extra = {"joint_angles": np.stack([t[..., 0] for t in records["joint_angles"]], axis=-1),
+                 "heading": np.asarray(records["heading"]), "muscle_energy": np.asarray(records["muscle_energy"]),
+                 "mechanical_energy": np.asarray(records["mechanical_energy"])}
+        return Trajectory(time_s=(np.arange(positions.shape[0]) + 1) * self.config.tick_s - self.config.settle_s,
+                          body_position_m=positions[:, 0], body_quaternion=yaw_quaternion(extra["heading"]),
+                          feet_m=feet, foot_contact=feet[..., 2] <= 0.0, points_m=positions, extra=extra)
 
 
 def load(**overrides) -> PointMassSpider:

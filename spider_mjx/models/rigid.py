@@ -43,12 +43,14 @@ from mujoco import mjx
 from mujoco import rollout as mj_rollout
 
 from spider_mjx import controls
-from spider_mjx.models.contract import ScoredWindow, check_controls
+from spider_mjx.models.contract import Drawing, ScoredWindow, Trajectory, check_controls
+from spider_mjx.models.legs import LEG_NAMES, TETRAPOD_B, is_left
+from spider_mjx.objective import Weights
 
 XML_PATH = Path(__file__).parent / "xmls" / "spider.xml"
-LEG_NAMES = ("L1", "L2", "L3", "L4", "R1", "R2", "R3", "R4")
 MOTOR_NAMES = tuple(f"{leg}_{axis}" for leg in LEG_NAMES for axis in ("yaw", "pitch"))
 ROOT_BODY = "cephalothorax"
+LEG_SEGMENTS = ("femur", "tibia", "tarsus")
 CONTACT_TOLERANCE_M = 0.002
 BACKENDS = ("mjx", "mujoco")
 MJX_IMPLS = ("jax", "warp")
@@ -83,7 +85,7 @@ class RigidConfig(ScoredWindow):
     """Threads of the mujoco backend; None uses every CPU."""
     scan_unroll: int = 1
     """Physics steps per iteration of the mjx backend's lax.scan: a speed knob that changes float rounding (on a GPU
-    enough to move chaotic gaits, see the README's levers)."""
+    enough to move chaotic gaits, docs/performance.md)."""
     mjx_impl: str = "jax"
     """Physics of the mjx backend: 'jax' (MJX's own) or 'warp' (MuJoCo Warp's kernels, through NVIDIA Warp)."""
 
@@ -128,7 +130,7 @@ def load_mj_model(config: RigidConfig) -> mujoco.MjModel:
     return model
 
 
-def _strided(addresses):
+def strided(addresses):
     """Sensor addresses as a slice where they are evenly spaced (a view, not a gathered copy), else an index array."""
     addresses = np.asarray(addresses)
     steps = np.diff(addresses)
@@ -137,7 +139,7 @@ def _strided(addresses):
     return addresses
 
 
-class _Layout:
+class Layout:
     """Sensor slices and other indices, looked up by name once per model."""
 
     def __init__(self, model: mujoco.MjModel):
@@ -147,9 +149,9 @@ class _Layout:
 
         self.body_pos = sensor("body_pos")
         self.body_quat = sensor("body_quat")
-        self.foot_z = _strided([sensor(f"{leg}_foot_pos").start + 2 for leg in LEG_NAMES])
-        self.torque = _strided([sensor(f"{m}_torque").start for m in MOTOR_NAMES])
-        self.rate = _strided([sensor(f"{m}_rate").start for m in MOTOR_NAMES])
+        self.foot_z = strided([sensor(f"{leg}_foot_pos").start + 2 for leg in LEG_NAMES])
+        self.torque = strided([sensor(f"{m}_torque").start for m in MOTOR_NAMES])
+        self.rate = strided([sensor(f"{m}_rate").start for m in MOTOR_NAMES])
         self.actuators = np.array([model.actuator(m).id for m in MOTOR_NAMES])
         self.motor_of_actuator = np.argsort(self.actuators)
         foot_geom = model.geom(f"{LEG_NAMES[0]}_tarsus")
@@ -170,12 +172,12 @@ def _yaw(quat, xp):
     return xp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
-def _motor_work(sensors, layout: _Layout, dt: float, xp):
+def _motor_work(sensors, layout: Layout, dt: float, xp):
     """Work of all motors in one physics step, sum of |torque x rate| dt (J), from its sensor data (..., nsensor)."""
     return xp.sum(xp.abs(sensors[..., layout.torque] * sensors[..., layout.rate]), axis=-1) * dt
 
 
-def _readings(sensors, layout: _Layout) -> dict:
+def _readings(sensors, layout: Layout) -> dict:
     """What the terms read of sensor data (..., nsensor): body position and quaternion, foot heights."""
     return {"body": sensors[..., layout.body_pos], "quat": sensors[..., layout.body_quat],
             "foot_z": sensors[..., layout.foot_z]}
@@ -197,13 +199,13 @@ def _per_tick(readings: dict, work, substeps: int) -> dict:
     return {**{k: _tick_last(v, substeps) for k, v in readings.items()}, "work": _tick_sums(work, substeps)}
 
 
-def _tick_records(sensors, substeps: int, layout: _Layout, dt: float, xp):
+def tick_records(sensors, substeps: int, layout: Layout, dt: float, xp):
     """Per-tick records from per-physics-step sensor data (..., steps, nsensor); readings only where kept."""
     return {**_readings(_tick_last(sensors, substeps), layout),
             "work": _tick_sums(_motor_work(sensors, layout, dt, xp), substeps)}
 
 
-def _terms(records, table, start_body, start_quat, layout: _Layout, cfg: RigidConfig, xp):
+def _terms(records, table, start_body, start_quat, layout: Layout, cfg: RigidConfig, xp):
     """Terms of one candidate (or a batch, leading axes) from its scored per-tick records."""
     body, quat = records["body"], records["quat"]
     yaw = xp.concatenate([_yaw(start_quat, xp)[..., None], _yaw(quat, xp)], axis=-1)
@@ -222,7 +224,7 @@ def _terms(records, table, start_body, start_quat, layout: _Layout, cfg: RigidCo
     }
 
 
-def _control_steps(table, layout: _Layout, cfg: RigidConfig, substeps: int, xp):
+def _control_steps(table, layout: Layout, cfg: RigidConfig, substeps: int, xp):
     """(..., 16, 4) table -> (..., steps, nu) commands per physics step in actuator order (zero while settling)."""
     # Rows put in actuator order first: the (..., 16, 4) table, not the (..., steps, 16) commands, is permuted.
     table = table[..., layout.motor_of_actuator, :]
@@ -233,17 +235,29 @@ def _control_steps(table, layout: _Layout, cfg: RigidConfig, substeps: int, xp):
     return xp.repeat(per_tick, substeps, axis=-2)
 
 
+PRESETS = {
+    "ev-only": Weights(velocity=1.0),
+    "ev-lateral": Weights(velocity=1.0, lateral=1.0),
+    "em-ev": Weights(energy=1.0, velocity=1.0),
+    "with-eu": Weights(velocity=1.0, lateral=1.0, smoothness=1.0),
+}
+"""The paper's Experiment II settings (section 4.5): velocity only, with the lateral penalty, with energy, with Eu."""
+DEFAULT_PRESET = "ev-lateral"
+
+
 class RigidSpider:
     """The Experiment II model; see the module docstring."""
 
-    name = "mjx"
+    name = "rigid"
+    presets = PRESETS
+    default_preset = DEFAULT_PRESET
 
     def __init__(self, config: RigidConfig):
         backend = default_backend() if config.backend == "auto" else config.backend
         self.config = dataclasses.replace(config, backend=backend)
         self.backend = backend
         self.mj_model = load_mj_model(self.config)
-        self.layout = _Layout(self.mj_model)
+        self.layout = Layout(self.mj_model)
         self.dt = float(self.mj_model.opt.timestep)
         self.substeps = int(round(config.tick_s / self.dt))
         self.control_shape = (len(MOTOR_NAMES), config.values_per_cycle)
@@ -262,6 +276,7 @@ class RigidSpider:
             "smoothness": float(self.control_shape[0] * self.control_high),
             "lateral_drift": self.body_length_m,
         }
+        self.drawing = _drawing(self.mj_model)
         self._mjx = _mjx_functions(self.config) if backend == "mjx" else None
         self._pool = None
         # XLA may run independent host callbacks at once; the thread pool and its MjData are shared.
@@ -293,11 +308,19 @@ class RigidSpider:
                 atexit.register(self._pool.close)
             return self._pool.rollout(self.mj_model, self._datas, np.tile(self._state0, (ctrl.shape[0], 1)), ctrl)
 
+    def physics_steps(self, tables) -> tuple[np.ndarray, np.ndarray]:
+        """qpos (B, steps, nq) and every sensor (B, steps, nsensor) at every physics step of a batch of tables."""
+        tables = check_controls(self, tables, unit=" rad/s")
+        if self.backend == "mjx":
+            return tuple(np.asarray(a) for a in jax.device_get(self._mjx["batch_physics_steps"](jnp.asarray(tables))))
+        states, sensors = self._rollout_c(tables)
+        return states[:, :, 1 : 1 + self.mj_model.nq], sensors  # FULLPHYSICS state: time, qpos, qvel, ...
+
     def _terms_c(self, tables: np.ndarray) -> dict:
         tables = np.asarray(tables, np.float32)
         states, sensors = self._rollout_c(tables)
-        records = _tick_records(sensors, self.substeps, self.layout, self.dt, np)
-        terms = _terms_from_records(records, tables, self.layout, self.config, np)
+        records = tick_records(sensors, self.substeps, self.layout, self.dt, np)
+        terms = terms_from_records(records, tables, self.layout, self.config, np)
         # MuJoCo C resets a diverging simulation (time jumps back to 0) instead of returning NaN:
         # such candidates, and any with non-finite readings, are reported as NaN.
         expected = (np.arange(states.shape[1]) + 1) * self.dt
@@ -314,43 +337,95 @@ class RigidSpider:
         shapes = {k: jax.ShapeDtypeStruct((batch,), jnp.float32) for k in TERM_NAMES}
         return jax.pure_callback(self._terms_c, shapes, controls_batch, vmap_method="sequential")
 
-    def evaluate(self, controls_batch) -> dict:
-        tables = check_controls(self, controls_batch, unit=" rad/s")
+    def evaluate(self, controls_batch, validate: bool = True) -> dict:
+        """The compiled terms of a batch (MJX's jit, or MuJoCo C); ``validate`` checks shape and bounds first."""
+        tables = check_controls(self, controls_batch, unit=" rad/s") if validate else controls_batch
         if self.backend == "mjx":
             return self._mjx["jit_terms"](jnp.asarray(tables))
         return self._terms_c(tables)
 
-    def trajectory(self, table, seconds: float | None = None) -> dict:
-        """Replay one (16, 4) table: qpos (T, nq) at every tick, foot contacts, body path."""
+    def trajectory(self, table, seconds: float | None = None) -> Trajectory:
+        """Replay one (16, 4) table; ``seconds`` replaces the scored duration (the settle phase is kept before it).
+
+        ``points_m`` are the cephalothorax's centre, then the hips, knees, ankles and foot tips of
+        L1..L4, R1..R4 (the ends of each leg's capsules); ``extra`` holds ``qpos`` (T, nq).
+        """
         table = check_controls(self, table, batched=False, unit=" rad/s")
         if seconds is not None and seconds != self.config.duration_s:
             return RigidSpider(dataclasses.replace(self.config, duration_s=seconds)).trajectory(table)
         if self.backend == "mjx":
-            qpos, sensors = jax.device_get(self._mjx["trajectory"](jnp.asarray(table)))
+            qpos, sensors = jax.device_get(self._mjx["physics_steps"](jnp.asarray(table)))
         else:
-            states, sensors = self._rollout_c(table[None])
-            qpos = states[0][:, 1 : 1 + self.mj_model.nq]  # FULLPHYSICS state: time, qpos, qvel, ...
-            sensors = sensors[0]
+            qpos, sensors = (a[0] for a in self.physics_steps(table[None]))
         qpos = np.asarray(qpos)[self.substeps - 1 :: self.substeps]
-        records = _tick_records(np.asarray(sensors), self.substeps, self.layout, self.dt, np)
-        ticks = qpos.shape[0]
-        return {
-            "qpos": qpos,
-            "time_s": (np.arange(ticks) + 1) * self.config.tick_s - self.config.settle_s,
-            "foot_contact": np.asarray(records["foot_z"]) <= self.layout.foot_radius + CONTACT_TOLERANCE_M,
-            "body": np.asarray(records["body"]),
-        }
+        records = tick_records(np.asarray(sensors), self.substeps, self.layout, self.dt, np)
+        points = leg_points(self.mj_model, qpos)
+        return Trajectory(
+            time_s=(np.arange(qpos.shape[0]) + 1) * self.config.tick_s - self.config.settle_s,
+            body_position_m=np.asarray(records["body"], np.float64),
+            body_quaternion=np.asarray(records["quat"], np.float64), feet_m=points[:, -len(LEG_NAMES):],
+            foot_contact=np.asarray(records["foot_z"]) <= self.layout.foot_radius + CONTACT_TOLERANCE_M,
+            points_m=points, extra={"qpos": qpos})
+
+
+def _capsule_ends(m: mujoco.MjModel, d: mujoco.MjData, geom: int) -> tuple[np.ndarray, np.ndarray]:
+    """The two ends of a capsule's axis in world coordinates (after ``mj_kinematics``), as its MJCF fromto runs
+    (MuJoCo points a fromto capsule's z axis from its second point to its first)."""
+    axis = d.geom_xmat[geom].reshape(3, 3)[:, 2] * m.geom_size[geom, 1]
+    return d.geom_xpos[geom] + axis, d.geom_xpos[geom] - axis
+
+
+def leg_points(m: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
+    """(T, 33, 3) positions from (T, nq) qpos: the cephalothorax's centre, then the hips, knees, ankles and foot
+    tips of every leg (each group in leg order), found from the capsules' ends by name."""
+    d = mujoco.MjData(m)
+    body = m.body(ROOT_BODY).id
+    geoms = [[m.geom(f"{leg}_{segment}").id for leg in LEG_NAMES] for segment in LEG_SEGMENTS]
+    points = np.empty((len(qpos), 1 + len(LEG_NAMES) * (len(LEG_SEGMENTS) + 1), 3))
+    for t, q in enumerate(qpos):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        points[t, 0] = d.xpos[body]
+        for leg in range(len(LEG_NAMES)):
+            hip, _ = _capsule_ends(m, d, geoms[0][leg])
+            points[t, 1 + leg] = hip
+            for j, segment in enumerate(geoms):
+                points[t, 1 + len(LEG_NAMES) * (j + 1) + leg] = _capsule_ends(m, d, segment[leg])[1]
+    return points
+
+
+def _drawing(m: mujoco.MjModel) -> Drawing:
+    """The MJCF's own shapes and colours: the cephalothorax sphere and every leg capsule between its ends."""
+    legs = len(LEG_NAMES)
+    radii = np.zeros(1 + legs * (len(LEG_SEGMENTS) + 1), np.float32)
+    rgba = np.zeros((len(radii), 4), np.float32)
+    body = m.geom(ROOT_BODY)
+    radii[0], rgba[0] = body.size[0], body.rgba
+    segments, segment_radii, segment_rgba = [], [], []
+    for j, segment in enumerate(LEG_SEGMENTS):
+        for leg, name in enumerate(LEG_NAMES):
+            geom = m.geom(f"{name}_{segment}")
+            start = 1 + leg if j == 0 else 1 + legs * j + leg
+            segments.append((start, 1 + legs * (j + 1) + leg))
+            segment_radii.append(geom.size[0])
+            segment_rgba.append(geom.rgba)
+    feet = 1 + legs * len(LEG_SEGMENTS) + np.arange(legs)
+    radii[feet] = m.geom(f"{LEG_NAMES[0]}_{LEG_SEGMENTS[-1]}").size[0]
+    rgba[feet] = m.geom(f"{LEG_NAMES[0]}_{LEG_SEGMENTS[-1]}").rgba
+    return Drawing(point_radii_m=radii, point_rgba=rgba, segments=np.asarray(segments),
+                   segment_radii_m=np.asarray(segment_radii, np.float32),
+                   segment_rgba=np.asarray(segment_rgba, np.float32), foot_points=feet)
 
 
 def alternating_gait(direction=1.0, yaw_rate=3.0, pitch_rate=2.0):
     """A hand-written gait: (16, 4) hip rates (rad/s) of an alternating tetrapod, swinging forward lifted and pushing
     back down (``direction=-1`` walks backwards). The reference walking gait of the tests and of the speed levers."""
     table = np.zeros((16, 4), np.float32)
-    for leg in range(8):
-        forward = -1.0 if leg < 4 else 1.0  # left hips swing forward clockwise, right ones anticlockwise
+    for leg in range(len(LEG_NAMES)):
+        forward = -1.0 if is_left(leg) else 1.0  # left hips swing forward clockwise, right ones anticlockwise
         yaw = direction * forward * yaw_rate * np.array([1, 1, -1, -1.0])
         pitch = pitch_rate * np.array([1, -1, 0, 0.0])
-        if leg in (1, 3, 4, 6):  # L2 L4 R1 R3 half a cycle later
+        if leg in TETRAPOD_B:  # half a cycle later
             yaw, pitch = np.roll(yaw, 2), np.roll(pitch, 2)
         table[2 * leg], table[2 * leg + 1] = yaw, pitch
     return table
@@ -360,7 +435,7 @@ TERM_NAMES = ("forward_velocity", "lateral_drift", "heading_change", "energy", "
               "airborne_fraction", "duty_factor")
 
 
-def _terms_from_records(records, tables, layout: _Layout, cfg: RigidConfig, xp):
+def terms_from_records(records, tables, layout: Layout, cfg: RigidConfig, xp):
     """Terms from the per-tick records (..., ticks, ...) of a settled-then-scored run."""
     settle = cfg.settle_ticks
     if settle > 0:
@@ -386,7 +461,7 @@ def _warp_model(mj_model: mujoco.MjModel):
     return model.replace(opt=model.opt.replace(_impl=quiet))
 
 
-def _warp_capacity(mj_model: mujoco.MjModel) -> tuple[int, int]:
+def warp_capacity(mj_model: mujoco.MjModel) -> tuple[int, int]:
     """(contacts, constraint rows) one candidate can need: MuJoCo Warp allocates them up front."""
     floor = mj_model.geom("floor")
     touching = [g for g in range(mj_model.ngeom) if g != floor.id
@@ -403,13 +478,13 @@ def _warp_capacity(mj_model: mujoco.MjModel) -> tuple[int, int]:
 @functools.lru_cache(maxsize=None)
 def _mjx_functions(config: RigidConfig) -> dict:
     mj_model = load_mj_model(config)
-    layout = _Layout(mj_model)
+    layout = Layout(mj_model)
     dt = float(mj_model.opt.timestep)
     substeps = int(round(config.tick_s / dt))
     home = jnp.asarray(layout.home_qpos, jnp.float32)
     if config.mjx_impl == "warp":
         model = _warp_model(mj_model)
-        contacts, rows = _warp_capacity(mj_model)
+        contacts, rows = warp_capacity(mj_model)
 
         def initial_data(batch):
             """MuJoCo Warp's contact buffer is shared by the whole batch: room for every candidate's most contacts."""
@@ -449,9 +524,10 @@ def _mjx_functions(config: RigidConfig) -> dict:
 
     def terms(tables):
         data0 = initial_data(tables.shape[0])
-        return jax.vmap(lambda table: _terms_from_records(tick_records(table, data0), table, layout, config, jnp))(tables)
+        return jax.vmap(lambda table: terms_from_records(tick_records(table, data0), table, layout, config, jnp))(tables)
 
-    return {"terms": terms, "jit_terms": jax.jit(terms), "trajectory": jax.jit(simulate)}
+    return {"terms": terms, "jit_terms": jax.jit(terms), "physics_steps": jax.jit(simulate),
+            "batch_physics_steps": jax.jit(jax.vmap(simulate))}
 
 
 def load(**overrides) -> RigidSpider:

@@ -1,9 +1,11 @@
 """mp4 replays of a gait, drawn by MuJoCo's offscreen renderer and encoded with PyAV (H.264).
 
-Headless Linux machines render through EGL (``MUJOCO_GL=egl``, which ``spider-mjx replay --mp4``
-sets when no display is present and MUJOCO_GL is unset); ``osmesa`` is the software fallback.
+Headless Linux machines render through EGL (``MUJOCO_GL=egl``, which the command line chooses when
+no display is present, EGL can be loaded and MUJOCO_GL is unset: ``spider_mjx.viz.gl``);
+``osmesa`` is the software fallback.
 The camera follows the cephalothorax over a checkered floor (10 cm squares) so that progress is
-visible; the point-mass spider is drawn as a carapace sphere and capsule legs, feet red while on the ground.
+visible; the spider is drawn from its model's :class:`~spider_mjx.models.Drawing` (spheres and
+capsules), its feet red while on the ground.
 """
 
 from __future__ import annotations
@@ -12,14 +14,13 @@ import io
 import os
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from spider_mjx import runs
-from spider_mjx.models.pointmass import LEG_POINT_CHAINS
+from spider_mjx.models import SpiderModel
 
 FLOOR_SQUARE_M = 0.1
-BODY_RGBA = np.array([0.35, 0.25, 0.2, 1.0], np.float32)
-LEG_RGBA = np.array([0.45, 0.3, 0.2, 1.0], np.float32)
 FOOT_ON_GROUND_RGBA = np.array([0.85, 0.2, 0.15, 1.0], np.float32)
 
 
@@ -28,16 +29,6 @@ class VideoUnavailable(RuntimeError):
 
 
 OTHER_BACKENDS = "MUJOCO_GL=egl (a GPU's or Mesa's EGL) or MUJOCO_GL=osmesa (software) may work instead"
-
-
-def use_headless_gl() -> None:
-    """Pick EGL for MuJoCo's renderer on a Linux machine without a display, unless MUJOCO_GL says otherwise.
-
-    Must run before ``mujoco`` is first imported: MuJoCo reads MUJOCO_GL once.
-    """
-    headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-    if os.uname().sysname == "Linux" and headless:
-        os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def check_available(width: int, height: int) -> None:
@@ -49,11 +40,6 @@ def check_available(width: int, height: int) -> None:
     if "libx264" not in av.codecs_available:
         raise VideoUnavailable("this PyAV build has no libx264 encoder for the mp4.")
     backend = os.environ.get("MUJOCO_GL") or "glfw"
-    try:
-        import mujoco  # loads the GL backend MUJOCO_GL names, which may fail on more than ImportError
-    except Exception as err:  # noqa: BLE001
-        raise VideoUnavailable(f"MuJoCo could not load its renderer with MUJOCO_GL={backend} "
-                               f"({type(err).__name__}); {OTHER_BACKENDS}.") from None
     if not hasattr(mujoco, "Renderer"):
         raise VideoUnavailable(f"MuJoCo's renderer could not be loaded with MUJOCO_GL={backend} (is PyOpenGL installed?).")
     scene_model = _scene_spec(width, height).compile()
@@ -64,38 +50,31 @@ def check_available(width: int, height: int) -> None:
                                f"({type(err).__name__}); {OTHER_BACKENDS}.") from None
 
 
-def _scene_spec(width: int, height: int, spec=None):
-    """``spec`` (or an empty world) with a checkered floor, a light and an offscreen buffer of this size."""
-    import mujoco
-
-    spec = spec if spec is not None else mujoco.MjSpec()
+def _scene_spec(width: int, height: int):
+    """An empty world with a checkered floor, a light and an offscreen buffer of this size."""
+    spec = mujoco.MjSpec()
     spec.add_texture(name="floor_grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
                      width=256, height=256, rgb1=[0.82, 0.85, 0.88], rgb2=[0.68, 0.71, 0.75])
     # A plane's texture repeats once per 2 x 2 checks per unit length times texrepeat.
     material = spec.add_material(name="floor_grid", texrepeat=[0.5 / FLOOR_SQUARE_M] * 2, texuniform=True,
                                  reflectance=0.05)
     material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "floor_grid"
-    floors = [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_PLANE]
-    if not floors:
-        spec.worldbody.add_light(pos=[0, 0, 3], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
-        floors = [spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05])]
-    for floor in floors:
-        floor.material = "floor_grid"
-        floor.rgba = [0.5, 0.5, 0.5, 1.0]  # MuJoCo's default: a geom's own colour would hide the material
+    spec.worldbody.add_light(pos=[0, 0, 3], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    # The default grey: a geom's own colour would hide the material.
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], material="floor_grid",
+                            rgba=[0.5, 0.5, 0.5, 1.0])
     spec.visual.global_.offwidth = max(width, spec.visual.global_.offwidth)
     spec.visual.global_.offheight = max(height, spec.visual.global_.offheight)
     return spec
 
 
-def _frame_ticks(ticks: int, tick_s: float, fps: float) -> np.ndarray:
+def frame_ticks(ticks: int, tick_s: float, fps: float) -> np.ndarray:
     """The tick shown in each video frame: every 1/fps seconds of simulated time from the first tick."""
     frame_times = np.arange(0.0, ticks * tick_s - 1e-9, 1.0 / fps)
     return np.minimum(np.round(frame_times / tick_s).astype(int), ticks - 1)
 
 
 def _add_geom(scene, geom_type, size, pos, rgba) -> None:
-    import mujoco
-
     if scene.ngeom >= scene.maxgeom:
         raise RuntimeError("the renderer's scene is full; raise its max_geom.")
     mujoco.mjv_initGeom(scene.geoms[scene.ngeom], geom_type, np.asarray(size, np.float64), np.asarray(pos, np.float64),
@@ -104,16 +83,12 @@ def _add_geom(scene, geom_type, size, pos, rgba) -> None:
 
 
 def _add_capsule(scene, start, end, radius: float, rgba) -> None:
-    import mujoco
-
     _add_geom(scene, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), rgba)
     mujoco.mjv_connector(scene.geoms[scene.ngeom - 1], mujoco.mjtGeom.mjGEOM_CAPSULE, radius,
                          np.asarray(start, np.float64), np.asarray(end, np.float64))
 
 
 def _camera(lookat, span_m: float):
-    import mujoco
-
     camera = mujoco.MjvCamera()
     camera.type = mujoco.mjtCamera.mjCAMERA_FREE
     camera.lookat[:] = lookat
@@ -122,52 +97,36 @@ def _camera(lookat, span_m: float):
     return camera
 
 
-def render_frames(model, table, seconds: float | None, width: int, height: int, fps: float):
+def render_frames(model: SpiderModel, table, seconds: float | None, width: int, height: int, fps: float):
     """Re-simulate one control table and yield (height, width, 3) uint8 frames at ``fps`` (settle phase included)."""
-    import mujoco
-
-    record = model.trajectory(np.asarray(table), seconds)
-    ticks = _frame_ticks(len(record["time_s"]), model.config.tick_s, fps)
-    if model.name == "pointmass":
-        scene_model = _scene_spec(width, height).compile()
-        positions = np.asarray(record["positions"])  # (T, 33, 3)
-        contact = np.asarray(record["foot_contact"])  # (T, 8)
-        body_path = positions[:, 0]
-        span = float(np.ptp(positions[0, :, :2], axis=0).max())
-    else:
-        from spider_mjx.models import rigid
-
-        scene_model = _scene_spec(width, height, mujoco.MjSpec.from_file(str(rigid.XML_PATH))).compile()
-        body_path = np.asarray(record["body"])
-        span = float(2 * scene_model.stat.extent / 3)
+    trajectory = model.trajectory(np.asarray(table), seconds)
+    ticks = frame_ticks(len(trajectory.time_s), model.config.tick_s, fps)
+    scene_model = _scene_spec(width, height).compile()
+    points, contact = np.asarray(trajectory.points_m), np.asarray(trajectory.foot_contact)
+    body_path = np.asarray(trajectory.body_position_m)
+    span = float(np.ptp(points[0, :, :2], axis=0).max())
     data = mujoco.MjData(scene_model)
     renderer = mujoco.Renderer(scene_model, height, width)
     try:
         for t in ticks:
-            if model.name != "pointmass":
-                data.qpos[:] = record["qpos"][t]
             mujoco.mj_forward(scene_model, data)
             renderer.update_scene(data, _camera(body_path[t], span))
             for light in renderer.scene.lights[: renderer.scene.nlight]:
                 light.pos[:2] = body_path[t][:2]  # shadows are drawn around the light: keep it above the spider
-            if model.name == "pointmass":
-                _draw_pointmass(renderer.scene, positions[t], contact[t], model.body_length_m / 2)
+            _draw(renderer.scene, model.drawing, points[t], contact[t])
             yield renderer.render()
     finally:
         renderer.close()
 
 
-def _draw_pointmass(scene, points: np.ndarray, feet_on_ground: np.ndarray, carapace_radius_m: float) -> None:
-    """The cephalothorax as a sphere through the hips, each leg as capsules joint to joint."""
-    import mujoco
-
-    sphere = mujoco.mjtGeom.mjGEOM_SPHERE
-    _add_geom(scene, sphere, [carapace_radius_m, 0, 0], points[0], BODY_RGBA)
-    for leg, chain in enumerate(LEG_POINT_CHAINS):
-        for start, end in zip(chain[:-1], chain[1:]):
-            _add_capsule(scene, points[start], points[end], 0.003, LEG_RGBA)
-        foot_rgba = FOOT_ON_GROUND_RGBA if feet_on_ground[leg] else LEG_RGBA
-        _add_geom(scene, sphere, [0.005, 0, 0], points[chain[-1]], foot_rgba)
+def _draw(scene, drawing, points: np.ndarray, feet_on_ground: np.ndarray) -> None:
+    """A drawing's spheres and capsules at one frame's points; feet on the ground in red."""
+    rgba = np.array(drawing.point_rgba, np.float32)
+    rgba[drawing.foot_points[feet_on_ground]] = FOOT_ON_GROUND_RGBA
+    for (start, end), radius, colour in zip(drawing.segments, drawing.segment_radii_m, drawing.segment_rgba):
+        _add_capsule(scene, points[start], points[end], float(radius), np.asarray(colour, np.float32))
+    for point in np.flatnonzero(drawing.point_radii_m > 0):
+        _add_geom(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [drawing.point_radii_m[point], 0, 0], points[point], rgba[point])
 
 
 def write_mp4(path: Path, model, table, seconds: float | None = None, width: int = 640, height: int = 480,

@@ -1,0 +1,350 @@
+"""One run, from start to finish, into its run directory: the library call behind ``anneal``, ``sweep`` and ``replay``.
+
+A :class:`Run` goes through three stages, each a method:
+
+* :meth:`Run.start` (a new population into an empty directory: ``config.json`` and a first
+  checkpoint) or :meth:`Run.resume` (the population and last checkpoint of an interrupted run);
+* :meth:`Run.optimise`: the optimizer's chunks on the device, a checkpoint every
+  ``checkpoint_every`` chunks, live Rerun series, and Ctrl-C (the first press stops after the
+  running chunk and saves its state, raising :class:`RunInterrupted`);
+* :meth:`Run.finish`: every result file (best controls, histories, the sweep table of a sweep, the
+  Rerun recording), then ``summary.json``, and the summary as a printed table.
+
+:func:`run` and :func:`resume` do all three; :func:`replay` re-simulates a saved chain. The
+command line, sweeps, experiments and tests all call these.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Literal
+
+import jax
+import mujoco
+import numpy as np
+
+import spider_mjx
+from spider_mjx import batching, driver, models, objective, optimizers, runs, sharding, sweep
+from spider_mjx.models import SpiderModel
+from spider_mjx.population import Population, initial_controls
+from spider_mjx.tables import Column, format_table
+from spider_mjx.viz import recording, video
+
+# Per-term units, for summaries and tables.
+TERM_UNITS = {
+    "energy": "J",
+    "forward_velocity": "m/s",
+    "lateral_drift": "m",
+    "heading_change": "rad",
+    "smoothness": "",
+    "height_mean": "m",
+    "airborne_fraction": "",
+    "duty_factor": "",
+}
+SUMMARY_COLUMNS = (Column("chain", "chain", "{:d}"), Column("E", "E"), Column("energy_J", "Em (J)"),
+                   Column("forward_velocity_m_per_s", "vx (m/s)", "{:.4f}"),
+                   Column("speed_body_lengths_per_s", "BL/s", "{:.3f}"), Column("smoothness", "Eu", "{:.3g}"),
+                   Column("lateral_drift_m", "y (m)", "{:.4f}"), Column("height_mean_m", "height (m)", "{:.4f}"))
+
+
+@dataclasses.dataclass(frozen=True)
+class RunOptions:
+    """How a run is carried out and reported (none of it changes what the chains compute)."""
+
+    progress: bool = True
+    """Show a progress bar."""
+    checkpoint_every: int = 4
+    """Chunks between checkpoints of the full optimizer state (resume with `spider-mjx anneal --resume DIR`)."""
+    rerun: Literal["save", "spawn", "off"] = "save"
+    """Rerun recording: saved into the run directory, streamed to a spawned viewer, or none."""
+    replays: int = 3
+    """Best chains replayed in 3-D in the recording."""
+    rerun_chains: int = 64
+    """Chains whose time series go into the recording (the first ones)."""
+    top: int = 5
+    """Chains listed in the printed table."""
+    micro_batch: int = 0
+    """Candidates simulated at a time (0: the whole population, split automatically if it would not fit)."""
+
+    def __post_init__(self):
+        if self.checkpoint_every <= 0 or self.replays < 0 or self.rerun_chains < 0 or self.top <= 0:
+            raise ValueError("--checkpoint-every and --top must be positive; --replays and --rerun-chains >= 0.")
+        if self.micro_batch < 0:
+            raise ValueError("--micro-batch must be >= 0 (0 chooses automatically).")
+
+
+class RunInterrupted(Exception):
+    """Ctrl-C stopped a run; the message says which checkpoint is kept and how to continue."""
+
+
+def check_micro_batch(micro_batch: int | None, chains: int) -> None:
+    if micro_batch and chains % micro_batch:
+        raise ValueError(f"--micro-batch {micro_batch} does not divide the {chains} chains.")
+
+
+def term_row(terms: dict, i: int, body_length_m: float) -> dict:
+    """One chain's terms, keyed with units, plus speed in body lengths per second."""
+    row = {}
+    for name, unit in TERM_UNITS.items():
+        if name in terms:
+            row[f"{name}_{unit.replace('/', '_per_')}" if unit else name] = float(np.asarray(terms[name])[i])
+    row["speed_body_lengths_per_s"] = row["forward_velocity_m_per_s"] / body_length_m
+    return row
+
+
+def versions() -> dict:
+    return {"spider_mjx": spider_mjx.__version__, "jax": jax.__version__, "mujoco": mujoco.__version__,
+            "python": platform.python_version()}
+
+
+def stacked(history: dict) -> dict:
+    return {k: np.stack(v) for k, v in history.items()}
+
+
+def write_recording(path: Path, model: SpiderModel, history, logged, labels, tables, replayed,
+                    series=optimizers.module("sa").SERIES) -> None:
+    """Chain series and replays into an .rrd, written beside the target and moved into place."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    rec = recording.open_recording("save", tmp, series)
+    recording.label_chains(rec, logged, labels, series)
+    if history:
+        recording.log_chain_history(rec, history, logged, series)
+    recording.log_replays(rec, model, tables, replayed)
+    rec.flush()
+    rec.disconnect()
+    tmp.replace(path)
+
+
+class Run:
+    """One run directory: its population, the optimizer's state so far and its history rows."""
+
+    def __init__(self, population: Population, out: Path, options: RunOptions, state, history: dict,
+                 report: Callable[[str], None] = print):
+        self.population, self.out, self.options, self.report = population, Path(out), options, report
+        self.method = optimizers.module(population.optimizer)
+        model, chains = population.model, population.chains
+        key_controls, self.key = jax.random.split(jax.random.key(population.seed))
+        self.x0 = initial_controls(model, chains, key_controls)
+        self.micro_batch = options.micro_batch or batching.auto_micro_batch(model.terms, model.control_shape, chains)
+        check_micro_batch(self.micro_batch, chains)
+        self.energy_fn = objective.energy_function(
+            model, self.micro_batch if self.micro_batch and self.micro_batch < chains else None)
+        if len(jax.devices()) > 1:
+            sharding.check_divisible(chains, sharding.chain_mesh())  # before anything compiles
+        if state is None:
+            runs.atomic_write_json(self.out / "config.json", population.resolved())
+            state = self.method.init(self.energy_fn, self.x0, key=self.key, config=population.config,
+                                     chain_params=population.chain_weights)
+            runs.save_checkpoint(self.out, state, {}, population.optimizer)
+        self.state = state
+        self.history = {k: list(v) for k, v in history.items()}
+        self.live = None  # a spawned Rerun viewer, while optimise streams to it
+
+    @classmethod
+    def start(cls, population: Population, out: Path, options: RunOptions = RunOptions(), overwrite: bool = False,
+              report: Callable[[str], None] = print) -> "Run":
+        """A new run directory (refused if ``out`` is not empty, unless ``overwrite``) with the initial state."""
+        check_micro_batch(options.micro_batch, population.chains)
+        return cls(population, runs.prepare(out, overwrite), options, None, {}, report)
+
+    @classmethod
+    def resume(cls, out: Path, options: RunOptions = RunOptions(), report: Callable[[str], None] = print) -> "Run":
+        """The run in ``out`` from its newest readable checkpoint."""
+        out = Path(out)
+        if not (out / "config.json").is_file():
+            raise FileNotFoundError(f"{out / 'config.json'} does not exist; is {out} a run directory?")
+        population = Population.from_resolved(json.loads((out / "config.json").read_text()))
+        state, history, used = runs.load_checkpoint(out)
+        report(f"resuming {out} from {used.name} at iteration {int(state.iteration)} of {population.config.iterations}")
+        return cls(population, out, options, state, history, report)
+
+    def optimise(self) -> driver.Result:
+        """Every remaining iteration, checkpointing as it goes; Ctrl-C raises RunInterrupted after saving."""
+        population, options, out = self.population, self.options, self.out
+        model, chains, series = population.model, population.chains, self.method.SERIES
+        where = f"{model.backend} backend" if hasattr(model, "backend") else jax.devices()[0].platform
+        split = f", {self.micro_batch} candidates at a time" if self.micro_batch and self.micro_batch < chains else ""
+        verb = "annealing" if population.optimizer == "sa" else f"optimising ({population.optimizer})"
+        self.report(f"{verb} {chains} chains of the {model.name} spider for {population.config.iterations} "
+                    f"iterations on {where}{split}")
+        live = self.live = recording.open_recording("spawn", None, series) if options.rerun == "spawn" else None
+        if live is not None:
+            recording.label_chains(live, self.logged, self.logged_labels, series)
+        last = {"state": self.state, "chunks": 0}
+
+        def after_chunk(new_state, summary):
+            for name, value in summary.items():
+                self.history.setdefault(name, []).append(np.asarray(value))
+            last["state"], last["chunks"] = new_state, last["chunks"] + 1
+            if last["chunks"] % options.checkpoint_every == 0:
+                runs.save_checkpoint(out, new_state, stacked(self.history), population.optimizer)
+            if live is not None:
+                recording.log_chain_history(live, {k: np.asarray(v)[None] for k, v in summary.items()}, self.logged,
+                                            series)
+
+        self.evaluations_before = int(np.sum(np.asarray(self.state.evaluations)))  # the run donates the state
+        started = time.perf_counter()
+        try:
+            result = driver.run(self.method, self.energy_fn, self.x0, key=self.key, config=population.config,
+                                chain_params=population.chain_weights, state=self.state, callback=after_chunk,
+                                progress=options.progress and jax.process_index() == 0)
+        except KeyboardInterrupt:
+            if any(leaf.is_deleted() for leaf in jax.tree.leaves(last["state"]) if isinstance(leaf, jax.Array)):
+                # Stopped inside a chunk, whose input state was donated to it: the checkpoint on disk stays.
+                raise RunInterrupted(f"interrupted inside a chunk; the last periodic checkpoint (--checkpoint-every "
+                                     f"{options.checkpoint_every}) is kept: continue with "
+                                     f"`spider-mjx anneal --resume {out}`.") from None
+            runs.save_checkpoint(out, last["state"], stacked(self.history), population.optimizer)
+            raise RunInterrupted(f"interrupted at iteration {int(last['state'].iteration)}; the checkpoint is saved: "
+                                 f"continue with `spider-mjx anneal --resume {out}`.") from None
+        runs.save_checkpoint(out, result.state, stacked(self.history), population.optimizer)
+        self.wall_time_s = time.perf_counter() - started
+        return result
+
+    @property
+    def logged(self) -> list[int]:
+        """The chains whose series go into the recording."""
+        return list(range(min(self.options.rerun_chains, self.population.chains)))
+
+    @property
+    def logged_labels(self) -> list[str]:
+        return [self.population.chain_labels[i] for i in self.logged]
+
+    def finish(self, result: driver.Result) -> dict:
+        """Write every result file and ``summary.json`` (last), print the best chains; returns the summary."""
+        population, options, out = self.population, self.options, self.out
+        model, config, chains = population.model, population.config, population.chains
+        chain_weights, history = population.chain_weights, stacked(self.history)
+        best_energy = np.asarray(result.best_energy)
+        order = np.argsort(best_energy)
+        best = int(order[0])
+        terms = jax.device_get(result.best_aux)
+        rows = [{"chain": int(i), "E": float(best_energy[i]), **term_row(terms, i, model.body_length_m)} for i in order]
+        controls_out = np.asarray(result.best_x).reshape((chains,) + model.control_shape)
+        summary = {
+            "command": population.command,
+            "model": model.name,
+            "optimizer": population.optimizer,
+            "best_chain": best,
+            "best_label": population.chain_labels[best],
+            "best_energy": float(best_energy[best]),
+            "evaluations": result.evaluations,
+            "forward_velocity_m_per_s": rows[0]["forward_velocity_m_per_s"],
+            "speed_body_lengths_per_s": rows[0]["speed_body_lengths_per_s"],
+            "best_terms": rows[0],
+            "weights_of_best": dict(zip(objective.TERMS, map(float, chain_weights[best]))),
+            "term_scales": model.term_scales,
+            "body_length_m": model.body_length_m,
+            "chains": chains,
+            "iterations": config.iterations,
+            "seed": population.seed,
+            "wall_time_s": self.wall_time_s,
+            "evaluations_per_s": (result.evaluations - self.evaluations_before) / self.wall_time_s,
+            "restarts": int(np.sum(np.asarray(result.state.restarts))) if population.optimizer == "sa" else 0,
+            "device": str(jax.devices()[0]),
+            "versions": versions(),
+        }
+        runs.atomic_write_npz(out / "best_controls.npz", controls=controls_out, best_energy=best_energy,
+                              weights=chain_weights)
+        runs.atomic_write_npz(out / "history.npz", **history)
+        if population.sweep is not None:
+            table = sweep.settings_table(population, result, controls_out)
+            runs.atomic_write_csv(out / "sweep.csv", table)
+            summary["settings"] = len(table)
+            self.report(sweep.format_settings(table))
+        replayed = [int(i) for i in order[: options.replays]]
+        series = self.method.SERIES
+        if options.rerun == "save" and jax.process_index() == 0:
+            write_recording(out / "recording.rrd", model, history, self.logged, self.logged_labels,
+                            [controls_out[i] for i in replayed], replayed, series)
+        elif self.live is not None:
+            recording.log_replays(self.live, model, [controls_out[i] for i in replayed], replayed)
+            self.live.flush()
+        runs.atomic_write_json(out / "summary.json", summary)
+        self.report(format_table(rows[: options.top], SUMMARY_COLUMNS))
+        self.report(f"best chain {best} ({summary['best_label']}): E = {summary['best_energy']:.4g}, forward "
+                    f"{summary['forward_velocity_m_per_s']:.4f} m/s ({summary['speed_body_lengths_per_s']:.3f} body "
+                    f"lengths/s); {result.evaluations} evaluations, {self.wall_time_s:.1f} s this session; wrote {out}")
+        return summary
+
+    def complete(self) -> dict:
+        """Optimise what is left, then finish; returns the summary."""
+        return self.finish(self.optimise())
+
+
+def run(population: Population, out: Path, options: RunOptions = RunOptions(), overwrite: bool = False,
+        report: Callable[[str], None] = print) -> dict:
+    """Optimise ``population`` into the run directory ``out``: every stage; returns the summary."""
+    return Run.start(population, out, options, overwrite, report).complete()
+
+
+def resume(out: Path, options: RunOptions = RunOptions(), report: Callable[[str], None] = print) -> dict:
+    """Continue the interrupted run in ``out`` to its end; returns the summary."""
+    return Run.resume(out, options, report).complete()
+
+
+@dataclasses.dataclass(frozen=True)
+class VideoRequest:
+    """An mp4 of a replay: where, and its size and frame rate."""
+
+    path: Path
+    width: int = 640
+    height: int = 480
+    fps: int = 30
+
+    def check(self) -> None:
+        """One sentence for a video that cannot be written, before anything is simulated."""
+        mp4 = Path(self.path)
+        if mp4.suffix.lower() != ".mp4":
+            raise ValueError(f"--mp4 must name a .mp4 file, got {mp4}.")
+        if not mp4.parent.is_dir():
+            raise ValueError(f"the folder of --mp4 does not exist: {mp4.parent}.")
+        for name, value in (("--width", self.width), ("--height", self.height)):
+            if not (16 <= value <= 4096 and value % 2 == 0):
+                raise ValueError(f"{name} must be an even number of pixels in [16, 4096], got {value}.")
+        if not 1 <= self.fps <= 240:
+            raise ValueError(f"--fps must lie in [1, 240], got {self.fps}.")
+        try:
+            video.check_available(self.width, self.height)
+        except video.VideoUnavailable as err:
+            raise ValueError(str(err)) from None
+
+
+def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None,
+           rerun: Literal["save", "spawn", "off"] = "save", mp4: VideoRequest | None = None,
+           report: Callable[[str], None] = print) -> dict:
+    """Re-simulate a saved chain of a run directory (default: the best), report its terms; returns them."""
+    run_dir = Path(run_dir)
+    for name in ("config.json", "best_controls.npz"):
+        if not (run_dir / name).is_file():
+            raise FileNotFoundError(f"{run_dir / name} does not exist; is {run_dir} a run directory?")
+    saved_config = json.loads((run_dir / "config.json").read_text())
+    saved = np.load(run_dir / "best_controls.npz")
+    controls, best_energy = saved["controls"], saved["best_energy"]
+    chain = int(np.argmin(best_energy)) if chain is None else chain
+    if not 0 <= chain < controls.shape[0]:
+        raise ValueError(f"--chain must lie in [0, {controls.shape[0] - 1}], got {chain}.")
+    if mp4 is not None:
+        mp4.check()
+    settings = {**saved_config["model_config"], **({} if seconds is None else {"duration_s": seconds})}
+    model = models.load(models.RENAMED.get(saved_config["model"], saved_config["model"]), **settings)
+    terms = jax.device_get(model.evaluate(controls[chain][None]))
+    row = term_row(terms, 0, model.body_length_m)
+    for key, value in row.items():
+        report(f"{key:>28}: {value:.6g}")
+    if rerun == "save":
+        write_recording(run_dir / "replay.rrd", model, {}, [], [], [controls[chain]], [chain])
+        report(f"wrote {run_dir / 'replay.rrd'} (open it with `rerun {run_dir / 'replay.rrd'}`)")
+    elif rerun == "spawn":
+        rec = recording.open_recording("spawn", None)
+        recording.log_replays(rec, model, [controls[chain]], [chain])
+        rec.flush()
+    if mp4 is not None:
+        frames = video.write_mp4(mp4.path, model, controls[chain], None, mp4.width, mp4.height, mp4.fps)
+        report(f"wrote {mp4.path} ({frames} frames at {mp4.fps} fps, {mp4.width}x{mp4.height})")
+    return row

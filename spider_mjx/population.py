@@ -1,0 +1,138 @@
+"""A population: everything that defines a run before it starts, and how one is read back from a run directory.
+
+The model, the optimizer and its config, each chain's objective weights and label, and the seed.
+``anneal_population`` builds the population of one objective setting (the ``anneal`` command);
+``spider_mjx.sweep`` builds one that holds a grid of settings in blocks of chains.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+
+from spider_mjx import models, objective, optimizers
+from spider_mjx.anneal import AnnealConfig
+from spider_mjx.evolution import EvolutionConfig
+from spider_mjx.gradient import GradientConfig
+from spider_mjx.models import SpiderModel
+from spider_mjx.search import SearchConfig
+
+DEFAULT_ANNEALING = AnnealConfig(move_fraction=0.05)
+"""The annealer's settings for control tables, unless a run says otherwise: 5% of the values move in a proposal."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepBlocks:
+    """A population made of objective settings, each ``chains_per_setting`` consecutive chains."""
+
+    settings: tuple[str, ...]
+    chains_per_setting: int
+
+
+@dataclasses.dataclass
+class Population:
+    """Everything that defines a run: the model, the optimizer and its config, each chain's objective weights."""
+
+    command: str  # "anneal" or "sweep": what made it
+    model: SpiderModel
+    config: SearchConfig  # the optimizer's own config class
+    chain_weights: np.ndarray  # (chains, 4), objective.TERMS order
+    chain_labels: list[str]
+    seed: int
+    optimizer: str = "sa"
+    sweep: SweepBlocks | None = None
+
+    @property
+    def chains(self) -> int:
+        return self.chain_weights.shape[0]
+
+    def resolved(self) -> dict:
+        """The population as the JSON of ``config.json``."""
+        saved = {
+            "command": self.command, "model": self.model.name, "model_config": dataclasses.asdict(self.model.config),
+            "seed": self.seed, "chains": self.chains, "chain_weights": self.chain_weights.tolist(),
+            "chain_labels": self.chain_labels, "optimizer": self.optimizer,
+            "optimizer_config": {k: (np.asarray(v).tolist() if isinstance(v, (tuple, np.ndarray)) else v)
+                                 for k, v in dataclasses.asdict(self.config).items()},
+        }
+        if self.sweep is not None:
+            saved["sweep"] = {"settings": list(self.sweep.settings), "chains_per_setting": self.sweep.chains_per_setting}
+        return saved
+
+    @classmethod
+    def from_resolved(cls, saved: dict) -> "Population":
+        """The population of a ``config.json`` (run directories of renamed models included)."""
+        name = models.RENAMED.get(saved["model"], saved["model"])
+        model = models.load(name, **saved["model_config"])
+        settings = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["optimizer_config"].items()}
+        sweep = saved.get("sweep")
+        blocks = SweepBlocks(tuple(sweep["settings"]), sweep["chains_per_setting"]) if sweep else None
+        return cls(saved["command"], model, optimizers.module(saved["optimizer"]).Config(**settings),
+                   np.asarray(saved["chain_weights"], np.float32), list(saved["chain_labels"]), saved["seed"],
+                   saved["optimizer"], blocks)
+
+
+def initial_controls(model: SpiderModel, chains: int, key) -> jax.Array:
+    """Uniformly random control tables, as in the paper: (chains, prod(control_shape))."""
+    dim = int(np.prod(model.control_shape))
+    return jax.random.uniform(key, (chains, dim), minval=model.control_low, maxval=model.control_high)
+
+
+def load_model(name: str, backend: str = "auto", **settings) -> SpiderModel:
+    """``models.load`` with a simulator choice that only the rigid spider has (``auto``: its default)."""
+    if backend != "auto":
+        if models.check_name(name) != "rigid":
+            raise ValueError(f"--backend applies to the rigid model only, not {name}.")
+        settings["backend"] = backend
+    return models.load(name, **settings)
+
+
+def resolve_weights(model_name: str, preset: str | None = None, **overrides: float | None) -> objective.Weights:
+    """A preset of the model (default: its own) with any of ``energy``, ``velocity``, ``smoothness``, ``lateral``
+    replaced where given (None keeps the preset's)."""
+    presets = models.presets(model_name)
+    name = preset or models.default_preset(model_name)
+    if name not in presets:
+        raise ValueError(f"unknown preset {name!r} for model {model_name}; choose one of: {', '.join(presets)}.")
+    return dataclasses.replace(presets[name], **{k: v for k, v in overrides.items() if v is not None})
+
+
+def optimizer_config(optimizer: str, model: SpiderModel, chains: int, annealing: AnnealConfig = DEFAULT_ANNEALING,
+                     learning_rate: float | None = None, population_size: int = 16,
+                     std_init: float = 0.25) -> SearchConfig:
+    """The chosen optimizer's config: the budget and chunking of ``annealing``, the model's box.
+
+    ``annealing`` is the annealer's whole config (``sa``) or only its iterations and chunk size (the
+    others); ``learning_rate`` is Adam's (``gradient``, ``openes``; None: their own default);
+    ``population_size`` and ``std_init`` are the evolution strategies'.
+    """
+    box = {"low": model.control_low, "high": model.control_high}
+    if optimizer == "sa":
+        return dataclasses.replace(annealing, **box)
+    shared = {**box, "iterations": annealing.iterations, "chunk_size": annealing.chunk_size}
+    if learning_rate is not None:
+        shared["learning_rate"] = learning_rate
+    if optimizer == "gradient":
+        if model.name == "rigid":
+            raise ValueError("--optimizer gradient needs gradients through the physics, which only the pointmass "
+                             "model gives: MuJoCo C has none, and MJX's constraint solver blocks reverse mode "
+                             "(a while_loop; with one iteration its line search returns NaN gradients).")
+        return GradientConfig(**shared)
+    optimizers.module(optimizer)  # an unknown name is refused here
+    if chains % population_size:
+        raise ValueError(f"--chains {chains} must be a multiple of --population-size {population_size} "
+                         "(consecutive chains form one strategy).")
+    return EvolutionConfig(**shared, algorithm=optimizer, population_size=population_size, std_init=std_init)
+
+
+def anneal_population(model: SpiderModel, weights: objective.Weights, chains: int, seed: int = 0,
+                      optimizer: str = "sa", config: SearchConfig | None = None) -> Population:
+    """One objective setting for every chain (the ``anneal`` command); ``config`` defaults to the optimizer's
+    config from ``optimizer_config``."""
+    if chains <= 0:
+        raise ValueError("--chains must be positive.")
+    config = config if config is not None else optimizer_config(optimizer, model, chains)
+    return Population("anneal", model, config, objective.weight_matrix(weights, chains), [weights.label()] * chains,
+                      seed, optimizer)
