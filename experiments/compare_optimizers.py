@@ -2,8 +2,8 @@
 
 Usage (one GPU; a few minutes per model):
     python experiments/compare_optimizers.py --model rigid --out data/optimizers/rigid
-    python experiments/compare_optimizers.py --model pointmass --out experiments/optimizers_pointmass
-    python experiments/compare_optimizers.py --report experiments/optimizers_mjx experiments/optimizers_pointmass \
+    python experiments/compare_optimizers.py --model pointmass --out data/optimizers/pointmass
+    python experiments/compare_optimizers.py --report data/optimizers/rigid data/optimizers/pointmass \
         --figure docs/figures/optimizers.png
 
 For each (optimizer, seed) the same population size, the same objective (the model's default

@@ -1,7 +1,7 @@
 """Speed levers of the rigid spider on MJX, one at a time, each with its fidelity against MuJoCo C.
 
 Usage (on the GPU, with the host's CPUs for MuJoCo C):
-    python experiments/levers.py --out experiments/levers_h100.json
+    python experiments/levers.py --out data/levers_h100.json
 
 Per variant of the simulation settings: MJX throughput at one batch size (candidate-simulated
 seconds per second, median of 3 after a compile), and fidelity: the forward velocity of 8

@@ -1,7 +1,7 @@
 """How many chains fit on one GPU, per model: one evaluation at a time, and with micro-batches.
 
 Usage (on the GPU):
-    python experiments/max_chains.py --out experiments/max_chains_h100.json
+    python experiments/max_chains.py --out data/max_chains_h100.json
 
 For each model: XLA's memory analysis of one batched evaluation at two probe batches gives the
 bytes per candidate (the slope) and the fixed part; with the device's ``bytes_limit`` that gives

@@ -3,7 +3,7 @@
 Usage:
     spider-mjx sweep experiments/exp1_pointmass.toml --out runs/exp1
     spider-mjx sweep experiments/exp2_rigid.toml --out runs/exp2
-    python experiments/paper_findings.py runs/exp1 runs/exp2 --out experiments/findings.md
+    python experiments/paper_findings.py runs/exp1 runs/exp2 --out data/findings.md
 
 Each finding of the paper is turned into a measurable claim on the best chain of each setting;
 the table says whether it holds. "How good is the best gait" replays the best chain of the

@@ -1,7 +1,7 @@
 """Where an evaluator's device time goes: its GPU kernels ranked by total time, from a jax.profiler trace.
 
 Usage (on the GPU):
-    python experiments/profile_kernels.py --model pointmass --batch 65536 --out experiments/profile_pointmass_h100.json
+    python experiments/profile_kernels.py --model pointmass --batch 65536 --out data/profile_pointmass_h100.json
     python experiments/profile_kernels.py --trace perfetto_trace.json.gz --device "NVIDIA H100 80GB HBM3" \
         --batch 65536 --substeps 750 --out ...   # summarise a saved trace (its settings recorded as given)
 

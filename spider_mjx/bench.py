@@ -16,7 +16,6 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from evosax.algorithms import SimulatedAnnealing
 from mujoco import rollout
 
 from spider_mjx import anneal, models, objective, runs
@@ -143,6 +142,10 @@ def annealer_rows(model, batch, iterations) -> list[dict]:
 
 def evosax_row(model, energy, weights, x0, iterations, ours_s) -> dict:
     """evosax's SimulatedAnnealing, one strategy per chain (vmapped), on the same energy function."""
+    # Imported here: importing evosax starts JAX's backend, which a multi-process run must start only after
+    # jax.distributed.initialize (the command line imports this module before it joins the processes).
+    from evosax.algorithms import SimulatedAnnealing
+
     chains, dim = x0.shape
     strategy = SimulatedAnnealing(population_size=1, solution=jnp.zeros(dim))
     params = strategy.default_params

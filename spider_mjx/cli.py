@@ -19,7 +19,7 @@ from typing import Annotated, Literal, Union  # noqa: E402
 
 import tyro  # noqa: E402
 
-from spider_mjx import bench, experiment, population, sharding, sweep  # noqa: E402
+from spider_mjx import bench, experiment, models, population, sharding, sweep  # noqa: E402
 from spider_mjx.anneal import AnnealConfig  # noqa: E402
 from spider_mjx.experiment import RunOptions  # noqa: E402
 
@@ -103,7 +103,7 @@ class Anneal:
 
 @dataclasses.dataclass(frozen=True)
 class Sweep:
-    """Sweep objective weights and annealing settings as one population (TOML config, see README)."""
+    """Sweep objective weights and annealing settings as one population (a TOML config: spider_mjx/sweep.py documents the format)."""
 
     config: tyro.conf.Positional[Path]
     """TOML sweep config (experiments/*.toml are the paper's)."""
@@ -191,7 +191,22 @@ def replay(args: Replay) -> dict:
     return experiment.replay(args.run, args.chain, args.seconds, args.rerun, video)
 
 
+def renamed_value(argv: list[str]) -> str | None:
+    """The sentence for a ``--model`` value that names a model by its former name, if one does."""
+    for i, arg in enumerate(argv):
+        flag, _, value = arg.partition("=")
+        if flag == "--model":
+            value = value or (argv[i + 1] if i + 1 < len(argv) else "")
+            if value in models.RENAMED:
+                return f"--model {value} is now --model {models.RENAMED[value]} (--backend mjx|mujoco picks its simulator)."
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
+    renamed = renamed_value(sys.argv[1:] if argv is None else argv)
+    if renamed is not None:
+        print(f"spider-mjx: error: {renamed}", file=sys.stderr)
+        return 2
     try:
         # Config dataclasses validate themselves while tyro builds them.
         command = tyro.cli(Command, args=argv, prog="spider-mjx", config=(tyro.conf.OmitArgPrefixes,))

@@ -107,8 +107,9 @@ def stacked(history: dict) -> dict:
 
 
 def write_recording(path: Path, model: SpiderModel, history, logged, labels, tables, replayed,
-                    series=optimizers.module("sa").SERIES) -> None:
-    """Chain series and replays into an .rrd, written beside the target and moved into place."""
+                    series: tuple[str, ...] = ()) -> None:
+    """Chain series (the optimizer's ``series`` of ``history``) and replays into an .rrd, written beside the
+    target and moved into place."""
     tmp = path.with_name(f".{path.name}.tmp")
     rec = recording.open_recording("save", tmp, series)
     recording.label_chains(rec, logged, labels, series)

@@ -19,8 +19,8 @@ gradient had a NaN or inf, which are then skipped).
 Only the point-mass spider is differentiable. The rigid spider is not: MuJoCo C has no gradients,
 and MJX 3.17's constraint solver runs a ``lax.while_loop`` that reverse mode cannot cross unless
 the solver makes exactly one iteration; with one iteration the line search takes the norm of a
-zero search direction (``solver._linesearch``) and every gradient is NaN, in the air as on the
-ground (measured: 40 steps of the spider 1 m above the floor, all 16 control gradients NaN).
+zero search direction (in MJX's line search) and every gradient is NaN, in the air as on the
+ground.
 """
 
 from __future__ import annotations

@@ -23,3 +23,12 @@ def test_in_slices_keeps_order_and_pads_to_equal_slices():
     sliced = batching.in_slices(terms_fn, divisible, largest=2)
     np.testing.assert_array_equal(np.asarray(sliced["first"]), np.asarray(divisible[:, 0]))
     assert seen[-1] == 2
+
+
+def test_evaluation_memory_grows_with_the_batch_and_a_cpu_sets_no_micro_batch():
+    def terms_fn(t):
+        return {"sum": jnp.sum(jnp.sin(t) ** 2, axis=(1, 2))}
+
+    small, large = batching.evaluation_bytes(terms_fn, (4, 8), 16), batching.evaluation_bytes(terms_fn, (4, 8), 64)
+    assert large - small >= 48 * 4 * 8 * 4  # at least the 48 more float32 tables it takes as arguments
+    assert batching.auto_micro_batch(terms_fn, (4, 8), 64) is None  # a CPU reports no device memory limit

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from spider_mjx import cli
+from spider_mjx import cli, models, optimizers
 
 
 def run_cli(*args):
@@ -78,3 +78,16 @@ def test_main_job_writes_a_run_directory_and_replays(tmp_path, capsys):
 def test_replay_of_a_missing_directory_is_one_sentence(tmp_path, capsys):
     assert cli.main(["replay", str(tmp_path / "nothing")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_the_flags_offer_every_model_and_optimizer():
+    assert cli.ModelName.__args__ == models.NAMES
+    assert cli.OptimizerName.__args__ == optimizers.NAMES
+
+
+@pytest.mark.parametrize("args", [["--model", "mjx"], ["--model=mjx", "--backend", "mujoco"]])
+def test_the_former_model_name_is_one_sentence_naming_the_new_one(tmp_path, capsys, args):
+    assert cli.main(["anneal", "--out", str(tmp_path / "run"), *args]) == 2
+    err = capsys.readouterr().err
+    assert "--model rigid" in err and err.count("\n") == 1
+    assert not (tmp_path / "run").exists()

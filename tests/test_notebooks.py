@@ -52,4 +52,4 @@ def test_paper_findings_table(tiny_sweeps, tmp_path):
     text = paper_findings.main([str(tiny_sweeps["exp1"]), str(tiny_sweeps["exp2"]), "--out", str(out), "--seconds", "0.5"])
     assert out.read_text() == text
     assert text.count("| I.") == 4 and text.count("| II.") == 5
-    assert "| pointmass |" in text and "| mjx |" in text
+    assert "| pointmass |" in text and "| rigid |" in text

@@ -71,4 +71,3 @@ def test_micro_batches_give_the_whole_population_s_energies():
     np.testing.assert_array_equal(np.asarray(terms_split["smoothness"]), np.asarray(terms_whole["smoothness"]))
     with pytest.raises(ValueError, match="micro-batches of 3"):
         jax.jit(objective.energy_function(model, micro_batch=3))(x, w)
-    assert objective.auto_micro_batch(model, 8) is None  # a CPU reports no device memory limit

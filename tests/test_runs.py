@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from spider_mjx import cli, driver, experiment, models, population, runs
+from spider_mjx import anneal, cli, driver, experiment, models, population, runs
 from spider_mjx.viz import recording
 
 RUN = ["--chains", "4", "--iterations", "12", "--chunk-size", "3", "--duration-s", "0.3", "--no-progress",
@@ -72,7 +72,7 @@ def test_a_run_writes_every_file(reference):
 def test_recording_holds_chain_series_and_replays(reference):
     rows = entity_rows(reference / "recording.rrd")
     for chain in range(4):
-        for series in recording.CHAIN_SERIES:
+        for series in anneal.SERIES:
             assert rows[f"/chains/c{chain:03d}/{series}"] == 4 + 1  # 4 chunks + the static series name
     ticks = 50 + 30  # settle 0.5 s + scored 0.3 s at 10 ms
     replayed = [p for p in rows if p.startswith("/replay/c") and p.endswith("/points")]

@@ -42,6 +42,7 @@ def test_grid_and_list_expand_to_settings():
     [
         ('model = "pointmass"\nbogus = 1\n[grid]\nvelocity = [1.0]', "bogus"),
         ('model = "hexapod"\n[grid]\nvelocity = [1.0]', "model"),
+        ('model = "mjx"\n[grid]\nvelocity = [1.0]', "now called 'rigid'"),
         ('model = "pointmass"\nchains_per_setting = "many"\n[grid]\nvelocity = [1.0]', "chains_per_setting"),
         ('model = "pointmass"\n[grid]\nspeed = [1.0]', "speed"),
         ('model = "pointmass"\n[grid]\nvelocity = []', "velocity"),

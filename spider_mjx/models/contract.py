@@ -9,7 +9,7 @@ every model alike and never its private names.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -66,6 +66,7 @@ class Trajectory:
         return self.time_s > 0
 
 
+@runtime_checkable
 class SpiderModel(Protocol):
     """What every spider model offers (``models.load(name)`` returns one)."""
 

@@ -16,7 +16,6 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from spider_mjx.anneal import SERIES as CHAIN_SERIES  # the annealer's; other optimizers pass their own
 from spider_mjx.models import SpiderModel, Trajectory
 
 APPLICATION = "spider_mjx"
@@ -28,8 +27,8 @@ def mj_to_rerun_quat(quat_wxyz) -> np.ndarray:
     return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
 
 
-def blueprint(series=CHAIN_SERIES) -> rrb.Blueprint:
-    """Open on the 3-D replay beside one time-series view per chain series."""
+def blueprint(series: tuple[str, ...]) -> rrb.Blueprint:
+    """Open on the 3-D replay beside one time-series view per chain series (an optimizer's ``SERIES``)."""
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin="/replay", name="best gaits"),
@@ -41,7 +40,7 @@ def blueprint(series=CHAIN_SERIES) -> rrb.Blueprint:
     )
 
 
-def open_recording(mode: str, path: Path | None, series=CHAIN_SERIES) -> rr.RecordingStream | None:
+def open_recording(mode: str, path: Path | None, series: tuple[str, ...] = ()) -> rr.RecordingStream | None:
     """A recording stream that saves to ``path`` (mode 'save') or feeds a viewer ('spawn')."""
     if mode == "off":
         return None
@@ -60,13 +59,13 @@ def chain_path(chain: int) -> str:
     return f"chains/c{chain:03d}"
 
 
-def label_chains(rec: rr.RecordingStream, chains: list[int], labels: list[str], series=CHAIN_SERIES) -> None:
+def label_chains(rec: rr.RecordingStream, chains: list[int], labels: list[str], series: tuple[str, ...]) -> None:
     for chain, label in zip(chains, labels):
         for name in series:
             rec.log(f"{chain_path(chain)}/{name}", rr.SeriesLines(names=f"c{chain:03d} {label}"), static=True)
 
 
-def log_chain_history(rec: rr.RecordingStream, history: dict, chains: list[int], series=CHAIN_SERIES) -> None:
+def log_chain_history(rec: rr.RecordingStream, history: dict, chains: list[int], series: tuple[str, ...]) -> None:
     """Send (rows, chains) history arrays as columns on the ``iteration`` timeline."""
     iterations = np.asarray(history["iteration"])[:, 0]
     index = [rr.TimeColumn("iteration", sequence=iterations)]

@@ -13,7 +13,7 @@
   angular velocity (within +-pi rad/s) moves the motor's set point, and a servo (5 N m/rad,
   joint damping 0.05 N m s/rad) drives the joint after it with torque capped at 0.6 N m.
 
-  Solver settings, measured against MuJoCo C (README): MJX and C agree to ~1e-4 in qpos over
+  Solver settings, chosen against MuJoCo C (docs/performance.md): MJX and C agree to ~1e-4 in qpos over
   3.5 s only with the Euler integrator and elliptic friction cones. With implicitfast they part
   within one step once a motor's torque saturates in the air, and with pyramidal cones within a
   few steps of a foot touching down. The motor armature (2e-3 kg m^2, a geared motor's rotor)

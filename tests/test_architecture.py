@@ -1,0 +1,153 @@
+"""The import graph keeps to docs/architecture.md: layers, no cycles, no imports inside functions, no private names."""
+
+import ast
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "spider_mjx"
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+MODULES = {module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def layers() -> tuple[dict, dict]:
+    """(module -> layer, layer -> layers it may import) from the table of docs/architecture.md."""
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    of, allowed = {}, {}
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) != 3 or cells[0] in ("layer", "---") or not cells[1].startswith("`"):
+            continue
+        layer, modules, may = cells
+        for name in re.findall(r"`([\w.]+)`", modules):
+            of[f"spider_mjx.{name}"] = layer
+        allowed[layer] = {m.strip() for m in may.split(",")}
+    return of, allowed
+
+
+def package_imports(path: Path) -> list[tuple[str, bool, int]]:
+    """(imported package module, inside a function?, line) of every import of the package in a file."""
+    tree = ast.parse(path.read_text())
+    found = []
+
+    def visit(node, in_function):
+        for child in ast.iter_child_nodes(node):
+            inner = in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
+            if isinstance(child, ast.Import):
+                found.extend((a.name, in_function, child.lineno) for a in child.names if a.name.startswith("spider_mjx"))
+            elif isinstance(child, ast.ImportFrom) and child.module and child.module.startswith("spider_mjx"):
+                for alias in child.names:
+                    sub = f"{child.module}.{alias.name}"
+                    found.append((sub if sub in MODULES else child.module, in_function, child.lineno))
+            visit(child, inner)
+
+    visit(tree, False)
+    return found
+
+
+def test_every_module_has_a_layer():
+    of, _ = layers()
+    missing = sorted(set(MODULES) - set(of) - {"spider_mjx"})
+    assert not missing, f"modules without a layer in docs/architecture.md: {missing}"
+    assert not sorted(set(of) - set(MODULES)), "docs/architecture.md names modules that do not exist"
+
+
+def test_imports_keep_to_the_layers_and_none_sits_in_a_function():
+    of, allowed = layers()
+    problems = []
+    for name, path in MODULES.items():
+        for target, in_function, line in package_imports(path):
+            where = f"{path.relative_to(ROOT)}:{line} imports {target}"
+            if in_function:
+                problems.append(f"{where} inside a function")
+            if target == "spider_mjx" or name == "spider_mjx":
+                continue
+            if of[target] not in allowed[of[name]]:
+                problems.append(f"{where}: {of[name]} may not import {of[target]}")
+    assert not problems, "\n".join(problems)
+
+
+def test_the_import_graph_has_no_cycle():
+    graph = {name: {t for t, _, _ in package_imports(path) if t != name} for name, path in MODULES.items()}
+    # A package's __init__ is imported with each of its modules; that edge is not a dependency.
+    graph = {name: {t for t in targets if not name.startswith(t + ".")} for name, targets in graph.items()}
+    state = {}
+
+    def visit(node, trail):
+        if state.get(node) == "done":
+            return
+        assert state.get(node) != "open", f"import cycle: {' -> '.join(trail + [node])}"
+        state[node] = "open"
+        for target in graph.get(node, ()):
+            visit(target, trail + [node])
+        state[node] = "done"
+
+    for name in graph:
+        visit(name, [])
+
+
+def shown(path: Path) -> str:
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else path.name
+
+
+def private_uses(path: Path):
+    """Names with a leading underscore that a file takes from a module of the package other than itself."""
+    tree = ast.parse(path.read_text())
+    aliases = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith("spider_mjx"):
+                    aliases[a.asname or a.name.split(".")[0]] = a.name
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("spider_mjx"):
+            for a in node.names:
+                if a.name.startswith("_"):
+                    yield f"{shown(path)}:{node.lineno} imports {node.module}.{a.name}"
+                elif f"{node.module}.{a.name}" in MODULES:
+                    aliases[a.asname or a.name] = f"{node.module}.{a.name}"
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+                and isinstance(node.value, ast.Name) and node.value.id in aliases):
+            yield f"{shown(path)}:{node.lineno} uses {aliases[node.value.id]}.{node.attr}"
+
+
+def test_nothing_outside_a_module_uses_its_underscore_names():
+    files = [*PACKAGE.rglob("*.py"), *(ROOT / "tests").glob("*.py"), *(ROOT / "experiments").glob("*.py"),
+             *(ROOT / "notebooks").glob("*.py")]
+    problems = [p for f in files for p in private_uses(f)]
+    assert not problems, "\n".join(problems)
+
+
+def test_private_use_is_found(tmp_path):
+    # The check itself: a file that reaches into a model's private names is reported, once per use.
+    sample = tmp_path / "sample.py"
+    sample.write_text("from spider_mjx.models import rigid\nrigid._Layout\nfrom spider_mjx.anneal import _propose\n")
+    assert len(list(private_uses(sample))) == 2
+
+
+def test_importing_the_command_line_starts_no_jax_backend():
+    # A multi-process run must call jax.distributed.initialize before JAX's backend starts.
+    code = "import jax._src.xla_bridge as xb, spider_mjx.cli; print(bool(xb._backends))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                         env={"JAX_PLATFORMS": "cpu", "PATH": ""})
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("module", ["spider_mjx.anneal", "spider_mjx.models", "spider_mjx.experiment"])
+def test_the_library_imports_without_the_cli_library(module):
+    code = f"import sys, {module}; print('tyro' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                         env={"JAX_PLATFORMS": "cpu", "PATH": ""})
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
