@@ -168,6 +168,8 @@ def evosax_row(model, energy, weights, x0, iterations, ours_s) -> dict:
 
 
 def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = GROUPS) -> list[dict]:
+    if out is not None:
+        runs.check_writable(Path(out), "--out", create_folder=True)  # before any row runs
     gpu = any(d.platform == "gpu" for d in jax.devices())
     threads = os.cpu_count() or 1
     if smoke:
@@ -194,9 +196,9 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
               "groups": list(groups), "rows": rows}
     print(format_rows(result))
     if out is not None:
-        Path(out).parent.mkdir(parents=True, exist_ok=True)
         runs.atomic_write_json(Path(out), result)
         throughput_plot(result, Path(out).with_suffix(".png"))
+        print(f"wrote {out} and {Path(out).with_suffix('.png')}")
     return rows
 
 

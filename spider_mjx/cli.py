@@ -159,10 +159,26 @@ Command = Union[
 ]
 
 
+def settings_given(args: Anneal) -> list[str]:
+    """The flags of ``args`` that differ from their defaults and would change what a run computes."""
+    default = Anneal()
+    given = [f.name for f in dataclasses.fields(Anneal)
+             if f.name not in ("resume", "run", "annealing") and getattr(args, f.name) != getattr(default, f.name)]
+    given += ["backend"] if args.run.backend != default.run.backend else []
+    given += [f.name for f in dataclasses.fields(AnnealConfig)
+              if getattr(args.annealing, f.name) != getattr(default.annealing, f.name)]
+    return ["--" + name.replace("_", "-") for name in given]
+
+
 def anneal(args: Anneal) -> dict:
-    args.run.join_processes()
     if args.resume is not None:
+        given = settings_given(args)
+        if given:
+            raise ValueError(f"{', '.join(given)} cannot be given with --resume: a resumed run keeps the settings of "
+                             f"{args.resume / 'config.json'} (only reporting, checkpoint and process flags may change).")
+        args.run.join_processes()
         return experiment.resume(args.resume, args.run.options)
+    args.run.join_processes()
     if args.chains <= 0:
         raise ValueError("--chains must be positive.")
     if args.duration_s is not None and not args.duration_s > 0:
@@ -222,7 +238,10 @@ def main(argv: list[str] | None = None) -> int:
             run_sweep(command)
         elif isinstance(command, Bench):
             bench.run(command.smoke, command.out, command.groups)
-    except (ValueError, FileNotFoundError, experiment.RunInterrupted) as err:
+    except experiment.RunInterrupted as err:
+        print(f"spider-mjx: {err}", file=sys.stderr)
+        return 130  # the shell's code for a command stopped by Ctrl-C (128 + SIGINT)
+    except (ValueError, FileNotFoundError) as err:
         print(f"spider-mjx: error: {err}", file=sys.stderr)
         return 2
     return 0

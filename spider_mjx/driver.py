@@ -116,7 +116,8 @@ def interrupt_after_chunk():
         if pressed:
             raise KeyboardInterrupt
         pressed.append(signum)
-        print("\nstopping after the running chunk (press Ctrl-C again to stop at once, losing it)", file=sys.stderr)
+        # On a line of its own, above a progress bar if one is shown.
+        tqdm.write("stopping after the running chunk (press Ctrl-C again to stop at once, losing it)", file=sys.stderr)
 
     previous = signal.signal(signal.SIGINT, on_interrupt)
     try:

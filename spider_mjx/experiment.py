@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import platform
+import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -139,6 +140,7 @@ class Run:
             sharding.check_divisible(chains, sharding.chain_mesh())  # before anything compiles
         if state is None:
             runs.atomic_write_json(self.out / "config.json", population.resolved())
+            report("compiling and evaluating the initial population ...")
             state = self.method.init(self.energy_fn, self.x0, key=self.key, config=population.config,
                                      chain_params=population.chain_weights)
             runs.save_checkpoint(self.out, state, {}, population.optimizer)
@@ -149,9 +151,24 @@ class Run:
     @classmethod
     def start(cls, population: Population, out: Path, options: RunOptions = RunOptions(), overwrite: bool = False,
               report: Callable[[str], None] = print) -> "Run":
-        """A new run directory (refused if ``out`` is not empty, unless ``overwrite``) with the initial state."""
+        """A new run directory (refused if ``out`` is not empty, unless ``overwrite``) with the initial state.
+
+        A run that cannot start (a setting refused, an evaluation that fails) leaves nothing behind:
+        a directory it created is removed again, and in one that existed the files it wrote.
+        """
         check_micro_batch(options.micro_batch, population.chains)
-        return cls(population, runs.prepare(out, overwrite), options, None, {}, report)
+        population.check()
+        existed = Path(out).exists()
+        out = runs.prepare(out, overwrite)
+        try:
+            return cls(population, out, options, None, {}, report)
+        except Exception:
+            if not existed:
+                shutil.rmtree(out, ignore_errors=True)
+            else:
+                for name in ("config.json", runs.CHECKPOINT):
+                    (out / name).unlink(missing_ok=True)
+            raise
 
     @classmethod
     def resume(cls, out: Path, options: RunOptions = RunOptions(), report: Callable[[str], None] = print) -> "Run":
@@ -160,9 +177,19 @@ class Run:
         if not (out / "config.json").is_file():
             raise FileNotFoundError(f"{out / 'config.json'} does not exist; is {out} a run directory?")
         population = Population.from_resolved(json.loads((out / "config.json").read_text()))
-        state, history, used = runs.load_checkpoint(out)
+        if not runs.has_checkpoint(out):
+            # Stopped before its first checkpoint: config.json holds everything, the seed included.
+            report(f"{out} has no checkpoint yet: starting its run from the beginning")
+            return cls(population, out, options, None, {}, report)
+        state, history, used = runs.load_checkpoint(out, report)
         report(f"resuming {out} from {used.name} at iteration {int(state.iteration)} of {population.config.iterations}")
         return cls(population, out, options, state, history, report)
+
+    @property
+    def finished(self) -> bool:
+        """Whether every iteration is done and the results are written."""
+        done = int(self.state.iteration) >= self.population.config.iterations
+        return done and (self.out / "summary.json").is_file()
 
     def optimise(self) -> driver.Result:
         """Every remaining iteration, checkpointing as it goes; Ctrl-C raises RunInterrupted after saving."""
@@ -189,6 +216,8 @@ class Run:
                                             series)
 
         self.evaluations_before = int(np.sum(np.asarray(self.state.evaluations)))  # the run donates the state
+        if int(self.state.iteration) < population.config.iterations:
+            self.report("compiling the optimizer's chunk (the first one waits for it) ...")
         started = time.perf_counter()
         try:
             result = driver.run(self.method, self.energy_fn, self.x0, key=self.key, config=population.config,
@@ -285,8 +314,16 @@ def run(population: Population, out: Path, options: RunOptions = RunOptions(), o
 
 
 def resume(out: Path, options: RunOptions = RunOptions(), report: Callable[[str], None] = print) -> dict:
-    """Continue the interrupted run in ``out`` to its end; returns the summary."""
-    return Run.resume(out, options, report).complete()
+    """Continue the interrupted run in ``out`` to its end; returns the summary.
+
+    A finished run is left as it is (its summary is returned): there is nothing to continue.
+    """
+    run = Run.resume(out, options, report)
+    if run.finished:
+        report(f"{out} is finished (iteration {int(run.state.iteration)} of {run.population.config.iterations}): "
+               "nothing to do; its results stand")
+        return json.loads((Path(out) / "summary.json").read_text())
+    return run.complete()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -305,6 +342,7 @@ class VideoRequest:
             raise ValueError(f"--mp4 must name a .mp4 file, got {mp4}.")
         if not mp4.parent.is_dir():
             raise ValueError(f"the folder of --mp4 does not exist: {mp4.parent}.")
+        runs.check_writable(mp4, "--mp4")
         for name, value in (("--width", self.width), ("--height", self.height)):
             if not (16 <= value <= 4096 and value % 2 == 0):
                 raise ValueError(f"{name} must be an even number of pixels in [16, 4096], got {value}.")
@@ -332,6 +370,8 @@ def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None
         raise ValueError(f"--chain must lie in [0, {controls.shape[0] - 1}], got {chain}.")
     if mp4 is not None:
         mp4.check()
+    if rerun == "save":
+        runs.check_writable(run_dir / "replay.rrd", "--rerun save (into the run directory)")
     settings = {**saved_config["model_config"], **({} if seconds is None else {"duration_s": seconds})}
     model = models.load(models.RENAMED.get(saved_config["model"], saved_config["model"]), **settings)
     terms = jax.device_get(model.evaluate(controls[chain][None]))

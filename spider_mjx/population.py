@@ -12,7 +12,7 @@ import dataclasses
 import jax
 import numpy as np
 
-from spider_mjx import models, objective, optimizers
+from spider_mjx import models, objective, optimizers, search
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.evolution import EvolutionConfig
 from spider_mjx.gradient import GradientConfig
@@ -47,6 +47,18 @@ class Population:
     @property
     def chains(self) -> int:
         return self.chain_weights.shape[0]
+
+    def check(self) -> None:
+        """Refuse, in one sentence, an optimizer config that does not fit the chains (before anything is written)."""
+        config, chains = self.config, self.chains
+        if isinstance(config, AnnealConfig):
+            for name in ("cooling_factor", "initial_temperature"):
+                values = np.asarray(getattr(config, name) if getattr(config, name) is not None else 1.0)
+                if values.ndim == 1 and values.shape[0] != chains:
+                    raise ValueError(f"--{name.replace('_', '-')} gives {values.shape[0]} values for {chains} chains: "
+                                     "give one value, or one per chain.")
+        if isinstance(config, EvolutionConfig):
+            search.check_groups(chains, config.population_size, self.chain_weights, "strategies (population_size)")
 
     def resolved(self) -> dict:
         """The population as the JSON of ``config.json``."""

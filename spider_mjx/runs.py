@@ -67,16 +67,46 @@ def _jsonable(obj):
     raise TypeError(f"cannot write {type(obj).__name__} to JSON")
 
 
+def check_writable(path: Path, flag: str, create_folder: bool = False) -> None:
+    """One sentence naming ``flag`` unless a file can be created at ``path``: its folder exists (or, with
+    ``create_folder``, can be made) and is writable."""
+    parent = Path(path).parent
+    blocking = next((p for p in (parent, *parent.parents) if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        raise ValueError(f"{flag} {path} lies below {blocking}, which is a file.")
+    if create_folder and not parent.exists():
+        try:
+            parent.mkdir(parents=True)
+        except OSError as err:
+            raise ValueError(f"{flag} {path}: the folder {parent} cannot be created: {err.strerror.lower()}.") from None
+    if not parent.is_dir():
+        raise ValueError(f"{flag} {path}: the folder {parent} does not exist.")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"{flag} {path}: the folder {parent} is not writable.")
+
+
 def prepare(out: Path, overwrite: bool) -> Path:
-    """Create the run directory, refusing to reuse a non-empty one unless ``overwrite`` (process 0 only)."""
+    """Create the run directory, refusing to reuse a non-empty one unless ``overwrite`` (process 0 only).
+
+    Every refusal is one sentence naming ``--out``: a path that is a file or lies below one, a
+    folder that cannot be created or written, a directory that is not empty.
+    """
     out = Path(out)
     if not sharding.is_writer():
         return out
     if out.exists() and not out.is_dir():
-        raise ValueError(f"{out} exists and is not a directory.")
+        raise ValueError(f"--out {out} exists and is not a directory.")
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise ValueError(f"run directory {out} already exists and is not empty; pass --overwrite or choose another --out.")
-    out.mkdir(parents=True, exist_ok=True)
+    blocking = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        raise ValueError(f"--out {out} lies below {blocking}, which is a file.")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"--out {out} cannot be created: {err.strerror.lower()}.") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise ValueError(f"--out {out} is not writable.")
     return out
 
 
@@ -84,10 +114,13 @@ def prepare(out: Path, overwrite: bool) -> Path:
 # A checkpoint is one .npz holding every leaf of the optimizer's state (PRNG keys as raw key
 # data), the optimizer's name, the history rows so far, and a SHA-256 of all of it. The newest is
 # checkpoint.npz; the one before it is kept as checkpoint.prev.npz, so a checkpoint that fails its
-# checksum (a torn copy, a bad disk) falls back to the previous one.
+# checksum (a torn copy, a bad disk) falls back to the previous one. An unreadable newest
+# checkpoint is set aside as checkpoint.corrupt.npz when the previous one is used, so that the
+# next write cannot rotate it over the good one.
 
 CHECKPOINT = "checkpoint.npz"
 PREVIOUS_CHECKPOINT = "checkpoint.prev.npz"
+CORRUPT_CHECKPOINT = "checkpoint.corrupt.npz"
 
 
 def _flatten_state(state) -> dict:
@@ -154,17 +187,41 @@ def _read_checkpoint(path: Path):
     return state_type(**fields), history
 
 
-def load_checkpoint(out: Path):
-    """(state, history, path used) from the newest readable checkpoint of a run directory."""
+def has_checkpoint(out: Path) -> bool:
+    """Whether a run directory holds any checkpoint, readable or not."""
+    return any((Path(out) / name).exists() for name in (CHECKPOINT, PREVIOUS_CHECKPOINT))
+
+
+def _problem(err: Exception) -> str:
+    """What is wrong with a checkpoint file, in a few words (not the reader's own advice)."""
+    if isinstance(err, ValueError) and "checksum" in str(err):
+        return "fails its checksum"
+    return "is not a readable checkpoint file"
+
+
+def load_checkpoint(out: Path, report=None):
+    """(state, history, path used) from the newest readable checkpoint of a run directory.
+
+    When the newest is unreadable and the previous one is used, the newest is renamed to
+    ``checkpoint.corrupt.npz`` and ``report`` (a callable taking a sentence) is told.
+    """
+    out = Path(out)
     problems = []
     for name in (CHECKPOINT, PREVIOUS_CHECKPOINT):
-        path = Path(out) / name
+        path = out / name
         if not path.exists():
             continue
         try:
             state, history = _read_checkpoint(path)
-            return state, history, path
         except Exception as err:  # a torn or corrupted file: fall back to the previous one
-            problems.append(f"{name}: {err}")
-    detail = f" ({'; '.join(problems)})" if problems else ""
+            problems.append((name, _problem(err)))
+            continue
+        if problems:
+            bad, why = problems[0]
+            if sharding.is_writer():
+                os.replace(out / bad, out / CORRUPT_CHECKPOINT)
+            if report is not None:
+                report(f"{bad} {why}: kept aside as {CORRUPT_CHECKPOINT}; using {name} instead.")
+        return state, history, path
+    detail = f" ({'; '.join(f'{name} {why}' for name, why in problems)})" if problems else ""
     raise FileNotFoundError(f"no readable checkpoint in {out}{detail}.")

@@ -39,6 +39,9 @@ def test_bad_flag_exits_2_without_traceback():
         (["--duration-s", "0"], "duration"),
         (["--chains", "4", "--micro-batch", "3"], "does not divide"),
         (["--micro-batch", "-1"], "micro-batch"),
+        (["--cooling-factor", "0.9", "0.8", "0.7", "--chains", "8"], "--cooling-factor gives 3 values for 8 chains"),
+        (["--initial-temperature", "1", "2", "--chains", "4"], "--initial-temperature gives 2 values for 4 chains"),
+        (["--optimizer", "cmaes", "--chains", "20"], "multiple of --population-size"),
     ],
 )
 def test_bad_values_refused_before_anything_is_written(tmp_path, capsys, args, message):
@@ -54,6 +57,7 @@ def test_main_job_writes_a_run_directory_and_replays(tmp_path, capsys):
     args = ["anneal", "--out", str(out), "--chains", "4", "--iterations", "6", "--chunk-size", "3",
             "--duration-s", "0.2", "--no-progress"]
     assert cli.main(args) == 0
+    assert "compiling" in capsys.readouterr().out  # said before the first chunk's wait
     summary = json.loads((out / "summary.json").read_text())
     for key in ("best_energy", "evaluations", "forward_velocity_m_per_s", "best_terms", "wall_time_s", "device",
                 "versions"):
@@ -91,3 +95,20 @@ def test_the_former_model_name_is_one_sentence_naming_the_new_one(tmp_path, caps
     err = capsys.readouterr().err
     assert "--model rigid" in err and err.count("\n") == 1
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("where, message", [("file/run", "which is a file"), ("/proc/spider_mjx/run", "cannot be created")])
+def test_an_output_that_cannot_be_made_is_one_sentence(tmp_path, capsys, where, message):
+    (tmp_path / "file").write_text("a file")
+    out = tmp_path / where if not where.startswith("/") else where
+    assert cli.main(["anneal", "--out", str(out), "--chains", "2"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and f"--out {out}" in err and err.count("\n") == 1 and "Traceback" not in err
+    assert (tmp_path / "file").read_text() == "a file"
+
+
+def test_bench_refuses_an_output_below_a_file_before_any_row(tmp_path, capsys):
+    (tmp_path / "file").write_text("a file")
+    assert cli.main(["bench", "--smoke", "--out", str(tmp_path / "file" / "bench.json")]) == 2
+    captured = capsys.readouterr()
+    assert "--out" in captured.err and "which is a file" in captured.err and captured.out == ""

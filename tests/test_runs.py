@@ -104,7 +104,7 @@ def interrupted_run(out, monkeypatch, at_iteration, args=RUN, presses=1):
 
     with monkeypatch.context() as patch:
         patch.setattr(driver, "run", run_then_interrupt)
-        assert cli.main(["anneal", "--out", str(out), *args]) == 2
+        assert cli.main(["anneal", "--out", str(out), *args]) == 130
 
 
 def test_resume_after_interrupt_at_a_chunk_boundary_is_exact(reference, tmp_path, monkeypatch):
@@ -155,12 +155,58 @@ def test_torn_checkpoint_falls_back_to_the_previous_one(reference, tmp_path, mon
     out = tmp_path / "torn"
     interrupted_run(out, monkeypatch, at_iteration=6)
     latest = out / runs.CHECKPOINT
-    latest.write_bytes(latest.read_bytes()[: latest.stat().st_size // 2])  # torn
-    state, _, used = runs.load_checkpoint(out)
+    torn = latest.read_bytes()[: latest.stat().st_size // 2]
+    latest.write_bytes(torn)
+    said = []
+    state, _, used = runs.load_checkpoint(out, said.append)
     # The previous checkpoint is the one written after the same chunk, before Ctrl-C saved again.
     assert used.name == runs.PREVIOUS_CHECKPOINT and int(state.iteration) == 6
+    # The fallback is announced, and the torn file is kept aside, where no later write rotates it over the good one.
+    assert said == [f"{runs.CHECKPOINT} is not a readable checkpoint file: kept aside as {runs.CORRUPT_CHECKPOINT}; "
+                    f"using {runs.PREVIOUS_CHECKPOINT} instead."]
+    assert (out / runs.CORRUPT_CHECKPOINT).read_bytes() == torn and not latest.exists()
     assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
     assert_same_run(reference, out)
+    assert (out / runs.CORRUPT_CHECKPOINT).read_bytes() == torn
+
+
+def test_two_unreadable_checkpoints_are_one_sentence_without_the_reader_s_advice(tmp_path, capsys):
+    (tmp_path / "config.json").write_text("{}")
+    (tmp_path / runs.CHECKPOINT).write_bytes(b"not a checkpoint")
+    (tmp_path / runs.PREVIOUS_CHECKPOINT).write_bytes(b"PK\x03\x04 torn")
+    with pytest.raises(FileNotFoundError) as err:
+        runs.load_checkpoint(tmp_path)
+    message = str(err.value)
+    assert "pickle" not in message and message.count(".") <= 6
+    assert f"{runs.CHECKPOINT} is not a readable checkpoint file" in message
+
+
+def test_a_run_stopped_before_its_first_checkpoint_resumes_from_the_beginning(reference, tmp_path, monkeypatch):
+    out = tmp_path / "early"
+    interrupted_run(out, monkeypatch, at_iteration=3)
+    for name in (runs.CHECKPOINT, runs.PREVIOUS_CHECKPOINT):  # as if killed before any checkpoint was written
+        (out / name).unlink(missing_ok=True)
+    assert sorted(p.name for p in out.iterdir()) == ["config.json"]
+    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert_same_run(reference, out)
+
+
+def test_resuming_a_finished_run_changes_nothing(reference, capsys):
+    before = {p.name: p.read_bytes() for p in reference.iterdir()}
+    assert cli.main(["anneal", "--resume", str(reference), "--no-progress"]) == 0
+    assert "is finished (iteration 12 of 12): nothing to do" in capsys.readouterr().out
+    assert {p.name: p.read_bytes() for p in reference.iterdir()} == before
+
+
+@pytest.mark.parametrize("flags, named", [(["--chains", "8"], "--chains"), (["--seed", "4", "--iterations", "20"],
+                                                                             "--seed, --iterations"),
+                                          (["--model", "rigid"], "--model"), (["--backend", "mujoco"], "--backend")])
+def test_settings_given_with_resume_are_refused(reference, capsys, flags, named):
+    before = (reference / "summary.json").read_bytes()
+    assert cli.main(["anneal", "--resume", str(reference), *flags]) == 2
+    err = capsys.readouterr().err
+    assert f"{named} cannot be given with --resume" in err and err.count("\n") == 1
+    assert (reference / "summary.json").read_bytes() == before
 
 
 def test_a_corrupted_checkpoint_fails_its_checksum(tmp_path, reference):
