@@ -65,8 +65,9 @@ class Anneal:
     model: ModelName = "pointmass"
     """Which spider: the point-mass Experiment I or the rigid-body Experiment II."""
     preset: str | None = None
-    """Named objective weights of the paper's settings: pointmass velocity-only, energy-heavy, velocity-heavy,
-    paper-best (its default); rigid ev-only, ev-lateral (its default), em-ev, with-eu."""
+    """Named objective weights of the paper's settings (default: the model's own).
+    pointmass: velocity-only, energy-heavy, velocity-heavy, paper-best (default).
+    rigid: ev-only, ev-lateral (default), em-ev, with-eu."""
     energy_weight: float | None = None
     """v1 (overrides the preset)."""
     velocity_weight: float | None = None
@@ -76,8 +77,8 @@ class Anneal:
     lateral_weight: float | None = None
     """v4 (overrides the preset)."""
     optimizer: OptimizerName = "sa"
-    """Search method: the paper's simulated annealing, evosax CMA-ES / separable CMA-ES / OpenES, or Adam on
-    gradients through the physics (pointmass only). Same budget: one evaluation per chain and iteration."""
+    """Search method: sa (the paper's simulated annealing), cmaes, sep-cmaes, openes (evosax), gradient (Adam).
+    gradient differentiates through the physics (pointmass only). Each spends one evaluation per chain and iteration."""
     population_size: int = 16
     """cmaes, sep-cmaes, openes: chains per strategy (consecutive chains form one strategy)."""
     std_init: float = 0.25
@@ -129,8 +130,8 @@ class Replay:
     rerun: Literal["save", "spawn", "off"] = "save"
     """Record the replay into DIR/replay.rrd, stream it to a spawned viewer, or neither."""
     mp4: Path | None = None
-    """Also render the replay (settle phase included) into this H.264 video; needs PyAV (the `video` extra) and
-    MuJoCo's offscreen renderer (EGL is used on a Linux machine without a display unless MUJOCO_GL is set)."""
+    """Also render the replay (settle phase included) into this H.264 video.
+    Needs PyAV (the `video` extra) and MuJoCo's offscreen renderer (EGL on a Linux machine without a display)."""
     width: int = 640
     """Video width in pixels (even)."""
     height: int = 480

@@ -359,9 +359,13 @@ def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None
            report: Callable[[str], None] = print) -> dict:
     """Re-simulate a saved chain of a run directory (default: the best), report its terms; returns them."""
     run_dir = Path(run_dir)
-    for name in ("config.json", "best_controls.npz"):
-        if not (run_dir / name).is_file():
-            raise FileNotFoundError(f"{run_dir / name} does not exist; is {run_dir} a run directory?")
+    if not (run_dir / "config.json").is_file():
+        raise FileNotFoundError(f"{run_dir / 'config.json'} does not exist; is {run_dir} a run directory?")
+    if not (run_dir / "best_controls.npz").is_file():
+        raise FileNotFoundError(f"{run_dir} has no results yet (no best_controls.npz): finish it with "
+                                f"`spider-mjx anneal --resume {run_dir}`, then replay it.")
+    if seconds is not None and not seconds > 0:
+        raise ValueError(f"--seconds must be positive, got {seconds:g}.")
     saved_config = json.loads((run_dir / "config.json").read_text())
     saved = np.load(run_dir / "best_controls.npz")
     controls, best_energy = saved["controls"], saved["best_energy"]
@@ -374,6 +378,8 @@ def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None
         runs.check_writable(run_dir / "replay.rrd", "--rerun save (into the run directory)")
     settings = {**saved_config["model_config"], **({} if seconds is None else {"duration_s": seconds})}
     model = models.load(models.RENAMED.get(saved_config["model"], saved_config["model"]), **settings)
+    report(f"chain {chain} of {run_dir} ({saved_config['chain_labels'][chain]}), {model.config.duration_s:g} s scored "
+           f"after {model.config.settle_s:g} s settling:")
     terms = jax.device_get(model.evaluate(controls[chain][None]))
     row = term_row(terms, 0, model.body_length_m)
     for key, value in row.items():

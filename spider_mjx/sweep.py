@@ -189,7 +189,8 @@ def settings_table(population: Population, result, controls) -> list[dict]:
             "energy_J": float(energy),
             "forward_velocity_m_per_s": float(aux["forward_velocity"][best]),
             "speed_body_lengths_per_s": float(aux["forward_velocity"][best] / model.body_length_m),
-            "energy_per_metre_J_per_m": float(energy / distance) if distance > 0 else float("inf"),
+            # Per metre travelled, whichever way (the speed's sign says which).
+            "energy_per_metre_J_per_m": float(energy / abs(distance)) if distance != 0 else float("inf"),
             "cost_of_transport": float(gait.cost_of_transport(energy, model.total_mass_kg, distance)),
             "height_mean_m": float(aux["height_mean"][best]),
             "lateral_drift_m": float(aux["lateral_drift"][best]),
@@ -218,6 +219,8 @@ def format_settings(rows: list[dict]) -> str:
 
 def load(path: Path, smoke: bool = False) -> SweepConfig:
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"sweep config {path} is a directory, not a TOML file.")
     if not path.is_file():
         raise FileNotFoundError(f"sweep config {path} does not exist.")
     return parse(path.read_text(), smoke)

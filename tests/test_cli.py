@@ -84,6 +84,14 @@ def test_replay_of_a_missing_directory_is_one_sentence(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
+def test_replay_refuses_a_replay_of_no_seconds(tmp_path, capsys):
+    (tmp_path / "config.json").write_text("{}")
+    np.savez(tmp_path / "best_controls.npz", controls=np.zeros((1, 32, 100)), best_energy=np.zeros(1))
+    assert cli.main(["replay", str(tmp_path), "--seconds", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "--seconds must be positive" in err and err.count("\n") == 1
+
+
 def test_the_flags_offer_every_model_and_optimizer():
     assert cli.ModelName.__args__ == models.NAMES
     assert cli.OptimizerName.__args__ == optimizers.NAMES
@@ -112,3 +120,17 @@ def test_bench_refuses_an_output_below_a_file_before_any_row(tmp_path, capsys):
     assert cli.main(["bench", "--smoke", "--out", str(tmp_path / "file" / "bench.json")]) == 2
     captured = capsys.readouterr()
     assert "--out" in captured.err and "which is a file" in captured.err and captured.out == ""
+
+
+def test_help_lists_every_preset():
+    out = run_cli("anneal", "--help")
+    for name in models.NAMES:
+        for preset in models.presets(name):
+            assert preset in out.stdout, preset
+
+
+def test_replay_of_a_run_without_results_says_how_to_finish_it(tmp_path, capsys):
+    (tmp_path / "config.json").write_text("{}")
+    assert cli.main(["replay", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "has no results yet" in err and f"--resume {tmp_path}" in err and err.count("\n") == 1

@@ -88,3 +88,5 @@ def test_smoke_shrinks_the_paper_sweeps():
 def test_missing_config_is_one_sentence(tmp_path, capsys):
     assert cli.main(["sweep", str(tmp_path / "none.toml")]) == 2
     assert "does not exist" in capsys.readouterr().err
+    assert cli.main(["sweep", str(tmp_path)]) == 2
+    assert "is a directory, not a TOML file" in capsys.readouterr().err
