@@ -168,6 +168,7 @@ def evosax_row(model, energy, weights, x0, iterations, ours_s) -> dict:
 
 
 def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = GROUPS) -> list[dict]:
+    """Time the ``groups``' rows (``smoke``: tiny sizes), print them, and write them to ``out`` (JSON and a plot)."""
     if out is not None:
         runs.check_writable(Path(out), "--out", create_folder=True)  # before any row runs
     gpu = any(d.platform == "gpu" for d in jax.devices())
@@ -180,6 +181,8 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
         duration, repeats, peer_batch, anneal_batch, iterations = 1.0, 3, 1024, 4096 if gpu else 64, 10
     rows = []
     if "rigid" in groups:
+        print(f"timing the rigid spider: MJX at {mjx_batches} candidates, then mujoco.rollout and the mujoco backend "
+              f"at {peer_batch} ...", flush=True)
         rows += rigid_mjx_rows(mjx_batches, duration, repeats)
         rows += rigid_peer_rows(peer_batch, duration, threads)
         peer = rows[-2]["physics_steps_per_s"]
@@ -187,9 +190,11 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
             if row["row"] == "rigid mjx" and "physics_steps_per_s" in row:
                 row["ratio_to_mujoco_rollout"] = row["physics_steps_per_s"] / peer
     if "pointmass" in groups:
+        print(f"timing the point-mass spider at {pm_batches} candidates ...", flush=True)
         rows += pointmass_rows(pm_batches, duration, repeats)
     if "annealer" in groups:
         model = models.load("rigid" if gpu else "pointmass", duration_s=duration)
+        print(f"timing the annealer and evosax's SA on the {model.name} spider at {anneal_batch} chains ...", flush=True)
         rows += annealer_rows(model, anneal_batch, iterations)
     device = jax.devices()[0]
     result = {"device": f"{device.platform} {device.device_kind}", "host_threads": threads, "smoke": smoke,

@@ -18,7 +18,9 @@ def test_bench_smoke_runs_every_row(tmp_path, capsys):
     for row in result["rows"]:
         assert "error" not in row, row
         assert row["seconds"] > 0
-    assert "device:" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "device:" in printed and "timing the point-mass spider" in printed  # progress per group of rows
+    assert f"wrote {out} and {out.with_suffix('.png')}" in printed
     assert out.with_suffix(".png").stat().st_size > 0  # the throughput plot
 
 
