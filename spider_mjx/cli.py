@@ -12,7 +12,10 @@ from spider_mjx.viz import gl
 
 gl.use_headless_gl()
 
+import contextlib  # noqa: E402
 import dataclasses  # noqa: E402
+import io  # noqa: E402
+import re  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Annotated, Literal, Union  # noqa: E402
@@ -219,16 +222,50 @@ def renamed_value(argv: list[str]) -> str | None:
     return None
 
 
-def main(argv: list[str] | None = None) -> int:
-    renamed = renamed_value(sys.argv[1:] if argv is None else argv)
-    if renamed is not None:
-        print(f"spider-mjx: error: {renamed}", file=sys.stderr)
-        return 2
+SUBCOMMANDS = ("anneal", "sweep", "replay", "bench")
+
+
+def parse_error_sentence(box: str, argv: list[str]) -> str:
+    """tyro's boxed parse error as one sentence: its first section (and the subcommands, if it lists them), then
+    where the help is. The box is drawn with Unicode or ASCII lines, depending on the terminal."""
+    lines = [line.strip() for line in box.splitlines() if line.strip()][1:-1]  # inside the top and bottom borders
+    sections, current = [], []
+    for line in lines:
+        text = line.strip("│|").strip()
+        if set(text) <= set("─-━= "):
+            sections, current = sections + [" ".join(current)] if current else sections, []
+        elif not text.startswith("For full helptext") and not re.fullmatch(r"spider-mjx.*--help", text):
+            current.append(re.sub(r"\s+", " ", text))
+    sections += [" ".join(current)] if current else []
+    said = sections[:1] or ["the command line could not be read"]
+    said += [s for s in sections[1:] if s.startswith("Available subcommands")]
+    sub = next((a for a in argv if a in SUBCOMMANDS), None)
+    where = f"spider-mjx {sub} --help" if sub else "spider-mjx --help"
+    sentence = "; ".join(s.rstrip(".:") for s in said)
+    return f"{sentence[:1].lower()}{sentence[1:]} (see `{where}`)."
+
+
+def parse(argv: list[str]) -> Command | str:
+    """The command that ``argv`` asks for, or the sentence that says why it cannot be read."""
+    box = io.StringIO()
     try:
-        # Config dataclasses validate themselves while tyro builds them.
-        command = tyro.cli(Command, args=argv, prog="spider-mjx", config=(tyro.conf.OmitArgPrefixes,))
+        with contextlib.redirect_stderr(box):
+            # Config dataclasses validate themselves while tyro builds them.
+            return tyro.cli(Command, args=argv, prog="spider-mjx", config=(tyro.conf.OmitArgPrefixes,))
+    except SystemExit as stop:
+        if not stop.code:
+            sys.stderr.write(box.getvalue())
+            raise
+        return parse_error_sentence(box.getvalue(), argv)
     except ValueError as err:
-        print(f"spider-mjx: error: {err}", file=sys.stderr)
+        return str(err)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = renamed_value(argv) or parse(argv)
+    if isinstance(command, str):
+        print(f"spider-mjx: error: {command}", file=sys.stderr)
         return 2
     try:
         if isinstance(command, Anneal):

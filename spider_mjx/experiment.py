@@ -146,6 +146,8 @@ class Run:
             runs.save_checkpoint(self.out, state, {}, population.optimizer)
         self.state = state
         self.history = {k: list(v) for k, v in history.items()}
+        # Seconds of optimisation in earlier sessions, up to the checkpoint resumed from.
+        self.elapsed_before_s = float(np.asarray(self.history["elapsed_s"][-1])[0]) if "elapsed_s" in history else 0.0
         self.live = None  # a spawned Rerun viewer, while optimise streams to it
 
     @classmethod
@@ -208,6 +210,8 @@ class Run:
         def after_chunk(new_state, summary):
             for name, value in summary.items():
                 self.history.setdefault(name, []).append(np.asarray(value))
+            elapsed = self.elapsed_before_s + time.perf_counter() - started
+            self.history.setdefault("elapsed_s", []).append(np.full(chains, elapsed, np.float64))
             last["state"], last["chunks"] = new_state, last["chunks"] + 1
             if last["chunks"] % options.checkpoint_every == 0:
                 runs.save_checkpoint(out, new_state, stacked(self.history), population.optimizer)
@@ -273,7 +277,8 @@ class Run:
             "chains": chains,
             "iterations": config.iterations,
             "seed": population.seed,
-            "wall_time_s": self.wall_time_s,
+            "wall_time_s": self.elapsed_before_s + self.wall_time_s,
+            "wall_time_this_session_s": self.wall_time_s,
             "evaluations_per_s": (result.evaluations - self.evaluations_before) / self.wall_time_s,
             "restarts": int(np.sum(np.asarray(result.state.restarts))) if population.optimizer == "sa" else 0,
             "device": str(jax.devices()[0]),

@@ -134,3 +134,16 @@ def test_replay_of_a_run_without_results_says_how_to_finish_it(tmp_path, capsys)
     assert cli.main(["replay", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "has no results yet" in err and f"--resume {tmp_path}" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("args, said", [
+    (["anneal", "--chains", "x"], "--chains"), (["anneal", "--chainz", "3"], "--chainz"),
+    (["anneal", "--model", "hexapod"], "hexapod"), (["annel"], "Available subcommands: anneal, sweep"),
+    (["sweep"], "missing"), (["replay", "somewhere", "--fps", "x"], "--fps"),
+])
+def test_a_command_line_that_cannot_be_read_is_one_sentence_pointing_at_the_subcommand_s_help(capsys, args, said):
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and said in err and "│" not in err
+    help_of = args[0] if args[0] in cli.SUBCOMMANDS else None
+    assert (f"spider-mjx {help_of} --help" if help_of else "spider-mjx --help") in err

@@ -110,10 +110,17 @@ def interrupted_run(out, monkeypatch, at_iteration, args=RUN, presses=1):
 def test_resume_after_interrupt_at_a_chunk_boundary_is_exact(reference, tmp_path, monkeypatch):
     out = tmp_path / "interrupted"
     interrupted_run(out, monkeypatch, at_iteration=6)
-    assert int(runs.load_checkpoint(out)[0].iteration) == 6
+    state, history, _ = runs.load_checkpoint(out)
+    assert int(state.iteration) == 6
     assert not (out / "summary.json").exists()
+    first_session_s = float(history["elapsed_s"][-1, 0])
     assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
     assert_same_run(reference, out)
+    # The summary's wall time counts both sessions.
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["wall_time_s"] == pytest.approx(first_session_s + summary["wall_time_this_session_s"])
+    elapsed = np.load(out / "history.npz")["elapsed_s"][:, 0]
+    assert np.all(np.diff(elapsed) > 0) and elapsed[1] == pytest.approx(first_session_s)
 
 
 def test_a_second_ctrl_c_stops_at_once_and_keeps_the_last_checkpoint(reference, tmp_path, monkeypatch, capsys):

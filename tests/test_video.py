@@ -66,8 +66,11 @@ def test_rigid_replay_renders_the_mujoco_bodies(rigid_c, tmp_path):
     assert video.write_mp4(path, rigid_c, alternating_gait(), seconds=0.2, width=96, height=64, fps=20) == 14
     codec, frames = decoded(path)
     assert len(frames) == 14 and frames[0].shape == (64, 96, 3)
-    centre = np.stack([f[28:36, 44:52].reshape(-1, 3).mean(0) for f in frames])
-    assert np.all(centre[:, 0] > centre[:, 2] + 20)  # brown cephalothorax (r > b), not the blue-grey floor
+    centre = np.stack([f[28:36, 44:52].reshape(-1, 3).mean(0) for f in frames]).astype(float)
+    corner = np.stack([f[:6, :6].reshape(-1, 3).mean(0) for f in frames]).astype(float)
+    # The centre is the brown cephalothorax (red above blue), the corner the blue-grey floor (blue above red).
+    assert np.all(centre[:, 0] - centre[:, 2] > corner[:, 0] - corner[:, 2] + 20)
+    assert np.all(centre[:, 0] > centre[:, 2]) and np.all(corner[:, 2] > corner[:, 0])
 
 
 @pytest.mark.parametrize("flags, message", [
