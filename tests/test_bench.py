@@ -48,12 +48,13 @@ def test_kernel_profile_sums_device_kernels_only(tmp_path, monkeypatch):
                                   "share": 0.8, "launches_per_substep": 1.0}]
 
 
-def test_bench_runs_only_the_groups_asked_for(tmp_path):
+def test_bench_runs_only_the_groups_asked_for(tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert cli.main(["bench", "--smoke", "--groups", "pointmass", "--out", str(out)]) == 0
     result = json.loads(out.read_text())
     assert result["groups"] == ["pointmass"]
     assert {row["row"] for row in result["rows"]} == {"pointmass"}
-    with pytest.raises(SystemExit) as refused:  # tyro's parser exits 2 on a choice it does not know
-        cli.main(["bench", "--smoke", "--groups", "gpu"])
-    assert refused.value.code == 2
+    capsys.readouterr()
+    assert cli.main(["bench", "--smoke", "--groups", "gpu"]) == 2  # a choice it does not know: one sentence
+    err = capsys.readouterr().err
+    assert "invalid choice 'gpu' for argument '--groups'" in err and err.count("\n") == 1
