@@ -2,8 +2,6 @@
 
 import json
 
-import pytest
-
 from spider_mjx import cli
 
 
