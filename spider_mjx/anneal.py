@@ -36,7 +36,9 @@ The rules, per chain:
 The pure functions ``init`` and ``step`` work on an explicit :class:`AnnealState` pytree; ``run``
 drives them (through :func:`spider_mjx.driver.run`) in ``lax.scan`` chunks of ``chunk_size`` iterations.
 Randomness is per chain (``fold_in(chain_key, iteration)``), so results are bitwise independent of
-the chunk size and of how chains are laid out over devices.
+the chunk size, and every chain draws the same numbers however the chains are laid out over
+devices; the energies themselves are bitwise the same over devices only where the energy function
+compiles to the same arithmetic there (see ``spider_mjx.sharding``).
 """
 
 from __future__ import annotations

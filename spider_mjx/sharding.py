@@ -1,10 +1,12 @@
 """The population axis sharded over every visible device (one mesh axis, ``chains``).
 
 Each chain's computation is independent and seeded by its own PRNG stream, so sharding changes
-where a chain runs, not what it decides; a simulated spider's energies may still differ in their
-last float32 bits, since XLA vectorises the physics by the batch width each device holds
-(tests/test_sharding.py checks both). A chain count that does not divide over the devices is
-refused with the numbers to use instead.
+where a chain runs, not what it draws. A simulated spider's energies may still differ in their
+last float32 bits: the partitioned program is compiled apart from the one-device program, and its
+arithmetic need not round alike (the per-device batch width alone does not do it: one device gives
+the same bits for 8 candidates at once and in four batches of 2). An acceptance that hangs on those
+bits could then go the other way (tests/test_sharding.py checks the decisions; docs/devices.md).
+A chain count that does not divide over the devices is refused with the numbers to use instead.
 """
 
 from __future__ import annotations

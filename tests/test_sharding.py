@@ -43,8 +43,8 @@ def test_four_devices_match_one(tmp_path):
     four = run_with_devices(4, tmp_path / "four.npz")
     for name in ("rastrigin_x", "rastrigin_best", "pointmass_x"):
         np.testing.assert_array_equal(four[name], one[name])
-    # XLA's CPU code for the point-mass physics differs in the last bits with the per-device batch
-    # width (vectorised against scalar lanes), so its energies agree to float32 rounding only.
+    # The chains decide alike (same x), but the partitioned program's point-mass arithmetic rounds apart from the
+    # one-device program's, so the energies agree to float32 rounding only (docs/devices.md).
     np.testing.assert_allclose(four["pointmass_best"], one["pointmass_best"], rtol=1e-5, atol=1e-5)
     assert str(one["message"]) == "accepted"
     assert "6 chains do not divide over 4 devices" in str(four["message"])
