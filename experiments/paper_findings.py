@@ -93,11 +93,9 @@ def best_gait(run: Path, setting: str, seconds: float = 20.0) -> dict:
     labels = np.asarray(config["chain_labels"])
     chains = np.flatnonzero(labels == setting)
     best_chain = int(chains[np.argmin(saved["best_energy"][chains])])
-    model_config = dict(config["model_config"], duration_s=seconds)
-    name = models.RENAMED.get(config["model"], config["model"])
-    if name == "rigid":
-        model_config["backend"] = "mujoco"
-    model = models.load(name, **model_config)
+    replay_on_the_cpu = {"backend": "mujoco"} if "backend" in config["model_config"] else {}
+    model = models.load_saved(config, duration_s=seconds, **replay_on_the_cpu)
+    name = model.name
     terms = {k: float(np.asarray(v)[0]) for k, v in model.evaluate(saved["controls"][best_chain][None]).items()}
     record = model.trajectory(saved["controls"][best_chain])
     scored = record.scored

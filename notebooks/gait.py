@@ -15,11 +15,8 @@ from _common import RUN, load_config, save
 from spider_mjx import gait, models
 
 config = load_config()
-model_config = dict(config["model_config"])
-name = models.RENAMED.get(config["model"], config["model"])
-if name == "rigid":
-    model_config["backend"] = "mujoco"  # replays on the CPU
-model = models.load(name, **model_config)
+replay_on_the_cpu = {"backend": "mujoco"} if "backend" in config["model_config"] else {}  # the rigid spider's
+model = models.load_saved(config, **replay_on_the_cpu)
 saved = np.load(RUN / "best_controls.npz")
 labels = np.array(config["chain_labels"])
 settings = list(dict.fromkeys(labels))

@@ -232,11 +232,14 @@ def parse_error_sentence(box: str, argv: list[str]) -> str:
     sections, current = [], []
     for line in lines:
         text = line.strip("│|").strip()
-        if set(text) <= set("─-━= "):
-            sections, current = sections + [" ".join(current)] if current else sections, []
+        if set(text) <= set("─-━= "):  # a rule between sections
+            if current:
+                sections.append(" ".join(current))
+            current = []
         elif not text.startswith("For full helptext") and not re.fullmatch(r"spider-mjx.*--help", text):
             current.append(re.sub(r"\s+", " ", text))
-    sections += [" ".join(current)] if current else []
+    if current:
+        sections.append(" ".join(current))
     said = sections[:1] or ["the command line could not be read"]
     said += [s for s in sections[1:] if s.startswith("Available subcommands")]
     sub = next((a for a in argv if a in SUBCOMMANDS), None)

@@ -381,8 +381,7 @@ def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None
         mp4.check()
     if rerun == "save":
         runs.check_writable(run_dir / "replay.rrd", "--rerun save (into the run directory)")
-    settings = {**saved_config["model_config"], **({} if seconds is None else {"duration_s": seconds})}
-    model = models.load(models.RENAMED.get(saved_config["model"], saved_config["model"]), **settings)
+    model = models.load_saved(saved_config, **({} if seconds is None else {"duration_s": seconds}))
     report(f"chain {chain} of {run_dir} ({saved_config['chain_labels'][chain]}), {model.config.duration_s:g} s scored "
            f"after {model.config.settle_s:g} s settling:")
     terms = jax.device_get(model.evaluate(controls[chain][None]))

@@ -76,8 +76,7 @@ class Population:
     @classmethod
     def from_resolved(cls, saved: dict) -> "Population":
         """The population of a ``config.json`` (run directories of renamed models included)."""
-        name = models.RENAMED.get(saved["model"], saved["model"])
-        model = models.load(name, **saved["model_config"])
+        model = models.load_saved(saved)
         settings = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["optimizer_config"].items()}
         sweep = saved.get("sweep")
         blocks = SweepBlocks(tuple(sweep["settings"]), sweep["chains_per_setting"]) if sweep else None

@@ -67,13 +67,18 @@ def _jsonable(obj):
     raise TypeError(f"cannot write {type(obj).__name__} to JSON")
 
 
+def _refuse_below_a_file(path: Path, flag: str) -> None:
+    """One sentence naming ``flag`` if a folder above ``path`` is a file (nothing can be made below it)."""
+    blocking = next((p for p in path.parents if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        raise ValueError(f"{flag} {path} lies below {blocking}, which is a file.")
+
+
 def check_writable(path: Path, flag: str, create_folder: bool = False) -> None:
     """One sentence naming ``flag`` unless a file can be created at ``path``: its folder exists (or, with
     ``create_folder``, can be made) and is writable."""
     parent = Path(path).parent
-    blocking = next((p for p in (parent, *parent.parents) if p.exists() and not p.is_dir()), None)
-    if blocking is not None:
-        raise ValueError(f"{flag} {path} lies below {blocking}, which is a file.")
+    _refuse_below_a_file(Path(path), flag)
     if create_folder and not parent.exists():
         try:
             parent.mkdir(parents=True)
@@ -98,9 +103,7 @@ def prepare(out: Path, overwrite: bool) -> Path:
         raise ValueError(f"--out {out} exists and is not a directory.")
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise ValueError(f"run directory {out} already exists and is not empty; pass --overwrite or choose another --out.")
-    blocking = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
-    if blocking is not None:
-        raise ValueError(f"--out {out} lies below {blocking}, which is a file.")
+    _refuse_below_a_file(out, "--out")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:

@@ -14,7 +14,7 @@ NAMES = tuple(_REGISTRY)
 RENAMED = {"mjx": "rigid"}
 """Names the models had before, and what they are called now."""
 
-__all__ = ["NAMES", "RENAMED", "Drawing", "SpiderModel", "Trajectory", "check_name", "default_preset", "load", "presets"]
+__all__ = ["NAMES", "RENAMED", "Drawing", "SpiderModel", "Trajectory", "check_name", "default_preset", "load", "load_saved", "presets"]
 
 
 def check_name(name: str) -> str:
@@ -29,6 +29,13 @@ def check_name(name: str) -> str:
 
 def load(name: str, **overrides) -> SpiderModel:
     return _REGISTRY[check_name(name)].load(**overrides)
+
+
+def load_saved(saved: dict, **overrides) -> SpiderModel:
+    """The model a run directory's ``config.json`` names (its ``model`` and ``model_config``, a renamed model under
+    its new name), with any settings overridden."""
+    name = RENAMED.get(saved["model"], saved["model"])
+    return load(name, **{**saved["model_config"], **overrides})
 
 
 def presets(name: str) -> dict:
