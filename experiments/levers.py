@@ -120,7 +120,7 @@ def main() -> None:
         fast = models.load("rigid", backend="mjx", duration_s=args.duration_s, **settings)
         batch = jnp.asarray(bench.random_tables(fast, args.batch))
         first, median = bench.timed(lambda t: fast.evaluate(t, validate=False), batch)
-        steps = (fast.config.settle_ticks + fast.config.score_ticks) * fast.substeps
+        steps = fast.config.simulated_ticks * fast.substeps
         mjx_v = np.asarray(models.load("rigid", backend="mjx", **settings).evaluate(tables)["forward_velocity"])
         c_same = np.asarray(models.load("rigid", backend="mujoco", **settings).evaluate(tables)["forward_velocity"])
         row = {"variant": name, "settings": settings, "batch": args.batch, "compile_s": first - median,

@@ -54,7 +54,7 @@ def profile(model_name: str, batch: int, duration_s: float, out_dir: Path) -> tu
     trace = next(out_dir.rglob("perfetto_trace.json.gz"))
     device = jax.devices()[0]
     cfg = model.config
-    substeps = (cfg.settle_ticks + cfg.score_ticks) * getattr(cfg, "substeps", getattr(model, "substeps", 1))
+    substeps = cfg.simulated_ticks * getattr(cfg, "substeps", getattr(model, "substeps", 1))
     return trace, {"device": device.device_kind, "model": model_name, "batch": batch, "duration_s": duration_s,
                    "substeps_per_evaluation": substeps, "evaluation_s": seconds}
 

@@ -48,12 +48,12 @@ def random_tables(model, batch: int, seed: int = 0) -> np.ndarray:
 
 
 def simulated_seconds(model) -> float:
-    return model.config.settle_s + model.config.duration_s
+    return model.config.simulated_ticks * model.config.tick_s
 
 
 def rigid_mjx_rows(batches, duration_s, repeats) -> list[dict]:
     model = models.load("rigid", backend="mjx", duration_s=duration_s)
-    steps = (model.config.settle_ticks + model.config.score_ticks) * model.substeps
+    steps = model.config.simulated_ticks * model.substeps
     rows = []
     for batch in batches:
         tables = jnp.asarray(random_tables(model, batch))
@@ -79,7 +79,7 @@ def bare_rollout(model, tables: np.ndarray, threads: int):
 
 def rigid_peer_rows(batch, duration_s, threads) -> list[dict]:
     model = models.load("rigid", backend="mujoco", duration_s=duration_s, threads=threads)
-    steps = (model.config.settle_ticks + model.config.score_ticks) * model.substeps
+    steps = model.config.simulated_ticks * model.substeps
     tables = random_tables(model, batch)
     _, bare = bare_rollout(model, tables, threads)
     _, ours = timed(lambda t: model.evaluate(t, validate=False), tables)
@@ -96,7 +96,7 @@ def pointmass_rows(batches, duration_s, repeats, **settings) -> list[dict]:
     """Point-mass throughput by batch size; ``settings`` override fields of the model's config."""
     model = models.load("pointmass", duration_s=duration_s, **settings)
     cfg = model.config
-    substeps = (cfg.settle_ticks + cfg.score_ticks) * cfg.substeps
+    substeps = cfg.simulated_ticks * cfg.substeps
     # Bytes each sub-step must read and write per candidate: coordinates, rates (36 each) and
     # friction anchors (33 x 2), float32.
     state_bytes = 2 * (36 + 36 + 66) * 4

@@ -22,7 +22,7 @@ from typing import Annotated, Literal, Union  # noqa: E402
 
 import tyro  # noqa: E402
 
-from spider_mjx import bench, experiment, models, population, sharding, sweep  # noqa: E402
+from spider_mjx import bench, experiment, models, population, sharding, sweep, validation  # noqa: E402
 from spider_mjx.anneal import AnnealConfig  # noqa: E402
 from spider_mjx.experiment import RunOptions  # noqa: E402
 
@@ -68,9 +68,9 @@ class Anneal:
     model: ModelName = "pointmass"
     """Which spider: the point-mass Experiment I or the rigid-body Experiment II."""
     preset: str | None = None
-    """Named objective weights of the paper's settings (default: the model's own).
-    pointmass: velocity-only, energy-heavy, velocity-heavy, paper-best (default).
-    rigid: ev-only, ev-lateral (default), em-ev, with-eu."""
+    """Named objective weights: the paper's settings, and walk (default: straight, upright, steady gaits).
+    pointmass: velocity-only, energy-heavy, velocity-heavy, paper-best, walk (default).
+    rigid: ev-only, ev-lateral, em-ev, with-eu, walk (default)."""
     energy_weight: float | None = None
     """v1 (overrides the preset)."""
     velocity_weight: float | None = None
@@ -79,6 +79,12 @@ class Anneal:
     """v3 (overrides the preset)."""
     lateral_weight: float | None = None
     """v4 (overrides the preset)."""
+    heading_weight: float | None = None
+    """v5: turning, |heading change| per radian (overrides the preset)."""
+    upright_weight: float | None = None
+    """v6: the penalty for a fall, tilting more than 60 degrees (overrides the preset)."""
+    steadiness_weight: float | None = None
+    """v7: spread of the forward displacement per control period, per body length (overrides the preset)."""
     optimizer: OptimizerName = "sa"
     """Search method: sa (the paper's simulated annealing), cmaes, sep-cmaes, openes (evosax), gradient (Adam).
     gradient differentiates through the physics (pointmass only). Each spends one evaluation per chain and iteration."""
@@ -97,7 +103,11 @@ class Anneal:
     overwrite: bool = False
     """Allow writing into an existing, non-empty run directory."""
     duration_s: float | None = None
-    """Scored simulated seconds per candidate (default: the model's)."""
+    """Scored simulated seconds per candidate (default: the model's, 3 control periods)."""
+    settle_s: float | None = None
+    """Seconds a candidate is held still at the start while it drops onto the ground (default: the model's, 0.5)."""
+    warmup_s: float | None = None
+    """Seconds the control table runs unscored after the settle phase (default: the model's, 1 period; 0: the paper's)."""
     resume: Path | None = None
     """Continue the run in this directory from its last checkpoint (all settings come from it)."""
     run: Annotated[RunFlags, tyro.conf.arg(name="")] = RunFlags()
@@ -116,7 +126,8 @@ class Sweep:
     overwrite: bool = False
     """Allow writing into an existing, non-empty run directory."""
     smoke: bool = False
-    """Shrink the sweep to seconds (2 chains per setting, 4 iterations, 0.2 s rollouts) for tests."""
+    """Shrink the sweep to seconds (2 chains per setting, 4 iterations, 0.2 s rollouts without warm-up, 1 s
+    validations) for tests."""
     run: Annotated[RunFlags, tyro.conf.arg(name="")] = RunFlags()
 
 
@@ -141,6 +152,16 @@ class Replay:
     """Video height in pixels (even)."""
     fps: int = 30
     """Video frames per simulated second (real time when played)."""
+    validate: bool = False
+    """Instead of one chain: validate the best chains of each setting (DIR/validation.json)."""
+    validate_chains: int | None = None
+    """With --validate: best chains of each objective setting to validate (default 8, or all when fewer)."""
+    validate_s: float = 20.0
+    """With --validate: simulated seconds of each validation."""
+    straight_rad: float = 0.5
+    """With --validate: largest heading change (rad) of a straight gait."""
+    validate_perturbed: bool = True
+    """With --validate: also from perturbed starts (turned, raised, phase-shifted; MJX gaits also in MuJoCo C)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -187,10 +208,15 @@ def anneal(args: Anneal) -> dict:
         raise ValueError("--chains must be positive.")
     if args.duration_s is not None and not args.duration_s > 0:
         raise ValueError("--duration-s must be positive.")
+    for flag, value in (("--settle-s", args.settle_s), ("--warmup-s", args.warmup_s)):
+        if value is not None and not value >= 0:
+            raise ValueError(f"{flag} must be a number of seconds >= 0, got {value:g}.")
     weights = population.resolve_weights(args.model, args.preset, energy=args.energy_weight,
                                          velocity=args.velocity_weight, smoothness=args.smoothness_weight,
-                                         lateral=args.lateral_weight)
-    settings = {} if args.duration_s is None else {"duration_s": args.duration_s}
+                                         lateral=args.lateral_weight, heading=args.heading_weight,
+                                         upright=args.upright_weight, steadiness=args.steadiness_weight)
+    window = {"duration_s": args.duration_s, "settle_s": args.settle_s, "warmup_s": args.warmup_s}
+    settings = {k: v for k, v in window.items() if v is not None}
     model = population.load_model(args.model, args.run.backend, **settings)
     config = population.optimizer_config(args.optimizer, model, args.chains, args.annealing.config(),
                                          args.learning_rate, args.population_size, args.std_init)
@@ -203,10 +229,17 @@ def run_sweep(args: Sweep) -> dict:
     config = sweep.load(args.config, smoke=args.smoke)
     if args.run.backend != "auto" and config.model != "rigid":
         raise ValueError("--backend applies to the rigid model only.")
-    return experiment.run(sweep.population(config, args.run.backend), args.out, args.run.options, args.overwrite)
+    options = args.run.options
+    if args.smoke:
+        options = dataclasses.replace(options, validate_s=sweep.SMOKE["validate_s"])
+    return experiment.run(sweep.population(config, args.run.backend), args.out, options, args.overwrite)
 
 
 def replay(args: Replay) -> dict:
+    if args.validate:
+        config = validation.ValidationConfig(args.validate_chains, args.validate_s, args.straight_rad,
+                                             args.validate_perturbed)
+        return experiment.validate_run(args.run, config)
     video = None if args.mp4 is None else experiment.VideoRequest(args.mp4, args.width, args.height, args.fps)
     return experiment.replay(args.run, args.chain, args.seconds, args.rerun, video)
 

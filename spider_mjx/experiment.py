@@ -7,8 +7,10 @@ A :class:`Run` goes through three stages, each a method:
 * :meth:`Run.optimise`: the optimizer's chunks on the device, a checkpoint every
   ``checkpoint_every`` chunks, live Rerun series, and Ctrl-C (the first press stops after the
   running chunk and saves its state, raising :class:`RunInterrupted`);
-* :meth:`Run.finish`: every result file (best controls, histories, the sweep table of a sweep, the
-  Rerun recording), then ``summary.json``, and the summary as a printed table.
+* :meth:`Run.finish`: the validation of the best chains of each objective setting over a longer
+  window and from perturbed starts (``spider_mjx.validation``), every result file (best controls,
+  histories, the sweep table of a sweep, the Rerun recording with the validated replays), then
+  ``summary.json``, and the summary as a printed table.
 
 :func:`run` and :func:`resume` do all three; :func:`replay` re-simulates a saved chain. The
 command line, sweeps, experiments and tests all call these.
@@ -30,8 +32,9 @@ import mujoco
 import numpy as np
 
 import spider_mjx
-from spider_mjx import batching, driver, models, objective, optimizers, runs, sharding, sweep
+from spider_mjx import batching, driver, models, objective, optimizers, runs, sharding, sweep, validation
 from spider_mjx.models import SpiderModel
+from spider_mjx.models.contract import TERM_NAMES
 from spider_mjx.population import Population, initial_controls
 from spider_mjx.tables import Column, format_table
 from spider_mjx.viz import recording, video
@@ -46,11 +49,17 @@ TERM_UNITS = {
     "height_mean": "m",
     "airborne_fraction": "",
     "duty_factor": "",
+    "lowest_up": "",
+    "fallen": "",
+    "steadiness": "m",
 }
 SUMMARY_COLUMNS = (Column("chain", "chain", "{:d}"), Column("E", "E"), Column("energy_J", "Em (J)"),
                    Column("forward_velocity_m_per_s", "vx (m/s)", "{:.4f}"),
                    Column("speed_body_lengths_per_s", "BL/s", "{:.3f}"), Column("smoothness", "Eu", "{:.3g}"),
-                   Column("lateral_drift_m", "y (m)", "{:.4f}"), Column("height_mean_m", "height (m)", "{:.4f}"))
+                   Column("lateral_drift_m", "y (m)", "{:.4f}"), Column("height_mean_m", "height (m)", "{:.4f}"),
+                   Column("validated_speed", "valid. BL/s", "{:.3f}"), Column("validated_turn", "valid. turn (rad)", "{:.2f}"),
+                   Column("validated_drift", "valid. y (m)", "{:.3f}"), Column("validated_upright", "upright"),
+                   Column("validated_straight", "straight"), Column("validated_worst", "worst BL/s", "{:.3f}"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,12 +80,27 @@ class RunOptions:
     """Chains listed in the printed table."""
     micro_batch: int = 0
     """Candidates simulated at a time (0: the whole population, split automatically if it would not fit)."""
+    validate_chains: int | None = None
+    """Best chains of each objective setting re-simulated at the end for --validate-s seconds (default 8, or all of
+    a setting's when it has fewer; 0: none)."""
+    validate_s: float = 20.0
+    """Simulated seconds of the validation of the best chains (after the settle phase and warm-up)."""
+    straight_rad: float = 0.5
+    """Largest heading change (rad) over the validation of a gait that counts as straight."""
+    validate_perturbed: bool = True
+    """Also validate from perturbed starts (turned, raised, phase-shifted; MJX gaits also in MuJoCo C)."""
 
     def __post_init__(self):
         if self.checkpoint_every <= 0 or self.replays < 0 or self.rerun_chains < 0 or self.top <= 0:
             raise ValueError("--checkpoint-every and --top must be positive; --replays and --rerun-chains >= 0.")
         if self.micro_batch < 0:
             raise ValueError("--micro-batch must be >= 0 (0 chooses automatically).")
+        self.validation  # refuses a bad validation setting
+
+    @property
+    def validation(self) -> validation.ValidationConfig:
+        return validation.ValidationConfig(self.validate_chains, self.validate_s, self.straight_rad,
+                                           self.validate_perturbed)
 
 
 class RunInterrupted(Exception):
@@ -86,6 +110,22 @@ class RunInterrupted(Exception):
 def check_micro_batch(micro_batch: int | None, chains: int) -> None:
     if micro_batch and chains % micro_batch:
         raise ValueError(f"--micro-batch {micro_batch} does not divide the {chains} chains.")
+
+
+def validated_cells(row: dict) -> dict:
+    """A validated chain's cells of the printed summary table."""
+    return {"validated_speed": row["speed_body_lengths_per_s"], "validated_turn": row["heading_change_rad"],
+            "validated_drift": row["lateral_drift_m"], "validated_upright": "yes" if row["upright"] else "no",
+            "validated_straight": "yes" if row["straight"] else "no",
+            "validated_worst": row["worst"]["speed_body_lengths_per_s"]}
+
+
+def setting_groups(population: Population) -> list[np.ndarray]:
+    """The chain indices of each objective setting of a population (one group unless it is a sweep)."""
+    if population.sweep is None:
+        return [np.arange(population.chains)]
+    n = population.sweep.chains_per_setting
+    return [np.arange(s * n, (s + 1) * n) for s in range(len(population.sweep.settings))]
 
 
 def term_row(terms: dict, i: int, body_length_m: float) -> dict:
@@ -108,15 +148,15 @@ def stacked(history: dict) -> dict:
 
 
 def write_recording(path: Path, model: SpiderModel, history, logged, labels, tables, replayed,
-                    series: tuple[str, ...] = ()) -> None:
-    """Chain series (the optimizer's ``series`` of ``history``) and replays into an .rrd, written beside the
-    target and moved into place."""
+                    series: tuple[str, ...] = (), seconds: float | None = None) -> None:
+    """Chain series (the optimizer's ``series`` of ``history``) and replays (``seconds`` long, default the scored
+    window) into an .rrd, written beside the target and moved into place."""
     tmp = path.with_name(f".{path.name}.tmp")
     rec = recording.open_recording("save", tmp, series)
     recording.label_chains(rec, logged, labels, series)
     if history:
         recording.log_chain_history(rec, history, logged, series)
-    recording.log_replays(rec, model, tables, replayed)
+    recording.log_replays(rec, model, tables, replayed, seconds)
     rec.flush()
     rec.disconnect()
     tmp.replace(path)
@@ -160,6 +200,7 @@ class Run:
         """
         check_micro_batch(options.micro_batch, population.chains)
         population.check()
+        options.validation.check(population.model, min(len(g) for g in setting_groups(population)))
         existed = Path(out).exists()
         out = runs.prepare(out, overwrite)
         try:
@@ -179,11 +220,15 @@ class Run:
         if not (out / "config.json").is_file():
             raise FileNotFoundError(f"{out / 'config.json'} does not exist; is {out} a run directory?")
         population = Population.from_resolved(json.loads((out / "config.json").read_text()))
+        options.validation.check(population.model, min(len(g) for g in setting_groups(population)))
         if not runs.has_checkpoint(out):
             # Stopped before its first checkpoint: config.json holds everything, the seed included.
             report(f"{out} has no checkpoint yet: starting its run from the beginning")
             return cls(population, out, options, None, {}, report)
         state, history, used = runs.load_checkpoint(out, report)
+        if set(state.best_aux) != set(TERM_NAMES):
+            raise ValueError(f"{out} was made by an earlier spider_mjx whose objective had other terms: it can be "
+                             f"replayed and validated (`spider-mjx replay {out} --validate`), not resumed.")
         report(f"resuming {out} from {used.name} at iteration {int(state.iteration)} of {population.config.iterations}")
         return cls(population, out, options, state, history, report)
 
@@ -260,6 +305,11 @@ class Run:
         terms = jax.device_get(result.best_aux)
         rows = [{"chain": int(i), "E": float(best_energy[i]), **term_row(terms, i, model.body_length_m)} for i in order]
         controls_out = np.asarray(result.best_x).reshape((chains,) + model.control_shape)
+        validated = self.validate(best_energy, terms, controls_out)
+        by_chain = {r["chain"]: r for r in validated["chains"]} if validated else {}
+        for row in rows:
+            if row["chain"] in by_chain:
+                row.update(validated_cells(by_chain[row["chain"]]))
         summary = {
             "command": population.command,
             "model": model.name,
@@ -284,32 +334,63 @@ class Run:
             "device": str(jax.devices()[0]),
             "versions": versions(),
         }
+        if validated:
+            summary["validation"] = validated
         runs.atomic_write_npz(out / "best_controls.npz", controls=controls_out, best_energy=best_energy,
                               weights=chain_weights)
         runs.atomic_write_npz(out / "history.npz", **history)
         if population.sweep is not None:
-            table = sweep.settings_table(population, result, controls_out)
+            table = sweep.settings_table(population, result, controls_out, validated["chains"] if validated else [])
             runs.atomic_write_csv(out / "sweep.csv", table)
             summary["settings"] = len(table)
             self.report(sweep.format_settings(table))
-        replayed = [int(i) for i in order[: options.replays]]
+        # The validated best chain first, then the lowest energies; replayed for the validation's seconds.
+        first = [validated["best_chain"]] if validated else []
+        replayed = list(dict.fromkeys(first + [int(i) for i in order]))[: options.replays]
+        seconds = validated["seconds"] if validated else None
         series = self.method.SERIES
         if options.rerun == "save" and jax.process_index() == 0:
             write_recording(out / "recording.rrd", model, history, self.logged, self.logged_labels,
-                            [controls_out[i] for i in replayed], replayed, series)
+                            [controls_out[i] for i in replayed], replayed, series, seconds)
         elif self.live is not None:
-            recording.log_replays(self.live, model, [controls_out[i] for i in replayed], replayed)
+            recording.log_replays(self.live, model, [controls_out[i] for i in replayed], replayed, seconds)
             self.live.flush()
         runs.atomic_write_json(out / "summary.json", summary)
         self.report(format_table(rows[: options.top], SUMMARY_COLUMNS))
         self.report(f"best chain {best} ({summary['best_label']}): E = {summary['best_energy']:.4g}, forward "
                     f"{summary['forward_velocity_m_per_s']:.4f} m/s ({summary['speed_body_lengths_per_s']:.3f} body "
                     f"lengths/s); {result.evaluations} evaluations, {self.wall_time_s:.1f} s this session; wrote {out}")
+        if validated:
+            self.report(validation_sentence(validated))
         return summary
+
+    def validate(self, best_energy, terms: dict, controls) -> dict | None:
+        """The ``validation`` object of the summary for the best chains of each setting (None when switched off)."""
+        config, population = self.options.validation, self.population
+        groups = setting_groups(population)
+        count = config.count(min(len(g) for g in groups))
+        if not count:
+            return None
+        chains = validation.best_chains(best_energy, groups, count)
+        where = " and from perturbed starts" if config.perturbed else ""
+        self.report(f"validating the best {count} chains of each setting over {config.seconds:g} s{where} ...")
+        scored = np.asarray(terms["forward_velocity"])[chains] / population.model.body_length_m
+        return validation.validate(population.model, controls[chains], chains,
+                                   [population.chain_labels[c] for c in chains], config, scored)
 
     def complete(self) -> dict:
         """Optimise what is left, then finish; returns the summary."""
         return self.finish(self.optimise())
+
+
+def validation_sentence(validated: dict) -> str:
+    """The validated best chain in one sentence."""
+    v = validated
+    kind = "straight and upright" if v["straight"] else "upright, not straight" if v["upright"] else "not upright"
+    return (f"validated over {v['seconds']:g} s: best chain {v['best_chain']} ({kind}) walks "
+            f"{v['speed_body_lengths_per_s']:.3f} body lengths/s, turns {v['heading_change_rad']:.2f} rad, drifts "
+            f"{v['lateral_drift_m']:.3f} m ({v['gait']}); from its worst start {v['worst']['speed_body_lengths_per_s']:.3f} "
+            f"body lengths/s")
 
 
 def run(population: Population, out: Path, options: RunOptions = RunOptions(), overwrite: bool = False,
@@ -359,20 +440,46 @@ class VideoRequest:
             raise ValueError(str(err)) from None
 
 
-def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None,
-           rerun: Literal["save", "spawn", "off"] = "save", mp4: VideoRequest | None = None,
-           report: Callable[[str], None] = print) -> dict:
-    """Re-simulate a saved chain of a run directory (default: the best), report its terms; returns them."""
+def finished_run(run_dir: Path) -> tuple[dict, np.lib.npyio.NpzFile]:
+    """(config.json, best_controls.npz) of a run directory with results, or one sentence why it has none."""
     run_dir = Path(run_dir)
     if not (run_dir / "config.json").is_file():
         raise FileNotFoundError(f"{run_dir / 'config.json'} does not exist; is {run_dir} a run directory?")
     if not (run_dir / "best_controls.npz").is_file():
         raise FileNotFoundError(f"{run_dir} has no results yet (no best_controls.npz): finish it with "
                                 f"`spider-mjx anneal --resume {run_dir}`, then replay it.")
+    return json.loads((run_dir / "config.json").read_text()), np.load(run_dir / "best_controls.npz")
+
+
+def validate_run(run_dir: Path, config: validation.ValidationConfig = validation.ValidationConfig(),
+                 report: Callable[[str], None] = print) -> dict:
+    """Validate the best chains of each setting of a finished run into ``run_dir/validation.json``; returns it."""
+    run_dir = Path(run_dir)
+    saved_config, saved = finished_run(run_dir)
+    population = Population.from_resolved(saved_config)
+    config.check(population.model, min(len(g) for g in setting_groups(population)))
+    runs.check_writable(run_dir / "validation.json", "--validate (into the run directory)")
+    groups = setting_groups(population)
+    chains = validation.best_chains(saved["best_energy"], groups, config.count(min(len(g) for g in groups)))
+    report(f"validating chains {', '.join(map(str, chains))} of {run_dir} over {config.seconds:g} s ...")
+    validated = validation.validate(population.model, saved["controls"][chains], chains,
+                                    [population.chain_labels[c] for c in chains], config)
+    rows = [{"chain": r["chain"], **validated_cells(r), "gait": r["gait"]} for r in validated["chains"]]
+    report(format_table(rows, [Column("chain", "chain", "{:d}"), *SUMMARY_COLUMNS[-6:], Column("gait")]))
+    report(validation_sentence(validated))
+    runs.atomic_write_json(run_dir / "validation.json", validated)
+    report(f"wrote {run_dir / 'validation.json'}")
+    return validated
+
+
+def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None,
+           rerun: Literal["save", "spawn", "off"] = "save", mp4: VideoRequest | None = None,
+           report: Callable[[str], None] = print) -> dict:
+    """Re-simulate a saved chain of a run directory (default: the best), report its terms; returns them."""
+    run_dir = Path(run_dir)
+    saved_config, saved = finished_run(run_dir)
     if seconds is not None and not seconds > 0:
         raise ValueError(f"--seconds must be positive, got {seconds:g}.")
-    saved_config = json.loads((run_dir / "config.json").read_text())
-    saved = np.load(run_dir / "best_controls.npz")
     controls, best_energy = saved["controls"], saved["best_energy"]
     chain = int(np.argmin(best_energy)) if chain is None else chain
     if not 0 <= chain < controls.shape[0]:
@@ -383,7 +490,7 @@ def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None
         runs.check_writable(run_dir / "replay.rrd", "--rerun save (into the run directory)")
     model = models.load_saved(saved_config, **({} if seconds is None else {"duration_s": seconds}))
     report(f"chain {chain} of {run_dir} ({saved_config['chain_labels'][chain]}), {model.config.duration_s:g} s scored "
-           f"after {model.config.settle_s:g} s settling:")
+           f"after {model.config.settle_s:g} s settling and {model.config.warmup_s:g} s warm-up:")
     terms = jax.device_get(model.evaluate(controls[chain][None]))
     row = term_row(terms, 0, model.body_length_m)
     for key, value in row.items():

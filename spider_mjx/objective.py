@@ -1,16 +1,26 @@
-"""The paper's objective (eq. 4) with per-chain weights, lower is better.
+"""The paper's objective (eq. 4) with per-chain weights, and three terms against gaits that do not walk; lower is better.
 
-    E = v1 * Em / Em_ref  +  v2 * (-vx) / v_ref  +  v3 * Eu / Eu_ref  +  v4 * |y| / y_ref
+    E = v1 Em / Em_ref + v2 (-vx) / v_ref + v3 Eu / Eu_ref + v4 |y| / y_ref        (the paper's eq. 4)
+      + v5 |dpsi| / psi_ref + v6 fallen + v7 sd(dx) / dx_ref                       (added here)
 
 * Em: energy spent by the muscles or motors (J) over the scored window;
-* -vx: minus the mean forward velocity (m/s), so with v2 >= 0 faster forward motion LOWERS E;
+* -vx: minus the forward speed (m/s: the body's displacement along its start heading over the
+  window, divided by the window's duration), so with v2 >= 0 faster forward motion LOWERS E;
 * Eu: roughness of the control table (the paper's sum of mean |first| and |second| differences);
-* |y|: sideways drift (m), the lateral penalty the paper added in Experiment II.
+* |y|: sideways drift (m), the lateral penalty the paper added in Experiment II;
+* |dpsi|: heading change over the window (rad): turning and spinning in place;
+* fallen: 1 when the body's up axis tilted more than 60 degrees from vertical at any scored tick,
+  else 0 (a fixed penalty: a fall costs the same whenever it happens, so a gait that flips late
+  in the window gains nothing from the distance it made before; docs/results.md measures it);
+* sd(dx): the spread (standard deviation) of the forward displacement per control period over
+  the window's whole periods (m): a gait that surges once and stalls loses to one that walks
+  every period.
 
 Each term is divided by a reference magnitude of its model (``Model.term_scales``: a reference
 power times the scored duration, one body length per second, one unit of roughness per control
-function, one body length), so the weights are dimensionless and their ratios mean what the
-paper's do ("Eu 10x Ev, Ev 10x Em"). All weights must be finite and >= 0.
+function, one body length, one radian, one, one body length per period), so the weights are
+dimensionless and their ratios mean what the paper's do ("Eu 10x Ev, Ev 10x Em"). All weights
+must be finite and >= 0; v5..v7 are 0 unless a preset or the user sets them.
 """
 
 from __future__ import annotations
@@ -24,17 +34,26 @@ import numpy as np
 
 from spider_mjx import batching
 
-TERMS = ("energy", "velocity", "smoothness", "lateral")
+TERMS = ("energy", "velocity", "smoothness", "lateral", "heading", "upright", "steadiness")
+LABELS = {"energy": "E", "velocity": "V", "smoothness": "S", "lateral": "L", "heading": "H", "upright": "U",
+          "steadiness": "D"}
+"""The letter of each weight in a setting's label ("E1 V10 S100"; D for the spread of displacement)."""
+UPRIGHT_MIN = 0.5
+"""Lowest up-axis component (the cosine of the tilt from vertical, 60 degrees) at which the body counts as upright."""
 
 
 @dataclasses.dataclass(frozen=True)
 class Weights:
-    """v1..v4 of eq. (4): energy, forward velocity, smoothness (Eu), lateral drift."""
+    """v1..v4 of eq. (4) (energy, forward velocity, smoothness Eu, lateral drift) and v5..v7 (heading change,
+    falling, spread of per-period displacement)."""
 
     energy: float = 0.0
     velocity: float = 1.0
     smoothness: float = 0.0
     lateral: float = 0.0
+    heading: float = 0.0
+    upright: float = 0.0
+    steadiness: float = 0.0
 
     def __post_init__(self):
         for name in TERMS:
@@ -48,32 +67,42 @@ class Weights:
         return np.array([getattr(self, name) for name in TERMS], np.float32)
 
     def label(self) -> str:
-        return " ".join(f"{name[0].upper()}{getattr(self, name):g}" for name in TERMS if getattr(self, name))
+        return " ".join(f"{LABELS[name]}{getattr(self, name):g}" for name in TERMS if getattr(self, name))
 
 
 def weight_matrix(weights: list[Weights] | Weights, chains: int) -> np.ndarray:
-    """(chains, 4) weights: one setting for all chains, or settings repeated in equal blocks."""
+    """(chains, len(TERMS)) weights: one setting for all chains, or settings repeated in equal blocks."""
     weights = [weights] if isinstance(weights, Weights) else list(weights)
     if chains % len(weights):
         raise ValueError(f"{chains} chains cannot be split evenly over {len(weights)} weight settings.")
     return np.repeat(np.stack([w.as_array() for w in weights]), chains // len(weights), axis=0)
 
 
+def padded(chain_weights) -> np.ndarray:
+    """(chains, len(TERMS)) weights from a saved (chains, k) array of the first k TERMS (older runs have fewer
+    terms; the missing weights are 0)."""
+    w = np.asarray(chain_weights, np.float32)
+    return np.pad(w, ((0, 0), (0, len(TERMS) - w.shape[1])))
+
+
 def combine(terms: dict, weights, scales: dict):
-    """E (B,) from a model's terms (dict of (B,)) and per-candidate weights (B, 4)."""
+    """E (B,) from a model's terms (dict of (B,)) and per-candidate weights (B, len(TERMS))."""
     w = jnp.asarray(weights)
     parts = (
         terms["energy"] / scales["energy"],
         -terms["forward_velocity"] / scales["forward_velocity"],
         terms["smoothness"] / scales["smoothness"],
         jnp.abs(terms["lateral_drift"]) / scales["lateral_drift"],
+        jnp.abs(terms["heading_change"]) / scales["heading_change"],
+        terms["fallen"],
+        terms["steadiness"] / scales["steadiness"],
     )
     # A zero weight must not let a NaN term through (0 * NaN): select instead of multiplying.
     return sum(jnp.where(w[:, i] > 0, w[:, i] * part, 0.0) for i, part in enumerate(parts))
 
 
 def energy_function(model, micro_batch: int | None = None):
-    """The annealer's batched energy: (B, D) flat controls and (B, 4) weights -> (E, terms).
+    """The annealer's batched energy: (B, D) flat controls and (B, len(TERMS)) weights -> (E, terms).
 
     With ``micro_batch`` the population is simulated ``micro_batch`` candidates at a time (a
     ``lax.map`` over equal slices), so populations larger than device memory still run in one call.

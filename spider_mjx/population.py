@@ -38,7 +38,7 @@ class Population:
     command: str  # "anneal" or "sweep": what made it
     model: SpiderModel
     config: SearchConfig  # the optimizer's own config class
-    chain_weights: np.ndarray  # (chains, 4), objective.TERMS order
+    chain_weights: np.ndarray  # (chains, len(objective.TERMS)), in that order
     chain_labels: list[str]
     seed: int
     optimizer: str = "sa"
@@ -81,7 +81,7 @@ class Population:
         sweep = saved.get("sweep")
         blocks = SweepBlocks(tuple(sweep["settings"]), sweep["chains_per_setting"]) if sweep else None
         return cls(saved["command"], model, optimizers.module(saved["optimizer"]).Config(**settings),
-                   np.asarray(saved["chain_weights"], np.float32), list(saved["chain_labels"]), saved["seed"],
+                   objective.padded(saved["chain_weights"]), list(saved["chain_labels"]), saved["seed"],
                    saved["optimizer"], blocks)
 
 

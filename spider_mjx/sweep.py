@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spider_mjx import gait, models, objective
+from spider_mjx import gait, models, objective, validation
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.population import DEFAULT_ANNEALING, Population, SweepBlocks
 from spider_mjx.tables import Column, format_table
@@ -46,7 +46,8 @@ from spider_mjx.tables import Column, format_table
 TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "model_settings", "annealing", "grid", "settings"}
 PER_CHAIN_ANNEALING = ("cooling_factor", "initial_temperature")
 SETTING_KEYS = set(objective.TERMS) | set(PER_CHAIN_ANNEALING) | {"name"}
-SMOKE = {"chains_per_setting": 2, "iterations": 4, "duration_s": 0.2, "chunk_size": 2}
+SMOKE = {"chains_per_setting": 2, "iterations": 4, "duration_s": 0.2, "warmup_s": 0.0, "chunk_size": 2,
+         "validate_s": 1.0}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,7 +140,7 @@ def parse(text: str, smoke: bool = False) -> SweepConfig:
     model_settings = dict(raw.get("model_settings", {}))
     if smoke:
         chains, iterations = SMOKE["chains_per_setting"], SMOKE["iterations"]
-        model_settings["duration_s"] = SMOKE["duration_s"]
+        model_settings.update(duration_s=SMOKE["duration_s"], warmup_s=SMOKE["warmup_s"])
         annealing["chunk_size"] = SMOKE["chunk_size"]
     return SweepConfig(raw["model"], chains, iterations, seed, model_settings, annealing, tuple(settings))
 
@@ -166,8 +167,9 @@ def population(sweep: SweepConfig, backend: str = "auto") -> Population:
     return Population("sweep", model, config, weights, labels, sweep.seed, sweep=blocks)
 
 
-def settings_table(population: Population, result, controls) -> list[dict]:
-    """One row per setting: weights, best and median energy, terms and gait metrics of its best chain."""
+def settings_table(population: Population, result, controls, validated: list[dict] = ()) -> list[dict]:
+    """One row per setting: weights, best and median energy, terms and gait metrics of its best chain, and the
+    ``validated_*`` figures of its best validated chain (``validated``: rows of ``validation.validate``)."""
     model = population.model
     n = population.sweep.chains_per_setting
     best_energy = np.asarray(result.best_energy)
@@ -204,12 +206,16 @@ def settings_table(population: Population, result, controls) -> list[dict]:
             value = getattr(population.config, key)
             if isinstance(value, tuple):
                 row[key] = value[best]
+        mine = [r for r in validated if r["chain"] in set(block.tolist())]
+        if mine:
+            row.update(validation.csv_columns(mine))
         rows.append(row)
     return rows
 
 
 TABLE_COLUMNS = ("setting", "best_E", "forward_velocity_m_per_s", "speed_body_lengths_per_s", "energy_J", "roughness",
-                 "height_mean_m", "lateral_drift_m", "heading_change_rad", "airborne_fraction", "duty_factor", "gait")
+                 "height_mean_m", "lateral_drift_m", "heading_change_rad", "airborne_fraction", "duty_factor", "gait",
+                 "validated_speed_body_lengths_per_s", "validated_heading_change_rad", "validated_upright")
 
 
 def format_settings(rows: list[dict]) -> str:

@@ -29,7 +29,7 @@ def configs(low, high, budget=BUDGET, **evolution_settings):
 @pytest.fixture(scope="module")
 def pointmass_runs():
     """Every optimizer on the point-mass spider (0.3 s scored) for the same budget, from the same start."""
-    model = models.load("pointmass", duration_s=0.3)
+    model = models.load("pointmass", duration_s=0.3, warmup_s=0.0)
     energy = objective.energy_function(model)
     chains = 8
     weights = objective.weight_matrix(models.presets("pointmass")["velocity-only"], chains)
@@ -58,7 +58,7 @@ def test_equal_budgets_cost_exactly_equal_evaluations(pointmass_runs):
 
 
 def test_cmaes_improves_on_the_rigid_spider():
-    model = models.load("rigid", backend="mujoco", duration_s=0.3)
+    model = models.load("rigid", backend="mujoco", duration_s=0.3, warmup_s=0.0)
     energy = objective.energy_function(model)
     chains = 16
     weights = objective.weight_matrix(models.presets("rigid")["ev-only"], chains)
@@ -143,7 +143,8 @@ def test_bad_optimizer_settings_are_one_sentence(args, message, tmp_path, capsys
 
 
 BASELINE_RUN = ["--optimizer", "sep-cmaes", "--population-size", "4", "--chains", "8", "--iterations", "12",
-                "--chunk-size", "3", "--duration-s", "0.3", "--no-progress", "--checkpoint-every", "1", "--seed", "3"]
+                "--chunk-size", "3", "--duration-s", "0.3", "--warmup-s", "0", "--no-progress", "--checkpoint-every", "1",
+                "--seed", "3", "--validate-chains", "0"]
 
 
 def test_a_baseline_run_resumes_exactly(tmp_path, monkeypatch):

@@ -55,9 +55,11 @@ def test_bad_values_refused_before_anything_is_written(tmp_path, capsys, args, m
 def test_main_job_writes_a_run_directory_and_replays(tmp_path, capsys):
     out = tmp_path / "run"
     args = ["anneal", "--out", str(out), "--chains", "4", "--iterations", "6", "--chunk-size", "3",
-            "--duration-s", "0.2", "--no-progress"]
+            "--duration-s", "0.2", "--warmup-s", "0", "--no-progress", "--validate-s", "1"]
     assert cli.main(args) == 0
-    assert "compiling" in capsys.readouterr().out  # said before the first chunk's wait
+    printed = capsys.readouterr().out
+    assert "compiling" in printed  # said before the first chunk's wait
+    assert "valid. BL/s" in printed and "validated over 1 s" in printed
     summary = json.loads((out / "summary.json").read_text())
     for key in ("best_energy", "evaluations", "forward_velocity_m_per_s", "best_terms", "wall_time_s", "device",
                 "versions"):
@@ -77,6 +79,20 @@ def test_main_job_writes_a_run_directory_and_replays(tmp_path, capsys):
     printed = capsys.readouterr().out
     vx = float(next(line for line in printed.splitlines() if "forward_velocity_m_per_s" in line).split(":")[1])
     np.testing.assert_allclose(vx, summary["forward_velocity_m_per_s"], rtol=1e-4, atol=1e-6)
+    # The validation of a chain is a replay of it for the validation's seconds.
+    validated = summary["validation"]
+    assert validated["seconds"] == 1.0 and len(validated["chains"]) == 4
+    assert validated["starts"] == ["nominal", "turned 0.1 rad", "raised 5 mm", "phase +0.05 s"]
+    chain = validated["chains"][-1]
+    assert cli.main(["replay", str(out), "--chain", str(chain["chain"]), "--seconds", "1", "--rerun", "off"]) == 0
+    printed = capsys.readouterr().out
+    speed = float(next(line for line in printed.splitlines() if "speed_body_lengths_per_s" in line).split(":")[1])
+    np.testing.assert_allclose(speed, chain["speed_body_lengths_per_s"], rtol=1e-4, atol=1e-6)
+    # On demand, replay validates again into validation.json, with the same numbers.
+    assert cli.main(["replay", str(out), "--validate", "--validate-s", "1"]) == 0
+    again = json.loads((out / "validation.json").read_text())
+    assert [c["speed_body_lengths_per_s"] for c in again["chains"]] == [c["speed_body_lengths_per_s"]
+                                                                          for c in validated["chains"]]
 
 
 def test_replay_of_a_missing_directory_is_one_sentence(tmp_path, capsys):

@@ -22,7 +22,8 @@ def test_a_model_keeps_the_contract(model):
     assert isinstance(model, SpiderModel)
     assert model.name in models.NAMES and len(model.leg_names) == 8
     assert model.default_preset in model.presets
-    assert set(model.term_scales) == {"energy", "forward_velocity", "smoothness", "lateral_drift"}
+    assert set(model.term_scales) == {"energy", "forward_velocity", "smoothness", "lateral_drift", "heading_change",
+                                      "steadiness"}
     assert all(v > 0 for v in model.term_scales.values()) and model.body_length_m > 0 and model.total_mass_kg > 0
 
 
@@ -30,7 +31,7 @@ def test_the_trajectory_has_the_shared_format(model):
     rng = np.random.default_rng(0)
     table = rng.uniform(model.control_low, model.control_high, model.control_shape).astype(np.float32)
     trajectory = model.trajectory(table)
-    ticks = model.config.settle_ticks + model.config.score_ticks
+    ticks = model.config.simulated_ticks
     assert trajectory.time_s.shape == (ticks,)
     np.testing.assert_allclose(trajectory.time_s[-1], model.config.duration_s, atol=1e-9)
     assert trajectory.scored.sum() == model.config.score_ticks

@@ -49,7 +49,8 @@ def test_paper_findings_table(tiny_sweeps, tmp_path):
     import paper_findings
 
     out = tmp_path / "findings.md"
-    text = paper_findings.main([str(tiny_sweeps["exp1"]), str(tiny_sweeps["exp2"]), "--out", str(out), "--seconds", "0.5"])
+    text = paper_findings.main([str(tiny_sweeps["exp1"]), str(tiny_sweeps["exp2"]), "--out", str(out)])
     assert out.read_text() == text
     assert text.count("| I.") == 4 and text.count("| II.") == 5
-    assert "| pointmass |" in text and "| rigid |" in text
+    assert "| pointmass | walk |" in text and "| rigid | ev-lateral |" in text
+    assert "validated: speed" in text and "speed over 1 s" in text

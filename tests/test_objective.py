@@ -6,11 +6,13 @@ import pytest
 from spider_mjx import models, objective
 from spider_mjx.objective import Weights
 
-SCALES = {"energy": 10.0, "forward_velocity": 0.1, "smoothness": 32.0, "lateral_drift": 0.1}
+SCALES = {"energy": 10.0, "forward_velocity": 0.1, "smoothness": 32.0, "lateral_drift": 0.1, "heading_change": 1.0,
+          "steadiness": 0.1}
 
 
 def terms(**kw):
-    base = {"energy": 5.0, "forward_velocity": 0.2, "smoothness": 16.0, "lateral_drift": -0.05}
+    base = {"energy": 5.0, "forward_velocity": 0.2, "smoothness": 16.0, "lateral_drift": -0.05, "heading_change": -0.4,
+            "fallen": 1.0, "steadiness": 0.02}
     base.update(kw)
     return {k: jnp.asarray([v], jnp.float32) for k, v in base.items()}
 
@@ -21,6 +23,9 @@ def test_each_term_scaled_and_signed():
         Weights(velocity=1.0): -2.0,  # faster forward motion lowers E
         Weights(velocity=0.0, smoothness=2.0): 1.0,
         Weights(velocity=0.0, lateral=1.0): 0.5,  # |drift|, either side
+        Weights(velocity=0.0, heading=2.0): 0.8,  # |turn|, either way
+        Weights(velocity=0.0, upright=10.0): 10.0,  # a fixed penalty for a fall
+        Weights(velocity=0.0, steadiness=1.0): 0.2,
     }
     for w, expected in cases.items():
         e = objective.combine(terms(), w.as_array()[None], SCALES)
@@ -46,14 +51,21 @@ def test_paper_best_preset_ratios():
 
 def test_weight_matrix_blocks():
     m = objective.weight_matrix([Weights(velocity=1.0), Weights(energy=1.0, velocity=2.0)], 6)
-    assert m.shape == (6, 4)
+    assert m.shape == (6, len(objective.TERMS))
     np.testing.assert_array_equal(m[:3, 1], 1.0)
     np.testing.assert_array_equal(m[3:, 1], 2.0)
     with pytest.raises(ValueError, match="evenly"):
         objective.weight_matrix([Weights(), Weights(energy=1.0)], 5)
 
 
+def test_old_runs_weights_gain_zero_columns():
+    old = [[1.0, 10.0, 100.0, 0.0]]  # config.json of a run made before heading, upright and steadiness
+    np.testing.assert_array_equal(objective.padded(old), [[1.0, 10.0, 100.0, 0.0, 0.0, 0.0, 0.0]])
+    assert Weights(velocity=1.0, heading=3.0, upright=10.0, steadiness=1.0).label() == "V1 H3 U10 D1"
+
+
 @pytest.mark.parametrize("kw", [{"energy": -1.0}, {"velocity": float("nan")}, {"lateral": float("inf")},
+                                {"heading": -0.5}, {"steadiness": float("nan")},
                                 {"velocity": 0.0}])
 def test_bad_weights_refused(kw):
     with pytest.raises(ValueError):
@@ -61,7 +73,7 @@ def test_bad_weights_refused(kw):
 
 
 def test_micro_batches_give_the_whole_population_s_energies():
-    model = models.load("pointmass", duration_s=0.2)
+    model = models.load("pointmass", duration_s=0.2, warmup_s=0.0)
     x = jax.random.uniform(jax.random.key(0), (8, 3200))
     w = objective.weight_matrix(objective.Weights(energy=1.0, velocity=10.0), 8)
     whole, terms_whole = jax.jit(objective.energy_function(model))(x, w)

@@ -26,7 +26,7 @@ def test_contract(pointmass):
 
 
 def test_free_fall_at_g_until_the_feet_land():
-    model = models.load("pointmass", drop_height_m=0.5, settle_s=0.0, duration_s=0.5)
+    model = models.load("pointmass", drop_height_m=0.5, settle_s=0.0, warmup_s=0.0, duration_s=0.5)
     record = model.trajectory(constant_table(model))
     lowest = record.points_m[:, :, 2].min(axis=1)
     landing = int(np.argmax(lowest <= 0))
@@ -110,8 +110,8 @@ def test_batch_equals_one_by_one(pointmass):
 
 def test_slices_give_the_whole_batch_s_terms():
     tables = np.random.default_rng(3).uniform(size=(5, 32, 100)).astype(np.float32)
-    whole = jax.device_get(models.load("pointmass", duration_s=0.2).evaluate(tables))
-    sliced = jax.device_get(models.load("pointmass", duration_s=0.2, slice_candidates=2).evaluate(tables))
+    whole = jax.device_get(models.load("pointmass", duration_s=0.2, warmup_s=0.0).evaluate(tables))
+    sliced = jax.device_get(models.load("pointmass", duration_s=0.2, warmup_s=0.0, slice_candidates=2).evaluate(tables))
     for name in whole:  # three slices of 2 (one padding table); float32 rounding of the batch width only
         np.testing.assert_allclose(sliced[name], whole[name], rtol=1e-4, atol=1e-6)
 
@@ -160,7 +160,7 @@ def test_annealing_improves_forward_velocity_over_random_controls():
 
 def test_gradients_match_finite_differences_in_the_air():
     # In the air nothing switches (no contact), so the terms are smooth in the commands.
-    model = models.load("pointmass", drop_height_m=0.5, settle_s=0.0, duration_s=0.2)
+    model = models.load("pointmass", drop_height_m=0.5, settle_s=0.0, warmup_s=0.0, duration_s=0.2)
     table = jnp.asarray(np.random.default_rng(4).uniform(0.2, 0.8, (1, 32, 100)).astype(np.float32))
     direction = jnp.asarray(np.random.default_rng(5).normal(size=(1, 32, 100)).astype(np.float32))
     energy = lambda t: model.terms(t)["energy"].sum()  # internal forces move only the joints in the air

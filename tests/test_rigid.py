@@ -52,7 +52,7 @@ def test_alternating_gait_walks_forward_and_its_mirror_backward(rigid_c):
 
 
 def test_backends_agree_on_qpos_over_the_first_fifth_of_a_second():
-    kw = dict(settle_s=0.0, duration_s=0.2)
+    kw = dict(settle_s=0.0, warmup_s=0.0, duration_s=0.2)
     c, x = models.load("rigid", backend="mujoco", **kw), models.load("rigid", backend="mjx", **kw)
     rng = np.random.default_rng(0)
     for table in (alternating_gait(), rng.uniform(c.control_low, c.control_high, (16, 4)).astype(np.float32)):
@@ -61,13 +61,16 @@ def test_backends_agree_on_qpos_over_the_first_fifth_of_a_second():
         np.testing.assert_allclose(qx, qc, atol=1e-4, rtol=0)
 
 
-def test_backends_agree_on_forward_velocity_of_full_evaluations(rigid_c, rigid_mjx):
+def test_backends_agree_on_forward_velocity_of_full_evaluations():
+    # The paper's window, 3.5 s simulated: with the default 1 s warm-up (4.5 s) 3 of these 8 gaits part by up to 19%
+    # at the MJCF's 4 solver iterations (docs/results.md), as chaotic gaits drift apart with time.
+    c, x = (models.load("rigid", backend=backend, warmup_s=0.0) for backend in ("mujoco", "mjx"))
     rng = np.random.default_rng(1)
     gait = alternating_gait()
     noisy = gait + rng.normal(0, 0.2, (8, 16, 4))
-    tables = np.clip(noisy, rigid_c.control_low, rigid_c.control_high).astype(np.float32)
-    vc = rigid_c.evaluate(tables)["forward_velocity"]
-    vx = np.asarray(rigid_mjx.evaluate(tables)["forward_velocity"])
+    tables = np.clip(noisy, c.control_low, c.control_high).astype(np.float32)
+    vc = c.evaluate(tables)["forward_velocity"]
+    vx = np.asarray(x.evaluate(tables)["forward_velocity"])
     assert np.all(np.abs(vc) > 0.01), vc  # the comparison is of candidates that move
     np.testing.assert_allclose(vx, vc, rtol=0.05)
 
@@ -158,7 +161,7 @@ def test_warp_physics_agrees_with_mujoco_c_once_the_solver_converges():
     pytest.importorskip("warp")
     # At the MJCF's 4 Newton iterations the solver stops short of convergence and MuJoCo Warp's solver, which is
     # not MuJoCo C's step for step, ends elsewhere (README); converged, the three implementations agree.
-    kw = dict(duration_s=0.5, solver_iterations=30)
+    kw = dict(duration_s=0.5, warmup_s=0.0, solver_iterations=30)
     c, w = models.load("rigid", backend="mujoco", **kw), models.load("rigid", backend="mjx", mjx_impl="warp", **kw)
     rng = np.random.default_rng(0)
     tables = np.clip(np.concatenate([alternating_gait()[None] + rng.normal(0, 0.2, (2, 16, 4)),

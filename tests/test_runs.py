@@ -16,8 +16,8 @@ from rerun.chunk import RrdReader
 from spider_mjx import anneal, cli, driver, experiment, models, population, runs
 from spider_mjx.viz import recording
 
-RUN = ["--chains", "4", "--iterations", "12", "--chunk-size", "3", "--duration-s", "0.3", "--no-progress",
-       "--checkpoint-every", "1", "--seed", "3"]
+RUN = ["--chains", "4", "--iterations", "12", "--chunk-size", "3", "--duration-s", "0.3", "--warmup-s", "0",
+       "--no-progress", "--checkpoint-every", "1", "--seed", "3", "--validate-chains", "0"]
 
 
 def entity_rows(path):
@@ -49,11 +49,11 @@ def assert_same_run(a, b, series=("energy", "best_energy", "temperature", "itera
 def reference(tmp_path_factory):
     """The library's run of what RUN asks the command line for (the runs compared with it go through the CLI)."""
     out = tmp_path_factory.mktemp("runs") / "reference"
-    model = models.load("pointmass", duration_s=0.3)
+    model = models.load("pointmass", duration_s=0.3, warmup_s=0.0)
     annealing = dataclasses.replace(population.DEFAULT_ANNEALING, iterations=12, chunk_size=3)
-    chains = population.anneal_population(model, models.presets("pointmass")["paper-best"], 4, seed=3,
+    chains = population.anneal_population(model, population.resolve_weights("pointmass"), 4, seed=3,
                                           config=population.optimizer_config("sa", model, 4, annealing))
-    summary = experiment.run(chains, out, experiment.RunOptions(progress=False, checkpoint_every=1))
+    summary = experiment.run(chains, out, experiment.RunOptions(progress=False, checkpoint_every=1, validate_chains=0))
     assert summary["evaluations"] == 4 * (1 + 8 + 12)
     return out
 
@@ -231,7 +231,7 @@ def test_a_corrupted_checkpoint_fails_its_checksum(tmp_path, reference):
 def test_rigid_run_records_its_drawing(tmp_path):
     out = tmp_path / "rigid"
     args = ["anneal", "--model", "rigid", "--out", str(out), "--chains", "2", "--iterations", "2", "--chunk-size", "2",
-            "--duration-s", "0.2", "--replays", "1", "--no-progress"]
+            "--duration-s", "0.2", "--warmup-s", "0", "--replays", "1", "--no-progress", "--validate-chains", "0"]
     assert cli.main(args) == 0
     rows = entity_rows(out / "recording.rrd")
     best = json.loads((out / "summary.json").read_text())["best_chain"]

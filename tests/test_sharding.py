@@ -15,7 +15,7 @@ assert len(jax.devices()) == DEVICES, jax.devices()
 cfg = anneal.AnnealConfig(low=-5.12, high=5.12, iterations=60, chunk_size=20)
 x0 = jax.random.uniform(jax.random.key(4), (8, 3), minval=-5, maxval=5)
 r = anneal.run(functions.rastrigin, x0, key=11, config=cfg)
-model = models.load("pointmass", duration_s=0.2, settle_s=0.1)
+model = models.load("pointmass", duration_s=0.2, settle_s=0.1, warmup_s=0.0)
 weights = objective.weight_matrix(objective.Weights(velocity=1.0), 8)
 cfg = anneal.AnnealConfig(low=0.0, high=1.0, iterations=6, chunk_size=3, move_fraction=0.05)
 p = anneal.run(objective.energy_function(model), jax.random.uniform(jax.random.key(0), (8, 3200)), key=1,
@@ -58,8 +58,8 @@ def free_port():
         return s.getsockname()[1]
 
 
-RUN = ["--chains", "4", "--iterations", "6", "--chunk-size", "3", "--duration-s", "0.2", "--no-progress",
-       "--checkpoint-every", "1", "--seed", "3", "--rerun", "off"]
+RUN = ["--chains", "4", "--iterations", "6", "--chunk-size", "3", "--duration-s", "0.2", "--warmup-s", "0",
+       "--no-progress", "--checkpoint-every", "1", "--seed", "3", "--rerun", "off", "--validate-chains", "0"]
 
 
 def two_processes(*args):

@@ -14,6 +14,7 @@ chains_per_setting = 2
 iterations = 4
 [model_settings]
 duration_s = 0.2
+warmup_s = 0.0
 [annealing]
 chunk_size = 2
 [grid]
@@ -62,16 +63,27 @@ def test_sweep_runs_as_one_population_and_writes_a_table(tmp_path, capsys):
     config = tmp_path / "sweep.toml"
     config.write_text(GRID)
     out = tmp_path / "run"
-    assert cli.main(["sweep", str(config), "--out", str(out), "--no-progress", "--rerun", "off"]) == 0
+    assert cli.main(["sweep", str(config), "--out", str(out), "--no-progress", "--rerun", "off", "--validate-s", "1",
+                     "--no-validate-perturbed"]) == 0
     with open(out / "sweep.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 5
     for column in ("setting", "w_energy", "w_velocity", "best_E", "median_E", "energy_J", "forward_velocity_m_per_s",
                    "speed_body_lengths_per_s", "energy_per_metre_J_per_m", "height_mean_m", "lateral_drift_m",
-                   "heading_change_rad", "airborne_fraction", "roughness", "duty_factor", "gait", "cooling_factor"):
+                   "heading_change_rad", "airborne_fraction", "roughness", "duty_factor", "gait", "cooling_factor",
+                   "w_heading", "w_upright", "w_steadiness", "validated_chain", "validated_speed_body_lengths_per_s",
+                   "validated_heading_change_rad", "validated_lateral_drift_m", "validated_upright"):
         assert column in rows[0]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["chains"] == 10 and summary["settings"] == 5
+    # Both chains of every setting (fewer than 8) are validated, over 1 s; each setting's validated best is its own.
+    validated = summary["validation"]
+    assert validated["seconds"] == 1.0 and len(validated["chains"]) == 10 and validated["starts"] == ["nominal"]
+    by_chain = {c["chain"]: c for c in validated["chains"]}
+    for i, row in enumerate(rows):
+        assert 2 * i <= int(row["validated_chain"]) < 2 * i + 2
+        chain = by_chain[int(row["validated_chain"])]
+        assert float(row["validated_speed_body_lengths_per_s"]) == pytest.approx(chain["speed_body_lengths_per_s"])
     assert summary["evaluations"] == 10 * (1 + 8 + 4)
     # The best chain of each setting lies in that setting's block of chains.
     for i, row in enumerate(rows):
@@ -82,7 +94,7 @@ def test_smoke_shrinks_the_paper_sweeps():
     for path in ("experiments/exp1_pointmass.toml", "experiments/exp2_rigid.toml", "experiments/exp2_rigid_cpu.toml"):
         config = sweep.load(path, smoke=True)
         assert config.chains_per_setting == 2 and config.iterations == 4
-        assert len(config.settings) == 4
+        assert len(config.settings) == 5  # the paper's four and walk
 
 
 def test_missing_config_is_one_sentence(tmp_path, capsys):

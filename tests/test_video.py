@@ -33,7 +33,8 @@ def decoded(path):
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("video") / "run"
     assert cli.main(["anneal", "--out", str(out), "--chains", "2", "--iterations", "2", "--chunk-size", "2",
-                     "--duration-s", "0.3", "--no-progress", "--rerun", "off"]) == 0
+                     "--duration-s", "0.3", "--warmup-s", "0", "--no-progress", "--rerun", "off",
+                     "--validate-chains", "0"]) == 0
     return out
 
 
@@ -63,9 +64,10 @@ def test_rigid_replay_renders_the_mujoco_bodies(rigid_c, tmp_path):
     from spider_mjx.models.rigid import alternating_gait
 
     path = tmp_path / "rigid.mp4"
-    assert video.write_mp4(path, rigid_c, alternating_gait(), seconds=0.2, width=96, height=64, fps=20) == 14
+    # (0.5 s settle + 1 s warm-up + 0.2 s) x 20 fps
+    assert video.write_mp4(path, rigid_c, alternating_gait(), seconds=0.2, width=96, height=64, fps=20) == 34
     codec, frames = decoded(path)
-    assert len(frames) == 14 and frames[0].shape == (64, 96, 3)
+    assert len(frames) == 34 and frames[0].shape == (64, 96, 3)
     centre = np.stack([f[28:36, 44:52].reshape(-1, 3).mean(0) for f in frames]).astype(float)
     corner = np.stack([f[:6, :6].reshape(-1, 3).mean(0) for f in frames]).astype(float)
     # The centre is the brown cephalothorax (red above blue), the corner the blue-grey floor (blue above red).

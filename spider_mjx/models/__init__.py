@@ -6,6 +6,8 @@ with ``backend="mujoco"``). Overrides are fields of the model's config dataclass
 
 from __future__ import annotations
 
+import dataclasses
+
 from spider_mjx.models import pointmass, rigid
 from spider_mjx.models.contract import Drawing, SpiderModel, Trajectory
 
@@ -14,7 +16,9 @@ NAMES = tuple(_REGISTRY)
 RENAMED = {"mjx": "rigid"}
 """Names the models had before, and what they are called now."""
 
-__all__ = ["NAMES", "RENAMED", "Drawing", "SpiderModel", "Trajectory", "check_name", "default_preset", "load", "load_saved", "presets"]
+__all__ = ["NAMES", "RENAMED", "Drawing", "SpiderModel", "Trajectory", "check_name", "default_preset", "load", "load_saved", "presets", "variant"]
+SETTINGS_BEFORE_WARMUP = {"warmup_s": 0.0}
+"""Settings a run directory's config.json lacks when it was written before they existed: what its run used."""
 
 
 def check_name(name: str) -> str:
@@ -35,7 +39,12 @@ def load_saved(saved: dict, **overrides) -> SpiderModel:
     """The model a run directory's ``config.json`` names (its ``model`` and ``model_config``, a renamed model under
     its new name), with any settings overridden."""
     name = RENAMED.get(saved["model"], saved["model"])
-    return load(name, **{**saved["model_config"], **overrides})
+    return load(name, **{**SETTINGS_BEFORE_WARMUP, **saved["model_config"], **overrides})
+
+
+def variant(model: SpiderModel, **overrides) -> SpiderModel:
+    """The same model with some settings of its config replaced (a longer window, a perturbed start)."""
+    return load(model.name, **{**dataclasses.asdict(model.config), **overrides})
 
 
 def presets(name: str) -> dict:

@@ -9,6 +9,7 @@ every model alike and never its private names.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -16,16 +17,67 @@ import numpy as np
 from spider_mjx.objective import Weights
 
 
+@dataclasses.dataclass(frozen=True)
 class ScoredWindow:
-    """Ticks of the settle phase and of the scored window, for configs with settle_s, duration_s, tick_s."""
+    """When a candidate is scored, and how it starts: the settings every model's config shares (SI units).
+
+    A candidate starts in its rest pose, held still for ``settle_s`` while it drops onto the ground;
+    its control table then runs, unscored for ``warmup_s`` (the first strides, a transient; a whole
+    number of control periods keeps the scored window on period boundaries), and is scored over
+    ``duration_s`` (whole periods give a speed between period boundaries). ``warmup_s = 0`` is the
+    paper's setup. The start can be perturbed (the validation of gaits does): the body turned by
+    ``start_heading_rad`` about the vertical (its forward direction turns with it), raised by
+    ``start_raise_m``, and the table started ``phase_offset_s`` into its cycle.
+    """
+
+    settle_s: float = 0.5
+    warmup_s: float = 1.0
+    duration_s: float = 3.0
+    tick_s: float = 0.01
+    start_heading_rad: float = 0.0
+    start_raise_m: float = 0.0
+    phase_offset_s: float = 0.0
+
+    def check_window(self) -> None:
+        """One sentence for a window or start that cannot be simulated."""
+        for name in ("settle_s", "warmup_s", "duration_s", "tick_s", "start_heading_rad", "start_raise_m",
+                     "phase_offset_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}.")
+        if self.duration_s < self.tick_s or self.settle_s < 0 or self.warmup_s < 0 or self.tick_s <= 0:
+            raise ValueError("duration_s must be at least one tick, settle_s and warmup_s >= 0 and tick_s > 0.")
+        if self.start_raise_m < 0:
+            raise ValueError(f"start_raise_m must be >= 0 (the body starts above the ground), got {self.start_raise_m!r}.")
+        ticks = self.phase_offset_s / self.tick_s
+        if abs(ticks - round(ticks)) > 1e-6:
+            raise ValueError(f"phase_offset_s must be a whole number of ticks ({self.tick_s:g} s), got {self.phase_offset_s!r}.")
 
     @property
     def settle_ticks(self) -> int:
         return int(round(self.settle_s / self.tick_s))
 
     @property
+    def lead_ticks(self) -> int:
+        """Ticks before the scored window: the settle phase and the warm-up."""
+        return self.settle_ticks + int(round(self.warmup_s / self.tick_s))
+
+    @property
     def score_ticks(self) -> int:
         return int(round(self.duration_s / self.tick_s))
+
+    @property
+    def simulated_ticks(self) -> int:
+        """Every tick a candidate is simulated for."""
+        return self.lead_ticks + self.score_ticks
+
+    @property
+    def phase_ticks(self) -> int:
+        return int(round(self.phase_offset_s / self.tick_s))
+
+    def scored_periods(self, period_ticks: int) -> int:
+        """Whole control periods in the scored window (the spread of per-period displacement uses these)."""
+        return self.score_ticks // period_ticks
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,10 +98,10 @@ class Drawing:
 
 @dataclasses.dataclass(frozen=True)
 class Trajectory:
-    """One replayed control table, one row per 10 ms control tick (settle phase included).
+    """One replayed control table, one row per 10 ms control tick (settle phase and warm-up included).
 
     ``time_s`` is the end of each tick measured from the start of the scored window, so the
-    settle phase has ``time_s <= 0`` and the scored window ``time_s > 0``.
+    settle phase and warm-up have ``time_s <= 0`` and the scored window ``time_s > 0``.
     """
 
     time_s: np.ndarray  # (T,) s
@@ -71,7 +123,7 @@ class SpiderModel(Protocol):
     """What every spider model offers (``models.load(name)`` returns one)."""
 
     name: str
-    config: Any  # the model's frozen config dataclass (settle_s, duration_s, tick_s, ...)
+    config: Any  # the model's frozen config dataclass, a ScoredWindow (settle_s, warmup_s, duration_s, ...)
     control_shape: tuple[int, int]  # (control functions, values per cycle)
     control_low: float
     control_high: float
@@ -83,8 +135,11 @@ class SpiderModel(Protocol):
     default_preset: str
     drawing: Drawing
 
+    period_ticks: int  # ticks of one control period (the table's cycle)
+    reference_simulator: dict  # settings that re-simulate it in an independent simulator ({} when it has none)
+
     def terms(self, controls_batch) -> dict:
-        """Pure and jittable: (B, *control_shape) tables -> dict of (B,) terms."""
+        """Pure and jittable: (B, *control_shape) tables -> dict of (B,) terms, at least TERM_NAMES."""
 
     def evaluate(self, controls_batch, validate: bool = True) -> dict:
         """The compiled ``terms`` of a batch; ``validate`` first checks shape and bounds (one sentence)."""
@@ -103,6 +158,26 @@ def check_controls(model, controls, batched: bool = True, unit: str = "") -> np.
     if not np.all(np.isfinite(arr)) or arr.min() < model.control_low or arr.max() > model.control_high:
         raise ValueError(f"controls must be finite and lie in [{model.control_low:.4g}, {model.control_high:.4g}]{unit}.")
     return arr
+
+
+TERM_NAMES = ("forward_velocity", "lateral_drift", "heading_change", "energy", "smoothness", "height_mean",
+              "airborne_fraction", "duty_factor", "lowest_up", "fallen", "steadiness")
+"""What every model's ``terms`` returns (units: spider_mjx.experiment.TERM_UNITS; meanings: each model's docstring)."""
+
+
+def up_component(quat, xp=np):
+    """The vertical component of a body's up axis from its (..., 4) w, x, y, z quaternion: the cosine of its tilt."""
+    return 1.0 - 2.0 * (quat[..., 1] ** 2 + quat[..., 2] ** 2)
+
+
+def period_spread(forward, start, periods: int, period_ticks: int, xp=np):
+    """Standard deviation of the forward displacement per control period (m) from the forward coordinate at every
+    scored tick (..., ticks) and at the window's start (...): over its whole periods, 0 with fewer than two."""
+    if periods < 2:
+        return xp.zeros_like(start)
+    ends = forward[..., period_ticks - 1 : periods * period_ticks : period_ticks]
+    steps = xp.diff(xp.concatenate([start[..., None], ends], axis=-1), axis=-1)
+    return xp.std(steps, axis=-1)
 
 
 def yaw_quaternion(yaw) -> np.ndarray:

@@ -49,16 +49,20 @@ Integration: semi-implicit Euler on the coordinates, ``substeps`` per 10 ms cont
 
 Control: (32, 100) table of commands in [0, 1], muscle order per leg (vertical hip, horizontal
 hip, upper leg, lower leg), legs L1..L4 then R1..R4 front to back; column j is applied during
-tick j mod 100, so the table repeats every second. A candidate is dropped 1 mm above the ground
-in its rest pose, settles for ``settle_s`` holding column 0, and is then scored over
-``duration_s``.
+tick j mod 100 of the table's run, so the table repeats every second (one control period). A
+candidate is dropped 1 mm above the ground in its rest pose (heading ``start_heading_rad``),
+settles for ``settle_s`` holding the table's first column, runs the table unscored for
+``warmup_s``, and is then scored over ``duration_s`` (``ScoredWindow``).
 
-Terms returned by ``evaluate`` (one (B,) array each; scored window only)
-    forward_velocity (m/s, +x displacement of C over the window / duration), lateral_drift (m,
-    signed y displacement of C), heading_change (rad), energy (J, the paper's sum over muscles and
-    ticks of 1/2 k x^2 with x the muscle's displacement from its rest length L(0)), smoothness (Eu
-    of the table), height_mean (m, C above ground), airborne_fraction (ticks with no foot on the
-    ground), and duty_factor (mean fraction of ticks each foot is on the ground).
+Terms returned by ``evaluate`` (one (B,) array each; scored window only). "Forward" is the start
+heading (+x unless ``start_heading_rad`` turns it), "lateral" 90 degrees to its left.
+    forward_velocity (m/s, forward displacement of C over the window / duration), lateral_drift (m,
+    signed lateral displacement of C), heading_change (rad), energy (J, the paper's sum over muscles
+    and ticks of 1/2 k x^2 with x the muscle's displacement from its rest length L(0)), smoothness
+    (Eu of the table), height_mean (m, C above ground), airborne_fraction (ticks with no foot on
+    the ground), duty_factor (mean fraction of ticks each foot is on the ground), lowest_up and
+    fallen (the body's up axis: always 1 and 0 here, since the body cannot pitch or roll), and
+    steadiness (m, the spread of the forward displacement per control period).
 """
 
 from __future__ import annotations
@@ -118,12 +122,9 @@ class PointMassConfig(ScoredWindow):
     friction_coefficient: float = 0.8
     # Objective reference: muscle energy of about a random control table, per scored second (J/s).
     reference_power_w: float = 50.0
-    # Time.
-    tick_s: float = 0.01
+    # Time (the scored window and the start: ScoredWindow).
     substeps: int = 5
     values_per_cycle: int = 100
-    settle_s: float = 0.5
-    duration_s: float = 3.0
     drop_height_m: float = 0.001
     """Height of the lowest point above the ground at the start."""
     # Computation.
@@ -146,8 +147,7 @@ class PointMassConfig(ScoredWindow):
             raise ValueError("substeps and values_per_cycle must be positive integers.")
         if self.slice_candidates < 1 or int(self.slice_candidates) != self.slice_candidates:
             raise ValueError(f"slice_candidates must be a positive integer, got {self.slice_candidates!r}.")
-        if self.duration_s < self.tick_s or self.settle_s < 0 or self.tick_s <= 0:
-            raise ValueError("duration_s must be at least one tick, settle_s >= 0 and tick_s > 0.")
+        self.check_window()
         positive = ("hip_radius_m", "femur_m", "tibia_m", "tarsus_m", "body_mass_kg", "joint_mass_kg",
                     "ground_stiffness_n_per_m", "gravity_m_per_s2")
         for name in positive:
@@ -408,10 +408,12 @@ def _ground_on_every_group(x: Points, v: Points, anchor: Points, cfg: PointMassC
     return jax.lax.platform_dependent(x, v, anchor, cpu=at_once, default=per_group)
 
 
-def _initial_state(geo: Geometry, batch_shape):
-    """Rest pose dropped from ``drop_height_m``, at rest, every anchor under its point."""
+def _initial_state(geo: Geometry, cfg: PointMassConfig, batch_shape):
+    """Rest pose dropped from ``drop_height_m`` (plus ``start_raise_m``), turned to ``start_heading_rad``, at rest,
+    every anchor under its point."""
     zero = _zero_coordinates(batch_shape)
-    q = zero._replace(body=zero.body._replace(z=zero.body.z + geo.start_height))
+    q = zero._replace(body=zero.body._replace(z=zero.body.z + geo.start_height + cfg.start_raise_m),
+                      yaw=zero.yaw + cfg.start_heading_rad)
     return q, zero, Points(*((p.x, p.y) for p in _points(q, geo)))
 
 
@@ -426,22 +428,29 @@ def _tick(state, command, geo: Geometry, cfg: PointMassConfig, unrolled: bool = 
 
 
 def _command(commands, t, cfg: PointMassConfig):
-    """The four (8, B) commands in force at tick t, from ``_commands_batch_last``'s (V, 4, 8, B): column 0 while
-    settling, then one column per tick, repeating."""
-    column = jax.lax.rem(jnp.maximum(t - cfg.settle_ticks, 0), cfg.values_per_cycle)
+    """The four (8, B) commands in force at tick t, from ``_commands_batch_last``'s (V, 4, 8, B): the first column
+    (``phase_offset_s`` into the cycle) while settling, then one column per tick, repeating."""
+    column = jax.lax.rem(jnp.maximum(t - cfg.settle_ticks, 0) + cfg.phase_ticks, cfg.values_per_cycle)
     return tuple(jax.lax.dynamic_index_in_dim(commands, column, 0, keepdims=False))
 
 
 class _Tally(NamedTuple):
-    """Running sums over the scored ticks, and the body's pose when scoring starts ((1, B) each)."""
+    """Running sums over the scored ticks, and the body's pose when scoring starts ((1, B) each).
 
-    start_x: jax.Array
-    start_y: jax.Array
+    Positions are in the start heading's frame: ``forward`` along it, ``lateral`` to its left.
+    """
+
+    start_forward: jax.Array
+    start_lateral: jax.Array
     start_yaw: jax.Array
     energy: jax.Array
     height: jax.Array
     airborne: jax.Array
     contact: jax.Array
+    period_start: jax.Array  # forward position at the last period boundary
+    first_step: jax.Array  # forward displacement over the first scored period
+    period_sum: jax.Array  # sums of the per-period forward displacement's difference from the first and of its square
+    period_square: jax.Array
 
 
 def _commands_batch_last(tables):
@@ -450,37 +459,62 @@ def _commands_batch_last(tables):
     return jnp.transpose(tables.reshape(batch, N_LEGS, N_MUSCLES_PER_LEG, values), (3, 2, 1, 0))
 
 
+def _heading_frame(body: Vec3, cfg: PointMassConfig):
+    """The body's (forward, lateral) position in the frame of its start heading."""
+    cos, sin = math.cos(cfg.start_heading_rad), math.sin(cfg.start_heading_rad)
+    return body.x * cos + body.y * sin, body.y * cos - body.x * sin
+
+
 def _terms(tables, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True) -> dict:
     """(B, 32, V) tables -> the scored terms of the module docstring, (B,) each."""
-    settle, ticks = cfg.settle_ticks, cfg.score_ticks
+    lead, ticks, period = cfg.lead_ticks, cfg.score_ticks, cfg.values_per_cycle
+    periods = cfg.scored_periods(period)
     commands = _commands_batch_last(tables)
-    state = _initial_state(geo, (tables.shape[0],))
-    body, yaw = state[0].body, state[0].yaw
-    zero = jnp.zeros_like(yaw)
-    tally = _Tally(body.x, body.y, yaw, zero, zero, zero, zero)
+    state = _initial_state(geo, cfg, (tables.shape[0],))
+    forward, lateral = _heading_frame(state[0].body, cfg)
+    zero = jnp.zeros_like(forward)
+    tally = _Tally(forward, lateral, state[0].yaw, zero, zero, zero, zero, forward, zero, zero, zero)
 
     def tick(t, carry):
         state, tally = carry
         state, _ = _tick(state, _command(commands, t, cfg), geo, cfg, unrolled)
         q = state[0]
+        forward, lateral = _heading_frame(q.body, cfg)
         contact = (_points(q, geo).feet.z <= 0.0).astype(jnp.float32)
-        scored, starting = t >= settle, t == settle - 1
+        scored, starting = t >= lead, t == lead - 1
+        boundary = scored & (jax.lax.rem(t - lead + 1, period) == 0)
+        step = forward - tally.period_start
+        first_step = jnp.where(t - lead + 1 == period, step, tally.first_step)
+        # Differences from the first period's step: the variance without the cancellation of float32 raw moments.
+        deviation = step - first_step
         add = lambda total, value: jnp.where(scored, total + value, total)
-        tally = _Tally(jnp.where(starting, q.body.x, tally.start_x), jnp.where(starting, q.body.y, tally.start_y),
+        tally = _Tally(jnp.where(starting, forward, tally.start_forward), jnp.where(starting, lateral, tally.start_lateral),
                        jnp.where(starting, q.yaw, tally.start_yaw), add(tally.energy, _muscle_energy(q.theta, geo)),
                        add(tally.height, q.body.z), add(tally.airborne, 1.0 - jnp.max(contact, axis=0, keepdims=True)),
-                       add(tally.contact, _leg_sum(contact)))
+                       add(tally.contact, _leg_sum(contact)),
+                       jnp.where(starting | boundary, forward, tally.period_start), first_step,
+                       jnp.where(boundary, tally.period_sum + deviation, tally.period_sum),
+                       jnp.where(boundary, tally.period_square + deviation**2, tally.period_square))
         return state, tally
 
-    (q, _, _), tally = jax.lax.fori_loop(0, settle + ticks, tick, (state, tally))
+    (q, _, _), tally = jax.lax.fori_loop(0, lead + ticks, tick, (state, tally))
+    forward, lateral = _heading_frame(q.body, cfg)
+    if periods >= 2:
+        mean = tally.period_sum / periods
+        steadiness = jnp.sqrt(jnp.maximum(tally.period_square / periods - mean**2, 0.0))
+    else:
+        steadiness = zero
     terms = {
-        "forward_velocity": (q.body.x - tally.start_x) / cfg.duration_s,
-        "lateral_drift": q.body.y - tally.start_y,
+        "forward_velocity": (forward - tally.start_forward) / cfg.duration_s,
+        "lateral_drift": lateral - tally.start_lateral,
         "heading_change": q.yaw - tally.start_yaw,
         "energy": tally.energy,
         "height_mean": tally.height / ticks,
         "airborne_fraction": tally.airborne / ticks,
         "duty_factor": tally.contact / (ticks * N_LEGS),
+        "lowest_up": jnp.ones_like(zero),
+        "fallen": zero,
+        "steadiness": steadiness,
     }
     return {**{name: value[0] for name, value in terms.items()}, "smoothness": controls.smoothness(tables)}
 
@@ -509,7 +543,7 @@ def _trajectory(table, geo: Geometry, cfg: PointMassConfig):
                        "muscle_energy": _muscle_energy(q.theta, geo)[0, 0],
                        "mechanical_energy": _mechanical_energy(state, target, geo, cfg)[0, 0]}
 
-    _, records = jax.lax.scan(tick, _initial_state(geo, (1,)), jnp.arange(cfg.settle_ticks + cfg.score_ticks))
+    _, records = jax.lax.scan(tick, _initial_state(geo, cfg, (1,)), jnp.arange(cfg.simulated_ticks))
     return records
 
 
@@ -526,9 +560,12 @@ PRESETS = {
     "energy-heavy": Weights(energy=10.0, velocity=1.0),
     "velocity-heavy": Weights(energy=1.0, velocity=10.0),
     "paper-best": Weights(energy=1.0, velocity=10.0, smoothness=100.0),
+    "walk": Weights(energy=1.0, velocity=10.0, smoothness=100.0, lateral=10.0, heading=100.0, steadiness=10.0),
 }
-"""The paper's Experiment I settings (section 3.6); "paper-best" is its Eu 10x Ev, Ev 10x Em."""
-DEFAULT_PRESET = "paper-best"
+"""The paper's Experiment I settings (section 3.6; "paper-best" is its Eu 10x Ev, Ev 10x Em) and "walk": paper-best
+with penalties on sideways drift, turning and uneven strides, so that the best gaits walk straight for longer than
+they are scored (docs/results.md measures it)."""
+DEFAULT_PRESET = "walk"
 FOOT_POINTS = LEG_POINT_CHAINS[:, -1]
 BODY_RGBA = (0.35, 0.25, 0.2, 1.0)
 LEG_RGBA = (0.45, 0.3, 0.2, 1.0)
@@ -557,6 +594,8 @@ class PointMassSpider:
     def __init__(self, config: PointMassConfig):
         self.config = config
         self.control_shape = (N_LEGS * N_MUSCLES_PER_LEG, config.values_per_cycle)
+        self.period_ticks = config.values_per_cycle
+        self.reference_simulator = {}
         self.geometry, self._terms, self._jit_terms, self._trajectory = _compiled(config)
         self.body_length_m = config.body_length_m
         self.total_mass_kg = float(self.geometry.mass.sum())
@@ -568,6 +607,8 @@ class PointMassSpider:
             "forward_velocity": config.body_length_m,
             "smoothness": float(self.control_shape[0]),
             "lateral_drift": config.body_length_m,
+            "heading_change": 1.0,
+            "steadiness": config.body_length_m,
         }
 
     def command_for_angle(self, theta):
@@ -600,7 +641,7 @@ class PointMassSpider:
         extra = {"joint_angles": np.stack([t[..., 0] for t in records["joint_angles"]], axis=-1),
                  "heading": np.asarray(records["heading"]), "muscle_energy": np.asarray(records["muscle_energy"]),
                  "mechanical_energy": np.asarray(records["mechanical_energy"])}
-        return Trajectory(time_s=(np.arange(positions.shape[0]) + 1) * self.config.tick_s - self.config.settle_s,
+        return Trajectory(time_s=(np.arange(positions.shape[0]) - self.config.lead_ticks + 1) * self.config.tick_s,
                           body_position_m=positions[:, 0], body_quaternion=yaw_quaternion(extra["heading"]),
                           feet_m=feet, foot_contact=feet[..., 2] <= 0.0, points_m=positions, extra=extra)
 

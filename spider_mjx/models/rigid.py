@@ -5,9 +5,10 @@ unchanged by ``mujoco.MjModel`` and ``mjx.put_model``. Names are looked up, neve
 
 Control: a (16, 4) table of commanded hip angular velocities (rad/s, within the motors' control
 range), rows in actuator order (L1 yaw, L1 pitch, ..., R4 pitch), each value held 250 ms, the
-table repeating every second. The control tick is 10 ms; physics sub-steps at the MJCF's
-timestep (default 5 ms). A candidate starts in the ``home`` keyframe, settles for ``settle_s``
-with zero commands, then is scored over ``duration_s``.
+table repeating every second (one control period). The control tick is 10 ms; physics sub-steps
+at the MJCF's timestep (default 5 ms). A candidate starts in the ``home`` keyframe (turned,
+raised or phase-shifted as ``ScoredWindow`` says), settles for ``settle_s`` with zero commands,
+runs its table unscored for ``warmup_s``, then is scored over ``duration_s``.
 
 Backends (identical terms from identical sensor readings, see ``_terms``):
 * ``mjx``: ``jax.vmap`` over candidates of a ``lax.scan`` of ``mjx.step`` (GPU or CPU), with MJX's
@@ -16,12 +17,15 @@ Backends (identical terms from identical sensor readings, see ``_terms``):
 * ``mujoco``: MuJoCo C through ``mujoco.rollout`` on all CPU threads (inside a jitted caller it
   runs through ``jax.pure_callback``).
 
-Terms (scored window): forward_velocity (m/s, mean +x velocity of the cephalothorax),
-lateral_drift (m), heading_change (rad, yaw turned), energy (J, motor work: the integral of
-|torque x joint rate| over every motor), smoothness (Eu of the table, rad/s), height_mean (m),
-airborne_fraction (ticks with neither a foot nor the body on the ground), duty_factor (mean
-fraction of ticks a foot is on the ground). A foot is on the ground when its tip is within
-2 mm of touching.
+Terms (scored window; "forward" is the start heading, +x unless ``start_heading_rad`` turns it,
+"lateral" 90 degrees to its left): forward_velocity (m/s, the cephalothorax's forward displacement
+over the window / its duration), lateral_drift (m), heading_change (rad, yaw turned), energy (J,
+motor work: the integral of |torque x joint rate| over every motor), smoothness (Eu of the table,
+rad/s), height_mean (m), airborne_fraction (ticks with neither a foot nor the body on the
+ground), duty_factor (mean fraction of ticks a foot is on the ground), lowest_up (the least
+vertical component of the body's up axis, 1 level, -1 upside down), fallen (1 if it went below
+``objective.UPRIGHT_MIN``, else 0), steadiness (m, the spread of the forward displacement per
+control period). A foot is on the ground when its tip is within 2 mm of touching.
 """
 
 from __future__ import annotations
@@ -43,9 +47,10 @@ from mujoco import mjx
 from mujoco import rollout as mj_rollout
 
 from spider_mjx import controls
-from spider_mjx.models.contract import Drawing, ScoredWindow, Trajectory, check_controls
+from spider_mjx.models.contract import (TERM_NAMES, Drawing, ScoredWindow, Trajectory, check_controls, period_spread,
+                                        up_component, yaw_quaternion)
 from spider_mjx.models.legs import LEG_NAMES, TETRAPOD_B, is_left
-from spider_mjx.objective import Weights
+from spider_mjx.objective import UPRIGHT_MIN, Weights
 
 XML_PATH = Path(__file__).parent / "xmls" / "spider.xml"
 MOTOR_NAMES = tuple(f"{leg}_{axis}" for leg in LEG_NAMES for axis in ("yaw", "pitch"))
@@ -69,9 +74,6 @@ class RigidConfig(ScoredWindow):
 
     backend: str = "auto"
     """'mjx', 'mujoco', or 'auto' (mjx on a GPU, mujoco otherwise)."""
-    settle_s: float = 0.5
-    duration_s: float = 3.0
-    tick_s: float = 0.01
     seconds_per_value: float = 0.25
     values_per_cycle: int = 4
     timestep_s: float | None = None
@@ -96,12 +98,11 @@ class RigidConfig(ScoredWindow):
             raise ValueError(f"mjx_impl must be one of {', '.join(MJX_IMPLS)}; got {self.mjx_impl!r}.")
         if self.mjx_impl == "warp" and importlib.util.find_spec("warp") is None:
             raise ValueError("mjx_impl='warp' needs NVIDIA Warp: pip install -e '.[warp]' (the warp-lang package).")
-        for name in ("settle_s", "duration_s", "tick_s", "seconds_per_value", "reference_power_w"):
+        self.check_window()
+        for name in ("seconds_per_value", "reference_power_w"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"{name} must be a finite number, got {value!r}.")
-        if self.duration_s < self.tick_s or self.settle_s < 0 or self.tick_s <= 0:
-            raise ValueError("duration_s must be at least one tick, settle_s >= 0 and tick_s > 0.")
         ticks_per_value = self.seconds_per_value / self.tick_s
         if abs(ticks_per_value - round(ticks_per_value)) > 1e-6 or ticks_per_value < 1:
             raise ValueError("seconds_per_value must be a whole number of ticks.")
@@ -117,6 +118,10 @@ class RigidConfig(ScoredWindow):
     @property
     def ticks_per_value(self) -> int:
         return int(round(self.seconds_per_value / self.tick_s))
+
+    @property
+    def period_ticks(self) -> int:
+        return self.ticks_per_value * self.values_per_cycle
 
 
 def load_mj_model(config: RigidConfig) -> mujoco.MjModel:
@@ -212,10 +217,18 @@ def _terms(records, table, start_body, start_quat, layout: Layout, cfg: RigidCon
     turn = xp.angle(xp.exp(1j * xp.diff(yaw, axis=-1)))
     contact = records["foot_z"] <= layout.foot_radius + CONTACT_TOLERANCE_M
     body_down = body[..., 2] <= layout.body_radius + CONTACT_TOLERANCE_M
+    cos, sin = math.cos(cfg.start_heading_rad), math.sin(cfg.start_heading_rad)
+    forward = body[..., 0] * cos + body[..., 1] * sin
+    start_forward = start_body[..., 0] * cos + start_body[..., 1] * sin
+    lateral = lambda p: p[..., 1] * cos - p[..., 0] * sin
+    lowest_up = xp.min(up_component(quat, xp), axis=-1)
     return {
-        "forward_velocity": (body[..., -1, 0] - start_body[..., 0]) / cfg.duration_s,
-        "lateral_drift": body[..., -1, 1] - start_body[..., 1],
+        "forward_velocity": (forward[..., -1] - start_forward) / cfg.duration_s,
+        "lateral_drift": lateral(body[..., -1, :]) - lateral(start_body),
         "heading_change": xp.sum(turn, axis=-1),
+        "lowest_up": lowest_up,
+        "fallen": (lowest_up < UPRIGHT_MIN).astype(lowest_up.dtype),
+        "steadiness": period_spread(forward, start_forward, cfg.scored_periods(cfg.period_ticks), cfg.period_ticks, xp),
         "energy": xp.sum(records["work"], axis=-1),
         "smoothness": controls.smoothness(table, xp),
         "height_mean": xp.mean(body[..., 2], axis=-1),
@@ -228,11 +241,21 @@ def _control_steps(table, layout: Layout, cfg: RigidConfig, substeps: int, xp):
     """(..., 16, 4) table -> (..., steps, nu) commands per physics step in actuator order (zero while settling)."""
     # Rows put in actuator order first: the (..., 16, 4) table, not the (..., steps, 16) commands, is permuted.
     table = table[..., layout.motor_of_actuator, :]
-    ticks = xp.arange(cfg.settle_ticks + cfg.score_ticks)
-    scored = xp.maximum(ticks - cfg.settle_ticks, 0)
-    columns = (scored // cfg.ticks_per_value) % table.shape[-1]
+    ticks = xp.arange(cfg.simulated_ticks)
+    running = xp.maximum(ticks - cfg.settle_ticks, 0) + cfg.phase_ticks
+    columns = (running // cfg.ticks_per_value) % table.shape[-1]
     per_tick = xp.where((ticks >= cfg.settle_ticks)[:, None], xp.moveaxis(table[..., columns], -1, -2), 0.0)
     return xp.repeat(per_tick, substeps, axis=-2)
+
+
+def start_qpos(layout: Layout, cfg: RigidConfig) -> np.ndarray:
+    """The ``home`` keyframe's qpos turned by ``start_heading_rad`` about the vertical and raised by ``start_raise_m``."""
+    qpos = layout.home_qpos.copy()
+    qpos[2] += cfg.start_raise_m
+    turn = np.zeros(4)
+    mujoco.mju_mulQuat(turn, yaw_quaternion(cfg.start_heading_rad), qpos[3:7])
+    qpos[3:7] = turn
+    return qpos
 
 
 PRESETS = {
@@ -240,9 +263,11 @@ PRESETS = {
     "ev-lateral": Weights(velocity=1.0, lateral=1.0),
     "em-ev": Weights(energy=1.0, velocity=1.0),
     "with-eu": Weights(velocity=1.0, lateral=1.0, smoothness=1.0),
+    "walk": Weights(velocity=1.0, lateral=1.0, heading=3.0, upright=10.0, steadiness=1.0),
 }
-"""The paper's Experiment II settings (section 4.5): velocity only, with the lateral penalty, with energy, with Eu."""
-DEFAULT_PRESET = "ev-lateral"
+"""The paper's Experiment II settings (section 4.5: velocity only, with the lateral penalty, with energy, with Eu) and
+"walk": ev-lateral with penalties on turning, falling and uneven strides (docs/results.md measures it)."""
+DEFAULT_PRESET = "walk"
 
 
 class RigidSpider:
@@ -261,6 +286,9 @@ class RigidSpider:
         self.dt = float(self.mj_model.opt.timestep)
         self.substeps = int(round(config.tick_s / self.dt))
         self.control_shape = (len(MOTOR_NAMES), config.values_per_cycle)
+        self.period_ticks = config.period_ticks
+        # Gaits found in MJX are checked against MuJoCo C.
+        self.reference_simulator = {"backend": "mujoco"} if backend == "mjx" else {}
         # Every motor shares one symmetric range in the MJCF: the annealer's scalar bounds.
         self.control_low = float(self.layout.ctrl_low.min())
         self.control_high = float(self.layout.ctrl_high.max())
@@ -275,6 +303,8 @@ class RigidSpider:
             "forward_velocity": self.body_length_m,
             "smoothness": float(self.control_shape[0] * self.control_high),
             "lateral_drift": self.body_length_m,
+            "heading_change": 1.0,
+            "steadiness": self.body_length_m,
         }
         self.drawing = _drawing(self.mj_model)
         self._mjx = _mjx_functions(self.config) if backend == "mjx" else None
@@ -284,9 +314,10 @@ class RigidSpider:
 
     # -- MuJoCo C ---------------------------------------------------------------------------------
     def initial_state(self) -> np.ndarray:
-        """The ``home`` keyframe as a MuJoCo FULLPHYSICS state vector (what every rollout starts from)."""
+        """The start (``start_qpos``) as a MuJoCo FULLPHYSICS state vector (what every rollout starts from)."""
         d = mujoco.MjData(self.mj_model)
         mujoco.mj_resetDataKeyframe(self.mj_model, d, self.mj_model.key("home").id)
+        d.qpos[:] = start_qpos(self.layout, self.config)
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         state = np.empty(mujoco.mj_stateSize(self.mj_model, spec))
         mujoco.mj_getState(self.mj_model, d, state, spec)
@@ -361,7 +392,7 @@ class RigidSpider:
         records = tick_records(np.asarray(sensors), self.substeps, self.layout, self.dt, np)
         points = leg_points(self.mj_model, qpos)
         return Trajectory(
-            time_s=(np.arange(qpos.shape[0]) + 1) * self.config.tick_s - self.config.settle_s,
+            time_s=(np.arange(qpos.shape[0]) - self.config.lead_ticks + 1) * self.config.tick_s,
             body_position_m=np.asarray(records["body"], np.float64),
             body_quaternion=np.asarray(records["quat"], np.float64), feet_m=points[:, -len(LEG_NAMES):],
             foot_contact=np.asarray(records["foot_z"]) <= self.layout.foot_radius + CONTACT_TOLERANCE_M,
@@ -431,20 +462,17 @@ def alternating_gait(direction=1.0, yaw_rate=3.0, pitch_rate=2.0):
     return table
 
 
-TERM_NAMES = ("forward_velocity", "lateral_drift", "heading_change", "energy", "smoothness", "height_mean",
-              "airborne_fraction", "duty_factor")
-
-
 def terms_from_records(records, tables, layout: Layout, cfg: RigidConfig, xp):
-    """Terms from the per-tick records (..., ticks, ...) of a settled-then-scored run."""
-    settle = cfg.settle_ticks
-    if settle > 0:
-        start_body, start_quat = records["body"][..., settle - 1, :], records["quat"][..., settle - 1, :]
+    """Terms from the per-tick records (..., ticks, ...) of a settled, warmed-up, then scored run."""
+    lead = cfg.lead_ticks
+    if lead > 0:
+        start_body, start_quat = records["body"][..., lead - 1, :], records["quat"][..., lead - 1, :]
     else:
-        start_body = xp.broadcast_to(xp.asarray(layout.home_qpos[:3]), records["body"].shape[:-2] + (3,))
-        start_quat = xp.broadcast_to(xp.asarray(layout.home_qpos[3:7]), records["quat"].shape[:-2] + (4,))
-    scored = {k: records[k][..., settle:, :] for k in ("body", "quat", "foot_z")}
-    scored["work"] = records["work"][..., settle:]
+        start = start_qpos(layout, cfg)
+        start_body = xp.broadcast_to(xp.asarray(start[:3]), records["body"].shape[:-2] + (3,))
+        start_quat = xp.broadcast_to(xp.asarray(start[3:7]), records["quat"].shape[:-2] + (4,))
+    scored = {k: records[k][..., lead:, :] for k in ("body", "quat", "foot_z")}
+    scored["work"] = records["work"][..., lead:]
     return _terms(scored, tables, start_body, start_quat, layout, cfg, xp)
 
 
@@ -481,7 +509,7 @@ def _mjx_functions(config: RigidConfig) -> dict:
     layout = Layout(mj_model)
     dt = float(mj_model.opt.timestep)
     substeps = int(round(config.tick_s / dt))
-    home = jnp.asarray(layout.home_qpos, jnp.float32)
+    home = jnp.asarray(start_qpos(layout, config), jnp.float32)
     if config.mjx_impl == "warp":
         model = _warp_model(mj_model)
         contacts, rows = warp_capacity(mj_model)

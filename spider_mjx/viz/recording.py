@@ -117,7 +117,8 @@ def log_replay(rec, root: str, model: SpiderModel, trajectory: Trajectory, offse
 def log_replays(rec, model: SpiderModel, tables: list, chains: list[int], seconds: float | None = None,
                 spacing_m: float = 0.6):
     """Re-simulate each table and log it side by side under ``replay/cNNN``."""
-    rec.log("replay/floor", rr.Boxes3D(half_sizes=[[3.0, 3.0, 0.0005]], centers=[[1.0, 0.0, -0.0005]],
+    # Room for a 20-s validation's walk: 10 m ahead, 2 m behind.
+    rec.log("replay/floor", rr.Boxes3D(half_sizes=[[6.0, 3.0, 0.0005]], centers=[[4.0, 0.0, -0.0005]],
                                        colors=[[200, 205, 210]], fill_mode="solid"), static=True)
     for rank, (table, chain) in enumerate(zip(tables, chains)):
         trajectory = model.trajectory(np.asarray(table), seconds)

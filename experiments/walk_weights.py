@@ -1,0 +1,94 @@
+"""Which weights of the new terms make gaits that walk: the main job's run under candidate weightings, validated.
+
+Usage:
+    python experiments/walk_weights.py pointmass heading-30 heading-100 heading-300 [--chains 32] [--iterations 300]
+    python experiments/walk_weights.py rigid hand-written walk no-upright --backend mujoco
+
+Each weighting anneals the model's population (seed 0, the default window) and validates its best 8
+chains over 20 s (spider_mjx.validation); prints one line per weighting (the validated best chain)
+and one per validated chain, and writes them as JSON (--out). ``hand-written`` validates the rigid
+spider's hand-written alternating gait (``rigid.alternating_gait``) the same way: the yardstick.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+from spider_mjx import experiment, models, population, runs, validation
+from spider_mjx.models import rigid
+from spider_mjx.objective import Weights
+
+PAPER_BEST = Weights(energy=1.0, velocity=10.0, smoothness=100.0)
+CANDIDATES = {
+    "pointmass": {
+        "paper-best": PAPER_BEST,
+        "heading-30": dataclasses.replace(PAPER_BEST, lateral=10.0, heading=30.0, steadiness=10.0),
+        "heading-100": dataclasses.replace(PAPER_BEST, lateral=10.0, heading=100.0, steadiness=10.0),
+        "heading-300": dataclasses.replace(PAPER_BEST, lateral=30.0, heading=300.0, steadiness=30.0),
+    },
+    "rigid": {
+        "ev-lateral": Weights(velocity=1.0, lateral=1.0),
+        "walk": models.presets("rigid")["walk"],
+        "no-upright": dataclasses.replace(models.presets("rigid")["walk"], upright=0.0),
+        "heading-10": dataclasses.replace(models.presets("rigid")["walk"], heading=10.0),
+    },
+}
+HAND_WRITTEN = "hand-written"
+
+
+def main(argv=None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("model", choices=list(CANDIDATES))
+    parser.add_argument("weightings", nargs="+")
+    parser.add_argument("--chains", type=int, default=32)
+    parser.add_argument("--iterations", type=int, default=300)
+    parser.add_argument("--backend", default="auto")
+    parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--runs", type=Path, default=Path("runs/walk_weights"), help="where the runs go")
+    args = parser.parse_args(argv)
+    unknown = set(args.weightings) - set(CANDIDATES[args.model]) - ({HAND_WRITTEN} if args.model == "rigid" else set())
+    if unknown:
+        parser.error(f"unknown weighting {sorted(unknown)[0]}; choose from {', '.join(CANDIDATES[args.model])}")
+    results = []
+    for name in args.weightings:
+        model = population.load_model(args.model, args.backend)
+        if name == HAND_WRITTEN:
+            v = validation.validate(model, rigid.alternating_gait()[None], [0], [HAND_WRITTEN],
+                                    validation.ValidationConfig())
+            results.append({"model": args.model, "weighting": name, "validation": v})
+            print(f"{name}: {v['speed_body_lengths_per_s']:.3f} BL/s, turn {v['heading_change_rad']:.2f} rad, drift "
+                  f"{v['lateral_drift_m']:.3f} m, upright {v['upright']}, straight {v['straight']}, worst start "
+                  f"{v['worst']['speed_body_lengths_per_s']:.3f} BL/s, {v['gait']}", flush=True)
+            continue
+        config = population.optimizer_config("sa", model, args.chains, dataclasses.replace(
+            population.DEFAULT_ANNEALING, iterations=args.iterations))
+        chains = population.anneal_population(model, CANDIDATES[args.model][name], args.chains, 0, config=config)
+        started = time.perf_counter()
+        summary = experiment.run(chains, args.runs / f"{args.model}-{name}", experiment.RunOptions(
+            progress=False, rerun="off"), overwrite=True, report=lambda line: None)
+        v = summary["validation"]
+        results.append({"model": args.model, "weighting": name, "weights": CANDIDATES[args.model][name].label(),
+                        "wall_time_s": time.perf_counter() - started, "best_energy": summary["best_energy"],
+                        "device": summary["device"], "validation": v})
+        straight = sum(c["straight"] for c in v["chains"])
+        upright = sum(c["upright"] for c in v["chains"])
+        print(f"{name} ({CANDIDATES[args.model][name].label()}): {straight}/{len(v['chains'])} straight, {upright} "
+              f"upright; best chain {v['best_chain']} {v['speed_body_lengths_per_s']:.3f} BL/s, turn "
+              f"{v['heading_change_rad']:.2f} rad, drift {v['lateral_drift_m']:.3f} m, worst start "
+              f"{v['worst']['speed_body_lengths_per_s']:.3f} BL/s; {time.perf_counter() - started:.0f} s", flush=True)
+        for c in v["chains"]:
+            print(f"    chain {c['chain']:3d}: scored {c['scored_speed_body_lengths_per_s']:6.2f} validated "
+                  f"{c['speed_body_lengths_per_s']:6.2f} BL/s, turn {c['heading_change_rad']:6.2f} rad, drift "
+                  f"{c['lateral_drift_m']:6.2f} m, upright {c['upright']}, straight {c['straight']}, worst "
+                  f"{c['worst']['speed_body_lengths_per_s']:6.2f}, {c['gait']}", flush=True)
+    if args.out is not None:
+        runs.atomic_write_json(args.out, results)
+    return results
+
+
+if __name__ == "__main__":
+    main()
