@@ -221,6 +221,9 @@ class Run:
             raise FileNotFoundError(f"{out / 'config.json'} does not exist; is {out} a run directory?")
         population = Population.from_resolved(json.loads((out / "config.json").read_text()))
         options.validation.check(population.model, min(len(g) for g in setting_groups(population)))
+        unfinished = runs.remove_unfinished_writes(out)
+        if unfinished:
+            report(f"removed {len(unfinished)} unfinished write(s) of a stopped process: {', '.join(unfinished)}")
         if not runs.has_checkpoint(out):
             # Stopped before its first checkpoint: config.json holds everything, the seed included.
             report(f"{out} has no checkpoint yet: starting its run from the beginning")

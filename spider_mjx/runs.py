@@ -190,6 +190,17 @@ def _read_checkpoint(path: Path):
     return state_type(**fields), history
 
 
+def remove_unfinished_writes(out: Path) -> list[str]:
+    """Delete the temporary files of writes that a killed process left unfinished (``atomic_write_bytes``'s
+    ``.NAME.*.tmp``: the file they were to replace is intact); returns their names."""
+    if not sharding.is_writer():
+        return []
+    left = sorted(Path(out).glob(".*.tmp"))
+    for path in left:
+        path.unlink(missing_ok=True)
+    return [path.name for path in left]
+
+
 def has_checkpoint(out: Path) -> bool:
     """Whether a run directory holds any checkpoint, readable or not."""
     return any((Path(out) / name).exists() for name in (CHECKPOINT, PREVIOUS_CHECKPOINT))

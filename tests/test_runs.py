@@ -177,6 +177,22 @@ def test_torn_checkpoint_falls_back_to_the_previous_one(reference, tmp_path, mon
     assert (out / runs.CORRUPT_CHECKPOINT).read_bytes() == torn
 
 
+def test_a_kill_during_a_checkpoint_write_resumes_exactly(reference, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "torn-write"
+    interrupted_run(out, monkeypatch, at_iteration=6)
+    # What kill -9 inside the next checkpoint's write leaves: the newest rotated to the previous, the new one's
+    # bytes half in the writer's temporary file, no checkpoint.npz.
+    latest = out / runs.CHECKPOINT
+    half = latest.read_bytes()[: latest.stat().st_size // 2]
+    os.replace(latest, out / runs.PREVIOUS_CHECKPOINT)
+    (out / f".{runs.CHECKPOINT}.k1ll3d.tmp").write_bytes(half)
+    capsys.readouterr()
+    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert "removed 1 unfinished write(s)" in capsys.readouterr().out
+    assert_same_run(reference, out)
+    assert not list(out.glob(".*.tmp"))
+
+
 def test_two_unreadable_checkpoints_are_one_sentence_without_the_reader_s_advice(tmp_path, capsys):
     (tmp_path / "config.json").write_text("{}")
     (tmp_path / runs.CHECKPOINT).write_bytes(b"not a checkpoint")

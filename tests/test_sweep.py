@@ -2,11 +2,17 @@
 
 import csv
 import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
 
-from spider_mjx import cli, sweep
+from spider_mjx import cli, runs, sweep
 
 GRID = """
 model = "pointmass"
@@ -102,3 +108,26 @@ def test_missing_config_is_one_sentence(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
     assert cli.main(["sweep", str(tmp_path)]) == 2
     assert "is a directory, not a TOML file" in capsys.readouterr().err
+
+
+def test_a_sweep_killed_at_a_random_moment_resumes_bitwise(tmp_path):
+    config = tmp_path / "sweep.toml"
+    config.write_text(GRID.replace("iterations = 4", "iterations = 8"))
+    flags = ["--no-progress", "--rerun", "off", "--validate-chains", "0", "--checkpoint-every", "1"]
+    reference, killed = tmp_path / "reference", tmp_path / "killed"
+    assert cli.main(["sweep", str(config), "--out", str(reference), *flags]) == 0
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    proc = subprocess.Popen([sys.executable, "-m", "spider_mjx.cli", "sweep", str(config), "--out", str(killed),
+                             *flags], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while time.time() < deadline and not (killed / runs.CHECKPOINT).exists():
+        time.sleep(0.02)
+    time.sleep(random.Random(0).uniform(0.0, 1.0))  # somewhere after the first checkpoint: a chunk or a write
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (killed / "summary.json").exists(), "the sweep finished before it could be killed"
+    assert cli.main(["anneal", "--resume", str(killed), *flags]) == 0
+    for name in ("controls", "best_energy"):
+        np.testing.assert_array_equal(np.load(killed / "best_controls.npz")[name],
+                                      np.load(reference / "best_controls.npz")[name])
+    assert (killed / "sweep.csv").read_text() == (reference / "sweep.csv").read_text()
