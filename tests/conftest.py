@@ -17,14 +17,14 @@ from spider_mjx.models.legs import TETRAPOD_B  # noqa: E402
 
 @pytest.fixture(scope="session")
 def pointmass():
-    """The point-mass spider scored over 2 s (shorter than the default, same physics)."""
-    return models.load("pointmass", duration_s=2.0)
+    """The point-mass spider scored over 2 s straight after the settle (shorter than the default, same physics)."""
+    return models.load("pointmass", duration_s=2.0, warmup_s=0.0)
 
 
 @pytest.fixture(scope="session")
 def pointmass_long():
-    """The point-mass spider scored over 10 s."""
-    return models.load("pointmass", duration_s=10.0)
+    """The point-mass spider scored over 10 s straight after the settle."""
+    return models.load("pointmass", duration_s=10.0, warmup_s=0.0)
 
 
 def tetrapod_angles(model, direction=1.0, values=100):

@@ -26,9 +26,8 @@ def configs(low, high, budget=BUDGET, **evolution_settings):
     return {name: dataclasses.replace(c, iterations=budget - c.initial_evaluations) for name, c in made.items()}
 
 
-@pytest.fixture(scope="module")
-def pointmass_runs():
-    """Every optimizer on the point-mass spider (0.3 s scored) for the same budget, from the same start."""
+def runs_on_the_pointmass_spider(names):
+    """Optimizers on the point-mass spider (0.3 s scored) for the same budget, from the same start."""
     model = models.load("pointmass", duration_s=0.3, warmup_s=0.0)
     energy = objective.energy_function(model)
     chains = 8
@@ -36,25 +35,46 @@ def pointmass_runs():
     x0 = jax.random.uniform(jax.random.key(0), (chains, 3200))
     e0 = np.asarray(energy(x0, weights)[0])
     settings = configs(0.0, 1.0, population_size=4)
-    settings["cmaes"] = None  # a 3200 x 3200 eigendecomposition per generation: too slow for CI; see the rigid test
-    results = {name: driver.run(optimizers.module(name), energy, x0, key=3, config=c, chain_params=weights)
-               for name, c in settings.items() if c is not None}
+    results = {name: driver.run(optimizers.module(name), energy, x0, key=3, config=settings[name],
+                                chain_params=weights) for name in names}
     return e0, results, chains
 
 
-@pytest.mark.parametrize("name", ["sa", "sep-cmaes", "openes", "gradient"])
-def test_every_optimizer_improves_on_the_pointmass_spider(pointmass_runs, name):
-    e0, results, _ = pointmass_runs
-    best = np.asarray(results[name].best_energy)
+@pytest.fixture(scope="module")
+def pointmass_runs():
+    """The gradient-free optimizers (full CMA-ES's 3200 x 3200 eigendecomposition per generation is too slow for
+    CI: see the rigid test; Adam, whose compile through the physics is slow, is the slow test below)."""
+    return runs_on_the_pointmass_spider(["sa", "sep-cmaes", "openes"])
+
+
+def improves(e0, result, name):
+    best = np.asarray(result.best_energy)
     assert np.all(best <= e0 + 1e-6)
     assert np.mean(e0 - best) > 0.05, f"{name}: mean improvement {np.mean(e0 - best):.4f}"
+
+
+def spends_exactly_the_budget(result, chains, name):
+    assert result.evaluations == chains * BUDGET, name
+    np.testing.assert_array_equal(np.asarray(result.state.evaluations), BUDGET)
+
+
+@pytest.mark.parametrize("name", ["sa", "sep-cmaes", "openes"])
+def test_every_optimizer_improves_on_the_pointmass_spider(pointmass_runs, name):
+    e0, results, _ = pointmass_runs
+    improves(e0, results[name], name)
 
 
 def test_equal_budgets_cost_exactly_equal_evaluations(pointmass_runs):
     _, results, chains = pointmass_runs
     for name, result in results.items():
-        assert result.evaluations == chains * BUDGET, name
-        np.testing.assert_array_equal(np.asarray(result.state.evaluations), BUDGET)
+        spends_exactly_the_budget(result, chains, name)
+
+
+@pytest.mark.slow
+def test_adam_improves_on_the_pointmass_spider_within_the_budget():
+    e0, results, chains = runs_on_the_pointmass_spider(["gradient"])
+    improves(e0, results["gradient"], "gradient")
+    spends_exactly_the_budget(results["gradient"], chains, "gradient")
 
 
 def test_cmaes_improves_on_the_rigid_spider():
@@ -147,6 +167,7 @@ BASELINE_RUN = ["--optimizer", "sep-cmaes", "--population-size", "4", "--chains"
                 "--seed", "3", "--validate-chains", "0"]
 
 
+@pytest.mark.slow
 def test_a_baseline_run_resumes_exactly(tmp_path, monkeypatch):
     reference = tmp_path / "reference"
     assert cli.main(["anneal", "--out", str(reference), *BASELINE_RUN]) == 0

@@ -2,9 +2,12 @@
 
 import json
 
+import pytest
+
 from spider_mjx import cli
 
 
+@pytest.mark.slow
 def test_bench_smoke_runs_every_row(tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert cli.main(["bench", "--smoke", "--out", str(out)]) == 0

@@ -146,7 +146,7 @@ def test_bad_controls_and_settings_refused(pointmass):
 
 
 def test_annealing_improves_forward_velocity_over_random_controls():
-    model = models.load("pointmass", duration_s=1.0, settle_s=0.2)
+    model = models.load("pointmass", duration_s=1.0, settle_s=0.2, warmup_s=0.0)
     chains = 8
     x0 = jax.random.uniform(jax.random.key(0), (chains, 3200))
     weights = objective.weight_matrix(objective.Weights(velocity=1.0), chains)

@@ -123,6 +123,7 @@ def test_resume_after_interrupt_at_a_chunk_boundary_is_exact(reference, tmp_path
     assert np.all(np.diff(elapsed) > 0) and elapsed[1] == pytest.approx(first_session_s)
 
 
+@pytest.mark.slow
 def test_a_second_ctrl_c_stops_at_once_and_keeps_the_last_checkpoint(reference, tmp_path, monkeypatch, capsys):
     out = tmp_path / "twice"
     args = list(RUN)
@@ -136,6 +137,7 @@ def test_a_second_ctrl_c_stops_at_once_and_keeps_the_last_checkpoint(reference, 
     assert_same_run(reference, out)
 
 
+@pytest.mark.slow
 def test_resume_after_a_kill_inside_a_chunk_is_exact(reference, tmp_path):
     out = tmp_path / "killed"
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+import pytest
 
 SCRIPT = r'''
 import sys, jax, numpy as np
@@ -38,6 +39,7 @@ def run_with_devices(devices, out):
     return np.load(out)
 
 
+@pytest.mark.slow
 def test_four_devices_match_one(tmp_path):
     one = run_with_devices(1, tmp_path / "one.npz")
     four = run_with_devices(4, tmp_path / "four.npz")
@@ -75,6 +77,7 @@ def two_processes(*args):
         assert p.returncode == 0, out[-3000:]
 
 
+@pytest.mark.slow
 def test_two_processes_match_one_and_resume(tmp_path, monkeypatch):
     from test_runs import interrupted_run
 
