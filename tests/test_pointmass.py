@@ -87,6 +87,7 @@ def test_left_right_symmetric_commands_give_no_lateral_drift(pointmass):
     assert abs(float(terms["forward_velocity"][0])) > 1e-3  # it does move, just straight
 
 
+@pytest.mark.slow
 def test_random_and_extreme_candidates_never_give_nan(pointmass_long):
     rng = np.random.default_rng(1)
     tables = rng.uniform(size=(1000, 32, 100)).astype(np.float32)

@@ -75,6 +75,7 @@ def test_backends_agree_on_forward_velocity_of_full_evaluations():
     np.testing.assert_allclose(vx, vc, rtol=0.05)
 
 
+@pytest.mark.slow
 def test_mjx_terms_reduced_in_the_loop_equal_terms_from_every_physics_step(rigid_mjx):
     from spider_mjx.models import rigid
 
@@ -88,7 +89,7 @@ def test_mjx_terms_reduced_in_the_loop_equal_terms_from_every_physics_step(rigid
         np.testing.assert_allclose(reduced[name], value, rtol=1e-5, atol=1e-7, err_msg=name)
 
 
-@pytest.mark.parametrize("backend", ["mujoco", "mjx"])
+@pytest.mark.parametrize("backend", ["mujoco", pytest.param("mjx", marks=pytest.mark.slow)])
 def test_nan_candidate_gets_infinite_energy_and_spreads_nowhere(backend, rigid_c, rigid_mjx):
     model = rigid_c if backend == "mujoco" else rigid_mjx
     tables = np.tile(alternating_gait(), (8, 1, 1)) * np.linspace(0.2, 1.0, 8)[:, None, None]

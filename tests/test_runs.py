@@ -206,6 +206,7 @@ def test_two_unreadable_checkpoints_are_one_sentence_without_the_reader_s_advice
     assert f"{runs.CHECKPOINT} is not a readable checkpoint file" in message
 
 
+@pytest.mark.slow
 def test_a_run_stopped_before_its_first_checkpoint_resumes_from_the_beginning(reference, tmp_path, monkeypatch):
     out = tmp_path / "early"
     interrupted_run(out, monkeypatch, at_iteration=3)

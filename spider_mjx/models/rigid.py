@@ -31,9 +31,11 @@ control period). A foot is on the ground when its tip is within 2 mm of touching
 from __future__ import annotations
 
 import atexit
+import contextlib
 import dataclasses
 import functools
 import importlib.util
+import io
 import math
 import os
 import threading
@@ -43,14 +45,17 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 from mujoco import rollout as mj_rollout
 
-from spider_mjx import controls
-from spider_mjx.models.contract import (TERM_NAMES, Drawing, ScoredWindow, Trajectory, check_controls, period_spread,
-                                        up_component, yaw_quaternion)
-from spider_mjx.models.legs import LEG_NAMES, TETRAPOD_B, is_left
-from spider_mjx.objective import UPRIGHT_MIN, Weights
+# Importing MJX prints a line to stdout when the optional NVIDIA Warp is not installed (the CPU install has none).
+with contextlib.redirect_stdout(io.StringIO()):
+    from mujoco import mjx
+
+from spider_mjx import controls  # noqa: E402
+from spider_mjx.models.contract import (TERM_NAMES, Drawing, ScoredWindow, Trajectory,  # noqa: E402
+                                        check_controls, period_spread, up_component, yaw_quaternion)
+from spider_mjx.models.legs import LEG_NAMES, TETRAPOD_B, is_left  # noqa: E402
+from spider_mjx.objective import UPRIGHT_MIN, Weights  # noqa: E402
 
 XML_PATH = Path(__file__).parent / "xmls" / "spider.xml"
 MOTOR_NAMES = tuple(f"{leg}_{axis}" for leg in LEG_NAMES for axis in ("yaw", "pitch"))
