@@ -56,10 +56,12 @@ TERM_UNITS = {
 SUMMARY_COLUMNS = (Column("chain", "chain", "{:d}"), Column("E", "E"), Column("energy_J", "Em (J)"),
                    Column("forward_velocity_m_per_s", "vx (m/s)", "{:.4f}"),
                    Column("speed_body_lengths_per_s", "BL/s", "{:.3f}"), Column("smoothness", "Eu", "{:.3g}"),
-                   Column("lateral_drift_m", "y (m)", "{:.4f}"), Column("height_mean_m", "height (m)", "{:.4f}"),
-                   Column("validated_speed", "valid. BL/s", "{:.3f}"), Column("validated_turn", "valid. turn (rad)", "{:.2f}"),
-                   Column("validated_drift", "valid. y (m)", "{:.3f}"), Column("validated_upright", "upright"),
-                   Column("validated_straight", "straight"), Column("validated_worst", "worst BL/s", "{:.3f}"))
+                   Column("lateral_drift_m", "y (m)", "{:.4f}"), Column("height_mean_m", "height (m)", "{:.4f}"))
+VALIDATED_COLUMNS = (Column("validated_speed", "valid. BL/s", "{:.3f}"),
+                     Column("validated_turn", "valid. turn (rad)", "{:.2f}"),
+                     Column("validated_drift", "valid. y (m)", "{:.3f}"), Column("validated_upright", "upright"),
+                     Column("validated_straight", "straight"), Column("validated_worst", "worst BL/s", "{:.3f}"))
+"""The cells of ``validated_cells`` in the printed tables."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,12 +122,20 @@ def validated_cells(row: dict) -> dict:
             "validated_worst": row["worst"]["speed_body_lengths_per_s"]}
 
 
-def setting_groups(population: Population) -> list[np.ndarray]:
-    """The chain indices of each objective setting of a population (one group unless it is a sweep)."""
-    if population.sweep is None:
-        return [np.arange(population.chains)]
-    n = population.sweep.chains_per_setting
-    return [np.arange(s * n, (s + 1) * n) for s in range(len(population.sweep.settings))]
+def validate_best(population: Population, best_energy, controls, config: validation.ValidationConfig,
+                  report: Callable[[str], None], scored_speed=None) -> dict | None:
+    """``validation.validate`` of the lowest-energy chains of each setting (``controls``: every chain's table);
+    None when ``config`` validates none."""
+    count = config.count(population.chains_per_setting)
+    if not count:
+        return None
+    chains = validation.best_chains(best_energy, population.setting_chains(), count)
+    where = " and from perturbed starts" if config.perturbed else ""
+    report(f"validating chains {', '.join(map(str, chains))} (the best {count} of each setting) over "
+           f"{config.seconds:g} s{where} ...")
+    scored = None if scored_speed is None else np.asarray(scored_speed)[chains]
+    return validation.validate(population.model, controls[chains], chains,
+                               [population.chain_labels[c] for c in chains], config, scored)
 
 
 def term_row(terms: dict, i: int, body_length_m: float) -> dict:
@@ -200,7 +210,7 @@ class Run:
         """
         check_micro_batch(options.micro_batch, population.chains)
         population.check()
-        options.validation.check(population.model, min(len(g) for g in setting_groups(population)))
+        options.validation.check(population.model, population.chains_per_setting)
         existed = Path(out).exists()
         out = runs.prepare(out, overwrite)
         try:
@@ -220,7 +230,7 @@ class Run:
         if not (out / "config.json").is_file():
             raise FileNotFoundError(f"{out / 'config.json'} does not exist; is {out} a run directory?")
         population = Population.from_resolved(json.loads((out / "config.json").read_text()))
-        options.validation.check(population.model, min(len(g) for g in setting_groups(population)))
+        options.validation.check(population.model, population.chains_per_setting)
         unfinished = runs.remove_unfinished_writes(out)
         if unfinished:
             report(f"removed {len(unfinished)} unfinished write(s) of a stopped process: {', '.join(unfinished)}")
@@ -308,7 +318,8 @@ class Run:
         terms = jax.device_get(result.best_aux)
         rows = [{"chain": int(i), "E": float(best_energy[i]), **term_row(terms, i, model.body_length_m)} for i in order]
         controls_out = np.asarray(result.best_x).reshape((chains,) + model.control_shape)
-        validated = self.validate(best_energy, terms, controls_out)
+        validated = validate_best(population, best_energy, controls_out, options.validation, self.report,
+                                  np.asarray(terms["forward_velocity"]) / model.body_length_m)
         by_chain = {r["chain"]: r for r in validated["chains"]} if validated else {}
         for row in rows:
             if row["chain"] in by_chain:
@@ -359,27 +370,13 @@ class Run:
             recording.log_replays(self.live, model, [controls_out[i] for i in replayed], replayed, seconds)
             self.live.flush()
         runs.atomic_write_json(out / "summary.json", summary)
-        self.report(format_table(rows[: options.top], SUMMARY_COLUMNS))
+        self.report(format_table(rows[: options.top], SUMMARY_COLUMNS + VALIDATED_COLUMNS))
         self.report(f"best chain {best} ({summary['best_label']}): E = {summary['best_energy']:.4g}, forward "
                     f"{summary['forward_velocity_m_per_s']:.4f} m/s ({summary['speed_body_lengths_per_s']:.3f} body "
                     f"lengths/s); {result.evaluations} evaluations, {self.wall_time_s:.1f} s this session; wrote {out}")
         if validated:
             self.report(validation_sentence(validated))
         return summary
-
-    def validate(self, best_energy, terms: dict, controls) -> dict | None:
-        """The ``validation`` object of the summary for the best chains of each setting (None when switched off)."""
-        config, population = self.options.validation, self.population
-        groups = setting_groups(population)
-        count = config.count(min(len(g) for g in groups))
-        if not count:
-            return None
-        chains = validation.best_chains(best_energy, groups, count)
-        where = " and from perturbed starts" if config.perturbed else ""
-        self.report(f"validating the best {count} chains of each setting over {config.seconds:g} s{where} ...")
-        scored = np.asarray(terms["forward_velocity"])[chains] / population.model.body_length_m
-        return validation.validate(population.model, controls[chains], chains,
-                                   [population.chain_labels[c] for c in chains], config, scored)
 
     def complete(self) -> dict:
         """Optimise what is left, then finish; returns the summary."""
@@ -460,15 +457,13 @@ def validate_run(run_dir: Path, config: validation.ValidationConfig = validation
     run_dir = Path(run_dir)
     saved_config, saved = finished_run(run_dir)
     population = Population.from_resolved(saved_config)
-    config.check(population.model, min(len(g) for g in setting_groups(population)))
+    config.check(population.model, population.chains_per_setting)
+    if not config.count(population.chains_per_setting):
+        raise ValueError("--validate-chains 0 validates nothing.")
     runs.check_writable(run_dir / "validation.json", "--validate (into the run directory)")
-    groups = setting_groups(population)
-    chains = validation.best_chains(saved["best_energy"], groups, config.count(min(len(g) for g in groups)))
-    report(f"validating chains {', '.join(map(str, chains))} of {run_dir} over {config.seconds:g} s ...")
-    validated = validation.validate(population.model, saved["controls"][chains], chains,
-                                    [population.chain_labels[c] for c in chains], config)
+    validated = validate_best(population, saved["best_energy"], saved["controls"], config, report)
     rows = [{"chain": r["chain"], **validated_cells(r), "gait": r["gait"]} for r in validated["chains"]]
-    report(format_table(rows, [Column("chain", "chain", "{:d}"), *SUMMARY_COLUMNS[-6:], Column("gait")]))
+    report(format_table(rows, [Column("chain", "chain", "{:d}"), *VALIDATED_COLUMNS, Column("gait")]))
     report(validation_sentence(validated))
     runs.atomic_write_json(run_dir / "validation.json", validated)
     report(f"wrote {run_dir / 'validation.json'}")

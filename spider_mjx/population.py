@@ -48,6 +48,16 @@ class Population:
     def chains(self) -> int:
         return self.chain_weights.shape[0]
 
+    @property
+    def chains_per_setting(self) -> int:
+        """Chains of each objective setting (all of them unless it is a sweep)."""
+        return self.chains if self.sweep is None else self.sweep.chains_per_setting
+
+    def setting_chains(self) -> list[np.ndarray]:
+        """The chain indices of each objective setting, in order (consecutive blocks of ``chains_per_setting``)."""
+        n = self.chains_per_setting
+        return [np.arange(start, start + n) for start in range(0, self.chains, n)]
+
     def check(self) -> None:
         """Refuse, in one sentence, an optimizer config that does not fit the chains (before anything is written)."""
         config, chains = self.config, self.chains

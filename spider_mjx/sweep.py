@@ -171,12 +171,10 @@ def settings_table(population: Population, result, controls, validated: list[dic
     """One row per setting: weights, best and median energy, terms and gait metrics of its best chain, and the
     ``validated_*`` figures of its best validated chain (``validated``: rows of ``validation.validate``)."""
     model = population.model
-    n = population.sweep.chains_per_setting
     best_energy = np.asarray(result.best_energy)
     aux = {k: np.asarray(v) for k, v in result.best_aux.items()}
     rows = []
-    for s, name in enumerate(population.sweep.settings):
-        block = np.arange(s * n, (s + 1) * n)
+    for name, block in zip(population.sweep.settings, population.setting_chains()):
         best = int(block[np.argmin(best_energy[block])])
         trajectory = model.trajectory(controls[best])
         contact = trajectory.foot_contact[trajectory.scored]
@@ -206,7 +204,7 @@ def settings_table(population: Population, result, controls, validated: list[dic
             value = getattr(population.config, key)
             if isinstance(value, tuple):
                 row[key] = value[best]
-        mine = [r for r in validated if r["chain"] in set(block.tolist())]
+        mine = [r for r in validated if r["chain"] in block]
         if mine:
             row.update(validation.csv_columns(mine))
         rows.append(row)

@@ -40,9 +40,8 @@ class ScoredWindow:
 
     def check_window(self) -> None:
         """One sentence for a window or start that cannot be simulated."""
-        for name in ("settle_s", "warmup_s", "duration_s", "tick_s", "start_heading_rad", "start_raise_m",
-                     "phase_offset_s"):
-            value = getattr(self, name)
+        for field in dataclasses.fields(ScoredWindow):
+            name, value = field.name, getattr(self, field.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"{name} must be a finite number, got {value!r}.")
         if self.duration_s < self.tick_s or self.settle_s < 0 or self.warmup_s < 0 or self.tick_s <= 0:
@@ -74,6 +73,16 @@ class ScoredWindow:
     @property
     def phase_ticks(self) -> int:
         return int(round(self.phase_offset_s / self.tick_s))
+
+    @property
+    def tick_end_s(self) -> np.ndarray:
+        """(simulated_ticks,) the end of every tick from the start of the scored window (a Trajectory's ``time_s``)."""
+        return (np.arange(self.simulated_ticks) - self.lead_ticks + 1) * self.tick_s
+
+    def heading_frame(self, x, y):
+        """Positions (numpy or jax arrays) in the frame of the start heading: (forward along it, lateral to its left)."""
+        cos, sin = math.cos(self.start_heading_rad), math.sin(self.start_heading_rad)
+        return x * cos + y * sin, y * cos - x * sin
 
     def scored_periods(self, period_ticks: int) -> int:
         """Whole control periods in the scored window (the spread of per-period displacement uses these)."""

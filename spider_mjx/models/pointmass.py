@@ -459,19 +459,13 @@ def _commands_batch_last(tables):
     return jnp.transpose(tables.reshape(batch, N_LEGS, N_MUSCLES_PER_LEG, values), (3, 2, 1, 0))
 
 
-def _heading_frame(body: Vec3, cfg: PointMassConfig):
-    """The body's (forward, lateral) position in the frame of its start heading."""
-    cos, sin = math.cos(cfg.start_heading_rad), math.sin(cfg.start_heading_rad)
-    return body.x * cos + body.y * sin, body.y * cos - body.x * sin
-
-
 def _terms(tables, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True) -> dict:
     """(B, 32, V) tables -> the scored terms of the module docstring, (B,) each."""
     lead, ticks, period = cfg.lead_ticks, cfg.score_ticks, cfg.values_per_cycle
     periods = cfg.scored_periods(period)
     commands = _commands_batch_last(tables)
     state = _initial_state(geo, cfg, (tables.shape[0],))
-    forward, lateral = _heading_frame(state[0].body, cfg)
+    forward, lateral = cfg.heading_frame(state[0].body.x, state[0].body.y)
     zero = jnp.zeros_like(forward)
     tally = _Tally(forward, lateral, state[0].yaw, zero, zero, zero, zero, forward, zero, zero, zero)
 
@@ -479,7 +473,7 @@ def _terms(tables, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True) -
         state, tally = carry
         state, _ = _tick(state, _command(commands, t, cfg), geo, cfg, unrolled)
         q = state[0]
-        forward, lateral = _heading_frame(q.body, cfg)
+        forward, lateral = cfg.heading_frame(q.body.x, q.body.y)
         contact = (_points(q, geo).feet.z <= 0.0).astype(jnp.float32)
         scored, starting = t >= lead, t == lead - 1
         boundary = scored & (jax.lax.rem(t - lead + 1, period) == 0)
@@ -498,7 +492,7 @@ def _terms(tables, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True) -
         return state, tally
 
     (q, _, _), tally = jax.lax.fori_loop(0, lead + ticks, tick, (state, tally))
-    forward, lateral = _heading_frame(q.body, cfg)
+    forward, lateral = cfg.heading_frame(q.body.x, q.body.y)
     if periods >= 2:
         mean = tally.period_sum / periods
         steadiness = jnp.sqrt(jnp.maximum(tally.period_square / periods - mean**2, 0.0))
@@ -641,7 +635,7 @@ class PointMassSpider:
         extra = {"joint_angles": np.stack([t[..., 0] for t in records["joint_angles"]], axis=-1),
                  "heading": np.asarray(records["heading"]), "muscle_energy": np.asarray(records["muscle_energy"]),
                  "mechanical_energy": np.asarray(records["mechanical_energy"])}
-        return Trajectory(time_s=(np.arange(positions.shape[0]) - self.config.lead_ticks + 1) * self.config.tick_s,
+        return Trajectory(time_s=self.config.tick_end_s,
                           body_position_m=positions[:, 0], body_quaternion=yaw_quaternion(extra["heading"]),
                           feet_m=feet, foot_contact=feet[..., 2] <= 0.0, points_m=positions, extra=extra)
 

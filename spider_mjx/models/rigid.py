@@ -222,14 +222,12 @@ def _terms(records, table, start_body, start_quat, layout: Layout, cfg: RigidCon
     turn = xp.angle(xp.exp(1j * xp.diff(yaw, axis=-1)))
     contact = records["foot_z"] <= layout.foot_radius + CONTACT_TOLERANCE_M
     body_down = body[..., 2] <= layout.body_radius + CONTACT_TOLERANCE_M
-    cos, sin = math.cos(cfg.start_heading_rad), math.sin(cfg.start_heading_rad)
-    forward = body[..., 0] * cos + body[..., 1] * sin
-    start_forward = start_body[..., 0] * cos + start_body[..., 1] * sin
-    lateral = lambda p: p[..., 1] * cos - p[..., 0] * sin
+    forward, lateral = cfg.heading_frame(body[..., 0], body[..., 1])
+    start_forward, start_lateral = cfg.heading_frame(start_body[..., 0], start_body[..., 1])
     lowest_up = xp.min(up_component(quat, xp), axis=-1)
     return {
         "forward_velocity": (forward[..., -1] - start_forward) / cfg.duration_s,
-        "lateral_drift": lateral(body[..., -1, :]) - lateral(start_body),
+        "lateral_drift": lateral[..., -1] - start_lateral,
         "heading_change": xp.sum(turn, axis=-1),
         "lowest_up": lowest_up,
         "fallen": (lowest_up < UPRIGHT_MIN).astype(lowest_up.dtype),
@@ -397,7 +395,7 @@ class RigidSpider:
         records = tick_records(np.asarray(sensors), self.substeps, self.layout, self.dt, np)
         points = leg_points(self.mj_model, qpos)
         return Trajectory(
-            time_s=(np.arange(qpos.shape[0]) - self.config.lead_ticks + 1) * self.config.tick_s,
+            time_s=self.config.tick_end_s,
             body_position_m=np.asarray(records["body"], np.float64),
             body_quaternion=np.asarray(records["quat"], np.float64), feet_m=points[:, -len(LEG_NAMES):],
             foot_contact=np.asarray(records["foot_z"]) <= self.layout.foot_radius + CONTACT_TOLERANCE_M,
