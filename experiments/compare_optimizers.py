@@ -1,19 +1,27 @@
-"""Is simulated annealing the right tool? Every optimizer on both spiders, equal evaluation budgets, several seeds.
+"""Is simulated annealing the right tool? The optimizers on a spider at equal evaluations, scored by validated speed.
 
-Usage (one GPU; a few minutes per model):
-    python experiments/compare_optimizers.py --model rigid --out data/optimizers/rigid
-    python experiments/compare_optimizers.py --model pointmass --out data/optimizers/pointmass
-    python experiments/compare_optimizers.py --report data/optimizers/rigid data/optimizers/pointmass \
-        --figure docs/figures/optimizers.png
+Usage (one GPU; a few minutes per method at 5,000 evaluations per chain):
+    python experiments/compare_optimizers.py --model pointmass --budgets 100 1000 5000 \
+        --methods sa-paper sa sep-cmaes openes --out data/optimizers/pointmass
+    python experiments/compare_optimizers.py --report data/optimizers/pointmass --figure docs/figures/optimizers.png
 
-For each (optimizer, seed) the same population size, the same objective (the model's default
-weights), the same random start ``x0`` (per seed) and the same budget of evaluations per chain
-are used; ``iterations`` differ only by what each optimizer spends in ``init`` (the annealer's
-automatic T0 costs 8 evaluations), so ``evaluations`` are exactly equal at the end. After every
-chunk the script records evaluations, wall time since the run started (the compiled functions
-come from JAX's persistent cache after a warm-up run of each optimizer, so compilation is not
-counted; tracing is) and the best energy and its chain's forward speed. Writes ``curves.csv``
-and ``final.csv`` into ``--out``; ``--report`` prints the markdown table and draws the figure.
+A method is ``NAME[@CONTROLS]``: ``sa-paper`` (the paper's annealer: Gaussian steps on 5% of the
+values, revert), ``sa`` (the project's default annealer, ``population.DEFAULT_ANNEALING``: its
+mixture of table kernels), ``sa-restart`` and ``sa-adaptive`` (the default with restarts from the
+population's best, or with steps adapted to 20% acceptance), ``sa-cauchy`` (the paper's with
+heavy-tailed steps),
+``cmaes``, ``sep-cmaes``, ``openes`` (evosax) and ``gradient`` (Adam through the physics,
+point-mass only); ``@fourier:K`` searches K Fourier harmonics per control function instead of
+the table. Every method gets the same objective (the model's default weights), the same
+evaluations per chain, and ``--replicas`` independent replicas of ``--chains`` chains each
+(their own random starts and streams), packed into one population: on a GPU a population of a
+few thousand candidates costs what one of a few hundred does.
+
+At every budget (evaluations per chain, the automatic T0's included) the best chain of each
+replica (lowest E) and its median chain are validated (``spider_mjx.validation``: 20 s from the
+nominal start, without perturbed starts). Writes ``curves.csv`` (per chunk: evaluations, wall
+time, best E per replica), ``final.csv`` (per method, budget and replica: best and median E,
+validated speed of both chains, wall time) and ``meta.json``; ``--report`` prints the tables.
 """
 
 from __future__ import annotations
@@ -27,87 +35,100 @@ from pathlib import Path
 
 import numpy as np
 
-# Full CMA-ES needs a 3200 x 3200 eigendecomposition per generation on the point-mass spider; gradients exist on
-# the point-mass spider only (see spider_mjx/gradient.py).
-OPTIMIZERS = {"pointmass": ("sa", "sep-cmaes", "openes", "gradient"), "rigid": ("sa", "cmaes", "openes")}
-TITLES = {"pointmass": "point-mass spider", "rigid": "rigid spider", "mjx": "rigid spider"}  # "mjx": its former name
-CHUNKS = 8  # budgets of 8k + 1 evaluations give every optimizer 8 whole chunks (SA's init takes 9, the others' 1)
+TITLES = {"pointmass": "point-mass spider", "rigid": "rigid spider"}
+CHUNK = 50
 
 
-def config_for(name: str, model, budget: int, population_size: int):
-    from spider_mjx import anneal, evolution, gradient
+def method_config(method: str, model, chains: int, population_size: int):
+    """(optimizer name, its config, controls spec) of a method name."""
+    from spider_mjx import anneal, population
 
-    box = {"low": model.control_low, "high": model.control_high}
-    if name == "sa":
-        config = anneal.AnnealConfig(**box, move_fraction=0.05)
-    elif name == "gradient":
-        config = gradient.GradientConfig(**box)
-    else:
-        config = evolution.EvolutionConfig(**box, algorithm=name, population_size=population_size)
-    iterations = budget - config.initial_evaluations
-    return dataclasses.replace(config, iterations=iterations, chunk_size=iterations // CHUNKS)
-
-
-def run_one(name, energy, weights, x0, seed, config):
-    import jax
-
-    from spider_mjx import driver, optimizers
-
-    rows = []
-    started = time.perf_counter()
-
-    def record(state, summary):
-        best = np.asarray(state.best_energy)
-        i = int(np.argmin(best))
-        rows.append({"optimizer": name, "seed": seed, "iteration": int(state.iteration),
-                     "evaluations": int(np.sum(np.asarray(state.evaluations))),
-                     "wall_time_s": time.perf_counter() - started, "best_energy": float(best[i]),
-                     "best_forward_velocity_m_per_s": float(np.asarray(state.best_aux["forward_velocity"])[i])})
-
-    result = driver.run(optimizers.module(name), energy, x0, key=jax.random.key(seed + 1000), config=config,
-                        chain_params=weights, callback=record)
-    jax.block_until_ready(result.best_energy)
-    extra = {}
-    if name == "gradient":
-        extra["nonfinite_gradient_fraction"] = float(np.mean(np.asarray(result.state.nonfinite_gradients))
-                                                     / int(np.asarray(result.state.evaluations)[0]))
-        extra["median_final_gradient_norm"] = float(np.median(result.history["gradient_norm"][-1]))
-    return rows, {**rows[-1], "chains": x0.shape[0], **extra}
+    name, _, controls = method.partition("@")
+    optimizer = "sa" if name.startswith("sa") else name
+    annealing = {
+        "sa-paper": anneal.AnnealConfig(move_fraction=0.05),
+        "sa": population.DEFAULT_ANNEALING,
+        "sa-restart": dataclasses.replace(population.DEFAULT_ANNEALING, restart="population-best"),
+        "sa-adaptive": dataclasses.replace(population.DEFAULT_ANNEALING, step_adaptation="one-fifth"),
+        "sa-cauchy": anneal.AnnealConfig(move_fraction=0.05, step_tails="cauchy"),
+    }
+    if optimizer == "sa" and name not in annealing:
+        raise SystemExit(f"unknown method {method!r}")
+    config = population.optimizer_config(optimizer, model, chains, annealing.get(name, population.DEFAULT_ANNEALING),
+                                         population_size=population_size)
+    return optimizer, dataclasses.replace(config, chunk_size=CHUNK), controls or "table"
 
 
 def measure(args) -> None:
     import jax
 
-    from spider_mjx import models, objective
-    from spider_mjx.population import initial_controls
+    from spider_mjx import driver, models, objective, optimizers, validation
+    from spider_mjx.population import Population
 
-    jax.config.update("jax_compilation_cache_dir", str(args.cache))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    overrides = {"duration_s": args.duration_s} if args.duration_s else {}
-    if args.model == "rigid":
-        overrides["backend"] = args.backend
+    overrides = {"backend": args.backend} if args.model == "rigid" else {}
+    overrides.update({k: v for k, v in (("duration_s", args.duration_s), ("warmup_s", args.warmup_s)) if v is not None})
     model = models.load(args.model, **overrides)
-    energy = objective.energy_function(model)
-    weights = objective.weight_matrix(model.presets[model.default_preset], args.chains)
-    meta = {"model": args.model, "chains": args.chains, "budget_per_chain": args.budget, "seeds": args.seeds,
-            "population_size": args.population_size, "device": device_name(),
-            "duration_s": model.config.duration_s, "preset": model.default_preset}
+    weights = model.presets[model.default_preset]
+    chains = args.chains * args.replicas
+    check = validation.ValidationConfig(chains=1, seconds=args.validate_s, perturbed=False)
+    meta = {"model": args.model, "chains_per_replica": args.chains, "replicas": args.replicas, "budgets": args.budgets,
+            "preset": model.default_preset, "device": device_name(), "validate_s": args.validate_s,
+            "window_s": [model.config.settle_s, model.config.warmup_s, model.config.duration_s]}
+    out = Path(args.out)
     curves, finals = [], []
-    for name in args.optimizers or OPTIMIZERS[args.model]:
-        config = config_for(name, model, args.budget, args.population_size)
-        warm = dataclasses.replace(config, iterations=config.chunk_size)
-        t = time.perf_counter()
-        x_warm = initial_controls(model, args.chains, jax.random.key(999))
-        run_one(name, energy, weights, x_warm, -1, warm)  # compiles into the persistent cache
-        print(f"{name}: warm-up (compilation) {time.perf_counter() - t:.1f} s", flush=True)
-        for seed in range(args.seeds):
-            x0 = initial_controls(model, args.chains, jax.random.key(seed))
-            rows, final = run_one(name, energy, weights, x0, seed, config)
-            curves += rows
-            finals.append(final)
-            print(json.dumps(final), flush=True)
-        write(Path(args.out), meta, curves, finals)  # after every optimizer: a cut-off run keeps what it measured
-    print(f"wrote {args.out}")
+    if (out / "final.csv").exists():  # a call cut off earlier: keep what it measured, add the other methods
+        curves, finals = read_rows(out / "curves.csv"), read_rows(out / "final.csv")
+    for method in args.methods:
+        if any(r["method"] == method for r in finals):
+            print(f"{method}: already measured in {out}", flush=True)
+            continue
+        optimizer, config, controls = method_config(method, model, chains, args.population_size)
+        population = Population("anneal", model, config, objective.weight_matrix(weights, chains),
+                                [weights.label()] * chains, args.seed, optimizer, controls=controls)
+        population.check()
+        space, config = population.search_space, population.config
+        if optimizer == "sa" and config.restart == "population-best":
+            config = dataclasses.replace(config, restart_group_size=args.chains)  # one group per replica
+        energy = objective.energy_function(model, None, None if space.harmonics is None else space)
+        x0 = space.initial(jax.random.key(args.seed), chains)
+        module = optimizers.module(optimizer)
+        started = time.perf_counter()
+        state, spent = None, config.initial_evaluations
+
+        def record(state, summary):
+            best = np.asarray(state.best_energy).reshape(args.replicas, args.chains)
+            curves.append({"method": method, "evaluations_per_chain": int(np.asarray(state.evaluations)[0]),
+                           "wall_time_s": time.perf_counter() - started,
+                           **{f"best_E_{r}": float(best[r].min()) for r in range(args.replicas)}})
+
+        for budget in args.budgets:
+            if time.perf_counter() - started > args.time_limit_s:
+                print(f"{method}: stopped before {budget} evaluations (--time-limit-s)", flush=True)
+                break
+            result = driver.run(module, energy, x0, key=jax.random.key(args.seed + 1), config=dataclasses.replace(
+                config, iterations=budget - spent), chain_params=population.chain_weights, state=state,
+                callback=record)
+            state = jax.device_get(result.state)
+            wall = time.perf_counter() - started
+            best_energy = np.asarray(state.best_energy).reshape(args.replicas, args.chains)
+            tables = np.asarray(space.render(np.asarray(state.best_x), np)).reshape((chains,) + model.control_shape)
+            picked = []
+            for r in range(args.replicas):
+                order = np.argsort(best_energy[r])
+                picked += [r * args.chains + order[0], r * args.chains + order[len(order) // 2]]
+            validated = validation.validate(model, tables[picked], picked, ["" for _ in picked], check)["chains"]
+            for r in range(args.replicas):
+                best, median = validated[2 * r], validated[2 * r + 1]
+                finals.append({"method": method, "budget": budget, "replica": r, "wall_time_s": wall,
+                               "best_E": float(best_energy[r].min()), "median_E": float(np.median(best_energy[r])),
+                               "best_validated_speed": best["speed_body_lengths_per_s"],
+                               "best_straight": int(best["straight"]), "best_upright": int(best["upright"]),
+                               "best_turn_rad": best["heading_change_rad"],
+                               "median_validated_speed": median["speed_body_lengths_per_s"],
+                               "best_smoothness": float(np.asarray(state.best_aux["smoothness"])[picked[2 * r]])})
+            print(json.dumps(finals[-1]), flush=True)
+            write(out, meta, curves, finals)
+    print(f"wrote {out}")
 
 
 def device_name() -> str:
@@ -130,40 +151,31 @@ def write(out: Path, meta: dict, curves: list[dict], finals: list[dict]) -> None
 
 def read_rows(path: Path) -> list[dict]:
     with open(path) as f:
-        return [{k: (v if k == "optimizer" else float(v)) for k, v in row.items() if v != ""} for row in csv.DictReader(f)]
+        return [{k: (v if k == "method" else float(v)) for k, v in row.items() if v != ""} for row in csv.DictReader(f)]
 
 
 def report(dirs: list[Path], figure: Path | None) -> str:
-    lines = []
-    panels = []
+    lines, panels = [], []
     for d in dirs:
         meta = json.loads((d / "meta.json").read_text())
         finals, curves = read_rows(d / "final.csv"), read_rows(d / "curves.csv")
-        lines.append(f"\n{TITLES[meta['model']]} ({meta['preset']} weights, {meta['chains']} chains, "
-                     f"{meta['budget_per_chain']} evaluations per chain, {meta['device']}):\n")
-        lines.append("| optimizer | seeds | best E (mean ± sd) | best E (min) | forward m/s of best (mean) | wall s (mean) |")
-        lines.append("|---|---|---|---|---|---|")
-        for name in dict.fromkeys(r["optimizer"] for r in finals):
-            rows = [r for r in finals if r["optimizer"] == name]
-            e = np.array([r["best_energy"] for r in rows])
-            v = np.array([r["best_forward_velocity_m_per_s"] for r in rows])
-            w = np.array([r["wall_time_s"] for r in rows])
-            note = ""
-            if "nonfinite_gradient_fraction" in rows[0]:
-                note = f" (non-finite gradients {100 * np.mean([r['nonfinite_gradient_fraction'] for r in rows]):.1f}%)"
-            spread = f" ± {e.std(ddof=1):.2g}" if len(e) > 1 else ""
-            lines.append(f"| {name}{note} | {len(e)} | {e.mean():.4g}{spread} | {e.min():.4g} "
-                         f"| {v.mean():.4f} | {w.mean():.1f} |")
-        means = {name: (np.mean([r["best_energy"] for r in finals if r["optimizer"] == name]),
-                        np.mean([r["best_forward_velocity_m_per_s"] for r in finals if r["optimizer"] == name]))
-                 for name in dict.fromkeys(r["optimizer"] for r in finals)}
-        rivals = [name for name in means if name != "sa"]
-        if "sa" in means and rivals:
-            rival = min(rivals, key=lambda name: means[name][0])
-            verdict = "at least as good as" if means["sa"][0] <= means[rival][0] else "worse than"
-            lines.append(f"\nSA is {verdict} the best rival ({rival}) at equal evaluations: mean best E "
-                         f"{means['sa'][0]:.4g} vs {means[rival][0]:.4g} (difference {means['sa'][0] - means[rival][0]:+.3g}); "
-                         f"forward speed of the best chain {means['sa'][1]:.3f} vs {means[rival][1]:.3f} m/s.")
+        lines.append(f"\n{TITLES[meta['model']]} ({meta['preset']} weights, {meta['replicas']} replicas of "
+                     f"{meta['chains_per_replica']} chains, {meta['device']}; mean over replicas, validated over "
+                     f"{meta['validate_s']:g} s):\n")
+        lines.append("| method | evaluations per chain | best E | median E | validated BL/s of best | straight | "
+                     "validated BL/s of median | Eu of best | wall s |")
+        lines.append("|---|---|---|---|---|---|---|---|---|")
+        for method in dict.fromkeys(r["method"] for r in finals):
+            for budget in sorted({r["budget"] for r in finals if r["method"] == method}):
+                rows = [r for r in finals if r["method"] == method and r["budget"] == budget]
+
+                def mean(key):
+                    return float(np.mean([r[key] for r in rows]))
+
+                lines.append(f"| {method} | {budget:.0f} | {mean('best_E'):.4g} | {mean('median_E'):.4g} | "
+                             f"{mean('best_validated_speed'):.2f} | {sum(r['best_straight'] for r in rows):.0f}/"
+                             f"{len(rows)} | {mean('median_validated_speed'):.2f} | {mean('best_smoothness'):.3g} | "
+                             f"{mean('wall_time_s'):.0f} |")
         panels.append((meta, curves))
     if figure is not None:
         import matplotlib
@@ -173,15 +185,16 @@ def report(dirs: list[Path], figure: Path | None) -> str:
 
         fig, axes = plt.subplots(len(panels), 2, figsize=(10, 3.6 * len(panels)), squeeze=False)
         for (meta, curves), row in zip(panels, axes):
-            for name in dict.fromkeys(r["optimizer"] for r in curves):
-                for seed in sorted({r["seed"] for r in curves if r["optimizer"] == name}):
-                    pts = [r for r in curves if r["optimizer"] == name and r["seed"] == seed]
-                    style = {"color": f"C{list(OPTIMIZERS[meta['model']]).index(name) if name in OPTIMIZERS[meta['model']] else 5}",
-                             "label": name if seed == 0 else None, "alpha": 0.8, "marker": "o", "markersize": 3}
-                    row[0].plot([p["evaluations"] / meta["chains"] for p in pts], [p["best_energy"] for p in pts], **style)
-                    row[1].plot([p["wall_time_s"] for p in pts], [p["best_energy"] for p in pts], **style)
-            row[0].set(xlabel="evaluations per chain", ylabel="best energy E", title=f"{TITLES[meta['model']]}: against evaluations")
-            row[1].set(xlabel="wall time (s)", ylabel="best energy E", xscale="log", title=f"{TITLES[meta['model']]}: against wall time")
+            for i, method in enumerate(dict.fromkeys(r["method"] for r in curves)):
+                pts = [r for r in curves if r["method"] == method]
+                best = [np.mean([p[f"best_E_{k}"] for k in range(meta["replicas"])]) for p in pts]
+                style = {"color": f"C{i}", "label": method}
+                row[0].plot([p["evaluations_per_chain"] for p in pts], best, **style)
+                row[1].plot([p["wall_time_s"] for p in pts], best, **style)
+            row[0].set(xlabel="evaluations per chain", ylabel="best E (mean over replicas)", xscale="log",
+                       title=f"{TITLES[meta['model']]}: against evaluations")
+            row[1].set(xlabel="wall time (s)", ylabel="best E (mean over replicas)", xscale="log",
+                       title=f"{TITLES[meta['model']]}: against wall time")
             for ax in row:
                 ax.grid(alpha=0.3)
                 ax.legend(fontsize=8)
@@ -195,15 +208,19 @@ def report(dirs: list[Path], figure: Path | None) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--model", choices=("pointmass", "rigid"), default="rigid")
+    parser.add_argument("--model", choices=("pointmass", "rigid"), default="pointmass")
     parser.add_argument("--backend", choices=("mjx", "mujoco"), default="mjx", help="simulator of the rigid model")
-    parser.add_argument("--optimizers", nargs="*", help="default: every optimizer that applies to the model")
-    parser.add_argument("--chains", type=int, default=256)
-    parser.add_argument("--budget", type=int, default=201, help="evaluations per chain (8k + 1)")
+    parser.add_argument("--methods", nargs="+", default=["sa-paper", "sa", "sep-cmaes", "openes"])
+    parser.add_argument("--chains", type=int, default=256, help="chains per replica")
+    parser.add_argument("--replicas", type=int, default=3)
+    parser.add_argument("--budgets", type=int, nargs="+", default=[100, 1000, 5000],
+                        help="evaluations per chain at which to score (increasing)")
     parser.add_argument("--population-size", type=int, default=16, help="chains per evolution strategy")
-    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--validate-s", type=float, default=20.0)
     parser.add_argument("--duration-s", type=float, default=None, help="scored seconds (default: the model's)")
-    parser.add_argument("--cache", type=Path, default=Path("/tmp/spider_mjx_xla_cache"))
+    parser.add_argument("--warmup-s", type=float, default=None, help="unscored warm-up (default: the model's)")
+    parser.add_argument("--time-limit-s", type=float, default=float("inf"), help="no new budget of a method after this")
     parser.add_argument("--out", type=Path, default=Path("runs/optimizers"))
     parser.add_argument("--report", type=Path, nargs="*", help="result directories to tabulate instead of measuring")
     parser.add_argument("--figure", type=Path, default=None)
@@ -211,8 +228,8 @@ def main() -> None:
     if args.report:
         print(report(args.report, args.figure))
         return
-    if args.chains <= 0 or args.budget < 17 or args.budget % CHUNKS != 1 or args.seeds <= 0:
-        parser.error(f"--chains and --seeds must be positive and --budget one of 17, 25, 33, ... ({CHUNKS}k + 1).")
+    if args.chains <= 0 or args.replicas <= 0 or args.budgets != sorted(args.budgets) or min(args.budgets) < 17:
+        parser.error("--chains and --replicas must be positive and --budgets increasing, each at least 17.")
     if args.chains % args.population_size:
         parser.error(f"--chains {args.chains} must be a multiple of --population-size {args.population_size}.")
     measure(args)

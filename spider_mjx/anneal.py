@@ -18,15 +18,22 @@ The rules, per chain:
   ``rejection_window`` proposals. When a window closes with ``rejections / window >
   rejection_ratio`` (strictly), the chain reverts its current solution to the solution it had
   accepted before the current one, and carries on annealing (temperature and counters kept).
-* **Proposals**: a Gaussian step on a random subset of coordinates (each coordinate moved with
-  probability ``move_fraction``) whose standard deviation, as a fraction of ``high - low``, is
-  drawn log-uniformly from ``[min_step_size, step_size]`` for every proposal. This scale mixture
-  makes both basin-hopping moves and fine refinements at every temperature, with no step size to
-  tune per problem (the reason: steps that shrink with T, or adapt to an acceptance target, freeze
-  chains in local minima of Rastrigin's function; the mixture finds the global basin in all 64
-  chains of the test). Out-of-bounds values are *reflected* back into ``[low, high]``: the
-  reflected kernel stays symmetric, so the chain samples the Boltzmann distribution inside the box
-  without the pile-up on the boundary that clipping causes.
+* **Proposals** (``spider_mjx.proposals``): each proposal draws one kernel of the ``proposal``
+  mixture (default ``values``: a Gaussian step on a random subset of coordinates, each moved
+  with probability ``move_fraction``; the table kernels change one control function, a smooth
+  bump on it, its phase, or the same on a leg's mirror or a tetrapod) and hands it a scale, a
+  fraction of ``high - low``. Every kernel stays in the box and is symmetric, so the Metropolis
+  rule needs no correction. The scale is either drawn log-uniformly from ``[min_step_size,
+  step_size]`` for every proposal (``step_adaptation="off"``: a scale mixture that makes both
+  basin-hopping moves and fine refinements at every temperature), or adapted per chain and per
+  kernel (``"one-fifth"``): after each proposal of a kernel, its log-scale grows by
+  ``adaptation_rate`` on an accept and shrinks by ``adaptation_rate * target / (1 - target)`` on a
+  reject, so the chain's acceptance of that kernel settles at ``target_acceptance`` (the 1/5th
+  success rule of evolution strategies with a target of 0.2), within ``[min_step_size, 1]``.
+* **Restart** (``restart``): ``"revert"`` is the paper's revert above; ``"population-best"``
+  instead moves a chain whose window fired to the best solution found so far in its group of
+  ``restart_group_size`` consecutive chains (a sweep's chains of one weight setting; None: all
+  chains), with that solution's energy, so the chains of a setting search as one population.
 * **Automatic initial temperature** (``initial_temperature=None``): each chain makes
   ``auto_temperature_rounds`` proposals from ``x0``; ``T0`` is set so
   that the mean uphill move would be accepted with probability ``auto_acceptance`` (Kirkpatrick
@@ -47,13 +54,13 @@ import dataclasses
 import math
 import sys
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spider_mjx import driver, search
+from spider_mjx import driver, proposals, search
 
 Array = jax.Array
 EnergyFn = Callable[..., Any]
@@ -78,7 +85,26 @@ class AnnealConfig(search.SearchConfig):
     min_step_size: float = 1e-4
     """Smallest proposal standard deviation, as a fraction of (high - low)."""
     move_fraction: float = 1.0
-    """Probability that a coordinate is perturbed in a proposal (small local moves: < 1)."""
+    """Probability that a coordinate is perturbed by the ``values`` kernel (small local moves: < 1)."""
+    step_tails: Literal["gaussian", "cauchy"] = "gaussian"
+    """Distribution of the ``values`` kernel's steps: Gaussian, or Cauchy (heavy-tailed, for distant basins)."""
+    proposal: str | tuple = "values"
+    """The proposal kernels and their probabilities, "name:p,..." (``spider_mjx.proposals.NAMES``), or a tuple of
+    (kernel, probability) pairs of the caller's own symmetric kernels ``(key, x, scale, low, high) -> x'``."""
+    table_shape: tuple[int, int] | None = None
+    """(functions, values per cycle) of a solution seen as a periodic control table (the table kernels need it)."""
+    step_adaptation: Literal["off", "one-fifth"] = "off"
+    """Proposal scales: drawn log-uniformly in [min_step_size, step_size] (off), or adapted per chain and kernel to
+    ``target_acceptance`` (one-fifth)."""
+    target_acceptance: float = 0.2
+    """one-fifth: the acceptance ratio each chain's kernel scales are adapted to."""
+    adaptation_rate: float = 0.2
+    """one-fifth: change of a kernel's log-scale on an accept."""
+    restart: Literal["revert", "population-best"] = "revert"
+    """When a rejection window fires: revert to the previous solution (the paper's), or restart from the best
+    solution of the chain's group of ``restart_group_size`` chains."""
+    restart_group_size: int | None = None
+    """population-best: consecutive chains that share their best (one weight setting; None: all chains)."""
     auto_temperature_rounds: int = 8
     """Proposals per chain used to pick T0 when initial_temperature is None."""
     auto_acceptance: float = 0.8
@@ -92,6 +118,8 @@ class AnnealConfig(search.SearchConfig):
             "min_step_size": self.min_step_size,
             "move_fraction": self.move_fraction,
             "auto_acceptance": self.auto_acceptance,
+            "target_acceptance": self.target_acceptance,
+            "adaptation_rate": self.adaptation_rate,
         }
         search.check_numbers(floats)
         search.check_positive_integers(self, ("accepts_per_temperature", "rejection_window", "auto_temperature_rounds"))
@@ -120,6 +148,56 @@ class AnnealConfig(search.SearchConfig):
             raise ValueError(f"move_fraction must lie in (0, 1], got {self.move_fraction!r}.")
         if not 0 < self.auto_acceptance < 1:
             raise ValueError(f"auto_acceptance must lie in (0, 1), got {self.auto_acceptance!r}.")
+        if not 0 < self.target_acceptance < 1:
+            raise ValueError(f"target_acceptance must lie in (0, 1), got {self.target_acceptance!r}.")
+        if not 0 < self.adaptation_rate <= 1:
+            raise ValueError(f"adaptation_rate must lie in (0, 1], got {self.adaptation_rate!r}.")
+        if self.step_tails not in ("gaussian", "cauchy"):
+            raise ValueError(f"step_tails must be gaussian or cauchy, got {self.step_tails!r}.")
+        if self.step_adaptation not in ("off", "one-fifth"):
+            raise ValueError(f"step_adaptation must be off or one-fifth, got {self.step_adaptation!r}.")
+        if self.restart not in ("revert", "population-best"):
+            raise ValueError(f"restart must be revert or population-best, got {self.restart!r}.")
+        if self.restart_group_size is not None:
+            search.check_positive_integers(self, ("restart_group_size",))
+        if self.table_shape is not None and (len(self.table_shape) != 2 or any(
+                isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0 for n in self.table_shape)):
+            raise ValueError(f"table_shape must be two positive integers (functions, values), got {self.table_shape!r}.")
+        for name in self.mixture.names:  # refuses a bad proposal
+            if self.table_shape is not None and not name.startswith("custom-"):
+                proposals.check_table(name, self.table_shape)
+
+    @property
+    def mixture(self) -> proposals.Mixture:
+        """The proposal's kernel names and probabilities (a caller's own kernels are named custom-0, ...)."""
+        if isinstance(self.proposal, str):
+            return proposals.parse_mixture(self.proposal)
+        pairs = tuple(self.proposal)
+        if not pairs or any(not (isinstance(p, tuple) and len(p) == 2 and callable(p[0])) for p in pairs):
+            raise ValueError("proposal must be a string or a tuple of (kernel, probability) pairs.")
+        weights = [float(p[1]) for p in pairs]
+        if not all(0 < w < math.inf for w in weights):
+            raise ValueError("the probabilities of the proposal kernels must be positive numbers.")
+        return proposals.Mixture(tuple(f"custom-{i}" for i in range(len(pairs))),
+                                 tuple(w / sum(weights) for w in weights))
+
+    def kernels(self) -> tuple[proposals.Kernel, ...]:
+        if isinstance(self.proposal, str):
+            return proposals.kernels(self.mixture, self.table_shape, self.move_fraction, self.step_tails)
+        return tuple(kernel for kernel, _ in self.proposal)
+
+    def check_chains(self, chains: int, dim: int) -> None:
+        """Refuse settings that do not fit ``chains`` solutions of ``dim`` coordinates (one sentence)."""
+        self.per_chain("cooling_factor", chains)
+        if self.initial_temperature is not None:
+            self.per_chain("initial_temperature", chains)
+        if isinstance(self.proposal, str):
+            for name in self.mixture.names:
+                proposals.check_table(name, self.table_shape)
+        if self.table_shape is not None and int(np.prod(self.table_shape)) != dim:
+            raise ValueError(f"table_shape {tuple(self.table_shape)} does not hold the {dim} coordinates of a solution.")
+        if self.restart == "population-best" and chains % (self.restart_group_size or chains):
+            raise ValueError(f"{chains} chains do not split into restart groups of {self.restart_group_size}.")
 
     @property
     def max_window_rejections(self) -> int:
@@ -161,23 +239,30 @@ class AnnealState(NamedTuple):
     window_rejections: Array  # (chains,)
     evaluations: Array  # (chains,) energy evaluations spent on this chain
     accepted: Array  # (chains,) accepted proposals in total
-    restarts: Array  # (chains,) rejection-ratio reverts
+    restarts: Array  # (chains,) rejection-ratio reverts (or restarts from the group's best)
     nonfinite: Array  # (chains,) proposals whose energy was NaN or inf
+    step_scale: Array  # (chains, kernels) each kernel's adapted scale (its start, step_size, when not adapted)
 
 
-def _propose(keys: Array, x: Array, config: AnnealConfig) -> Array:
+def _propose(keys: Array, x: Array, step_scale: Array, config: AnnealConfig) -> tuple[Array, Array]:
+    """(candidates, kernel index of each chain's proposal)."""
     low, high = config.bounds(x.shape[1])
+    kernels = config.kernels()
+    log_p = jnp.log(jnp.asarray(config.mixture.probabilities, jnp.float32))
     log_range = math.log(config.min_step_size / config.step_size)
 
-    def one(key, xi):
-        k_scale, k_move, k_mask = jax.random.split(key, 3)
-        frac = config.step_size * jnp.exp(jax.random.uniform(k_scale) * log_range)
-        noise = jax.random.normal(k_move, xi.shape, xi.dtype) * frac * (high - low)
-        if config.move_fraction < 1.0:
-            noise = jnp.where(jax.random.uniform(k_mask, xi.shape) < config.move_fraction, noise, 0.0)
-        return search.reflect(xi + noise, low, high)
+    def one(key, xi, scales):
+        k_kernel, k_scale, k_move = jax.random.split(key, 3)
+        which = jax.random.categorical(k_kernel, log_p) if len(kernels) > 1 else jnp.zeros((), jnp.int32)
+        if config.step_adaptation == "off":
+            scale = config.step_size * jnp.exp(jax.random.uniform(k_scale) * log_range)
+        else:
+            scale = scales[which]
+        if len(kernels) == 1:
+            return kernels[0](k_move, xi, scale, low, high), which
+        return jax.lax.switch(which, kernels, k_move, xi, scale, low, high), which
 
-    return jax.vmap(one)(keys, x)
+    return jax.vmap(one)(keys, x, step_scale)
 
 
 def _iteration_keys(state_key: Array, iteration: Array) -> tuple[Array, Array]:
@@ -189,9 +274,7 @@ def _iteration_keys(state_key: Array, iteration: Array) -> tuple[Array, Array]:
 def init(energy_fn: EnergyFn, x0: Array, *, key: Array, config: AnnealConfig, chain_params=None) -> AnnealState:
     """Evaluate x0 (and, for an automatic T0, a few proposals from it) and build the state."""
     x0 = search.check_start(x0, config)
-    config.per_chain("cooling_factor", x0.shape[0])
-    if config.initial_temperature is not None:
-        config.per_chain("initial_temperature", x0.shape[0])
+    config.check_chains(*x0.shape)
     key = jax.random.key(key) if isinstance(key, int) else key
     return jax.jit(lambda x, k, p: initial_state(energy_fn, x, k, config, p))(x0, key, chain_params)
 
@@ -199,10 +282,11 @@ def init(energy_fn: EnergyFn, x0: Array, *, key: Array, config: AnnealConfig, ch
 def initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
     chains = x0.shape[0]
     chain_keys = jax.random.split(key, chains)
+    step_scale = jnp.full((chains, len(config.mixture.names)), config.step_size, jnp.float32)
     energy, aux = search.evaluate(energy_fn, x0, chain_params)
     evaluations = jnp.ones((chains,), jnp.int32)
     if config.initial_temperature is None:
-        t0 = _auto_temperature(energy_fn, x0, energy, chain_keys, config, chain_params)
+        t0 = _auto_temperature(energy_fn, x0, energy, chain_keys, step_scale, config, chain_params)
         evaluations = evaluations + config.auto_temperature_rounds
     else:
         t0 = config.per_chain("initial_temperature", chains)
@@ -214,15 +298,15 @@ def initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
         best_x=x0, best_energy=energy, best_aux=aux,
         initial_temperature=t0, temperature=t0, annealing_steps=zeros, accepts_at_temperature=zeros,
         window_proposals=zeros, window_rejections=zeros, evaluations=evaluations,
-        accepted=zeros, restarts=zeros, nonfinite=zeros,
+        accepted=zeros, restarts=zeros, nonfinite=zeros, step_scale=step_scale,
     )
 
 
-def _auto_temperature(energy_fn, x0, energy, chain_keys, config, chain_params) -> Array:
+def _auto_temperature(energy_fn, x0, energy, chain_keys, step_scale, config, chain_params) -> Array:
     def sample(r):
         # Negative iteration indices keep these streams apart from the annealing iterations.
         keys, _ = _iteration_keys(chain_keys, -1 - r)
-        return search.evaluate(energy_fn, _propose(keys, x0, config), chain_params)[0]
+        return search.evaluate(energy_fn, _propose(keys, x0, step_scale, config)[0], chain_params)[0]
 
     e = jax.lax.map(sample, jnp.arange(config.auto_temperature_rounds, dtype=jnp.int32)).T  # (chains, rounds)
     de = e - energy[:, None]
@@ -235,10 +319,30 @@ def _auto_temperature(energy_fn, x0, energy, chain_keys, config, chain_params) -
     return t0.astype(jnp.float32)
 
 
+def _adapted_scales(state: AnnealState, which: Array, accept: Array, config: AnnealConfig) -> Array:
+    """Per-chain kernel scales after one proposal: the proposing kernel's log-scale up on an accept, down on a reject."""
+    if config.step_adaptation == "off":
+        return state.step_scale
+    target, rate = config.target_acceptance, config.adaptation_rate
+    change = jnp.where(accept, rate, -rate * target / (1.0 - target))
+    chosen = jax.nn.one_hot(which, state.step_scale.shape[1], dtype=bool)
+    scaled = state.step_scale * jnp.exp(jnp.where(chosen, change[:, None], 0.0))
+    return jnp.clip(scaled, config.min_step_size, jnp.asarray(config.mixture.max_scales()))
+
+
+def _group_best(best: dict, config: AnnealConfig) -> dict:
+    """For every chain, the best solution (x, energy, aux) of its group of ``restart_group_size`` chains."""
+    chains = best["best_energy"].shape[0]
+    size = config.restart_group_size or chains
+    groups = best["best_energy"].reshape(chains // size, size)
+    source = (jnp.argmin(groups, axis=1) + jnp.arange(chains // size) * size).repeat(size)
+    return {name: jax.tree.map(lambda leaf: leaf[source], best[f"best_{name}"]) for name in ("x", "energy", "aux")}
+
+
 def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_params=None) -> tuple[AnnealState, dict]:
     """One proposal round for every chain. Returns the new state and per-chain metrics."""
     k_prop, k_acc = _iteration_keys(state.key, state.iteration)
-    candidate = _propose(k_prop, state.x, config)
+    candidate, which = _propose(k_prop, state.x, state.step_scale, config)
     cand_energy, cand_aux = search.evaluate(energy_fn, candidate, chain_params)
 
     finite = jnp.isfinite(cand_energy)
@@ -254,6 +358,7 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     previous_x = pick(accept, state.x, state.previous_x)
     previous_energy = pick(accept, state.energy, state.previous_energy)
     previous_aux = pick(accept, state.aux, state.previous_aux)
+    best = search.keep_best(state, x, energy, aux)
 
     accepts = state.accepts_at_temperature + accept
     cool = accepts >= config.accepts_per_temperature
@@ -268,20 +373,25 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     revert = window_closed & (window_rejections > config.max_window_rejections)
     window_proposals = jnp.where(window_closed, 0, window_proposals)
     window_rejections = jnp.where(window_closed, 0, window_rejections)
-    x = pick(revert, previous_x, x)
-    energy = pick(revert, previous_energy, energy)
-    aux = pick(revert, previous_aux, aux)
+    if config.restart == "population-best":
+        restart_from = _group_best(best, config)
+    else:
+        restart_from = {"x": previous_x, "energy": previous_energy, "aux": previous_aux}
+    x = pick(revert, restart_from["x"], x)
+    energy = pick(revert, restart_from["energy"], energy)
+    aux = pick(revert, restart_from["aux"], aux)
 
     new_state = AnnealState(
         key=state.key, iteration=state.iteration + 1,
         x=x, energy=energy, aux=aux,
         previous_x=previous_x, previous_energy=previous_energy, previous_aux=previous_aux,
-        **search.keep_best(state, x, energy, aux),
+        **best,
         initial_temperature=state.initial_temperature, temperature=temperature,
         annealing_steps=annealing_steps, accepts_at_temperature=accepts,
         window_proposals=window_proposals, window_rejections=window_rejections,
         evaluations=state.evaluations + 1, accepted=state.accepted + accept,
         restarts=state.restarts + revert, nonfinite=state.nonfinite + (~finite),
+        step_scale=_adapted_scales(state, which, accept, config),
     )
     metrics = {"accepted": accept, "reverted": revert, "nonfinite": ~finite, "candidate_energy": cand_energy}
     return new_state, metrics
@@ -294,7 +404,8 @@ def make_chunk(energy_fn: EnergyFn, config: AnnealConfig) -> Callable:
         accepted = jnp.mean(metrics["accepted"], axis=0)
         return {"temperature": state.temperature, "acceptance_ratio": accepted, "rejection_ratio": 1.0 - accepted,
                 "restarts": state.restarts, "reverts_in_chunk": jnp.sum(metrics["reverted"], axis=0),
-                "nonfinite": state.nonfinite, "annealing_steps": state.annealing_steps}
+                "nonfinite": state.nonfinite, "annealing_steps": state.annealing_steps,
+                "step_scale": jnp.exp(jnp.mean(jnp.log(state.step_scale), axis=1))}
 
     return search.scan_chunk(step, energy_fn, config, summarise)
 
@@ -306,4 +417,4 @@ def run(energy_fn: EnergyFn, x0: Array, **kwargs) -> driver.Result:
 
 State = AnnealState
 Config = AnnealConfig
-SERIES = ("energy", "best_energy", "temperature", "acceptance_ratio", "rejection_ratio", "restarts")
+SERIES = ("energy", "best_energy", "temperature", "acceptance_ratio", "rejection_ratio", "restarts", "step_scale")

@@ -18,12 +18,15 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from spider_mjx import anneal, models, objective, runs
+from spider_mjx import anneal, function_benchmark, models, objective, runs
 from spider_mjx.tables import format_table
 from spider_mjx.viz.plots import throughput_plot
 
-GROUPS = ("rigid", "pointmass", "annealer")
-"""The rows a bench can run: the rigid spider's (MJX and its peers), the point-mass spider's, the annealer's."""
+GROUPS = ("rigid", "pointmass", "annealer", "functions")
+"""The rows a bench can run: the rigid spider's (MJX and its peers), the point-mass spider's, the annealer's
+throughput, and the annealer's results on standard test functions against dual_annealing and evosax's SA."""
+DEFAULT_GROUPS = GROUPS[:3]
+"""What ``spider-mjx bench`` runs unless told: the throughput rows."""
 
 # Peak memory bandwidth (bytes/s) by device kind, for the point-mass row's fraction.
 PEAK_BANDWIDTH = {"H100": 3.35e12, "H200": 4.8e12, "A100": 2.0e12}
@@ -167,7 +170,7 @@ def evosax_row(model, energy, weights, x0, iterations, ours_s) -> dict:
             "evaluations_per_s": chains * iterations / theirs, "ours_over_evosax_evaluations_per_s": theirs / ours_s}
 
 
-def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = GROUPS) -> list[dict]:
+def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = DEFAULT_GROUPS) -> list[dict]:
     """Time the ``groups``' rows (``smoke``: tiny sizes), print them, and write them to ``out`` (JSON and a plot)."""
     if out is not None:
         runs.check_writable(Path(out), "--out", create_folder=True)  # before any row runs
@@ -199,11 +202,18 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
     device = jax.devices()[0]
     result = {"device": f"{device.platform} {device.device_kind}", "host_threads": threads, "smoke": smoke,
               "groups": list(groups), "rows": rows}
-    print(format_rows(result))
+    if rows:
+        print(format_rows(result))
+    if "functions" in groups:
+        sizes = {"dims": (2,), "evaluations": 200, "chains": 4, "seeds": 2, "names": ("ackley",)} if smoke else {}
+        print(f"device: {result['device']}; the annealer against dual_annealing (no local search) and evosax's SA on "
+              "standard test functions at equal evaluations:", flush=True)
+        result["functions"] = function_benchmark.run(**sizes)
     if out is not None:
         runs.atomic_write_json(Path(out), result)
-        throughput_plot(result, Path(out).with_suffix(".png"))
-        print(f"wrote {out} and {Path(out).with_suffix('.png')}")
+        if rows:
+            throughput_plot(result, Path(out).with_suffix(".png"))
+        print(f"wrote {out}" + (f" and {Path(out).with_suffix('.png')}" if rows else ""))
     return rows
 
 

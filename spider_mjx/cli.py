@@ -38,6 +38,12 @@ class AnnealFlags(AnnealConfig):
 
     low: Annotated[float | tuple[float, ...], tyro.conf.Suppress] = 0.0
     high: Annotated[float | tuple[float, ...], tyro.conf.Suppress] = 1.0
+    proposal: str = "values"
+    """Proposal kernels and their probabilities, "name:p,...": values (Gaussian steps on --move-fraction of the
+    values), function, bump, shift (one control function: Gaussian steps, a smooth periodic bump, a phase shift),
+    and each of those on a leg and its mirror (mirror-bump, ...) or on a tetrapod (tetrapod-bump, ...)."""
+    table_shape: Annotated[tuple[int, int] | None, tyro.conf.Suppress] = None
+    restart_group_size: Annotated[int | None, tyro.conf.Suppress] = None
 
     def config(self) -> AnnealConfig:
         return AnnealConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(AnnealConfig)})
@@ -96,6 +102,9 @@ class Anneal:
     """gradient, openes: Adam's learning rate as a fraction of the control range (default 0.01 and 0.05)."""
     chains: int = 32
     """Independent chains (the population; one batched evaluation of every chain per iteration)."""
+    controls: str = "table"
+    """What the optimizer searches: the control table's values (table), or K Fourier harmonics of every control
+    function (fourier:K, rendered into the table within the bounds)."""
     seed: int = 0
     """PRNG seed of the initial controls and of the annealer."""
     out: Path = Path("runs/anneal")
@@ -172,8 +181,10 @@ class Bench:
     """Every row at a tiny size (seconds on a CPU): for tests, not for numbers."""
     out: Path | None = Path("runs/bench.json")
     """Where the JSON of every row goes (None: print only)."""
-    groups: tuple[Literal["rigid", "pointmass", "annealer"], ...] = bench.GROUPS
-    """Which rows to run: the rigid spider's (MJX and its peers), the point-mass spider's, the annealer's."""
+    groups: tuple[Literal["rigid", "pointmass", "annealer", "functions"], ...] = bench.DEFAULT_GROUPS
+    """Which rows to run: the rigid spider's (MJX and its peers), the point-mass spider's, the annealer's throughput;
+    functions: the annealer against scipy's dual_annealing and evosax's SA on standard test functions (64 chains,
+    20,000 evaluations each, 10 and 30 dimensions; minutes on a CPU)."""
 
 
 Command = Union[
@@ -220,7 +231,7 @@ def anneal(args: Anneal) -> dict:
     model = population.load_model(args.model, args.run.backend, **settings)
     config = population.optimizer_config(args.optimizer, model, args.chains, args.annealing.config(),
                                          args.learning_rate, args.population_size, args.std_init)
-    chains = population.anneal_population(model, weights, args.chains, args.seed, args.optimizer, config)
+    chains = population.anneal_population(model, weights, args.chains, args.seed, args.optimizer, config, args.controls)
     return experiment.run(chains, args.out, args.run.options, args.overwrite)
 
 
@@ -297,11 +308,19 @@ def parse(argv: list[str]) -> Command | str:
         return str(err)
 
 
+def as_flags(message: str) -> str:
+    """A sentence that starts with a setting's field name (``step_tails must ...``) names its flag instead."""
+    for field in dataclasses.fields(AnnealConfig):
+        if re.match(rf"{field.name}\b(?!-)", message):
+            return "--" + field.name.replace("_", "-") + message[len(field.name):]
+    return message
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     command = renamed_value(argv) or parse(argv)
     if isinstance(command, str):
-        print(f"spider-mjx: error: {command}", file=sys.stderr)
+        print(f"spider-mjx: error: {as_flags(command)}", file=sys.stderr)
         return 2
     try:
         if isinstance(command, Anneal):
@@ -316,7 +335,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"spider-mjx: {err}", file=sys.stderr)
         return 130  # the shell's code for a command stopped by Ctrl-C (128 + SIGINT)
     except (ValueError, FileNotFoundError) as err:
-        print(f"spider-mjx: error: {err}", file=sys.stderr)
+        print(f"spider-mjx: error: {as_flags(str(err))}", file=sys.stderr)
         return 2
     return 0
 

@@ -35,7 +35,7 @@ import spider_mjx
 from spider_mjx import batching, driver, models, objective, optimizers, runs, sharding, sweep, validation
 from spider_mjx.models import SpiderModel
 from spider_mjx.models.contract import TERM_NAMES
-from spider_mjx.population import Population, initial_controls
+from spider_mjx.population import Population
 from spider_mjx.tables import Column, format_table
 from spider_mjx.viz import recording, video
 
@@ -181,11 +181,13 @@ class Run:
         self.method = optimizers.module(population.optimizer)
         model, chains = population.model, population.chains
         key_controls, self.key = jax.random.split(jax.random.key(population.seed))
-        self.x0 = initial_controls(model, chains, key_controls)
+        self.space = population.search_space
+        self.x0 = self.space.initial(key_controls, chains)
         self.micro_batch = options.micro_batch or batching.auto_micro_batch(model.terms, model.control_shape, chains)
         check_micro_batch(self.micro_batch, chains)
         self.energy_fn = objective.energy_function(
-            model, self.micro_batch if self.micro_batch and self.micro_batch < chains else None)
+            model, self.micro_batch if self.micro_batch and self.micro_batch < chains else None,
+            None if self.space.harmonics is None else self.space)
         if len(jax.devices()) > 1:
             sharding.check_divisible(chains, sharding.chain_mesh())  # before anything compiles
         if state is None:
@@ -239,9 +241,12 @@ class Run:
             report(f"{out} has no checkpoint yet: starting its run from the beginning")
             return cls(population, out, options, None, {}, report)
         state, history, used = runs.load_checkpoint(out, report)
-        if set(state.best_aux) != set(TERM_NAMES):
-            raise ValueError(f"{out} was made by an earlier spider_mjx whose objective had other terms: it can be "
-                             f"replayed and validated (`spider-mjx replay {out} --validate`), not resumed.")
+        missing = [name for name, value in state._asdict().items() if isinstance(value, dict) and not value]
+        if set(state.best_aux) != set(TERM_NAMES) or missing:
+            what = "objective had other terms" if set(state.best_aux) != set(TERM_NAMES) else \
+                f"optimizer state had no {missing[0]}"
+            raise ValueError(f"{out} was made by an earlier spider_mjx whose {what}: it can be replayed and validated "
+                             f"(`spider-mjx replay {out} --validate`), not resumed.")
         report(f"resuming {out} from {used.name} at iteration {int(state.iteration)} of {population.config.iterations}")
         return cls(population, out, options, state, history, report)
 
@@ -317,7 +322,8 @@ class Run:
         best = int(order[0])
         terms = jax.device_get(result.best_aux)
         rows = [{"chain": int(i), "E": float(best_energy[i]), **term_row(terms, i, model.body_length_m)} for i in order]
-        controls_out = np.asarray(result.best_x).reshape((chains,) + model.control_shape)
+        searched = np.asarray(result.best_x)
+        controls_out = np.asarray(self.space.render(searched, np)).reshape((chains,) + model.control_shape)
         validated = validate_best(population, best_energy, controls_out, options.validation, self.report,
                                   np.asarray(terms["forward_velocity"]) / model.body_length_m)
         by_chain = {r["chain"]: r for r in validated["chains"]} if validated else {}
@@ -328,6 +334,7 @@ class Run:
             "command": population.command,
             "model": model.name,
             "optimizer": population.optimizer,
+            "controls": population.controls,
             "best_chain": best,
             "best_label": population.chain_labels[best],
             "best_energy": float(best_energy[best]),
@@ -350,8 +357,9 @@ class Run:
         }
         if validated:
             summary["validation"] = validated
+        coefficients = {} if self.space.harmonics is None else {"coefficients": searched}
         runs.atomic_write_npz(out / "best_controls.npz", controls=controls_out, best_energy=best_energy,
-                              weights=chain_weights)
+                              weights=chain_weights, **coefficients)
         runs.atomic_write_npz(out / "history.npz", **history)
         if population.sweep is not None:
             table = sweep.settings_table(population, result, controls_out, validated["chains"] if validated else [])

@@ -1,4 +1,8 @@
-"""Batched test energies with known minima, for checking optimisers: (B, D) -> (B,)."""
+"""Batched test energies with known minima, for checking and benchmarking optimisers: (B, D) -> (B,).
+
+The benchmark functions (``BENCHMARKS``) are the standard ones of the global-optimisation literature (the SFU
+library of Surjanovic and Bingham), minimum 0; they take numpy arrays too (``xp=numpy``), for scipy's optimizers.
+"""
 
 import jax.numpy as jnp
 
@@ -16,3 +20,37 @@ def rastrigin(x):
 def rosenbrock(x):
     """Rosenbrock's banana valley; minimum 0 at (1, ..., 1)."""
     return jnp.sum(100.0 * (x[..., 1:] - x[..., :-1] ** 2) ** 2 + (1.0 - x[..., :-1]) ** 2, axis=-1)
+
+
+def ackley(x, xp=jnp):
+    """Ackley on [-32.768, 32.768]^D; minimum 0 at the origin, a sea of shallow local minima around a deep funnel."""
+    d = x.shape[-1]
+    return (-20.0 * xp.exp(-0.2 * xp.sqrt(xp.sum(x**2, axis=-1) / d))
+            - xp.exp(xp.sum(xp.cos(2 * xp.pi * x), axis=-1) / d) + 20.0 + xp.e)
+
+
+def griewank(x, xp=jnp):
+    """Griewank on [-600, 600]^D; minimum 0 at the origin, a bowl rippled by a product of cosines."""
+    i = xp.arange(1, x.shape[-1] + 1, dtype=x.dtype)
+    return 1.0 + xp.sum(x**2, axis=-1) / 4000.0 - xp.prod(xp.cos(x / xp.sqrt(i)), axis=-1)
+
+
+def schwefel(x, xp=jnp):
+    """Schwefel (2.26) on [-500, 500]^D; minimum 0 at x_i = 420.9687, near the box's corner, far from the second-best
+    minima."""
+    # Summed per coordinate, each term near 0 at the minimum: float32 keeps ~1e-4 instead of the ~1e-3 of 418.98 D.
+    return xp.sum(418.9828872724338 - x * xp.sin(xp.sqrt(xp.abs(x))), axis=-1)
+
+
+def levy(x, xp=jnp):
+    """Levy on [-10, 10]^D; minimum 0 at (1, ..., 1)."""
+    w = 1.0 + (x - 1.0) / 4.0
+    head = xp.sin(xp.pi * w[..., 0]) ** 2
+    body = xp.sum((w[..., :-1] - 1.0) ** 2 * (1.0 + 10.0 * xp.sin(xp.pi * w[..., :-1] + 1.0) ** 2), axis=-1)
+    tail = (w[..., -1] - 1.0) ** 2 * (1.0 + xp.sin(2 * xp.pi * w[..., -1]) ** 2)
+    return head + body + tail
+
+
+BENCHMARKS = {"ackley": (ackley, 32.768), "griewank": (griewank, 600.0), "schwefel": (schwefel, 500.0),
+              "levy": (levy, 10.0)}
+"""The standard test functions of the annealer's benchmark: name -> (function, half-width of the box [-h, h]^D)."""

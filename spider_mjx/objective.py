@@ -101,10 +101,11 @@ def combine(terms: dict, weights, scales: dict):
     return sum(jnp.where(w[:, i] > 0, w[:, i] * part, 0.0) for i, part in enumerate(parts))
 
 
-def energy_function(model, micro_batch: int | None = None):
-    """The annealer's batched energy: (B, D) flat controls and (B, len(TERMS)) weights -> (E, terms).
+def energy_function(model, micro_batch: int | None = None, controls=None):
+    """The annealer's batched energy: (B, D) searched vectors and (B, len(TERMS)) weights -> (E, terms).
 
-    With ``micro_batch`` the population is simulated ``micro_batch`` candidates at a time (a
+    ``controls`` (a ``spider_mjx.controls.Controls``) renders the vectors into tables (None: they are the flat
+    tables). With ``micro_batch`` the population is simulated ``micro_batch`` candidates at a time (a
     ``lax.map`` over equal slices), so populations larger than device memory still run in one call.
     """
 
@@ -117,7 +118,8 @@ def energy_function(model, micro_batch: int | None = None):
         return batching.in_slices(model.terms, tables, micro_batch)
 
     def fn(x, weights):
-        terms = simulate(x.reshape((x.shape[0],) + model.control_shape))
+        tables = x.reshape((x.shape[0],) + model.control_shape) if controls is None else controls.render(x)
+        terms = simulate(tables)
         e = combine(terms, weights, model.term_scales)
         # A blown-up simulation may leave finite-looking terms beside NaN ones: any NaN -> +inf.
         bad = jnp.zeros_like(e, dtype=bool)

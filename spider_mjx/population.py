@@ -14,13 +14,19 @@ import numpy as np
 
 from spider_mjx import models, objective, optimizers, search
 from spider_mjx.anneal import AnnealConfig
+from spider_mjx.controls import Controls, parse as parse_controls
 from spider_mjx.evolution import EvolutionConfig
 from spider_mjx.gradient import GradientConfig
 from spider_mjx.models import SpiderModel
 from spider_mjx.search import SearchConfig
 
-DEFAULT_ANNEALING = AnnealConfig(move_fraction=0.05)
-"""The annealer's settings for control tables, unless a run says otherwise: 5% of the values move in a proposal."""
+TABLE_PROPOSAL = "bump:0.3,mirror-bump:0.2,tetrapod-bump:0.2,shift:0.1,values:0.2"
+"""The annealer's proposals on control tables: smooth bumps on one function, on a leg and its mirror, on a tetrapod,
+phase shifts, and Gaussian steps on 5% of the values (docs/baselines.md measures the choice)."""
+COEFFICIENT_PROPOSAL = "values"
+"""The annealer's proposals on Fourier coefficients (``--controls fourier:K``), where bumps and shifts do not apply."""
+DEFAULT_ANNEALING = AnnealConfig(move_fraction=0.05, proposal=TABLE_PROPOSAL)
+"""The annealer's settings for control tables, unless a run says otherwise."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,6 +49,28 @@ class Population:
     seed: int
     optimizer: str = "sa"
     sweep: SweepBlocks | None = None
+    controls: str = "table"
+    """What the optimizer searches: the tables themselves, or fourier:K harmonics per control function."""
+
+    def __post_init__(self):
+        """The optimizer's box is that of the searched vectors; the annealer's table kernels and population restarts
+        learn the table's shape and the chains of one setting here."""
+        low, high = self.search_space.bounds()
+        box = ({"low": float(low[0]), "high": float(high[0])} if self.search_space.harmonics is None
+               else {"low": tuple(map(float, low)), "high": tuple(map(float, high))})
+        if isinstance(self.config, AnnealConfig):
+            box["table_shape"] = self.search_space.shape
+            if self.search_space.harmonics is not None and self.config.proposal == TABLE_PROPOSAL:
+                box["proposal"] = COEFFICIENT_PROPOSAL
+            if self.config.restart == "population-best":
+                box["restart_group_size"] = self.chains_per_setting
+        self.config = dataclasses.replace(self.config, **box)
+
+    @property
+    def search_space(self) -> Controls:
+        """How a searched vector becomes a control table of the model."""
+        model = self.model
+        return parse_controls(self.controls, model.control_shape, model.control_low, model.control_high)
 
     @property
     def chains(self) -> int:
@@ -61,6 +89,11 @@ class Population:
     def check(self) -> None:
         """Refuse, in one sentence, an optimizer config that does not fit the chains (before anything is written)."""
         config, chains = self.config, self.chains
+        if isinstance(config, AnnealConfig) and self.search_space.harmonics is not None:
+            moves = [n for n in config.mixture.names if n.endswith(("bump", "shift"))]
+            if moves:
+                raise ValueError(f"--proposal kernel {moves[0]} changes the values of a table, but --controls "
+                                 f"{self.controls} searches Fourier coefficients: use the values or function kernels.")
         if isinstance(config, AnnealConfig):
             for name in ("cooling_factor", "initial_temperature"):
                 values = np.asarray(getattr(config, name) if getattr(config, name) is not None else 1.0)
@@ -75,7 +108,7 @@ class Population:
         saved = {
             "command": self.command, "model": self.model.name, "model_config": dataclasses.asdict(self.model.config),
             "seed": self.seed, "chains": self.chains, "chain_weights": self.chain_weights.tolist(),
-            "chain_labels": self.chain_labels, "optimizer": self.optimizer,
+            "chain_labels": self.chain_labels, "optimizer": self.optimizer, "controls": self.controls,
             "optimizer_config": {k: (np.asarray(v).tolist() if isinstance(v, (tuple, np.ndarray)) else v)
                                  for k, v in dataclasses.asdict(self.config).items()},
         }
@@ -92,13 +125,7 @@ class Population:
         blocks = SweepBlocks(tuple(sweep["settings"]), sweep["chains_per_setting"]) if sweep else None
         return cls(saved["command"], model, optimizers.module(saved["optimizer"]).Config(**settings),
                    objective.padded(saved["chain_weights"]), list(saved["chain_labels"]), saved["seed"],
-                   saved["optimizer"], blocks)
-
-
-def initial_controls(model: SpiderModel, chains: int, key) -> jax.Array:
-    """Uniformly random control tables, as in the paper: (chains, prod(control_shape))."""
-    dim = int(np.prod(model.control_shape))
-    return jax.random.uniform(key, (chains, dim), minval=model.control_low, maxval=model.control_high)
+                   saved["optimizer"], blocks, saved.get("controls", "table"))
 
 
 def load_model(name: str, backend: str = "auto", **settings) -> SpiderModel:
@@ -123,16 +150,15 @@ def resolve_weights(model_name: str, preset: str | None = None, **overrides: flo
 def optimizer_config(optimizer: str, model: SpiderModel, chains: int, annealing: AnnealConfig = DEFAULT_ANNEALING,
                      learning_rate: float | None = None, population_size: int = 16,
                      std_init: float = 0.25) -> SearchConfig:
-    """The chosen optimizer's config: the budget and chunking of ``annealing``, the model's box.
+    """The chosen optimizer's config: the budget and chunking of ``annealing`` (its box comes from the population).
 
     ``annealing`` is the annealer's whole config (``sa``) or only its iterations and chunk size (the
     others); ``learning_rate`` is Adam's (``gradient``, ``openes``; None: their own default);
     ``population_size`` and ``std_init`` are the evolution strategies'.
     """
-    box = {"low": model.control_low, "high": model.control_high}
     if optimizer == "sa":
-        return dataclasses.replace(annealing, **box)
-    shared = {**box, "iterations": annealing.iterations, "chunk_size": annealing.chunk_size}
+        return annealing
+    shared = {"iterations": annealing.iterations, "chunk_size": annealing.chunk_size}
     if learning_rate is not None:
         shared["learning_rate"] = learning_rate
     if optimizer == "gradient":
@@ -149,11 +175,11 @@ def optimizer_config(optimizer: str, model: SpiderModel, chains: int, annealing:
 
 
 def anneal_population(model: SpiderModel, weights: objective.Weights, chains: int, seed: int = 0,
-                      optimizer: str = "sa", config: SearchConfig | None = None) -> Population:
+                      optimizer: str = "sa", config: SearchConfig | None = None, controls: str = "table") -> Population:
     """One objective setting for every chain (the ``anneal`` command); ``config`` defaults to the optimizer's
-    config from ``optimizer_config``."""
+    config from ``optimizer_config``; ``controls`` is what the optimizer searches (``table`` or ``fourier:K``)."""
     if chains <= 0:
         raise ValueError("--chains must be positive.")
     config = config if config is not None else optimizer_config(optimizer, model, chains)
     return Population("anneal", model, config, objective.weight_matrix(weights, chains), [weights.label()] * chains,
-                      seed, optimizer)
+                      seed, optimizer, controls=controls)

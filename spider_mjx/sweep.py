@@ -6,12 +6,14 @@ A sweep config is TOML::
     chains_per_setting = 16
     iterations = 2000              # default: the annealer's (300)
     seed = 0
+    controls = "table"             # or "fourier:K": what the annealer searches (spider_mjx.controls)
 
     [model_settings]               # optional: fields of the model's config (duration_s, ...)
     duration_s = 3.0
 
     [annealing]                    # optional: AnnealConfig fields shared by every chain, over the
     move_fraction = 0.05           # defaults of `spider-mjx anneal` (population.DEFAULT_ANNEALING)
+    proposal = "bump:0.5,values:0.5"
 
     [grid]                         # every combination of these lists ...
     energy = [0.0, 1.0]
@@ -38,12 +40,16 @@ from pathlib import Path
 
 import numpy as np
 
-from spider_mjx import gait, models, objective, validation
+from spider_mjx import controls, gait, models, objective, validation
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.population import DEFAULT_ANNEALING, Population, SweepBlocks
 from spider_mjx.tables import Column, format_table
 
-TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "model_settings", "annealing", "grid", "settings"}
+TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "controls", "model_settings", "annealing", "grid",
+            "settings"}
+DERIVED_ANNEALING = {"low", "high", "iterations", "table_shape", "restart_group_size"}
+"""AnnealConfig fields a sweep config does not give: the box and table shape come from the model and the controls,
+the restart groups are the settings, the iterations a top key."""
 PER_CHAIN_ANNEALING = ("cooling_factor", "initial_temperature")
 SETTING_KEYS = set(objective.TERMS) | set(PER_CHAIN_ANNEALING) | {"name"}
 SMOKE = {"chains_per_setting": 2, "iterations": 4, "duration_s": 0.2, "warmup_s": 0.0, "chunk_size": 2,
@@ -66,6 +72,7 @@ class SweepConfig:
     model_settings: dict
     annealing: dict
     settings: tuple[Setting, ...]
+    controls: str = "table"
 
 
 def _number(key: str, value, integer=False):
@@ -114,7 +121,7 @@ def parse(text: str, smoke: bool = False) -> SweepConfig:
         if not isinstance(raw.get(table, {}), dict):
             raise ValueError(f"sweep config key {table!r} must be a table.")
     annealing = dict(raw.get("annealing", {}))
-    allowed_annealing = {f.name for f in dataclasses.fields(AnnealConfig)} - {"low", "high", "iterations"}
+    allowed_annealing = {f.name for f in dataclasses.fields(AnnealConfig)} - DERIVED_ANNEALING
     bad = set(annealing) - allowed_annealing
     if bad:
         raise ValueError(f"unknown key {sorted(bad)[0]!r} in [annealing].")
@@ -142,7 +149,10 @@ def parse(text: str, smoke: bool = False) -> SweepConfig:
         chains, iterations = SMOKE["chains_per_setting"], SMOKE["iterations"]
         model_settings.update(duration_s=SMOKE["duration_s"], warmup_s=SMOKE["warmup_s"])
         annealing["chunk_size"] = SMOKE["chunk_size"]
-    return SweepConfig(raw["model"], chains, iterations, seed, model_settings, annealing, tuple(settings))
+    controls = raw.get("controls", "table")
+    if not isinstance(controls, str):
+        raise ValueError(f"sweep config key 'controls' must be a string (table or fourier:K), got {controls!r}.")
+    return SweepConfig(raw["model"], chains, iterations, seed, model_settings, annealing, tuple(settings), controls)
 
 
 def population(sweep: SweepConfig, backend: str = "auto") -> Population:
@@ -159,12 +169,15 @@ def population(sweep: SweepConfig, backend: str = "auto") -> Population:
             if default is None:
                 raise ValueError(f"settings give {key} for some chains: give [annealing].{key} for the others.")
             per_chain[key] = tuple(float(s.annealing.get(key, default)) for s in sweep.settings for _ in range(n))
-    config = dataclasses.replace(DEFAULT_ANNEALING, **{**sweep.annealing, **per_chain, "iterations": sweep.iterations,
-                                                       "low": model.control_low, "high": model.control_high})
+    config = dataclasses.replace(DEFAULT_ANNEALING, **{**sweep.annealing, **per_chain, "iterations": sweep.iterations})
     weights = objective.weight_matrix([s.weights for s in sweep.settings], n * len(sweep.settings))
     labels = [s.name for s in sweep.settings for _ in range(n)]
     blocks = SweepBlocks(tuple(s.name for s in sweep.settings), n)
-    return Population("sweep", model, config, weights, labels, sweep.seed, sweep=blocks)
+    try:
+        space = controls.parse(sweep.controls, model.control_shape, model.control_low, model.control_high)
+    except ValueError as err:
+        raise ValueError(f"sweep config key 'controls': {str(err).removeprefix('--controls ')}") from None
+    return Population("sweep", model, config, weights, labels, sweep.seed, sweep=blocks, controls=space.spec)
 
 
 def settings_table(population: Population, result, controls, validated: list[dict] = ()) -> list[dict]:

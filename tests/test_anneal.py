@@ -259,3 +259,15 @@ def test_a_chunk_writes_its_new_state_into_the_state_it_is_given():
     # ... so the given state is gone, and the new one is the one to keep.
     assert all(leaf.is_deleted() for leaf in jax.tree.leaves(state))
     assert int(new.iteration) == 3
+
+
+@pytest.mark.parametrize("name", sorted(functions.BENCHMARKS))
+def test_benchmark_functions_have_their_minimum_where_documented(name):
+    fn, half = functions.BENCHMARKS[name]
+    at = {"ackley": 0.0, "griewank": 0.0, "schwefel": 420.968746, "levy": 1.0}[name]
+    x = np.full((1, 7), at)
+    assert abs(float(fn(x, np)[0])) < 1e-4
+    rng = np.random.default_rng(0)
+    others = rng.uniform(-half, half, (2000, 7))
+    assert np.all(fn(others, np) > float(fn(x, np)[0]))
+    np.testing.assert_allclose(np.asarray(fn(jnp.asarray(others, jnp.float32))), fn(others, np), rtol=1e-3, atol=1e-2)

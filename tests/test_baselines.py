@@ -188,13 +188,18 @@ def test_the_comparison_script_measures_and_reports(tmp_path):
     script = Path(__file__).resolve().parents[1] / "experiments" / "compare_optimizers.py"
     out = tmp_path / "cmp"
     measure = subprocess.run([sys.executable, str(script), "--model", "pointmass", "--chains", "8", "--population-size",
-                              "4", "--budget", "17", "--seeds", "2", "--duration-s", "0.1", "--optimizers", "sa",
-                              "sep-cmaes", "--cache", str(tmp_path / "cache"), "--out", str(out)],
+                              "4", "--budgets", "17", "30", "--replicas", "2", "--duration-s", "0.1", "--warmup-s", "0",
+                              "--validate-s", "0.5", "--methods", "sa", "sep-cmaes@fourier:2", "--out", str(out)],
                              capture_output=True, text=True, timeout=900)
     assert measure.returncode == 0, measure.stderr[-2000:]
     finals = list(csv.DictReader(open(out / "final.csv")))
-    assert [(r["optimizer"], int(r["evaluations"])) for r in finals] == [("sa", 136), ("sa", 136),
-                                                                         ("sep-cmaes", 136), ("sep-cmaes", 136)]
+    assert [(r["method"], int(r["budget"]), int(r["replica"])) for r in finals] == [
+        ("sa", 17, 0), ("sa", 17, 1), ("sa", 30, 0), ("sa", 30, 1),
+        ("sep-cmaes@fourier:2", 17, 0), ("sep-cmaes@fourier:2", 17, 1), ("sep-cmaes@fourier:2", 30, 0),
+        ("sep-cmaes@fourier:2", 30, 1)]
+    curves = list(csv.DictReader(open(out / "curves.csv")))
+    assert {int(r["evaluations_per_chain"]) for r in curves} == {17, 30}
     report = subprocess.run([sys.executable, str(script), "--report", str(out), "--figure", str(tmp_path / "f.png")],
                             capture_output=True, text=True, timeout=300)
-    assert report.returncode == 0 and "| sep-cmaes | 2 |" in report.stdout and (tmp_path / "f.png").stat().st_size > 0
+    assert report.returncode == 0 and "| sep-cmaes@fourier:2 | 30 |" in report.stdout
+    assert (tmp_path / "f.png").stat().st_size > 0

@@ -59,3 +59,16 @@ def test_bench_runs_only_the_groups_asked_for(tmp_path, capsys):
     assert cli.main(["bench", "--smoke", "--groups", "gpu"]) == 2  # a choice it does not know: one sentence
     err = capsys.readouterr().err
     assert "invalid choice 'gpu' for argument '--groups'" in err and err.count("\n") == 1
+
+
+def test_the_function_benchmark_prints_every_method_with_float64_results(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert cli.main(["bench", "--smoke", "--groups", "functions", "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    rows = result["functions"]
+    assert [r["method"] for r in rows] == ["sa (ours)", "dual_annealing", "evosax SA"]
+    assert [r["runs"] for r in rows] == [4, 2, 4]
+    for r in rows:  # Ackley is >= 0 everywhere and < its value at a random point after 200 evaluations
+        assert 0 <= r["best"] <= r["median"] <= r["worst"] < 22.0
+    printed = capsys.readouterr().out
+    assert "median best" in printed and "dual_annealing" in printed

@@ -1,0 +1,108 @@
+"""The annealer as a general tool: standard test functions at equal evaluations, against its peers.
+
+For each function of ``functions.BENCHMARKS`` and each dimension, every method gets the same
+budget of evaluations per run, and a run's result is the lowest value it evaluated:
+
+* ``sa``: this package's annealer with :data:`GENERAL_ANNEALING`, 64 independent chains from
+  uniformly random starts (each chain one run of ``evaluations``, its automatic T0 included);
+* ``dual_annealing``: ``scipy.optimize.dual_annealing`` without its local search
+  (``no_local_search=True``), ``maxfun=evaluations``, one run per seed (16 seeds);
+* ``evosax SA``: evosax's SimulatedAnnealing, 64 independent single-candidate strategies, its
+  own default schedule, a step of 10% of the box, candidates clipped into the box.
+
+The annealer and evosax evaluate in float32; their best points are re-evaluated in float64 so
+that every figure is the float64 value of the point found (float32 rounding alone is ~1e-4
+around Schwefel's 419 D). The table reports the median and best over runs, and wall time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from spider_mjx import anneal, functions
+from spider_mjx.tables import Column, format_table
+
+GENERAL_ANNEALING = anneal.AnnealConfig(move_fraction=0.01, step_size=1.0, min_step_size=1e-5, step_tails="cauchy",
+                                        chunk_size=2000)
+"""The annealer's settings for a box-bounded function: a Cauchy step on one coordinate at a time (and on each other
+one with probability 1%), of a scale drawn log-uniformly from 1e-5 of the box to the whole box."""
+COLUMNS = (Column("function"), Column("dim", "D", "{:d}"), Column("method"), Column("runs", "runs", "{:d}"),
+           Column("median", "median best", "{:.3g}"), Column("best", "best", "{:.3g}"),
+           Column("worst", "worst", "{:.3g}"), Column("seconds", "wall s", "{:.1f}"))
+
+
+def float64_values(name: str, x) -> np.ndarray:
+    return np.asarray(functions.BENCHMARKS[name][0](np.asarray(x, np.float64), np), np.float64)
+
+
+def ours(name: str, dim: int, evaluations: int, chains: int, seed: int) -> tuple[np.ndarray, float]:
+    fn, half = functions.BENCHMARKS[name]
+    config = dataclasses.replace(GENERAL_ANNEALING, low=-half, high=half)
+    config = dataclasses.replace(config, iterations=evaluations - config.initial_evaluations)
+    x0 = jax.random.uniform(jax.random.key(seed), (chains, dim), minval=-half, maxval=half)
+    started = time.perf_counter()
+    result = anneal.run(fn, x0, key=seed + 1, config=config)
+    return float64_values(name, result.best_x), time.perf_counter() - started
+
+
+def dual_annealing(name: str, dim: int, evaluations: int, seeds: int) -> tuple[np.ndarray, float]:
+    from scipy import optimize
+
+    fn, half = functions.BENCHMARKS[name]
+    started = time.perf_counter()
+    best = [optimize.dual_annealing(lambda x: float(fn(x, np)), [(-half, half)] * dim, maxfun=evaluations,
+                                    no_local_search=True, seed=seed).fun for seed in range(seeds)]
+    return np.asarray(best), time.perf_counter() - started
+
+
+def evosax_annealing(name: str, dim: int, evaluations: int, chains: int, seed: int) -> tuple[np.ndarray, float]:
+    import optax
+    from evosax.algorithms import SimulatedAnnealing
+
+    fn, half = functions.BENCHMARKS[name]
+    strategy = SimulatedAnnealing(population_size=1, solution=jnp.zeros(dim),
+                                  std_schedule=optax.constant_schedule(0.1 * 2 * half))
+    params = strategy.default_params
+    keys = jax.random.split(jax.random.key(seed), chains)
+    starts = jax.random.uniform(jax.random.key(seed), (chains, dim), minval=-half, maxval=half)
+    states = jax.vmap(lambda k, m: strategy.init(k, m, params))(keys, starts)
+
+    def generation(carry, key):
+        states, best_x, best_f = carry
+        keys = jax.random.split(key, (chains, 2))
+        asked, states = jax.vmap(lambda k, s: strategy.ask(k, s, params))(keys[:, 0], states)
+        x = jnp.clip(asked, -half, half)
+        f = fn(x[:, 0])
+        states, _ = jax.vmap(lambda k, p, v, s: strategy.tell(k, p, v, s, params))(keys[:, 1], asked, f[:, None],
+                                                                                   states)
+        better = f < best_f
+        return (states, jnp.where(better[:, None], x[:, 0], best_x), jnp.where(better, f, best_f)), None
+
+    run = jax.jit(lambda s: jax.lax.scan(generation, (s, starts, jnp.full(chains, jnp.inf)),
+                                         jax.random.split(jax.random.key(seed + 1), evaluations))[0])
+    started = time.perf_counter()
+    _, best_x, _ = jax.block_until_ready(run(states))
+    return float64_values(name, best_x), time.perf_counter() - started
+
+
+def run(dims: tuple[int, ...] = (10, 30), evaluations: int = 20000, chains: int = 64, seeds: int = 16,
+        names: tuple[str, ...] = tuple(functions.BENCHMARKS), report=print) -> list[dict]:
+    """Every method on every function and dimension; prints the table and returns its rows."""
+    rows = []
+    for name in names:
+        for dim in dims:
+            report(f"{name}, {dim} dimensions, {evaluations} evaluations per run ...")
+            for method, (values, seconds) in (
+                    ("sa (ours)", ours(name, dim, evaluations, chains, 0)),
+                    ("dual_annealing", dual_annealing(name, dim, evaluations, seeds)),
+                    ("evosax SA", evosax_annealing(name, dim, evaluations, chains, 0))):
+                rows.append({"function": name, "dim": dim, "method": method, "runs": len(values),
+                             "median": float(np.median(values)), "best": float(np.min(values)),
+                             "worst": float(np.max(values)), "seconds": seconds})
+    report(format_table(rows, COLUMNS))
+    return rows

@@ -1,0 +1,210 @@
+"""Proposal kernels of the annealer: how a chain's candidate is drawn from its solution.
+
+A kernel is a pure function ``kernel(key, x, scale, low, high) -> x'`` of one chain's flat solution
+``x`` (D,), a step ``scale`` (a fraction of the box, or of the cycle for a phase shift) and the
+box, returning a candidate inside ``[low, high]``. The annealer draws one kernel per proposal from
+a mixture (``parse_mixture``: ``"bump:0.5,function:0.3,values:0.2"``) and passes it its scale.
+
+Every kernel here is symmetric, ``q(x' | x) = q(x | x')``, so the plain Metropolis rule samples the
+Boltzmann distribution inside the box with no correction:
+
+* ``values``: a Gaussian (or Cauchy) step on each coordinate with probability ``move_fraction``
+  (every coordinate when 1; one at least), reflected back into the box coordinate by
+  coordinate (a reflected random walk is symmetric).
+* The table kernels see the solution as a periodic control table (``table_shape`` = (functions,
+  values per cycle)) and change one *group* of its functions by the same amount:
+
+  - groups: one function (``function``, ``bump``, ``shift``); a leg's function and the same
+    function of its mirror leg (``mirror-...``: L1 with R1, ...); the same function of the four
+    legs of one alternating tetrapod (``tetrapod-...``: L1 L3 R2 R4, or L2 L4 R1 R3). Functions
+    are leg-major, ``functions / 8`` per leg (``models.legs``), as both spiders lay them out.
+  - moves: ``function``: an independent Gaussian step on each value of the function;
+    ``bump``: a smooth periodic bump (a Gaussian of random centre and of a width of 1 tick to a
+    quarter cycle, wrapped around the cycle) of Gaussian amplitude, added to the function;
+    ``shift``: the function rotated by a whole number of ticks (between 1 and ``scale`` of a
+    cycle, either way), which keeps its shape and its bounds.
+
+  A step that moves several values together (a bump, or one step shared by a group) moves along
+  a line; the step length is reflected back into that line's segment inside the box, which is
+  the same segment seen from either end of the move, so the kernel stays symmetric (reflecting
+  each value on its own would not be). A phase shift is a permutation drawn with its inverse's
+  probability.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from spider_mjx.models.legs import N_LEGS, TETRAPOD_A, TETRAPOD_B
+
+Kernel = Callable[..., jax.Array]
+"""``(key, x (D,), scale (), low (D,), high (D,)) -> x' (D,)``."""
+GROUPS = ("", "mirror-", "tetrapod-")
+MOVES = ("function", "bump", "shift")
+TABLE_KERNELS = tuple(group + move for group in GROUPS for move in MOVES)
+NAMES = ("values",) + TABLE_KERNELS
+"""Every kernel name a mixture may use."""
+MAX_SCALE = {"shift": 0.5}
+"""The largest scale of a move (a phase shift: half a cycle); the others: the whole box."""
+
+
+def reflect(x, low, high):
+    """Fold x into [low, high] by mirror reflection at both bounds (a triangle wave); low where they coincide."""
+    span = high - low
+    safe = jnp.where(span > 0, span, 1.0)
+    t = jnp.mod(x - low, 2.0 * safe)
+    return jnp.where(span > 0, low + jnp.where(t > safe, 2.0 * safe - t, t), low)
+
+
+@dataclasses.dataclass(frozen=True)
+class Mixture:
+    """Kernels and the probability of each (summing to 1)."""
+
+    names: tuple[str, ...]
+    probabilities: tuple[float, ...]
+
+    @property
+    def spec(self) -> str:
+        return ",".join(f"{n}:{p:g}" for n, p in zip(self.names, self.probabilities))
+
+    def max_scales(self) -> np.ndarray:
+        """(kernels,) the largest scale of each kernel."""
+        return np.array([MAX_SCALE.get(n.split("-")[-1], 1.0) for n in self.names], np.float32)
+
+
+def parse_mixture(spec: str) -> Mixture:
+    """``"name:probability,..."`` (a bare name: an equal share of what the others leave) as a Mixture.
+
+    Refuses (one sentence) an unknown kernel, a repeated one, or a probability that is not positive.
+    ``check_table`` says whether a table can take a table kernel.
+    """
+    names, given = [], []
+    for part in (p.strip() for p in str(spec).split(",")):
+        name, _, share = part.partition(":")
+        name = name.strip()
+        if name not in NAMES:
+            raise ValueError(f"proposal names an unknown kernel {name!r}; choose from: {', '.join(NAMES)}.")
+        if name in names:
+            raise ValueError(f"proposal names kernel {name!r} twice.")
+        value = None
+        if share.strip():
+            try:
+                value = float(share)
+            except ValueError:
+                value = math.nan
+            if not (0 < value < math.inf):
+                raise ValueError(f"proposal gives kernel {name!r} a probability that is not a positive number: "
+                                 f"{share.strip()!r}.")
+        names.append(name)
+        given.append(value)
+    fixed = sum(v for v in given if v is not None)
+    bare = sum(v is None for v in given)
+    if bare and fixed >= 1:
+        raise ValueError(f"proposal {spec!r} leaves no probability for the kernels without one.")
+    filled = [v if v is not None else (1.0 - fixed) / bare for v in given]
+    total = sum(filled)
+    return Mixture(tuple(names), tuple(v / total for v in filled))
+
+
+def check_table(name: str, table_shape: tuple[int, int] | None) -> None:
+    """Refuse (one sentence) the table kernel ``name`` on solutions of ``table_shape`` (None: not a table)."""
+    if name == "values":
+        return
+    if table_shape is None:
+        raise ValueError(f"proposal kernel {name!r} needs the solution's table shape (table_shape = (functions, "
+                         "values per cycle)).")
+    functions, _ = table_shape
+    if name.startswith(("mirror-", "tetrapod-")) and functions % N_LEGS:
+        raise ValueError(f"proposal kernel {name!r} groups functions by leg: the table's {functions} functions are "
+                         f"not a multiple of the {N_LEGS} legs.")
+
+
+def group_rows(group: str, functions: int) -> np.ndarray:
+    """(groups, functions) bool: the functions each group of the kind moves together."""
+    if group == "":
+        return np.eye(functions, dtype=bool)
+    per_leg = functions // N_LEGS
+    sets = []
+    if group == "mirror-":
+        sets = [(leg, leg + N_LEGS // 2) for leg in range(N_LEGS // 2)]
+    elif group == "tetrapod-":
+        sets = [TETRAPOD_A, TETRAPOD_B]
+    rows = np.zeros((len(sets) * per_leg, functions), bool)
+    for i, legs in enumerate(sets):
+        for j in range(per_leg):
+            rows[i * per_leg + j, [leg * per_leg + j for leg in legs]] = True
+    return rows
+
+
+def values_kernel(move_fraction: float, tails: str = "gaussian") -> Kernel:
+    """A step of scale ``scale * (high - low)`` on each coordinate with probability ``move_fraction`` (and on one
+    coordinate drawn at random in any case, so no proposal repeats the solution), reflected into the box: Gaussian,
+    or Cauchy (``tails="cauchy"``: heavy tails, whose rare long jumps cross to distant basins, as the visiting
+    distribution of generalised simulated annealing does)."""
+    draw = jax.random.cauchy if tails == "cauchy" else jax.random.normal
+
+    def kernel(key, x, scale, low, high):
+        k_move, k_mask, k_one = jax.random.split(key, 3)
+        noise = draw(k_move, x.shape, x.dtype) * scale * (high - low)
+        if move_fraction < 1.0:
+            moved = jax.random.uniform(k_mask, x.shape) < move_fraction
+            moved = moved | (jnp.arange(x.shape[0]) == jax.random.randint(k_one, (), 0, x.shape[0]))
+            noise = jnp.where(moved, noise, 0.0)
+        return reflect(x + noise, low, high)
+
+    return kernel
+
+
+def table_kernel(name: str, table_shape: tuple[int, int]) -> Kernel:
+    """The kernel ``name`` (one of ``TABLE_KERNELS``) on solutions that are flat tables of ``table_shape``."""
+    check_table(name, table_shape)
+    functions, values = table_shape
+    group = next(g for g in GROUPS[::-1] if name.startswith(g))
+    move = name[len(group):]
+    rows = jnp.asarray(group_rows(group, functions))
+    ticks = jnp.arange(values, dtype=jnp.float32)
+    max_width = max(1.0, values / 4)
+
+    def kernel(key, x, scale, low, high):
+        k_group, k_move, k_centre, k_width = jax.random.split(key, 4)
+        table, lo, hi = (a.reshape(table_shape) for a in (x, low, high))
+        moved = rows[jax.random.randint(k_group, (), 0, rows.shape[0])][:, None]  # (functions, 1)
+        if move == "shift":
+            reach = jnp.maximum(1, jnp.ceil(scale * values)).astype(jnp.int32)
+            size = jax.random.randint(k_move, (), 1, reach + 1)
+            sign = jnp.where(jax.random.bernoulli(k_width), 1, -1)
+            rolled = jnp.take(table, (jnp.arange(values) - sign * size) % values, axis=1)
+            return jnp.where(moved, rolled, table).reshape(x.shape)
+        room_down = jnp.where(moved, lo - table, -jnp.inf)  # how far each moved value may go down (<= 0) ...
+        room_up = jnp.where(moved, hi - table, jnp.inf)  # ... and up (>= 0)
+        if move == "function":  # one line per value: the group's functions move together
+            span = jnp.sum(jnp.where(moved, hi - lo, 0.0), axis=0) / jnp.sum(moved)
+            step = jax.random.normal(k_move, (values,)) * scale * span
+            length = reflect(step, jnp.max(room_down, axis=0), jnp.min(room_up, axis=0))
+            return (table + jnp.where(moved, length[None, :], 0.0)).reshape(x.shape)
+        centre = jax.random.uniform(k_centre, (), maxval=values)
+        width = jnp.exp(jax.random.uniform(k_width, (), minval=0.0, maxval=math.log(max_width)))
+        gap = jnp.abs(ticks - centre)
+        gap = jnp.minimum(gap, values - gap)
+        shape = jnp.exp(-0.5 * (gap / width) ** 2)  # (values,) peak 1
+        along = moved & (shape[None, :] > 1e-6)
+        down = jnp.where(along, room_down / jnp.where(along, shape, 1.0), -jnp.inf)
+        up = jnp.where(along, room_up / jnp.where(along, shape, 1.0), jnp.inf)
+        amplitude = jax.random.normal(k_move, ()) * scale * jnp.mean(high - low)
+        length = reflect(amplitude, jnp.max(down), jnp.min(up))
+        return jnp.clip(table + jnp.where(moved, length * shape[None, :], 0.0), lo, hi).reshape(x.shape)
+
+    return kernel
+
+
+def kernels(mixture: Mixture, table_shape: tuple[int, int] | None, move_fraction: float,
+            tails: str = "gaussian") -> tuple[Kernel, ...]:
+    """The kernel functions of a mixture, in its order (``move_fraction`` and ``tails``: the values kernel's)."""
+    return tuple(values_kernel(move_fraction, tails) if name == "values" else table_kernel(name, table_shape)
+                 for name in mixture.names)
