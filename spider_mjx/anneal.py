@@ -19,8 +19,8 @@ The rules, per chain:
   rejection_ratio`` (strictly), the chain reverts its current solution to the solution it had
   accepted before the current one, and carries on annealing (temperature and counters kept).
 * **Proposals** (``spider_mjx.proposals``): each proposal draws one kernel of the ``proposal``
-  mixture (default ``values``: a Gaussian step on a random subset of coordinates, each moved
-  with probability ``move_fraction``; the table kernels change one control function, a smooth
+  mixture (default ``values``: a Gaussian, or with ``step_tails="cauchy"`` Cauchy, step on a
+  random subset of coordinates, each moved with probability ``move_fraction``; the table kernels change one control function, a smooth
   bump on it, its phase, or the same on a leg's mirror or a tetrapod) and hands it a scale, a
   fraction of ``high - low``. Every kernel stays in the box and is symmetric, so the Metropolis
   rule needs no correction. The scale is either drawn log-uniformly from ``[min_step_size,
@@ -29,7 +29,9 @@ The rules, per chain:
   kernel (``"one-fifth"``): after each proposal of a kernel, its log-scale grows by
   ``adaptation_rate`` on an accept and shrinks by ``adaptation_rate * target / (1 - target)`` on a
   reject, so the chain's acceptance of that kernel settles at ``target_acceptance`` (the 1/5th
-  success rule of evolution strategies with a target of 0.2), within ``[min_step_size, 1]``.
+  success rule of evolution strategies with a target of 0.2), within ``[min_step_size, 1]`` (a
+  phase shift: half a cycle). An adapted scale depends on the chain's history, so such a chain
+  samples the Boltzmann distribution only approximately: a tool for optimisation, not for sampling.
 * **Restart** (``restart``): ``"revert"`` is the paper's revert above; ``"population-best"``
   instead moves a chain whose window fired to the best solution found so far in its group of
   ``restart_group_size`` consecutive chains (a sweep's chains of one weight setting; None: all

@@ -40,9 +40,12 @@ def float64_values(name: str, x) -> np.ndarray:
     return np.asarray(functions.BENCHMARKS[name][0](np.asarray(x, np.float64), np), np.float64)
 
 
-def ours(name: str, dim: int, evaluations: int, chains: int, seed: int) -> tuple[np.ndarray, float]:
+def ours(name: str, dim: int, evaluations: int, chains: int, seed: int,
+         settings: anneal.AnnealConfig = GENERAL_ANNEALING) -> tuple[np.ndarray, float]:
+    """The float64 best values of ``chains`` independent chains of the annealer (``settings`` in the function's box)
+    and the wall time."""
     fn, half = functions.BENCHMARKS[name]
-    config = dataclasses.replace(GENERAL_ANNEALING, low=-half, high=half)
+    config = dataclasses.replace(settings, low=-half, high=half)
     config = dataclasses.replace(config, iterations=evaluations - config.initial_evaluations)
     x0 = jax.random.uniform(jax.random.key(seed), (chains, dim), minval=-half, maxval=half)
     started = time.perf_counter()
