@@ -4,7 +4,7 @@ Usage (CPU, about 10 s per function, dimension and variant):
     python experiments/function_variants.py --out data/optimizers/functions_cpu/variants.json
 
 Each variant replaces some settings of ``function_benchmark.GENERAL_ANNEALING`` and runs
-``function_benchmark.ours`` (64 independent chains, 20,000 evaluations each, float64 re-evaluation
+``function_benchmark.ours`` (64 independent chains, 20,000 evaluations each unless told, float64 re-evaluation
 of the best points); prints the median best per function and dimension.
 """
 
@@ -28,6 +28,8 @@ VARIANTS = {
     "one coordinate, steps adapted to 20% acceptance": {"step_tails": "gaussian", "step_adaptation": "one-fifth"},
     "GENERAL_ANNEALING (Cauchy steps, one coordinate, 1e-5 to the whole box)": {},
     "GENERAL_ANNEALING, cooling 0.98": {"cooling_factor": 0.98},
+    "GENERAL_ANNEALING, cooling 0.99": {"cooling_factor": 0.99},
+    "GENERAL_ANNEALING, 30 accepts per temperature": {"accepts_per_temperature": 30},
     "GENERAL_ANNEALING, T0 at 95% acceptance": {"auto_acceptance": 0.95},
 }
 
@@ -35,6 +37,7 @@ VARIANTS = {
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--dims", type=int, nargs="+", default=[10, 30])
+    parser.add_argument("--evaluations", type=int, default=20000, help="per chain")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     rows = []
@@ -42,7 +45,7 @@ def main() -> None:
         config = dataclasses.replace(function_benchmark.GENERAL_ANNEALING, **settings)
         for name in functions.BENCHMARKS:
             for dim in args.dims:
-                values, seconds = function_benchmark.ours(name, dim, 20000, 64, 0, config)
+                values, seconds = function_benchmark.ours(name, dim, args.evaluations, 64, 0, config)
                 rows.append({"variant": label, "function": name, "dim": dim, "median": float(np.median(values)),
                              "best": float(values.min()), "seconds": seconds})
                 print(f"{label} | {name} {dim}: median {rows[-1]['median']:.3g}", flush=True)
