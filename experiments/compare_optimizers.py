@@ -89,7 +89,7 @@ def measure(args) -> None:
         space, config = population.search_space, population.config
         if optimizer == "sa" and config.restart == "population-best":
             config = dataclasses.replace(config, restart_group_size=args.chains)  # one group per replica
-        energy = objective.energy_function(model, None, None if space.harmonics is None else space)
+        energy = objective.energy_function(model, None, space)
         x0 = space.initial(jax.random.key(args.seed), chains)
         module = optimizers.module(optimizer)
         started = time.perf_counter()

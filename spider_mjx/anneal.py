@@ -165,9 +165,9 @@ class AnnealConfig(search.SearchConfig):
         if self.table_shape is not None and (len(self.table_shape) != 2 or any(
                 isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0 for n in self.table_shape)):
             raise ValueError(f"table_shape must be two positive integers (functions, values), got {self.table_shape!r}.")
-        for name in self.mixture.names:  # refuses a bad proposal
-            if self.table_shape is not None and not name.startswith("custom-"):
-                proposals.check_table(name, self.table_shape)
+        self.mixture  # refuses a bad proposal
+        if self.table_shape is not None:
+            self.check_table_kernels()
 
     @property
     def mixture(self) -> proposals.Mixture:
@@ -188,14 +188,18 @@ class AnnealConfig(search.SearchConfig):
             return proposals.kernels(self.mixture, self.table_shape, self.move_fraction, self.step_tails)
         return tuple(kernel for kernel, _ in self.proposal)
 
+    def check_table_kernels(self) -> None:
+        """Refuse (one sentence) a named table kernel that ``table_shape`` cannot take (or that has none)."""
+        if isinstance(self.proposal, str):
+            for name in self.mixture.names:
+                proposals.check_table(name, self.table_shape)
+
     def check_chains(self, chains: int, dim: int) -> None:
         """Refuse settings that do not fit ``chains`` solutions of ``dim`` coordinates (one sentence)."""
         self.per_chain("cooling_factor", chains)
         if self.initial_temperature is not None:
             self.per_chain("initial_temperature", chains)
-        if isinstance(self.proposal, str):
-            for name in self.mixture.names:
-                proposals.check_table(name, self.table_shape)
+        self.check_table_kernels()
         if self.table_shape is not None and int(np.prod(self.table_shape)) != dim:
             raise ValueError(f"table_shape {tuple(self.table_shape)} does not hold the {dim} coordinates of a solution.")
         if self.restart == "population-best" and chains % (self.restart_group_size or chains):

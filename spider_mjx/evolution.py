@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spider_mjx import driver, search
+from spider_mjx import driver, proposals, search
 
 Array = jax.Array
 ALGORITHMS = {"cmaes": "CMA_ES", "sep-cmaes": "Sep_CMA_ES", "openes": "Open_ES"}
@@ -142,7 +142,7 @@ def step(state: EvolutionState, energy_fn, config: EvolutionConfig, chain_params
     states = search.from_leaf_dict(state.strategy, like)
     keys = jax.vmap(lambda k: jax.random.split(jax.random.fold_in(k, state.iteration)))(state.key)
     asked, states = jax.vmap(lambda k, s: strategy.ask(k, s, params))(keys[:, 0], states)
-    unit = search.reflect(asked, 0.0, 1.0)  # (groups, population_size, D)
+    unit = proposals.reflect(asked, 0.0, 1.0)  # (groups, population_size, D)
     candidate = search.from_unit(unit.reshape(chains, dim), config)
     energy, aux = search.evaluate(energy_fn, candidate, chain_params)
     states, _ = jax.vmap(lambda k, u, f, s: strategy.tell(k, u, f, s, params))(

@@ -186,8 +186,7 @@ class Run:
         self.micro_batch = options.micro_batch or batching.auto_micro_batch(model.terms, model.control_shape, chains)
         check_micro_batch(self.micro_batch, chains)
         self.energy_fn = objective.energy_function(
-            model, self.micro_batch if self.micro_batch and self.micro_batch < chains else None,
-            None if self.space.harmonics is None else self.space)
+            model, self.micro_batch if self.micro_batch and self.micro_batch < chains else None, self.space)
         if len(jax.devices()) > 1:
             sharding.check_divisible(chains, sharding.chain_mesh())  # before anything compiles
         if state is None:

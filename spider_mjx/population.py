@@ -56,15 +56,15 @@ class Population:
         """The optimizer's box is that of the searched vectors; the annealer's table kernels and population restarts
         learn the table's shape and the chains of one setting here."""
         low, high = self.search_space.bounds()
-        box = ({"low": float(low[0]), "high": float(high[0])} if self.search_space.harmonics is None
-               else {"low": tuple(map(float, low)), "high": tuple(map(float, high))})
+        derived = ({"low": float(low[0]), "high": float(high[0])} if self.search_space.harmonics is None
+                   else {"low": tuple(map(float, low)), "high": tuple(map(float, high))})
         if isinstance(self.config, AnnealConfig):
-            box["table_shape"] = self.search_space.shape
+            derived["table_shape"] = self.search_space.shape
             if self.search_space.harmonics is not None and self.config.proposal == TABLE_PROPOSAL:
-                box["proposal"] = COEFFICIENT_PROPOSAL
+                derived["proposal"] = COEFFICIENT_PROPOSAL
             if self.config.restart == "population-best":
-                box["restart_group_size"] = self.chains_per_setting
-        self.config = dataclasses.replace(self.config, **box)
+                derived["restart_group_size"] = self.chains_per_setting
+        self.config = dataclasses.replace(self.config, **derived)
 
     @property
     def search_space(self) -> Controls:

@@ -132,13 +132,6 @@ def check_start(x0, config) -> jax.Array:
     return x0
 
 
-def reflect(x, low, high):
-    """Fold x into [low, high] by mirror reflection at both bounds (a triangle wave)."""
-    span = high - low
-    t = jnp.mod(x - low, 2.0 * span)
-    return low + jnp.where(t > span, 2.0 * span - t, t)
-
-
 def to_unit(x, config):
     """Box-normalised coordinates: (x - low) / (high - low)."""
     low, high = config.bounds(x.shape[-1])
