@@ -69,10 +69,6 @@ class Mixture:
     names: tuple[str, ...]
     probabilities: tuple[float, ...]
 
-    @property
-    def spec(self) -> str:
-        return ",".join(f"{n}:{p:g}" for n, p in zip(self.names, self.probabilities))
-
     def max_scales(self) -> np.ndarray:
         """(kernels,) the largest scale of each kernel."""
         return np.array([MAX_SCALE.get(n.split("-")[-1], 1.0) for n in self.names], np.float32)
