@@ -1,7 +1,7 @@
-"""``spider-mjx``: anneal spiders, sweep objective weights, replay gaits, benchmark evaluators.
+"""``spider-mjx``: anneal spiders, sweep objective weights, run studies, replay gaits, benchmark evaluators.
 
 A thin layer: it parses flags into the library's settings and calls :mod:`spider_mjx.experiment`
-(``anneal``, ``sweep``, ``replay``) or :mod:`spider_mjx.bench`. A problem with what was asked
+(``anneal``, ``sweep``, ``replay``), :mod:`spider_mjx.studies` (``study``) or :mod:`spider_mjx.bench`. A problem with what was asked
 for is one sentence on stderr and exit status 2.
 """
 
@@ -22,9 +22,10 @@ from typing import Annotated, Literal, Union  # noqa: E402
 
 import tyro  # noqa: E402
 
-from spider_mjx import bench, experiment, models, population, sharding, sweep, validation  # noqa: E402
+from spider_mjx import bench, experiment, models, population, sharding, studies, sweep, validation  # noqa: E402
 from spider_mjx.anneal import AnnealConfig  # noqa: E402
 from spider_mjx.experiment import RunOptions  # noqa: E402
+from spider_mjx.models.contract import Conditions  # noqa: E402
 
 ModelName = Literal["pointmass", "rigid"]
 """``models.NAMES`` (a test keeps them equal)."""
@@ -91,6 +92,9 @@ class Anneal:
     """v6: the penalty for a fall, tilting more than 60 degrees (overrides the preset)."""
     steadiness_weight: float | None = None
     """v7: spread of the forward displacement per control period, per body length (overrides the preset)."""
+    righting_weight: float | None = None
+    """v8: time to right the body (per scored duration) plus the share of ticks not upright after it (overrides the
+    preset; the rigid preset righting sets it)."""
     optimizer: OptimizerName = "sa"
     """Search method: sa (the paper's simulated annealing), cmaes, sep-cmaes, openes (evosax), gradient (Adam).
     gradient differentiates through the physics (pointmass only). Each spends one evaluation per chain and iteration."""
@@ -117,6 +121,23 @@ class Anneal:
     """Seconds a candidate is held still at the start while it drops onto the ground (default: the model's, 0.5)."""
     warmup_s: float | None = None
     """Seconds the control table runs unscored after the settle phase (default: the model's, 1 period; 0: the paper's)."""
+    disabled_legs: str | None = None
+    """Legs the spider has lost, by name (L1..L4 left, R1..R4 right, front to back), comma-separated: L1,R3."""
+    leg_loss: Literal["amputated", "limp"] = "amputated"
+    """How --disabled-legs are lost: amputated (gone: no mass, no contact) or limp (present, no muscle or motor force)."""
+    terrain: str = "flat"
+    """Ground: flat, slope:DEG (rising along the start heading; negative: downhill), steps:HEIGHT_M (steps rising
+    ahead), rough:AMPLITUDE_M,SEED (random smooth bumps of that peak height)."""
+    start_pose: Literal["upright", "upside-down", "on-side", "random"] = "upright"
+    """How the body lies at the start (rigid only: the point-mass body cannot pitch or roll); random is drawn from
+    --start-pose-seed. With --preset righting: learn to right itself."""
+    start_pose_seed: int = 0
+    """Seed of --start-pose random."""
+    whole_legs_collide: bool = False
+    """rigid: every leg capsule touches the ground, not only the tarsi and the body (needed to right from the back)."""
+    init_from: Path | None = None
+    """Warm start: every chain starts from the best controls of this finished run (of the same model and --controls):
+    the best of the chains with its own objective setting where the run has one, else its best chain."""
     resume: Path | None = None
     """Continue the run in this directory from its last checkpoint (all settings come from it)."""
     run: Annotated[RunFlags, tyro.conf.arg(name="")] = RunFlags()
@@ -138,6 +159,26 @@ class Sweep:
     """Shrink the sweep to seconds (2 chains per setting, 4 iterations, 0.2 s rollouts without warm-up, 1 s
     validations) for tests."""
     run: Annotated[RunFlags, tyro.conf.arg(name="")] = RunFlags()
+
+
+@dataclasses.dataclass(frozen=True)
+class Study:
+    """Run a study of the paper's future work (damage recovery, righting, terrain) from a TOML config
+    (spider_mjx/studies.py documents the format; experiments/study_*.toml are ours)."""
+
+    config: tyro.conf.Positional[Path]
+    """TOML study config."""
+    out: Path = Path("runs/study")
+    """Study directory: one run directory per run, and study.json, study.md, study.png (finished runs are kept and
+    skipped when the same study is run into it again)."""
+    overwrite: bool = False
+    """Start the study again in a directory that holds another study (or this one), removing what it holds."""
+    smoke: bool = False
+    """Shrink every run to seconds (4 chains, 4 iterations, 0.3 s rollouts, 0.5 s validations) for tests."""
+    backend: Literal["auto", "mjx", "mujoco"] = "auto"
+    """Simulator of the rigid model: MJX (GPU default) or MuJoCo C on every CPU thread (CPU default)."""
+    progress: bool = True
+    """Show a progress bar for every run."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,6 +231,7 @@ class Bench:
 Command = Union[
     Annotated[Anneal, tyro.conf.subcommand("anneal")],
     Annotated[Sweep, tyro.conf.subcommand("sweep")],
+    Annotated[Study, tyro.conf.subcommand("study")],
     Annotated[Replay, tyro.conf.subcommand("replay")],
     Annotated[Bench, tyro.conf.subcommand("bench")],
 ]
@@ -225,14 +267,33 @@ def anneal(args: Anneal) -> dict:
     weights = population.resolve_weights(args.model, args.preset, energy=args.energy_weight,
                                          velocity=args.velocity_weight, smoothness=args.smoothness_weight,
                                          lateral=args.lateral_weight, heading=args.heading_weight,
-                                         upright=args.upright_weight, steadiness=args.steadiness_weight)
+                                         upright=args.upright_weight, steadiness=args.steadiness_weight,
+                                         righting=args.righting_weight)
     window = {"duration_s": args.duration_s, "settle_s": args.settle_s, "warmup_s": args.warmup_s}
     settings = {k: v for k, v in window.items() if v is not None}
+    settings.update(condition_settings(args))
     model = population.load_model(args.model, args.run.backend, **settings)
     config = population.optimizer_config(args.optimizer, model, args.chains, args.annealing.config(),
                                          args.learning_rate, args.population_size, args.std_init)
     chains = population.anneal_population(model, weights, args.chains, args.seed, args.optimizer, config, args.controls)
+    if args.init_from is not None:
+        chains = experiment.warm_start(chains, args.init_from)
     return experiment.run(chains, args.out, args.run.options, args.overwrite)
+
+
+def condition_settings(args: Anneal) -> dict:
+    """The model settings of the lost legs, terrain and start pose flags that differ from an intact spider's."""
+    settings = {}
+    if args.disabled_legs is not None:
+        settings["disabled_legs"] = tuple(leg.strip() for leg in args.disabled_legs.split(",") if leg.strip())
+    default = Anneal()
+    for name in ("leg_loss", "terrain", "start_pose", "start_pose_seed", "whole_legs_collide"):
+        if getattr(args, name) != getattr(default, name):
+            settings[name] = getattr(args, name)
+    if "whole_legs_collide" in settings and args.model != "rigid":
+        raise ValueError("--whole-legs-collide applies to the rigid model only (the point-mass spider's ground "
+                         "touches every point).")
+    return settings
 
 
 def run_sweep(args: Sweep) -> dict:
@@ -266,7 +327,7 @@ def renamed_value(argv: list[str]) -> str | None:
     return None
 
 
-SUBCOMMANDS = ("anneal", "sweep", "replay", "bench")
+SUBCOMMANDS = ("anneal", "sweep", "study", "replay", "bench")
 
 
 def parse_error_sentence(box: str, argv: list[str]) -> str:
@@ -308,11 +369,16 @@ def parse(argv: list[str]) -> Command | str:
         return str(err)
 
 
+FLAG_FIELDS = tuple(f.name for f in dataclasses.fields(AnnealConfig)) + tuple(
+    f.name for f in dataclasses.fields(Conditions)) + ("whole_legs_collide",)
+"""Settings whose messages start with their field name; the command line says their flag instead."""
+
+
 def as_flags(message: str) -> str:
     """A sentence that starts with a setting's field name (``step_tails must ...``) names its flag instead."""
-    for field in dataclasses.fields(AnnealConfig):
-        if re.match(rf"{field.name}\b(?!-)", message):
-            return "--" + field.name.replace("_", "-") + message[len(field.name):]
+    for name in FLAG_FIELDS:
+        if re.match(rf"{name}\b(?!-)", message):
+            return "--" + name.replace("_", "-") + message[len(name):]
     return message
 
 
@@ -329,6 +395,11 @@ def main(argv: list[str] | None = None) -> int:
             replay(command)
         elif isinstance(command, Sweep):
             run_sweep(command)
+        elif isinstance(command, Study):
+            if command.backend != "auto" and studies.load(command.config).model != "rigid":
+                raise ValueError("--backend applies to the rigid model only.")
+            config = studies.load(command.config, command.smoke, command.backend)
+            studies.run_study(config, command.out, command.backend, command.progress, command.overwrite)
         elif isinstance(command, Bench):
             bench.run(command.smoke, command.out, command.groups)
     except experiment.RunInterrupted as err:

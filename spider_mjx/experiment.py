@@ -52,6 +52,8 @@ TERM_UNITS = {
     "lowest_up": "",
     "fallen": "",
     "steadiness": "m",
+    "righting_time": "s",
+    "upright_after": "",
 }
 SUMMARY_COLUMNS = (Column("chain", "chain", "{:d}"), Column("E", "E"), Column("energy_J", "Em (J)"),
                    Column("forward_velocity_m_per_s", "vx (m/s)", "{:.4f}"),
@@ -103,6 +105,10 @@ class RunOptions:
     def validation(self) -> validation.ValidationConfig:
         return validation.ValidationConfig(self.validate_chains, self.validate_s, self.straight_rad,
                                            self.validate_perturbed)
+
+
+INITIAL_CONTROLS = "initial_controls.npz"
+"""A warm-started run's start: the searched vectors of every chain (``searched``)."""
 
 
 class RunInterrupted(Exception):
@@ -182,7 +188,8 @@ class Run:
         model, chains = population.model, population.chains
         key_controls, self.key = jax.random.split(jax.random.key(population.seed))
         self.space = population.search_space
-        self.x0 = self.space.initial(key_controls, chains)
+        warm = population.initial is not None
+        self.x0 = jax.numpy.asarray(population.initial) if warm else self.space.initial(key_controls, chains)
         self.micro_batch = options.micro_batch or batching.auto_micro_batch(model.terms, model.control_shape, chains)
         check_micro_batch(self.micro_batch, chains)
         self.energy_fn = objective.energy_function(
@@ -190,6 +197,8 @@ class Run:
         if len(jax.devices()) > 1:
             sharding.check_divisible(chains, sharding.chain_mesh())  # before anything compiles
         if state is None:
+            if warm:
+                runs.atomic_write_npz(self.out / INITIAL_CONTROLS, searched=population.initial)
             runs.atomic_write_json(self.out / "config.json", population.resolved())
             report("compiling and evaluating the initial population ...")
             state = self.method.init(self.energy_fn, self.x0, key=self.key, config=population.config,
@@ -220,7 +229,7 @@ class Run:
             if not existed:
                 shutil.rmtree(out, ignore_errors=True)
             else:
-                for name in ("config.json", runs.CHECKPOINT):
+                for name in ("config.json", runs.CHECKPOINT, INITIAL_CONTROLS):
                     (out / name).unlink(missing_ok=True)
             raise
 
@@ -231,6 +240,8 @@ class Run:
         if not (out / "config.json").is_file():
             raise FileNotFoundError(f"{out / 'config.json'} does not exist; is {out} a run directory?")
         population = Population.from_resolved(json.loads((out / "config.json").read_text()))
+        if population.init_from is not None:
+            population.initial = np.load(out / INITIAL_CONTROLS)["searched"]
         options.validation.check(population.model, population.chains_per_setting)
         unfinished = runs.remove_unfinished_writes(out)
         if unfinished:
@@ -255,8 +266,12 @@ class Run:
         done = int(self.state.iteration) >= self.population.config.iterations
         return done and (self.out / "summary.json").is_file()
 
-    def optimise(self) -> driver.Result:
-        """Every remaining iteration, checkpointing as it goes; Ctrl-C raises RunInterrupted after saving."""
+    def optimise(self, on_chunk: Callable[[object, float], None] | None = None) -> driver.Result:
+        """Every remaining iteration, checkpointing as it goes; Ctrl-C raises RunInterrupted after saving.
+
+        ``on_chunk(state, elapsed_s)`` runs after every chunk with the optimizer's state (read what is needed at
+        once: the next chunk takes its buffers) and the seconds of optimisation so far.
+        """
         population, options, out = self.population, self.options, self.out
         model, chains, series = population.model, population.chains, self.method.SERIES
         where = f"{model.backend} backend" if hasattr(model, "backend") else jax.devices()[0].platform
@@ -275,6 +290,8 @@ class Run:
             elapsed = self.elapsed_before_s + time.perf_counter() - started
             self.history.setdefault("elapsed_s", []).append(np.full(chains, elapsed, np.float64))
             last["state"], last["chunks"] = new_state, last["chunks"] + 1
+            if on_chunk is not None:
+                on_chunk(new_state, elapsed)
             if last["chunks"] % options.checkpoint_every == 0:
                 runs.save_checkpoint(out, new_state, stacked(self.history), population.optimizer)
             if live is not None:
@@ -456,6 +473,48 @@ def finished_run(run_dir: Path) -> tuple[dict, np.lib.npyio.NpzFile]:
         raise FileNotFoundError(f"{run_dir} has no results yet (no best_controls.npz): finish it with "
                                 f"`spider-mjx anneal --resume {run_dir}`, then replay it.")
     return json.loads((run_dir / "config.json").read_text()), np.load(run_dir / "best_controls.npz")
+
+
+def warm_start(population: Population, run_dir: Path, flag: str = "--init-from") -> Population:
+    """``population`` with every chain starting from the best controls of the finished run in ``run_dir``: of the
+    chains of the same objective setting (label) where that run has them, else of its best chain.
+
+    Refused in one sentence when ``run_dir`` is not a finished run, or was a run of another model or searched
+    other controls (``--controls``) or tables of another shape.
+    """
+    try:
+        saved_config, saved = finished_run(run_dir)
+    except FileNotFoundError as err:
+        raise ValueError(f"{flag} {run_dir}: {err}") from None
+    model = population.model
+    source = models.RENAMED.get(saved_config["model"], saved_config["model"])
+    if source != model.name:
+        raise ValueError(f"{flag} {run_dir} is a run of the {source} spider; this run is of the {model.name} spider.")
+    controls = saved_config.get("controls", "table")
+    if controls != population.controls:
+        raise ValueError(f"{flag} {run_dir} searched --controls {controls}; this run searches --controls "
+                         f"{population.controls}: give the same.")
+    if controls == "table":
+        searched = np.asarray(saved["controls"], np.float32)
+        if searched.shape[1:] != model.control_shape:
+            raise ValueError(f"{flag} {run_dir} has control tables of shape {searched.shape[1:]}; this run's are "
+                             f"{model.control_shape}.")
+        searched = searched.reshape(len(searched), -1)
+    else:
+        searched = np.asarray(saved["coefficients"], np.float32)
+    low, high = population.search_space.bounds()
+    if searched.shape[1] != len(low) or np.any(searched < low) or np.any(searched > high):
+        raise ValueError(f"{flag} {run_dir}: its controls do not lie in this run's box of {population.controls}.")
+    energy, labels = np.asarray(saved["best_energy"]), list(saved_config["chain_labels"])
+    overall = int(np.argmin(energy))
+
+    def best_of(label: str) -> int:
+        mine = [i for i, other in enumerate(labels) if other == label]
+        return mine[int(np.argmin(energy[mine]))] if mine else overall
+
+    starts = {label: best_of(label) for label in dict.fromkeys(population.chain_labels)}
+    initial = searched[[starts[label] for label in population.chain_labels]]
+    return dataclasses.replace(population, initial=initial, init_from=str(run_dir))
 
 
 def validate_run(run_dir: Path, config: validation.ValidationConfig = validation.ValidationConfig(),

@@ -2,6 +2,7 @@
 
     E = v1 Em / Em_ref + v2 (-vx) / v_ref + v3 Eu / Eu_ref + v4 |y| / y_ref        (the paper's eq. 4)
       + v5 |dpsi| / psi_ref + v6 fallen + v7 sd(dx) / dx_ref                       (added here)
+      + v8 (t_right / duration + 1 - upright_after)                                (righting)
 
 * Em: energy spent by the muscles or motors (J) over the scored window;
 * -vx: minus the forward speed (m/s: the body's displacement along its start heading over the
@@ -14,13 +15,17 @@
   in the window gains nothing from the distance it made before; docs/results.md measures it);
 * sd(dx): the spread (standard deviation) of the forward displacement per control period over
   the window's whole periods (m): a gait that surges once and stalls loses to one that walks
-  every period.
+  every period;
+* t_right and upright_after: the first scored time (s) at which the body's up axis is within 60
+  degrees of vertical (the window's duration if it never is), and the fraction of the scored
+  ticks from then on at which it still is (0 if never): a spider that starts on its back or side
+  is rewarded for righting itself soon and staying upright.
 
 Each term is divided by a reference magnitude of its model (``Model.term_scales``: a reference
 power times the scored duration, one body length per second, one unit of roughness per control
 function, one body length, one radian, one, one body length per period), so the weights are
 dimensionless and their ratios mean what the paper's do ("Eu 10x Ev, Ev 10x Em"). All weights
-must be finite and >= 0; v5..v7 are 0 unless a preset or the user sets them.
+must be finite and >= 0; v5..v8 are 0 unless a preset or the user sets them.
 """
 
 from __future__ import annotations
@@ -34,9 +39,9 @@ import numpy as np
 
 from spider_mjx import batching
 
-TERMS = ("energy", "velocity", "smoothness", "lateral", "heading", "upright", "steadiness")
+TERMS = ("energy", "velocity", "smoothness", "lateral", "heading", "upright", "steadiness", "righting")
 LABELS = {"energy": "E", "velocity": "V", "smoothness": "S", "lateral": "L", "heading": "H", "upright": "U",
-          "steadiness": "D"}
+          "steadiness": "D", "righting": "R"}
 """The letter of each weight in a setting's label ("E1 V10 S100"; D for the spread of displacement)."""
 UPRIGHT_MIN = 0.5
 """Lowest up-axis component (the cosine of the tilt from vertical, 60 degrees) at which the body counts as upright."""
@@ -44,8 +49,8 @@ UPRIGHT_MIN = 0.5
 
 @dataclasses.dataclass(frozen=True)
 class Weights:
-    """v1..v4 of eq. (4) (energy, forward velocity, smoothness Eu, lateral drift) and v5..v7 (heading change,
-    falling, spread of per-period displacement)."""
+    """v1..v4 of eq. (4) (energy, forward velocity, smoothness Eu, lateral drift) and v5..v8 (heading change,
+    falling, spread of per-period displacement, righting)."""
 
     energy: float = 0.0
     velocity: float = 1.0
@@ -54,6 +59,7 @@ class Weights:
     heading: float = 0.0
     upright: float = 0.0
     steadiness: float = 0.0
+    righting: float = 0.0
 
     def __post_init__(self):
         for name in TERMS:
@@ -96,6 +102,7 @@ def combine(terms: dict, weights, scales: dict):
         jnp.abs(terms["heading_change"]) / scales["heading_change"],
         terms["fallen"],
         terms["steadiness"] / scales["steadiness"],
+        terms["righting_time"] / scales["righting_time"] + 1.0 - terms["upright_after"],
     )
     # A zero weight must not let a NaN term through (0 * NaN): select instead of multiplying.
     return sum(jnp.where(w[:, i] > 0, w[:, i] * part, 0.0) for i, part in enumerate(parts))

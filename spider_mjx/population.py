@@ -51,6 +51,10 @@ class Population:
     sweep: SweepBlocks | None = None
     controls: str = "table"
     """What the optimizer searches: the tables themselves, or fourier:K harmonics per control function."""
+    initial: np.ndarray | None = None
+    """(chains, dim) searched vectors every chain starts from (a warm start); None: uniformly random ones."""
+    init_from: str | None = None
+    """The run directory a warm start's ``initial`` vectors come from."""
 
     def __post_init__(self):
         """The optimizer's box is that of the searched vectors; the annealer's table kernels and population restarts
@@ -112,6 +116,8 @@ class Population:
             "optimizer_config": {k: (np.asarray(v).tolist() if isinstance(v, (tuple, np.ndarray)) else v)
                                  for k, v in dataclasses.asdict(self.config).items()},
         }
+        if self.init_from is not None:
+            saved["init_from"] = self.init_from
         if self.sweep is not None:
             saved["sweep"] = {"settings": list(self.sweep.settings), "chains_per_setting": self.sweep.chains_per_setting}
         return saved
@@ -125,7 +131,7 @@ class Population:
         blocks = SweepBlocks(tuple(sweep["settings"]), sweep["chains_per_setting"]) if sweep else None
         return cls(saved["command"], model, optimizers.module(saved["optimizer"]).Config(**settings),
                    objective.padded(saved["chain_weights"]), list(saved["chain_labels"]), saved["seed"],
-                   saved["optimizer"], blocks, saved.get("controls", "table"))
+                   saved["optimizer"], blocks, saved.get("controls", "table"), init_from=saved.get("init_from"))
 
 
 def load_model(name: str, backend: str = "auto", **settings) -> SpiderModel:
@@ -138,8 +144,8 @@ def load_model(name: str, backend: str = "auto", **settings) -> SpiderModel:
 
 
 def resolve_weights(model_name: str, preset: str | None = None, **overrides: float | None) -> objective.Weights:
-    """A preset of the model (default: its own) with any of ``energy``, ``velocity``, ``smoothness``, ``lateral``
-    replaced where given (None keeps the preset's)."""
+    """A preset of the model (default: its own) with any of its weights (``objective.TERMS``) replaced where given
+    (None keeps the preset's)."""
     presets = models.presets(model_name)
     name = preset or models.default_preset(model_name)
     if name not in presets:

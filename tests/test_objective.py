@@ -7,12 +7,12 @@ from spider_mjx import models, objective
 from spider_mjx.objective import Weights
 
 SCALES = {"energy": 10.0, "forward_velocity": 0.1, "smoothness": 32.0, "lateral_drift": 0.1, "heading_change": 1.0,
-          "steadiness": 0.1}
+          "steadiness": 0.1, "righting_time": 2.0}
 
 
 def terms(**kw):
     base = {"energy": 5.0, "forward_velocity": 0.2, "smoothness": 16.0, "lateral_drift": -0.05, "heading_change": -0.4,
-            "fallen": 1.0, "steadiness": 0.02}
+            "fallen": 1.0, "steadiness": 0.02, "righting_time": 0.5, "upright_after": 0.75}
     base.update(kw)
     return {k: jnp.asarray([v], jnp.float32) for k, v in base.items()}
 
@@ -26,6 +26,7 @@ def test_each_term_scaled_and_signed():
         Weights(velocity=0.0, heading=2.0): 0.8,  # |turn|, either way
         Weights(velocity=0.0, upright=10.0): 10.0,  # a fixed penalty for a fall
         Weights(velocity=0.0, steadiness=1.0): 0.2,
+        Weights(velocity=0.0, righting=2.0): 1.0,  # 2 (0.5 s / 2 s + 1 - 0.75): sooner and upright for longer
     }
     for w, expected in cases.items():
         e = objective.combine(terms(), w.as_array()[None], SCALES)
@@ -60,7 +61,7 @@ def test_weight_matrix_blocks():
 
 def test_old_runs_weights_gain_zero_columns():
     old = [[1.0, 10.0, 100.0, 0.0]]  # config.json of a run made before heading, upright and steadiness
-    np.testing.assert_array_equal(objective.padded(old), [[1.0, 10.0, 100.0, 0.0, 0.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(objective.padded(old), [[1.0, 10.0, 100.0] + [0.0] * (len(objective.TERMS) - 3)])
     assert Weights(velocity=1.0, heading=3.0, upright=10.0, steadiness=1.0).label() == "V1 H3 U10 D1"
 
 

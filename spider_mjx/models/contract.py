@@ -14,7 +14,12 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from spider_mjx import terrain
+from spider_mjx.models.legs import LEG_NAMES
 from spider_mjx.objective import Weights
+
+LEG_LOSSES = ("amputated", "limp")
+START_POSES = ("upright", "upside-down", "on-side", "random")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,6 +92,84 @@ class ScoredWindow:
     def scored_periods(self, period_ticks: int) -> int:
         """Whole control periods in the scored window (the spread of per-period displacement uses these)."""
         return self.score_ticks // period_ticks
+
+
+@dataclasses.dataclass(frozen=True)
+class Conditions:
+    """What the spider has lost, what it stands on and how it lies at the start: the settings both models share.
+
+    ``disabled_legs`` names legs (``models.legs.LEG_NAMES``) that ``leg_loss`` takes away: ``amputated``
+    (the leg is gone: no mass, no contact, no muscles or motors; its control rows do nothing) or
+    ``limp`` (present, with its mass and contacts, but its muscles or motors give no force).
+    ``terrain`` is a ``spider_mjx.terrain`` spec. ``start_pose`` turns the body before the settle phase
+    (``upright``, ``upside-down``, ``on-side`` (rolled onto its right side), or ``random``, a random
+    orientation drawn from ``start_pose_seed``); only the rigid spider can start other than upright.
+    """
+
+    disabled_legs: tuple[str, ...] = ()
+    leg_loss: str = "amputated"
+    terrain: str = "flat"
+    start_pose: str = "upright"
+    start_pose_seed: int = 0
+
+    def check_conditions(self) -> None:
+        """One sentence for a damage, terrain or start pose that cannot be simulated."""
+        legs = self.disabled_legs
+        if isinstance(legs, str) or not all(isinstance(leg, str) for leg in legs):
+            raise ValueError(f"disabled_legs must be leg names such as L1,R3, got {legs!r}.")
+        unknown = [leg for leg in legs if leg not in LEG_NAMES]
+        if unknown:
+            raise ValueError(f"disabled_legs: unknown leg {unknown[0]!r}; the legs are {', '.join(LEG_NAMES)}.")
+        if len(set(legs)) != len(legs):
+            raise ValueError(f"disabled_legs names a leg twice: {','.join(legs)}.")
+        if len(legs) == len(LEG_NAMES):
+            raise ValueError("disabled_legs disables every leg: a spider needs at least one leg to move.")
+        if self.leg_loss not in LEG_LOSSES:
+            raise ValueError(f"leg_loss must be one of {', '.join(LEG_LOSSES)}, got {self.leg_loss!r}.")
+        terrain.parse(self.terrain, "terrain")
+        if self.start_pose not in START_POSES:
+            raise ValueError(f"start_pose must be one of {', '.join(START_POSES)}, got {self.start_pose!r}.")
+        if isinstance(self.start_pose_seed, bool) or not isinstance(self.start_pose_seed, int):
+            raise ValueError(f"start_pose_seed must be an integer, got {self.start_pose_seed!r}.")
+
+    @property
+    def ground(self) -> terrain.Terrain:
+        return terrain.parse(self.terrain, "terrain")
+
+    @property
+    def leg_present(self) -> np.ndarray:
+        """(8,) bool: the legs that have mass and touch the ground (all but the amputated ones)."""
+        gone = self.disabled_legs if self.leg_loss == "amputated" else ()
+        return np.array([leg not in gone for leg in LEG_NAMES])
+
+    @property
+    def leg_driven(self) -> np.ndarray:
+        """(8,) bool: the legs whose muscles or motors give force (all but the disabled ones)."""
+        return np.array([leg not in self.disabled_legs for leg in LEG_NAMES])
+
+
+def settings_from_json(overrides: dict) -> dict:
+    """Model settings read back from JSON, where tuples arrive as lists."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
+
+
+def disabled_look(drawing: "Drawing", conditions: Conditions, leg_of_point: np.ndarray,
+                  leg_of_segment: np.ndarray) -> "Drawing":
+    """A drawing with the amputated legs left out (radius 0, no segments) and the limp ones drawn grey."""
+    present, driven = conditions.leg_present, conditions.leg_driven
+    radii, point_rgba = drawing.point_radii_m.copy(), drawing.point_rgba.copy()
+    segment_rgba = drawing.segment_rgba.copy()
+    on_leg = leg_of_point >= 0
+    radii[on_leg & ~present[np.maximum(leg_of_point, 0)]] = 0.0
+    limp = on_leg & present[np.maximum(leg_of_point, 0)] & ~driven[np.maximum(leg_of_point, 0)]
+    point_rgba[limp] = LIMP_RGBA
+    segment_rgba[present[leg_of_segment] & ~driven[leg_of_segment]] = LIMP_RGBA
+    kept = present[leg_of_segment]
+    return dataclasses.replace(drawing, point_radii_m=radii, point_rgba=point_rgba, segments=drawing.segments[kept],
+                               segment_radii_m=drawing.segment_radii_m[kept], segment_rgba=segment_rgba[kept])
+
+
+LIMP_RGBA = (0.6, 0.6, 0.6, 1.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,7 +253,7 @@ def check_controls(model, controls, batched: bool = True, unit: str = "") -> np.
 
 
 TERM_NAMES = ("forward_velocity", "lateral_drift", "heading_change", "energy", "smoothness", "height_mean",
-              "airborne_fraction", "duty_factor", "lowest_up", "fallen", "steadiness")
+              "airborne_fraction", "duty_factor", "lowest_up", "fallen", "steadiness", "righting_time", "upright_after")
 """What every model's ``terms`` returns (units: spider_mjx.experiment.TERM_UNITS; meanings: each model's docstring)."""
 
 

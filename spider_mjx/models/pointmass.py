@@ -59,10 +59,18 @@ heading (+x unless ``start_heading_rad`` turns it), "lateral" 90 degrees to its 
     forward_velocity (m/s, forward displacement of C over the window / duration), lateral_drift (m,
     signed lateral displacement of C), heading_change (rad), energy (J, the paper's sum over muscles
     and ticks of 1/2 k x^2 with x the muscle's displacement from its rest length L(0)), smoothness
-    (Eu of the table), height_mean (m, C above ground), airborne_fraction (ticks with no foot on
-    the ground), duty_factor (mean fraction of ticks each foot is on the ground), lowest_up and
-    fallen (the body's up axis: always 1 and 0 here, since the body cannot pitch or roll), and
-    steadiness (m, the spread of the forward displacement per control period).
+    (Eu of the table), height_mean (m, C above the ground under it), airborne_fraction (ticks with
+    no foot on the ground), duty_factor (mean fraction of ticks each present foot is on the
+    ground), lowest_up, fallen, righting_time and upright_after (the body's up axis: always 1, 0,
+    0 and 1 here, since the body cannot pitch or roll), and steadiness (m, the spread of the
+    forward displacement per control period).
+
+Lost legs and terrain (``Conditions``): an amputated leg's four points have no mass (no weight, and
+the body's inertia is the rest's), touch nothing and are not drawn, and its muscles give no force
+(its control rows do nothing); a limp leg keeps its mass and contacts but its muscles give no
+force or energy (its joint stops still hold). On terrain other than flat the ground's spring
+pushes along the height function's normal (``_ground``), and the start is raised until every
+point clears the ground under it.
 """
 
 from __future__ import annotations
@@ -77,20 +85,24 @@ import jax.numpy as jnp
 import numpy as np
 
 from spider_mjx import batching, controls
-from spider_mjx.models.contract import Drawing, ScoredWindow, Trajectory, check_controls, yaw_quaternion
+from spider_mjx.models.contract import (Conditions, Drawing, ScoredWindow, Trajectory, check_controls, disabled_look,
+                                        settings_from_json, yaw_quaternion)
 from spider_mjx.models.legs import LEG_NAMES, N_LEGS
 from spider_mjx.objective import Weights
+from spider_mjx.terrain import Terrain
 
 LEG_AZIMUTH_DEG = (20.0, 60.0, 100.0, 140.0, -20.0, -60.0, -100.0, -140.0)
 MUSCLE_NAMES = ("vertical_hip", "horizontal_hip", "upper_leg", "lower_leg")
 N_MUSCLES_PER_LEG, N_POINTS = 4, 33
+CONDITION_FIELDS = {f.name for f in dataclasses.fields(Conditions)}
 # Per leg, the points from the cephalothorax to the foot (indices into the (33, 3) positions of ``_positions``).
 LEG_POINT_CHAINS = np.stack([np.zeros(N_LEGS, int)] + [1 + N_LEGS * j + np.arange(N_LEGS) for j in range(4)], axis=1)
 
 
 @dataclasses.dataclass(frozen=True)
-class PointMassConfig(ScoredWindow):
-    """Every physical constant of the point-mass spider, in SI units, in one place."""
+class PointMassConfig(ScoredWindow, Conditions):
+    """Every physical constant of the point-mass spider, in SI units, in one place (and the shared ``Conditions``:
+    lost legs, terrain; its body cannot pitch or roll, so it only starts upright)."""
 
     # Geometry (m) and rest pose (deg, elevation of each segment in the leg plane).
     hip_radius_m: float = 0.05
@@ -135,7 +147,14 @@ class PointMassConfig(ScoredWindow):
     (docs/performance.md)."""
 
     def __post_init__(self):
+        self.check_conditions()
+        if self.start_pose != "upright":
+            raise ValueError(f"start_pose {self.start_pose}: the point-mass spider's body cannot pitch or roll (its "
+                             "orientation is its heading alone), so it only starts upright; righting is a study of "
+                             "the rigid spider.")
         for f in dataclasses.fields(self):
+            if f.name in CONDITION_FIELDS:
+                continue
             value = getattr(self, f.name)
             values = value if isinstance(value, tuple) else (value,)
             for v in values:
@@ -249,7 +268,14 @@ class Geometry:
         self.elevation_rest = np.float32(np.deg2rad(cfg.femur_elevation_deg))
         self.rest_bend = np.deg2rad([cfg.femur_elevation_deg - cfg.tibia_elevation_deg,
                                      cfg.tibia_elevation_deg - cfg.tarsus_elevation_deg]).astype(np.float32)
-        self.mass = np.array([cfg.body_mass_kg] + [cfg.joint_mass_kg] * 32, np.float32)
+        present, driven = cfg.leg_present.astype(np.float32), cfg.leg_driven.astype(np.float32)
+        self.present = present.reshape(N_LEGS, 1)
+        """(8, 1) 1 for a leg with mass and contacts (not amputated), 0 for an amputated one."""
+        self.driven = None if driven.all() else driven.reshape(N_LEGS, 1)
+        """(8, 1) 1 for a leg whose muscles pull, 0 for a disabled one; None when every leg's do (the intact
+        spider's arithmetic stays as it is without the mask)."""
+        self.ground = cfg.ground
+        self.mass = np.concatenate([[cfg.body_mass_kg], np.tile(cfg.joint_mass_kg * present, 4)]).astype(np.float32)
         limits = np.deg2rad([cfg.hip_limit_deg, cfg.hip_limit_deg, cfg.knee_limit_deg, cfg.ankle_limit_deg])
         per_muscle = lambda v: np.broadcast_to(np.asarray(v, np.float32), (8, 4)).astype(np.float32)
         self.limit = per_muscle(limits)
@@ -263,13 +289,14 @@ class Geometry:
             for j in range(N_MUSCLES_PER_LEG))
         column = lambda v: np.asarray(v, np.float32).reshape(N_LEGS, 1)
         self.legs = LegConstants(column(self.azimuth), column(self.side), *(column(c) for c in self.hip_offset.T))
-        # Rest pose, with its lowest point drop_height_m above the ground.
+        # Rest pose, with its lowest point drop_height_m above the ground under it.
         pose = _positions(_points(_zero_coordinates((1,), np), self))
-        self.start_height = np.float32(cfg.drop_height_m - pose[:, 2].min())
+        clearance = pose[:, 2] - self.ground.height(pose[:, 0], pose[:, 1])
+        self.start_height = np.float32(cfg.drop_height_m - clearance.min())
         pose[:, 2] += self.start_height
         # Constant diagonal inertia of each generalised coordinate, from the rest pose.
         legs_pose = pose[1:].reshape(4, 8, 3)  # (hip, knee, ankle, foot) x leg
-        m = cfg.joint_mass_kg
+        m = cfg.joint_mass_kg  # an amputated leg's joints keep their inertia: nothing moves them, nothing divides by 0
         distal = lambda j: legs_pose[j + 1:] - legs_pose[j]
         joints = (m * np.sum(distal(0) ** 2, axis=(0, 2)), m * np.sum(distal(0)[..., :2] ** 2, axis=(0, 2)),
                   m * np.sum(distal(1) ** 2, axis=(0, 2)), m * np.sum(distal(2) ** 2, axis=(0, 2)))
@@ -277,8 +304,9 @@ class Geometry:
         yaw = np.float32(np.sum(self.mass * np.sum((pose[:, :2] - pose[0, :2]) ** 2, axis=1)))
         self.inertia = Coordinates(Vec3(total, total, total), yaw, tuple(column(j) for j in joints))
         body_n, joint_n = (np.float32(-cfg.gravity_m_per_s2 * m) for m in (cfg.body_mass_kg, cfg.joint_mass_kg))
-        self.weight_n = Points(body_n, joint_n, joint_n, joint_n, joint_n)
-        """Weight of one point of each group (N, negative: downwards)."""
+        legs_n = joint_n if present.all() else joint_n * self.present
+        self.weight_n = Points(body_n, legs_n, legs_n, legs_n, legs_n)
+        """Weight of one point of each group (N, negative: downwards; (8, 1) per leg, 0 for an amputated one)."""
 
 
 def _zero_coordinates(batch_shape, xp=jnp) -> Coordinates:
@@ -314,21 +342,38 @@ def _positions(x: Points) -> np.ndarray:
     return np.concatenate([np.stack([np.asarray(c)[..., 0] for c in group], axis=-1) for group in x], axis=-2)
 
 
-def _joint_force(theta, theta_rate, target_length, muscle: MuscleType, cfg: PointMassConfig):
-    """Generalised force of one muscle type (eq. 2 spring with damping) and its joint stop."""
+def _joint_force(theta, theta_rate, target_length, muscle: MuscleType, driven, cfg: PointMassConfig):
+    """Generalised force of one muscle type (eq. 2 spring with damping; ``driven`` (8, 1): 0 where a leg's muscles
+    give no force, None where all pull) and its joint stop."""
     length = muscle_length(theta, muscle.radius, muscle.gap)
     # dL/dtheta of eq. (2): from L^2 = (a + r)^2 + r^2 - 2 r (a + r) sin(theta).
     slope = -muscle.radius * (muscle.gap + muscle.radius) * jnp.cos(theta) / length
     excess = theta - jnp.clip(theta, -muscle.limit, muscle.limit)
-    return -(muscle.stiffness * (length - target_length) * slope + muscle.damping * slope**2 * theta_rate
-             + cfg.limit_stiffness_nm_per_rad * excess)
+    pull = muscle.stiffness * (length - target_length) * slope + muscle.damping * slope**2 * theta_rate
+    return -((pull if driven is None else driven * pull) + cfg.limit_stiffness_nm_per_rad * excess)
 
 
-def _ground(x: Vec3, v: Vec3, anchor, cfg: PointMassConfig):
-    """Ground reaction on a group of points: normal spring-damper and stick-slip Coulomb friction."""
+def _ground(x: Vec3, v: Vec3, anchor, ground: Terrain, cfg: PointMassConfig):
+    """Ground reaction on a group of points: normal spring-damper and stick-slip Coulomb friction.
+
+    On flat ground the spring pushes up by the depth below z = 0. On other terrain it pushes along
+    the surface's normal by the depth along that normal (the vertical depth below the height
+    function times the normal's vertical component) and damps the velocity along it; friction acts
+    horizontally, as on flat ground, capped by mu times the normal force.
+    """
     k, c = cfg.ground_stiffness_n_per_m, cfg.ground_damping_ns_per_m
-    touching = x.z < 0
-    normal = jnp.where(touching, jnp.maximum(k * -x.z - c * v.z, 0.0), 0.0)
+    if ground.flat:
+        touching = x.z < 0
+        normal = jnp.where(touching, jnp.maximum(k * -x.z - c * v.z, 0.0), 0.0)
+        push = None
+    else:
+        height, slope_x, slope_y = ground.height_and_slope(x.x, x.y, jnp)
+        up = jax.lax.rsqrt(1.0 + slope_x**2 + slope_y**2)
+        nx, ny = -slope_x * up, -slope_y * up
+        depth = (height - x.z) * up
+        touching = depth > 0
+        normal = jnp.where(touching, jnp.maximum(k * depth - c * (v.x * nx + v.y * ny + v.z * up), 0.0), 0.0)
+        push = Vec3(normal * nx, normal * ny, normal * up)
     anchor = tuple(jnp.where(touching, a, p) for a, p in zip(anchor, (x.x, x.y)))
     tx, ty = (-k * (p - a) - c * rate for p, a, rate in zip((x.x, x.y), anchor, (v.x, v.y)))
     cap = cfg.friction_coefficient * normal
@@ -339,7 +384,20 @@ def _ground(x: Vec3, v: Vec3, anchor, cfg: PointMassConfig):
     # A slipping point drags its anchor so that the capped force is what the spring would give.
     anchor = tuple(jnp.where(slipping, p + (t + c * rate) / k, a)
                    for p, t, rate, a in zip((x.x, x.y), (tx, ty), (v.x, v.y), anchor))
-    return Vec3(tx, ty, normal), anchor
+    if push is None:
+        return Vec3(tx, ty, normal), anchor
+    return Vec3(tx + push.x, ty + push.y, push.z), anchor
+
+
+def _height(body: Vec3, geo: Geometry):
+    """(1, B) height of the cephalothorax above the ground under it."""
+    return body.z if geo.ground.flat else body.z - geo.ground.height(body.x, body.y, jnp)
+
+
+def _on_ground(feet: Vec3, geo: Geometry):
+    """(8, B) bool: feet of legs that are there, on or below the ground."""
+    touching = feet.z <= (0.0 if geo.ground.flat else geo.ground.height(feet.x, feet.y, jnp))
+    return touching if np.all(geo.present) else touching & (geo.present > 0)
 
 
 def _leg_sum(a):
@@ -348,7 +406,8 @@ def _leg_sum(a):
 
 def _muscle_energy(theta, geo: Geometry):
     """The paper's muscle energy of one tick (J), (1, B): 1/2 k x^2 from each muscle's rest length."""
-    return sum(_leg_sum(0.5 * m.stiffness * (muscle_length(t, m.radius, m.gap) - m.length_rest) ** 2)
+    driven = 1.0 if geo.driven is None else geo.driven
+    return sum(_leg_sum(driven * (0.5 * m.stiffness * (muscle_length(t, m.radius, m.gap) - m.length_rest) ** 2))
                for t, m in zip(theta, geo.muscles))
 
 
@@ -364,7 +423,7 @@ def _mechanical_energy(state, target, geo: Geometry, cfg: PointMassConfig):
                  for t, goal, m in zip(q.theta, target, geo.muscles))
     ground = 0.0
     for p, (ax, ay) in zip(x, anchor):
-        depth = jnp.maximum(-p.z, 0.0)
+        depth = jnp.maximum(geo.ground.height(p.x, p.y, jnp) - p.z, 0.0)
         touching = depth > 0
         ground += _leg_sum(depth**2 + jnp.where(touching, (p.x - ax) ** 2 + (p.y - ay) ** 2, 0.0))
     return 0.5 * kinetic + gravity + spring + 0.5 * cfg.ground_stiffness_n_per_m * ground
@@ -375,18 +434,18 @@ def _substep(state, target, geo: Geometry, cfg: PointMassConfig):
     dt = cfg.tick_s / cfg.substeps
     x, linear = jax.linearize(lambda y: _points(y, geo), q)
     v = linear(dq)
-    forces, anchor = _ground_on_every_group(x, v, anchor, cfg)
+    forces, anchor = _ground_on_every_group(x, v, anchor, geo, cfg)
     load = Points(*(f._replace(z=f.z + w) for f, w in zip(forces, geo.weight_n)))
     (generalised,) = jax.linear_transpose(linear, q)(load)
     generalised = generalised._replace(theta=tuple(
-        f + _joint_force(t, rate, goal, m, cfg)
+        f + _joint_force(t, rate, goal, m, geo.driven, cfg)
         for f, t, rate, goal, m in zip(generalised.theta, q.theta, dq.theta, target, geo.muscles)))
     dq = jax.tree.map(lambda rate, f, inertia: rate + dt * f / inertia, dq, generalised, geo.inertia)
     q = jax.tree.map(lambda coordinate, rate: coordinate + dt * rate, q, dq)
     return q, dq, anchor
 
 
-def _ground_on_every_group(x: Points, v: Points, anchor: Points, cfg: PointMassConfig):
+def _ground_on_every_group(x: Points, v: Points, anchor: Points, geo: Geometry, cfg: PointMassConfig):
     """``_ground`` on each group of points: per group on a GPU, on all 33 points at once on a CPU.
 
     The same arithmetic either way. XLA's CPU backend compiles each group's arithmetic into kernels of
@@ -395,17 +454,21 @@ def _ground_on_every_group(x: Points, v: Points, anchor: Points, cfg: PointMassC
     """
 
     def per_group(x, v, anchor):
-        forces, anchors = zip(*(_ground(*group, cfg) for group in zip(x, v, anchor)))
+        forces, anchors = zip(*(_ground(*group, geo.ground, cfg) for group in zip(x, v, anchor)))
         return Points(*forces), Points(*anchors)
 
     def at_once(x, v, anchor):
         sizes = np.cumsum([len(group[0]) for group in x])[:-1]
         every = lambda groups, parts: tuple(jnp.concatenate([g[i] for g in groups]) for i in range(parts))
-        force, anchors = _ground(Vec3(*every(x, 3)), Vec3(*every(v, 3)), every(anchor, 2), cfg)
+        force, anchors = _ground(Vec3(*every(x, 3)), Vec3(*every(v, 3)), every(anchor, 2), geo.ground, cfg)
         split = lambda parts: zip(*(jnp.split(c, sizes) for c in parts))
         return (Points(*(Vec3(*p) for p in split(force))), Points(*split(anchors)))
 
-    return jax.lax.platform_dependent(x, v, anchor, cpu=at_once, default=per_group)
+    forces, anchor = jax.lax.platform_dependent(x, v, anchor, cpu=at_once, default=per_group)
+    if np.all(geo.present):
+        return forces, anchor
+    # An amputated leg's points touch nothing.
+    return Points(forces.body, *(Vec3(*(c * geo.present for c in f)) for f in forces[1:])), anchor
 
 
 def _initial_state(geo: Geometry, cfg: PointMassConfig, batch_shape):
@@ -474,7 +537,7 @@ def _terms(tables, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True) -
         state, _ = _tick(state, _command(commands, t, cfg), geo, cfg, unrolled)
         q = state[0]
         forward, lateral = cfg.heading_frame(q.body.x, q.body.y)
-        contact = (_points(q, geo).feet.z <= 0.0).astype(jnp.float32)
+        contact = _on_ground(_points(q, geo).feet, geo).astype(jnp.float32)
         scored, starting = t >= lead, t == lead - 1
         boundary = scored & (jax.lax.rem(t - lead + 1, period) == 0)
         step = forward - tally.period_start
@@ -484,7 +547,7 @@ def _terms(tables, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True) -
         add = lambda total, value: jnp.where(scored, total + value, total)
         tally = _Tally(jnp.where(starting, forward, tally.start_forward), jnp.where(starting, lateral, tally.start_lateral),
                        jnp.where(starting, q.yaw, tally.start_yaw), add(tally.energy, _muscle_energy(q.theta, geo)),
-                       add(tally.height, q.body.z), add(tally.airborne, 1.0 - jnp.max(contact, axis=0, keepdims=True)),
+                       add(tally.height, _height(q.body, geo)), add(tally.airborne, 1.0 - jnp.max(contact, axis=0, keepdims=True)),
                        add(tally.contact, _leg_sum(contact)),
                        jnp.where(starting | boundary, forward, tally.period_start), first_step,
                        jnp.where(boundary, tally.period_sum + deviation, tally.period_sum),
@@ -505,9 +568,11 @@ def _terms(tables, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True) -
         "energy": tally.energy,
         "height_mean": tally.height / ticks,
         "airborne_fraction": tally.airborne / ticks,
-        "duty_factor": tally.contact / (ticks * N_LEGS),
+        "duty_factor": tally.contact / (ticks * float(geo.present.sum())),
         "lowest_up": jnp.ones_like(zero),
         "fallen": zero,
+        "righting_time": zero,
+        "upright_after": jnp.ones_like(zero),
         "steadiness": steadiness,
     }
     return {**{name: value[0] for name, value in terms.items()}, "smoothness": controls.smoothness(tables)}
@@ -572,9 +637,11 @@ def _drawing(cfg: PointMassConfig) -> Drawing:
     radii[FOOT_POINTS] = 0.005
     segments = np.concatenate([np.stack([chain[:-1], chain[1:]], axis=1) for chain in LEG_POINT_CHAINS])
     rgba = lambda colour, n: np.tile(np.asarray(colour, np.float32), (n, 1))
-    return Drawing(point_radii_m=radii, point_rgba=np.concatenate([rgba(BODY_RGBA, 1), rgba(LEG_RGBA, N_POINTS - 1)]),
-                   segments=segments, segment_radii_m=np.full(len(segments), 0.003, np.float32),
-                   segment_rgba=rgba(LEG_RGBA, len(segments)), foot_points=FOOT_POINTS)
+    drawing = Drawing(point_radii_m=radii, point_rgba=np.concatenate([rgba(BODY_RGBA, 1), rgba(LEG_RGBA, N_POINTS - 1)]),
+                      segments=segments, segment_radii_m=np.full(len(segments), 0.003, np.float32),
+                      segment_rgba=rgba(LEG_RGBA, len(segments)), foot_points=FOOT_POINTS)
+    leg_of_point = np.r_[-1, np.tile(np.arange(N_LEGS), 4)]
+    return disabled_look(drawing, cfg, leg_of_point, np.repeat(np.arange(N_LEGS), 4))
 
 
 class PointMassSpider:
@@ -603,6 +670,7 @@ class PointMassSpider:
             "lateral_drift": config.body_length_m,
             "heading_change": 1.0,
             "steadiness": config.body_length_m,
+            "righting_time": config.duration_s,
         }
 
     def command_for_angle(self, theta):
@@ -637,7 +705,12 @@ class PointMassSpider:
                  "mechanical_energy": np.asarray(records["mechanical_energy"])}
         return Trajectory(time_s=self.config.tick_end_s,
                           body_position_m=positions[:, 0], body_quaternion=yaw_quaternion(extra["heading"]),
-                          feet_m=feet, foot_contact=feet[..., 2] <= 0.0, points_m=positions, extra=extra)
+                          feet_m=feet, foot_contact=self.on_ground(feet), points_m=positions, extra=extra)
+
+    def on_ground(self, feet_m) -> np.ndarray:
+        """(..., 8) bool from (..., 8, 3) foot positions: on or below the ground, and not amputated."""
+        height = self.geometry.ground.height(feet_m[..., 0], feet_m[..., 1])
+        return (feet_m[..., 2] <= height) & self.geometry.present[:, 0].astype(bool)
 
 
 def load(**overrides) -> PointMassSpider:
@@ -645,6 +718,5 @@ def load(**overrides) -> PointMassSpider:
     unknown = set(overrides) - {f.name for f in dataclasses.fields(PointMassConfig)}
     if unknown:
         raise ValueError(f"unknown point-mass setting(s): {', '.join(sorted(unknown))}.")
-    # Per-muscle-type settings read back from JSON arrive as lists.
-    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
+    overrides = settings_from_json(overrides)
     return PointMassSpider(PointMassConfig(**overrides))

@@ -52,8 +52,10 @@ with contextlib.redirect_stdout(io.StringIO()):
     from mujoco import mjx
 
 from spider_mjx import controls  # noqa: E402
-from spider_mjx.models.contract import (TERM_NAMES, Drawing, ScoredWindow, Trajectory,  # noqa: E402
-                                        check_controls, period_spread, up_component, yaw_quaternion)
+from spider_mjx import terrain  # noqa: E402
+from spider_mjx.models.contract import (TERM_NAMES, Conditions, Drawing, ScoredWindow, Trajectory,  # noqa: E402
+                                        check_controls, disabled_look, period_spread, settings_from_json,
+                                        up_component, yaw_quaternion)
 from spider_mjx.models.legs import LEG_NAMES, TETRAPOD_B, is_left  # noqa: E402
 from spider_mjx.objective import UPRIGHT_MIN, Weights  # noqa: E402
 
@@ -74,8 +76,9 @@ def default_backend() -> str:
 
 
 @dataclasses.dataclass(frozen=True)
-class RigidConfig(ScoredWindow):
-    """Simulation settings of the rigid spider; the body itself lives in the MJCF."""
+class RigidConfig(ScoredWindow, Conditions):
+    """Simulation settings of the rigid spider; the body itself lives in the MJCF (``Conditions`` change it: lost
+    legs, terrain, the start pose)."""
 
     backend: str = "auto"
     """'mjx', 'mujoco', or 'auto' (mjx on a GPU, mujoco otherwise)."""
@@ -95,8 +98,17 @@ class RigidConfig(ScoredWindow):
     enough to move chaotic gaits, docs/performance.md)."""
     mjx_impl: str = "jax"
     """Physics of the mjx backend: 'jax' (MJX's own) or 'warp' (MuJoCo Warp's kernels, through NVIDIA Warp)."""
+    whole_legs_collide: bool = False
+    """Every leg capsule touches the ground, not only the tarsi and the body (a spider on its back rests on its
+    femurs and tibiae: righting needs it)."""
 
     def __post_init__(self):
+        self.check_conditions()
+        if not isinstance(self.whole_legs_collide, bool):
+            raise ValueError(f"whole_legs_collide must be true or false, got {self.whole_legs_collide!r}.")
+        if self.mjx_impl == "warp" and self.terrain != "flat":
+            raise ValueError(f"terrain {self.terrain}: mjx_impl='warp' sizes its contacts for the flat floor only; "
+                             "use mjx_impl='jax' or the mujoco backend on other terrain.")
         if self.backend not in BACKENDS + ("auto",):
             raise ValueError(f"backend must be one of mjx, mujoco, auto; got {self.backend!r}.")
         if self.mjx_impl not in MJX_IMPLS:
@@ -129,8 +141,61 @@ class RigidConfig(ScoredWindow):
         return self.ticks_per_value * self.values_per_cycle
 
 
+AMPUTATED_MASS_KG = 1e-6
+"""Mass of each capsule of an amputated leg: MuJoCo needs a moving body to have some (its joints keep the motor
+armature, so nothing divides by zero); 1 mg in a spider of about 1 kg."""
+STEP_HALF_WIDTH_M = 5.0
+
+
+def _changed_spec(config: RigidConfig) -> mujoco.MjSpec:
+    """The MJCF with the config's lost legs, whole-leg contacts and terrain applied (``Conditions``)."""
+    spec = mujoco.MjSpec.from_file(str(XML_PATH))
+    for leg in config.disabled_legs:
+        for axis in ("yaw", "pitch"):  # no force: the servo's gain and its bias are zero
+            actuator = spec.actuator(f"{leg}_{axis}")
+            actuator.gainprm[0] = 0.0
+            actuator.biasprm[1] = actuator.biasprm[2] = 0.0
+        if config.leg_loss == "amputated":
+            for segment in LEG_SEGMENTS:
+                geom = spec.geom(f"{leg}_{segment}")
+                geom.mass, geom.contype, geom.conaffinity = AMPUTATED_MASS_KG, 0, 0
+    if config.whole_legs_collide:
+        for leg in LEG_NAMES:
+            if leg in config.disabled_legs and config.leg_loss == "amputated":
+                continue
+            for segment in LEG_SEGMENTS[:-1]:
+                spec.geom(f"{leg}_{segment}").conaffinity = 1
+    ground = config.ground
+    floor = spec.geom("floor")
+    if ground.kind == "slope":
+        half = math.radians(-ground.slope_deg) / 2  # a plane rising along +x: turned about +y by -DEG
+        floor.quat = [math.cos(half), 0.0, math.sin(half), 0.0]
+    elif ground.kind == "steps":
+        for k in range(terrain.STEP_COUNT):
+            start = terrain.STEP_START_M + k * terrain.STEP_TREAD_M
+            end = terrain.STEP_START_M + terrain.STEP_COUNT * terrain.STEP_TREAD_M + 1.0
+            spec.worldbody.add_geom(
+                name=f"step{k}", type=mujoco.mjtGeom.mjGEOM_BOX, contype=1, conaffinity=0, rgba=floor.rgba,
+                size=[(end - start) / 2, STEP_HALF_WIDTH_M, ground.step_height_m / 2],
+                pos=[(start + end) / 2, 0.0, (k + 0.5) * ground.step_height_m])
+    elif ground.kind == "rough":
+        x, y = terrain.grid()
+        height = ground.height(x, y)
+        low, high = float(height.min()), float(height.max())
+        x0, x1, y0, y1 = terrain.ROUGH_EXTENT_M
+        spec.add_hfield(name="rough", nrow=x.shape[0], ncol=x.shape[1],
+                        size=[(x1 - x0) / 2, (y1 - y0) / 2, high - low, 0.05],
+                        userdata=((height - low) / (high - low)).astype(np.float32).ravel().tolist())
+        spec.worldbody.add_geom(name="rough_ground", type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="rough",
+                                contype=1, conaffinity=0, rgba=floor.rgba,
+                                pos=[(x0 + x1) / 2, (y0 + y1) / 2, low])
+        floor.pos = [0.0, 0.0, low - 0.05]  # beyond the height field's edge, the ground is its base
+    return spec
+
+
 def load_mj_model(config: RigidConfig) -> mujoco.MjModel:
-    model = mujoco.MjModel.from_xml_path(str(XML_PATH))
+    changed = config.disabled_legs or config.whole_legs_collide or config.terrain != "flat"
+    model = _changed_spec(config).compile() if changed else mujoco.MjModel.from_xml_path(str(XML_PATH))
     if config.timestep_s is not None:
         model.opt.timestep = config.timestep_s
     if config.solver_iterations is not None:
@@ -150,9 +215,9 @@ def strided(addresses):
 
 
 class Layout:
-    """Sensor slices and other indices, looked up by name once per model."""
+    """Sensor slices and other indices, looked up by name once per model, and the start and ground of its config."""
 
-    def __init__(self, model: mujoco.MjModel):
+    def __init__(self, model: mujoco.MjModel, config: RigidConfig):
         def sensor(name):
             s = model.sensor(name)
             return slice(int(s.adr[0]), int(s.adr[0]) + int(s.dim[0]))
@@ -160,6 +225,11 @@ class Layout:
         self.body_pos = sensor("body_pos")
         self.body_quat = sensor("body_quat")
         self.foot_z = strided([sensor(f"{leg}_foot_pos").start + 2 for leg in LEG_NAMES])
+        self.ground = config.ground
+        self.foot_xy = None if self.ground.flat else tuple(
+            strided([sensor(f"{leg}_foot_pos").start + i for leg in LEG_NAMES]) for i in range(2))
+        """The sensor addresses of the feet's x and of their y, read only on terrain other than flat."""
+        self.present = config.leg_present
         self.torque = strided([sensor(f"{m}_torque").start for m in MOTOR_NAMES])
         self.rate = strided([sensor(f"{m}_rate").start for m in MOTOR_NAMES])
         self.actuators = np.array([model.actuator(m).id for m in MOTOR_NAMES])
@@ -171,6 +241,7 @@ class Layout:
         self.home_qpos = np.array(model.key("home").qpos, np.float64)
         self.ctrl_low = model.actuator_ctrlrange[self.actuators, 0].astype(np.float32)
         self.ctrl_high = model.actuator_ctrlrange[self.actuators, 1].astype(np.float32)
+        self.start = start_qpos(model, self, config)
 
 
 # The helpers below take the array module ``xp`` (jax.numpy inside MJX's jitted rollout, numpy for
@@ -188,9 +259,13 @@ def _motor_work(sensors, layout: Layout, dt: float, xp):
 
 
 def _readings(sensors, layout: Layout) -> dict:
-    """What the terms read of sensor data (..., nsensor): body position and quaternion, foot heights."""
-    return {"body": sensors[..., layout.body_pos], "quat": sensors[..., layout.body_quat],
-            "foot_z": sensors[..., layout.foot_z]}
+    """What the terms read of sensor data (..., nsensor): body position and quaternion, foot heights (and, on
+    terrain other than flat, the feet's x and y)."""
+    readings = {"body": sensors[..., layout.body_pos], "quat": sensors[..., layout.body_quat],
+                "foot_z": sensors[..., layout.foot_z]}
+    if layout.foot_xy is not None:
+        readings["foot_x"], readings["foot_y"] = (sensors[..., where] for where in layout.foot_xy)
+    return readings
 
 
 def _tick_last(steps, substeps: int):
@@ -220,11 +295,22 @@ def _terms(records, table, start_body, start_quat, layout: Layout, cfg: RigidCon
     body, quat = records["body"], records["quat"]
     yaw = xp.concatenate([_yaw(start_quat, xp)[..., None], _yaw(quat, xp)], axis=-1)
     turn = xp.angle(xp.exp(1j * xp.diff(yaw, axis=-1)))
-    contact = records["foot_z"] <= layout.foot_radius + CONTACT_TOLERANCE_M
-    body_down = body[..., 2] <= layout.body_radius + CONTACT_TOLERANCE_M
+    foot_clearance, body_clearance = records["foot_z"], body[..., 2]
+    if "foot_x" in records:
+        foot_clearance = foot_clearance - layout.ground.height(records["foot_x"], records["foot_y"], xp)
+        body_clearance = body_clearance - layout.ground.height(body[..., 0], body[..., 1], xp)
+    contact = foot_clearance <= layout.foot_radius + CONTACT_TOLERANCE_M
+    if not np.all(layout.present):
+        contact = contact & xp.asarray(layout.present)
+    body_down = body_clearance <= layout.body_radius + CONTACT_TOLERANCE_M
     forward, lateral = cfg.heading_frame(body[..., 0], body[..., 1])
     start_forward, start_lateral = cfg.heading_frame(start_body[..., 0], start_body[..., 1])
-    lowest_up = xp.min(up_component(quat, xp), axis=-1)
+    up = up_component(quat, xp)
+    lowest_up = xp.min(up, axis=-1)
+    upright = up >= UPRIGHT_MIN
+    righted = xp.any(upright, axis=-1)
+    first = xp.argmax(upright, axis=-1)
+    after = xp.arange(up.shape[-1]) >= first[..., None]
     return {
         "forward_velocity": (forward[..., -1] - start_forward) / cfg.duration_s,
         "lateral_drift": lateral[..., -1] - start_lateral,
@@ -234,9 +320,12 @@ def _terms(records, table, start_body, start_quat, layout: Layout, cfg: RigidCon
         "steadiness": period_spread(forward, start_forward, cfg.scored_periods(cfg.period_ticks), cfg.period_ticks, xp),
         "energy": xp.sum(records["work"], axis=-1),
         "smoothness": controls.smoothness(table, xp),
-        "height_mean": xp.mean(body[..., 2], axis=-1),
+        "height_mean": xp.mean(body_clearance, axis=-1),
         "airborne_fraction": xp.mean(~xp.any(contact, axis=-1) & ~body_down, axis=-1),
-        "duty_factor": xp.mean(contact, axis=(-1, -2)),
+        "duty_factor": xp.mean(contact, axis=(-1, -2)) * (len(LEG_NAMES) / float(np.sum(layout.present))),
+        "righting_time": xp.where(righted, (first + 1) * cfg.tick_s, cfg.duration_s).astype(lowest_up.dtype),
+        "upright_after": xp.where(righted, xp.sum(upright & after, axis=-1) / xp.sum(after, axis=-1), 0.0
+                                  ).astype(lowest_up.dtype),
     }
 
 
@@ -251,12 +340,51 @@ def _control_steps(table, layout: Layout, cfg: RigidConfig, substeps: int, xp):
     return xp.repeat(per_tick, substeps, axis=-2)
 
 
-def start_qpos(layout: Layout, cfg: RigidConfig) -> np.ndarray:
-    """The ``home`` keyframe's qpos turned by ``start_heading_rad`` about the vertical and raised by ``start_raise_m``."""
+POSE_QUATERNIONS = {"upright": (1.0, 0.0, 0.0, 0.0), "upside-down": (0.0, 1.0, 0.0, 0.0),
+                    "on-side": (math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0)}
+"""w, x, y, z of each start pose before the heading: upside down is turned half a turn about the forward axis, on
+its side a quarter turn, left side up."""
+
+
+def pose_quaternion(cfg: RigidConfig) -> np.ndarray:
+    """The start pose's orientation (``random``: uniform over rotations, drawn from ``start_pose_seed``)."""
+    if cfg.start_pose == "random":
+        q = np.random.default_rng(cfg.start_pose_seed).normal(size=4)
+        return q / np.linalg.norm(q)
+    return np.asarray(POSE_QUATERNIONS[cfg.start_pose], np.float64)
+
+
+def ground_clearance(m: mujoco.MjModel, qpos: np.ndarray, ground: terrain.Terrain) -> float:
+    """Least height (m) of any geom that touches the ground above the ground under it, at ``qpos``."""
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(m, d)
+    floor = m.geom("floor").id
+    lowest = []
+    for g in range(m.ngeom):
+        if g == floor or not m.geom_conaffinity[g] or int(m.geom_type[g]) not in map(int, _FLOOR_CONTACTS):
+            continue
+        radius = m.geom_size[g, 0]
+        ends = [d.geom_xpos[g]] if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE else _capsule_ends(m, d, g)
+        lowest += [p[2] - radius - float(ground.height(np.float64(p[0]), np.float64(p[1]))) for p in ends]
+    return min(lowest)
+
+
+def start_qpos(m: mujoco.MjModel, layout: Layout, cfg: RigidConfig) -> np.ndarray:
+    """The ``home`` keyframe's qpos in the start pose, turned by ``start_heading_rad`` about the vertical and raised
+    by ``start_raise_m``. In another pose or on terrain other than flat it is first lifted or lowered until it
+    clears the ground under it by as much as the home pose clears flat ground."""
     qpos = layout.home_qpos.copy()
-    qpos[2] += cfg.start_raise_m
+    posed = np.zeros(4)
+    mujoco.mju_mulQuat(posed, pose_quaternion(cfg), qpos[3:7])
     turn = np.zeros(4)
-    mujoco.mju_mulQuat(turn, yaw_quaternion(cfg.start_heading_rad), qpos[3:7])
+    mujoco.mju_mulQuat(turn, yaw_quaternion(cfg.start_heading_rad), posed)
+    if cfg.start_pose != "upright" or not cfg.ground.flat:
+        home = layout.home_qpos.copy()
+        flat = ground_clearance(m, home, terrain.Terrain())
+        qpos[3:7] = turn
+        qpos[2] += flat - ground_clearance(m, qpos, cfg.ground)
+    qpos[2] += cfg.start_raise_m
     qpos[3:7] = turn
     return qpos
 
@@ -267,9 +395,11 @@ PRESETS = {
     "em-ev": Weights(energy=1.0, velocity=1.0),
     "with-eu": Weights(velocity=1.0, lateral=1.0, smoothness=1.0),
     "walk": Weights(velocity=1.0, lateral=1.0, heading=3.0, upright=10.0, steadiness=1.0),
+    "righting": Weights(velocity=0.0, righting=1.0),
 }
-"""The paper's Experiment II settings (section 4.5: velocity only, with the lateral penalty, with energy, with Eu) and
-"walk": ev-lateral with penalties on turning, falling and uneven strides (docs/results.md measures it)."""
+"""The paper's Experiment II settings (section 4.5: velocity only, with the lateral penalty, with energy, with Eu),
+"walk": ev-lateral with penalties on turning, falling and uneven strides (docs/results.md measures it), and
+"righting": the time to right the body and staying upright afterwards (with ``start_pose`` on its back or side)."""
 DEFAULT_PRESET = "walk"
 
 
@@ -285,7 +415,7 @@ class RigidSpider:
         self.config = dataclasses.replace(config, backend=backend)
         self.backend = backend
         self.mj_model = load_mj_model(self.config)
-        self.layout = Layout(self.mj_model)
+        self.layout = Layout(self.mj_model, self.config)
         self.dt = float(self.mj_model.opt.timestep)
         self.substeps = int(round(config.tick_s / self.dt))
         self.control_shape = (len(MOTOR_NAMES), config.values_per_cycle)
@@ -308,8 +438,9 @@ class RigidSpider:
             "lateral_drift": self.body_length_m,
             "heading_change": 1.0,
             "steadiness": self.body_length_m,
+            "righting_time": config.duration_s,
         }
-        self.drawing = _drawing(self.mj_model)
+        self.drawing = _drawing(self.mj_model, self.config)
         self._mjx = _mjx_functions(self.config) if backend == "mjx" else None
         self._pool = None
         # XLA may run independent host callbacks at once; the thread pool and its MjData are shared.
@@ -320,7 +451,7 @@ class RigidSpider:
         """The start (``start_qpos``) as a MuJoCo FULLPHYSICS state vector (what every rollout starts from)."""
         d = mujoco.MjData(self.mj_model)
         mujoco.mj_resetDataKeyframe(self.mj_model, d, self.mj_model.key("home").id)
-        d.qpos[:] = start_qpos(self.layout, self.config)
+        d.qpos[:] = self.layout.start
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         state = np.empty(mujoco.mj_stateSize(self.mj_model, spec))
         mujoco.mj_getState(self.mj_model, d, state, spec)
@@ -378,6 +509,11 @@ class RigidSpider:
             return self._mjx["jit_terms"](jnp.asarray(tables))
         return self._terms_c(tables)
 
+    def on_ground(self, feet_m) -> np.ndarray:
+        """(..., 8) bool from (..., 8, 3) foot tips: within 2 mm of touching the ground under them, and not amputated."""
+        clearance = feet_m[..., 2] - self.layout.ground.height(feet_m[..., 0], feet_m[..., 1])
+        return (clearance <= self.layout.foot_radius + CONTACT_TOLERANCE_M) & self.layout.present
+
     def trajectory(self, table, seconds: float | None = None) -> Trajectory:
         """Replay one (16, 4) table; ``seconds`` replaces the scored duration (the settle phase is kept before it).
 
@@ -398,7 +534,7 @@ class RigidSpider:
             time_s=self.config.tick_end_s,
             body_position_m=np.asarray(records["body"], np.float64),
             body_quaternion=np.asarray(records["quat"], np.float64), feet_m=points[:, -len(LEG_NAMES):],
-            foot_contact=np.asarray(records["foot_z"]) <= self.layout.foot_radius + CONTACT_TOLERANCE_M,
+            foot_contact=self.on_ground(points[:, -len(LEG_NAMES):]),
             points_m=points, extra={"qpos": qpos})
 
 
@@ -428,8 +564,9 @@ def leg_points(m: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
     return points
 
 
-def _drawing(m: mujoco.MjModel) -> Drawing:
-    """The MJCF's own shapes and colours: the cephalothorax sphere and every leg capsule between its ends."""
+def _drawing(m: mujoco.MjModel, conditions: Conditions) -> Drawing:
+    """The MJCF's own shapes and colours: the cephalothorax sphere and every leg capsule between its ends (amputated
+    legs left out, limp ones grey)."""
     legs = len(LEG_NAMES)
     radii = np.zeros(1 + legs * (len(LEG_SEGMENTS) + 1), np.float32)
     rgba = np.zeros((len(radii), 4), np.float32)
@@ -446,9 +583,11 @@ def _drawing(m: mujoco.MjModel) -> Drawing:
     feet = 1 + legs * len(LEG_SEGMENTS) + np.arange(legs)
     radii[feet] = m.geom(f"{LEG_NAMES[0]}_{LEG_SEGMENTS[-1]}").size[0]
     rgba[feet] = m.geom(f"{LEG_NAMES[0]}_{LEG_SEGMENTS[-1]}").rgba
-    return Drawing(point_radii_m=radii, point_rgba=rgba, segments=np.asarray(segments),
-                   segment_radii_m=np.asarray(segment_radii, np.float32),
-                   segment_rgba=np.asarray(segment_rgba, np.float32), foot_points=feet)
+    drawing = Drawing(point_radii_m=radii, point_rgba=rgba, segments=np.asarray(segments),
+                      segment_radii_m=np.asarray(segment_radii, np.float32),
+                      segment_rgba=np.asarray(segment_rgba, np.float32), foot_points=feet)
+    leg_of_point = np.r_[-1, np.tile(np.arange(legs), len(LEG_SEGMENTS) + 1)]
+    return disabled_look(drawing, conditions, leg_of_point, np.tile(np.arange(legs), len(LEG_SEGMENTS)))
 
 
 def alternating_gait(direction=1.0, yaw_rate=3.0, pitch_rate=2.0):
@@ -471,10 +610,10 @@ def terms_from_records(records, tables, layout: Layout, cfg: RigidConfig, xp):
     if lead > 0:
         start_body, start_quat = records["body"][..., lead - 1, :], records["quat"][..., lead - 1, :]
     else:
-        start = start_qpos(layout, cfg)
+        start = layout.start
         start_body = xp.broadcast_to(xp.asarray(start[:3]), records["body"].shape[:-2] + (3,))
         start_quat = xp.broadcast_to(xp.asarray(start[3:7]), records["quat"].shape[:-2] + (4,))
-    scored = {k: records[k][..., lead:, :] for k in ("body", "quat", "foot_z")}
+    scored = {k: v[..., lead:, :] for k, v in records.items() if k != "work"}
     scored["work"] = records["work"][..., lead:]
     return _terms(scored, tables, start_body, start_quat, layout, cfg, xp)
 
@@ -509,10 +648,10 @@ def warp_capacity(mj_model: mujoco.MjModel) -> tuple[int, int]:
 @functools.lru_cache(maxsize=None)
 def _mjx_functions(config: RigidConfig) -> dict:
     mj_model = load_mj_model(config)
-    layout = Layout(mj_model)
+    layout = Layout(mj_model, config)
     dt = float(mj_model.opt.timestep)
     substeps = int(round(config.tick_s / dt))
-    home = jnp.asarray(start_qpos(layout, config), jnp.float32)
+    home = jnp.asarray(layout.start, jnp.float32)
     if config.mjx_impl == "warp":
         model = _warp_model(mj_model)
         contacts, rows = warp_capacity(mj_model)
@@ -566,4 +705,4 @@ def load(**overrides) -> RigidSpider:
     unknown = set(overrides) - {f.name for f in dataclasses.fields(RigidConfig)}
     if unknown:
         raise ValueError(f"unknown rigid-spider setting(s): {', '.join(sorted(unknown))}.")
-    return RigidSpider(RigidConfig(**overrides))
+    return RigidSpider(RigidConfig(**settings_from_json(overrides)))

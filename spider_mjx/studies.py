@@ -1,0 +1,404 @@
+"""The paper's future work as studies: damage recovery, righting and terrain, each one TOML config and one command.
+
+``spider-mjx study CONFIG --out DIR`` runs every run of a study into ``DIR/<run>/`` (ordinary run
+directories, each annealed by ``spider_mjx.experiment.Run``), then writes ``DIR/study.json`` (the
+config, every run's figures, the table), ``DIR/study.md`` (the table) and ``DIR/study.png``.
+A study config is TOML::
+
+    study = "damage"               # damage | righting | terrain
+    model = "pointmass"            # or "rigid"
+    chains = 256                   # chains of every run
+    iterations = 300
+    budgets = [50, 100, 200, 300]  # iterations at which a run's best chains are validated (multiples of
+                                   # [annealing].chunk_size)
+    seed = 0
+    preset = "walk"                # the model's objective preset (righting: "righting")
+    validate_s = 20.0              # simulated seconds of every validation
+    validate_chains = 4            # lowest-energy chains validated at each budget
+    recovery_fraction = 0.8        # damage: the share of the intact validated speed to regain
+
+    [model_settings]               # fields of the model's config shared by every run
+    [annealing]                    # AnnealConfig fields shared by every run
+
+    [[cases]]                      # damage: disabled_legs and leg_loss; righting: start_pose (and
+    name = "L1 amputated"          # start_pose_seed); terrain: terrain; any other model setting too
+    disabled_legs = ["L1"]
+
+The studies:
+
+* **damage**: an ``intact`` run, then for every case a run from scratch and one warm-started from
+  the intact run's best tables (``experiment.warm_start``). At every budget the best chains are
+  validated for ``validate_s`` (``spider_mjx.validation``; the fastest straight one counts); the
+  table gives, per case, the evaluations (all chains together) and the optimisation's wall time
+  until the validated speed first reached ``recovery_fraction`` of the intact run's final one.
+* **righting** (rigid): one run per start pose with the ``righting`` objective; per run the share
+  of chains whose best table rights the body within the scored window, their median time to right,
+  the share that stays upright afterwards, and the same of every chain's best table over
+  ``validate_s``.
+* **terrain**: a ``flat`` run, then one run on every case's terrain; per terrain the validated speed
+  of the gait learned on flat ground and of the one learned on that terrain.
+
+Finished runs are kept: running the same study into the same directory again skips them (an
+unfinished run is started again from the beginning).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import shutil
+import tomllib
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from spider_mjx import experiment, models, population, runs, validation
+from spider_mjx.anneal import AnnealConfig
+from spider_mjx.experiment import RunOptions
+from spider_mjx.tables import Column, format_table
+
+STUDIES = ("damage", "righting", "terrain")
+TOP_KEYS = {"study", "model", "chains", "iterations", "budgets", "seed", "preset", "validate_s", "validate_chains",
+            "recovery_fraction", "model_settings", "annealing", "cases"}
+CASE_KEYS = {"damage": {"disabled_legs", "leg_loss"}, "righting": {"start_pose", "start_pose_seed"},
+             "terrain": {"terrain"}}
+"""The model settings that make a study's cases (a case may also give any other model setting)."""
+BASELINE = {"damage": "intact", "terrain": "flat"}
+"""The run every case of a study is compared with."""
+SMOKE = {"chains": 4, "iterations": 4, "budgets": (2, 4), "chunk_size": 2, "duration_s": 0.3, "settle_s": 0.1,
+         "warmup_s": 0.0, "validate_s": 0.5}
+RESULT_FILE = "study_run.json"
+"""Each finished run's figures, in its run directory (written last: a run without it is unfinished)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    name: str
+    settings: dict
+
+
+@dataclasses.dataclass(frozen=True)
+class StudyConfig:
+    study: str
+    model: str
+    chains: int
+    iterations: int
+    budgets: tuple[int, ...]
+    seed: int
+    preset: str
+    validate_s: float
+    validate_chains: int
+    recovery_fraction: float
+    model_settings: dict
+    annealing: dict
+    cases: tuple[Case, ...]
+
+    def model_for(self, case: Case | None = None, backend: str = "auto"):
+        """The model of a case (None: the baseline), its settings over the study's."""
+        settings = {**self.model_settings, **({} if case is None else case.settings)}
+        return population.load_model(self.model, backend, **settings)
+
+    @property
+    def annealing_config(self) -> AnnealConfig:
+        return dataclasses.replace(population.DEFAULT_ANNEALING, **{**self.annealing, "iterations": self.iterations})
+
+
+def _integer(key: str, value, least: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < least:
+        raise ValueError(f"study config key {key!r} must be an integer >= {least}, got {value!r}.")
+    return value
+
+
+def _case(raw, i: int, study: str) -> Case:
+    where = f"cases[{i}]"
+    if not isinstance(raw, dict):
+        raise ValueError(f"{where} must be a table.")
+    settings = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items() if k != "name"}
+    if not set(settings) & CASE_KEYS[study]:
+        raise ValueError(f"{where} gives none of {', '.join(sorted(CASE_KEYS[study]))}: a {study} case needs one.")
+    name = raw.get("name", " ".join(f"{k}={v}" for k, v in settings.items()))
+    if not isinstance(name, str) or not name or "/" in name or name in BASELINE.values():
+        raise ValueError(f"{where}.name must be a non-empty string without '/', other than "
+                         f"{' or '.join(BASELINE.values())}, got {name!r}.")
+    return Case(name, settings)
+
+
+def parse(text: str, smoke: bool = False, backend: str = "auto") -> StudyConfig:
+    """Validate a TOML study config (building every case's model, so a bad setting is refused here, before anything
+    compiles); any problem is one sentence naming the key."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"study config is not valid TOML: {err}.") from None
+    unknown = set(raw) - TOP_KEYS
+    if unknown:
+        raise ValueError(f"unknown key {sorted(unknown)[0]!r} in study config; allowed: {', '.join(sorted(TOP_KEYS))}.")
+    study = raw.get("study")
+    if study not in STUDIES:
+        raise ValueError(f"study config key 'study' must be one of {', '.join(STUDIES)}, got {study!r}.")
+    model = raw.get("model", "pointmass")
+    if model not in models.NAMES:
+        raise ValueError(f"study config key 'model' must be one of {', '.join(models.NAMES)}, got {model!r}.")
+    if study == "righting" and model != "rigid":
+        raise ValueError("a righting study needs model = \"rigid\": the point-mass spider's body cannot pitch or roll.")
+    chains, iterations = _integer("chains", raw.get("chains", 64)), _integer("iterations", raw.get("iterations", 300))
+    seed = _integer("seed", raw.get("seed", 0), least=0)
+    validate_chains = _integer("validate_chains", raw.get("validate_chains", 4))
+    budgets = raw.get("budgets", [iterations])
+    if not isinstance(budgets, list) or not budgets:
+        raise ValueError("study config key 'budgets' must be a non-empty list of iterations.")
+    budgets = tuple(_integer("budgets", b) for b in budgets)
+    preset = raw.get("preset", "righting" if study == "righting" else models.default_preset(model))
+    if preset not in models.presets(model):
+        raise ValueError(f"study config key 'preset': {preset!r} is not a preset of {model}; choose one of: "
+                         f"{', '.join(models.presets(model))}.")
+    numbers = {}
+    for key, default in (("validate_s", 20.0), ("recovery_fraction", 0.8)):
+        value = raw.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            raise ValueError(f"study config key {key!r} must be a positive number, got {value!r}.")
+        numbers[key] = float(value)
+    for table in ("model_settings", "annealing"):
+        if not isinstance(raw.get(table, {}), dict):
+            raise ValueError(f"study config key {table!r} must be a table.")
+    model_settings = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.get("model_settings", {}).items()}
+    annealing = dict(raw.get("annealing", {}))
+    listed = raw.get("cases", [])
+    if not isinstance(listed, list) or not listed:
+        raise ValueError("study config key 'cases' must be a non-empty array of tables ([[cases]]).")
+    cases = tuple(_case(entry, i, study) for i, entry in enumerate(listed))
+    if len({c.name for c in cases}) != len(cases):
+        raise ValueError("study config: two cases share a name.")
+    if smoke:
+        chains, iterations, budgets = SMOKE["chains"], SMOKE["iterations"], SMOKE["budgets"]
+        annealing["chunk_size"] = SMOKE["chunk_size"]
+        model_settings.update({k: SMOKE[k] for k in ("duration_s", "settle_s", "warmup_s")})
+        numbers["validate_s"] = SMOKE["validate_s"]
+    config = StudyConfig(study, model, chains, iterations, tuple(sorted(set(budgets))), seed, preset,
+                         numbers["validate_s"], min(validate_chains, chains), numbers["recovery_fraction"],
+                         model_settings, annealing, cases)
+    try:
+        annealing_config = config.annealing_config
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"study config [annealing]: {err}") from None
+    if config.budgets[-1] > iterations or any(b % annealing_config.chunk_size for b in config.budgets):
+        raise ValueError(f"study config key 'budgets' must be multiples of the chunk size "
+                         f"({annealing_config.chunk_size}) up to the iterations ({iterations}), got {list(budgets)}.")
+    for case in (None, *cases):
+        try:
+            model_of = config.model_for(case, backend)
+        except (TypeError, ValueError) as err:
+            where = "[model_settings]" if case is None else f"case {case.name!r}"
+            raise ValueError(f"study config {where}: {err}") from None
+        validation.ValidationConfig(config.validate_chains, config.validate_s, perturbed=False).check(model_of, chains)
+    return config
+
+
+def load(path: Path, smoke: bool = False, backend: str = "auto") -> StudyConfig:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"study config {path} does not exist.")
+    return parse(path.read_text(), smoke, backend)
+
+
+def _jsonable(config: StudyConfig) -> dict:
+    return json.loads(json.dumps(dataclasses.asdict(config), default=list))
+
+
+class Study:
+    """One study into its directory: its runs, each validated at its budgets."""
+
+    def __init__(self, config: StudyConfig, out: Path, backend: str = "auto", progress: bool = True,
+                 overwrite: bool = False, report: Callable[[str], None] = print):
+        self.config, self.out, self.backend, self.progress, self.report = config, Path(out), backend, progress, report
+        self.out.mkdir(parents=True, exist_ok=True)
+        saved = self.out / "study_config.json"
+        if saved.is_file() and json.loads(saved.read_text()) != _jsonable(config) and not overwrite:
+            raise ValueError(f"{self.out} holds another study (its study_config.json differs): choose another --out, "
+                             "or give --overwrite to start it again.")
+        if overwrite:
+            for child in self.out.iterdir():
+                shutil.rmtree(child) if child.is_dir() else child.unlink()
+        runs.atomic_write_json(saved, _jsonable(config))
+        self.validation = validation.ValidationConfig(config.validate_chains, config.validate_s, perturbed=False)
+
+    def options(self) -> RunOptions:
+        validate = 0 if self.config.study == "righting" else self.config.validate_chains
+        return RunOptions(progress=self.progress, rerun="off", validate_chains=validate,
+                          validate_s=self.config.validate_s, validate_perturbed=False)
+
+    def run(self, name: str, case: Case | None, init_from: Path | None = None) -> dict:
+        """One run of the study (kept if already finished): its summary, wall time and validated budgets."""
+        out = self.out / name
+        if (out / RESULT_FILE).is_file():
+            self.report(f"{name}: finished before, kept ({out})")
+            return json.loads((out / RESULT_FILE).read_text())
+        if out.exists():
+            shutil.rmtree(out)
+        config = self.config
+        model = config.model_for(case, self.backend)
+        weights = population.resolve_weights(config.model, config.preset)
+        chains = population.anneal_population(model, weights, config.chains, config.seed, "sa", config.annealing_config)
+        if init_from is not None:
+            chains = experiment.warm_start(chains, init_from)
+        self.report(f"{name}: {config.chains} chains, {config.iterations} iterations"
+                    + (f", warm-started from {init_from}" if init_from is not None else ""))
+        run = experiment.Run.start(chains, out, self.options(), report=self.report)
+        snapshots = [self._snapshot(run.state, 0.0)]
+
+        def at_budget(state, elapsed_s):
+            if int(state.iteration) in config.budgets:
+                snapshots.append(self._snapshot(state, elapsed_s))
+
+        summary = run.finish(run.optimise(at_budget))
+        space = chains.search_space
+        budgets = []
+        for snap in snapshots:
+            tables = np.asarray(space.render(snap.pop("best_x"), np)).reshape((-1,) + model.control_shape)
+            budgets.append({**snap, **self._validated(model, tables)})
+        result = {"name": name, "case": None if case is None else case.settings, "init_from": None if init_from is None
+                  else str(init_from), "summary": {k: summary[k] for k in ("best_energy", "evaluations", "wall_time_s")},
+                  "budgets": budgets}
+        if config.study == "righting":
+            result["righting"] = self._righting(model, summary, out)
+        runs.atomic_write_json(out / RESULT_FILE, result)
+        return result
+
+    def _snapshot(self, state, elapsed_s: float) -> dict:
+        """The lowest-energy chains' solutions at this point of a run, with its iteration, evaluations and time."""
+        energy = np.asarray(state.best_energy)
+        best = np.argsort(energy, kind="stable")[: self.config.validate_chains]
+        return {"iteration": int(state.iteration), "evaluations": int(np.sum(np.asarray(state.evaluations))),
+                "wall_time_s": float(elapsed_s), "best_x": np.asarray(state.best_x)[best]}
+
+    def _validated(self, model, tables) -> dict:
+        """Validated speed (BL/s) of the fastest straight (else upright, else any) of ``tables`` over validate_s."""
+        best = validation.validate(model, tables, list(range(len(tables))), [""] * len(tables), self.validation)
+        return {"validated_speed_body_lengths_per_s": best["speed_body_lengths_per_s"], "straight": best["straight"],
+                "upright": best["upright"]}
+
+    def _righting(self, model, summary, out: Path) -> dict:
+        """Righting figures of every chain's best table, over the scored window and over validate_s."""
+        tables = np.load(out / "best_controls.npz")["controls"]
+        scored = {k: np.asarray(v) for k, v in model.evaluate(tables).items()}
+        long = models.variant(model, duration_s=self.config.validate_s)
+        validated = {k: np.asarray(v) for k, v in long.evaluate(tables).items()}
+
+        def figures(terms, seconds):
+            righted = terms["righting_time"] < seconds
+            times = terms["righting_time"][righted]
+            return {"righted_fraction": float(righted.mean()),
+                    "median_time_to_right_s": float(np.median(times)) if righted.any() else None,
+                    "stays_upright_fraction": float((righted & (terms["upright_after"] >= 0.99)).mean())}
+
+        return {"scored": figures(scored, model.config.duration_s), "validated": figures(validated,
+                                                                                        self.config.validate_s)}
+
+    def validated_elsewhere(self, source: dict, model) -> dict:
+        """The validated speed on ``model`` of the best tables of the run in ``source`` (a run's result)."""
+        out = self.out / source["name"]
+        saved = np.load(out / "best_controls.npz")
+        best = np.argsort(saved["best_energy"], kind="stable")[: self.config.validate_chains]
+        return self._validated(model, saved["controls"][best])
+
+
+def reached(budgets: list[dict], target: float) -> dict | None:
+    """The first validated budget at or above ``target`` BL/s (None if none)."""
+    return next((b for b in budgets if b["validated_speed_body_lengths_per_s"] >= target), None)
+
+
+def run_study(config: StudyConfig, out: Path, backend: str = "auto", progress: bool = True, overwrite: bool = False,
+              report: Callable[[str], None] = print) -> dict:
+    """Every run of the study, then ``study.json``, ``study.md`` and ``study.png`` in ``out``; returns study.json."""
+    study = Study(config, out, backend, progress, overwrite, report)
+    results, rows = [], []
+    if config.study == "damage":
+        intact = study.run("intact", None)
+        results.append(intact)
+        target = config.recovery_fraction * intact["budgets"][-1]["validated_speed_body_lengths_per_s"]
+        for i, case in enumerate(config.cases):
+            scratch = study.run(f"case{i}-scratch", case)
+            warm = study.run(f"case{i}-warm", case, init_from=Path(out) / "intact")
+            results += [scratch, warm]
+            row = {"case": case.name, "intact_speed_body_lengths_per_s": intact["budgets"][-1][
+                "validated_speed_body_lengths_per_s"], "target_speed_body_lengths_per_s": target,
+                "damaged_start_speed_body_lengths_per_s": warm["budgets"][0]["validated_speed_body_lengths_per_s"]}
+            for kind, result in (("scratch", scratch), ("warm", warm)):
+                hit = reached(result["budgets"], target)
+                row[f"{kind}_final_speed_body_lengths_per_s"] = result["budgets"][-1]["validated_speed_body_lengths_per_s"]
+                row[f"{kind}_evaluations_to_target"] = None if hit is None else hit["evaluations"]
+                row[f"{kind}_wall_time_to_target_s"] = None if hit is None else hit["wall_time_s"]
+            rows.append(row)
+    elif config.study == "righting":
+        for i, case in enumerate(config.cases):
+            result = study.run(f"case{i}", case)
+            results.append(result)
+            r = result["righting"]
+            rows.append({"case": case.name, "chains": config.chains,
+                         **{f"{k}": v for k, v in r["scored"].items()},
+                         **{f"validated_{k}": v for k, v in r["validated"].items()},
+                         "wall_time_s": result["summary"]["wall_time_s"]})
+    else:
+        flat = study.run("flat", None)
+        results.append(flat)
+        for i, case in enumerate(config.cases):
+            own = study.run(f"case{i}", case)
+            results.append(own)
+            elsewhere = study.validated_elsewhere(flat, config.model_for(case, backend))
+            rows.append({"terrain": case.settings.get("terrain", "flat"), "case": case.name,
+                         "flat_gait_speed_body_lengths_per_s": elsewhere["validated_speed_body_lengths_per_s"],
+                         "flat_gait_straight": elsewhere["straight"],
+                         "own_gait_speed_body_lengths_per_s": own["budgets"][-1]["validated_speed_body_lengths_per_s"],
+                         "own_gait_straight": own["budgets"][-1]["straight"]})
+        rows.insert(0, {"terrain": "flat", "case": "flat",
+                        "flat_gait_speed_body_lengths_per_s": flat["budgets"][-1]["validated_speed_body_lengths_per_s"],
+                        "flat_gait_straight": flat["budgets"][-1]["straight"],
+                        "own_gait_speed_body_lengths_per_s": flat["budgets"][-1]["validated_speed_body_lengths_per_s"],
+                        "own_gait_straight": flat["budgets"][-1]["straight"]})
+    table = format_table(rows, [Column(k) for k in rows[0]])
+    record = {"config": _jsonable(config), "versions": experiment.versions(), "device": str(jax.devices()[0]),
+              "rows": rows, "runs": results}
+    runs.atomic_write_json(Path(out) / "study.json", record)
+    runs.atomic_write_bytes(Path(out) / "study.md", (table + "\n").encode())
+    _figure(config, results, Path(out) / "study.png")
+    report(table)
+    report(f"wrote {Path(out) / 'study.json'}, study.md and study.png")
+    return record
+
+
+def _figure(config: StudyConfig, results: list[dict], path: Path) -> None:
+    """Validated speed against evaluations for every run (damage and terrain), or the righted share (righting)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    if config.study == "righting":
+        names = [r["name"] for r in results]
+        cases = [c.name for c in config.cases]
+        ax.bar(np.arange(len(names)) - 0.2, [r["righting"]["scored"]["righted_fraction"] for r in results], 0.4,
+               label="rights itself (scored window)")
+        ax.bar(np.arange(len(names)) + 0.2, [r["righting"]["validated"]["stays_upright_fraction"] for r in results],
+               0.4, label=f"rights and stays upright ({config.validate_s:g} s)")
+        ax.set_xticks(np.arange(len(names)), cases)
+        ax.set_ylabel("share of chains")
+        ax.set_ylim(0, 1)
+    else:
+        for r in results:
+            label = r["name"] if r["case"] is None else f"{r['name']}"
+            ax.plot([b["evaluations"] for b in r["budgets"]],
+                    [b["validated_speed_body_lengths_per_s"] for b in r["budgets"]], "o-", label=label)
+        ax.set_xlabel("evaluations (all chains)")
+        ax.set_ylabel(f"validated speed over {config.validate_s:g} s (BL/s)")
+    ax.set_title(f"{config.study} study, {config.model} spider, {config.chains} chains")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+
