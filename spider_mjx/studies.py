@@ -119,7 +119,8 @@ def _case(raw, i: int, study: str) -> Case:
     settings = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items() if k != "name"}
     if not set(settings) & CASE_KEYS[study]:
         raise ValueError(f"{where} gives none of {', '.join(sorted(CASE_KEYS[study]))}: a {study} case needs one.")
-    name = raw.get("name", " ".join(f"{k}={v}" for k, v in settings.items()))
+    shown = lambda v: ",".join(map(str, v)) if isinstance(v, tuple) else v
+    name = raw.get("name", " ".join(f"{k}={shown(v)}" for k, v in settings.items()))
     if not isinstance(name, str) or not name or "/" in name or name in BASELINE.values():
         raise ValueError(f"{where}.name must be a non-empty string without '/', other than "
                          f"{' or '.join(BASELINE.values())}, got {name!r}.")

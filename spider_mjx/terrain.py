@@ -91,8 +91,8 @@ class Terrain:
             height = self.step_height_m * xp.minimum(done + riser, STEP_COUNT)
             return height, xp.where(climbing, self.step_height_m / STEP_RISER_M, 0.0), zero
         if self.kind == "rough":
-            kx, ky, phase, scale = (xp.asarray(a, dtype=xp.float32) if i < 3 else a
-                                    for i, a in enumerate(self.waves()))
+            dtype = np.float64 if xp is np else xp.float32  # float32 inside the jitted physics
+            kx, ky, phase, scale = (xp.asarray(a, dtype=dtype) if i < 3 else a for i, a in enumerate(self.waves()))
             argument = kx * x[..., None] + ky * y[..., None] + phase
             height = scale * xp.sum(xp.cos(argument), axis=-1)
             sine = xp.sin(argument)
