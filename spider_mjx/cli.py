@@ -174,9 +174,14 @@ class Study:
     overwrite: bool = False
     """Start the study again in a directory that holds another study (or this one), removing what it holds."""
     smoke: bool = False
-    """Shrink every run to seconds (4 chains, 4 iterations, 0.3 s rollouts, 0.5 s validations) for tests."""
+    """Shrink the study to seconds for tests: its first case only, 4 chains, 4 iterations, 0.3 s rollouts, 0.5 s
+    validations."""
     backend: Literal["auto", "mjx", "mujoco"] = "auto"
     """Simulator of the rigid model: MJX (GPU default) or MuJoCo C on every CPU thread (CPU default)."""
+    chains: int | None = None
+    """Chains of every run, replacing the config's (a smaller study for a CPU)."""
+    iterations: int | None = None
+    """Iterations of every run, replacing the config's (budgets beyond them are dropped)."""
     progress: bool = True
     """Show a progress bar for every run."""
 
@@ -398,7 +403,7 @@ def main(argv: list[str] | None = None) -> int:
         elif isinstance(command, Study):
             if command.backend != "auto" and studies.load(command.config).model != "rigid":
                 raise ValueError("--backend applies to the rigid model only.")
-            config = studies.load(command.config, command.smoke, command.backend)
+            config = studies.load(command.config, command.smoke, command.backend, command.chains, command.iterations)
             studies.run_study(config, command.out, command.backend, command.progress, command.overwrite)
         elif isinstance(command, Bench):
             bench.run(command.smoke, command.out, command.groups)

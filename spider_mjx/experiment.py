@@ -54,6 +54,7 @@ TERM_UNITS = {
     "steadiness": "m",
     "righting_time": "s",
     "upright_after": "",
+    "highest_up": "",
 }
 SUMMARY_COLUMNS = (Column("chain", "chain", "{:d}"), Column("E", "E"), Column("energy_J", "Em (J)"),
                    Column("forward_velocity_m_per_s", "vx (m/s)", "{:.4f}"),

@@ -2,7 +2,7 @@
 
     E = v1 Em / Em_ref + v2 (-vx) / v_ref + v3 Eu / Eu_ref + v4 |y| / y_ref        (the paper's eq. 4)
       + v5 |dpsi| / psi_ref + v6 fallen + v7 sd(dx) / dx_ref                       (added here)
-      + v8 (t_right / duration + 1 - upright_after)                                (righting)
+      + v8 (t_right / duration + 1 - upright_after + short)                        (righting)
 
 * Em: energy spent by the muscles or motors (J) over the scored window;
 * -vx: minus the forward speed (m/s: the body's displacement along its start heading over the
@@ -19,7 +19,9 @@
 * t_right and upright_after: the first scored time (s) at which the body's up axis is within 60
   degrees of vertical (the window's duration if it never is), and the fraction of the scored
   ticks from then on at which it still is (0 if never): a spider that starts on its back or side
-  is rewarded for righting itself soon and staying upright.
+  is rewarded for righting itself soon and staying upright; ``short`` is how far the most
+  upright moment of a body that never rights fell short of upright, (0.5 - up_max) / 1.5 (0 once it
+  rights), so that the chains that do not right themselves are still ranked by how close they came.
 
 Each term is divided by a reference magnitude of its model (``Model.term_scales``: a reference
 power times the scored duration, one body length per second, one unit of roughness per control
@@ -102,7 +104,8 @@ def combine(terms: dict, weights, scales: dict):
         jnp.abs(terms["heading_change"]) / scales["heading_change"],
         terms["fallen"],
         terms["steadiness"] / scales["steadiness"],
-        terms["righting_time"] / scales["righting_time"] + 1.0 - terms["upright_after"],
+        terms["righting_time"] / scales["righting_time"] + 1.0 - terms["upright_after"]
+        + jnp.maximum(UPRIGHT_MIN - terms["highest_up"], 0.0) / (1.0 + UPRIGHT_MIN),
     )
     # A zero weight must not let a NaN term through (0 * NaN): select instead of multiplying.
     return sum(jnp.where(w[:, i] > 0, w[:, i] * part, 0.0) for i, part in enumerate(parts))

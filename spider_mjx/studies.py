@@ -127,9 +127,11 @@ def _case(raw, i: int, study: str) -> Case:
     return Case(name, settings)
 
 
-def parse(text: str, smoke: bool = False, backend: str = "auto") -> StudyConfig:
+def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | None = None,
+          iterations: int | None = None) -> StudyConfig:
     """Validate a TOML study config (building every case's model, so a bad setting is refused here, before anything
-    compiles); any problem is one sentence naming the key."""
+    compiles); any problem is one sentence naming the key. ``chains`` and ``iterations`` replace the config's (a
+    smaller study on a CPU): budgets beyond the iterations are dropped, and the last iteration is always one."""
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -145,13 +147,20 @@ def parse(text: str, smoke: bool = False, backend: str = "auto") -> StudyConfig:
         raise ValueError(f"study config key 'model' must be one of {', '.join(models.NAMES)}, got {model!r}.")
     if study == "righting" and model != "rigid":
         raise ValueError("a righting study needs model = \"rigid\": the point-mass spider's body cannot pitch or roll.")
-    chains, iterations = _integer("chains", raw.get("chains", 64)), _integer("iterations", raw.get("iterations", 300))
+    given = {"chains": chains, "iterations": iterations}
+    for flag, value in given.items():
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise ValueError(f"--{flag} must be a positive integer, got {value!r}.")
+    chains = chains or _integer("chains", raw.get("chains", 64))
+    iterations = iterations or _integer("iterations", raw.get("iterations", 300))
     seed = _integer("seed", raw.get("seed", 0), least=0)
     validate_chains = _integer("validate_chains", raw.get("validate_chains", 4))
     budgets = raw.get("budgets", [iterations])
     if not isinstance(budgets, list) or not budgets:
         raise ValueError("study config key 'budgets' must be a non-empty list of iterations.")
     budgets = tuple(_integer("budgets", b) for b in budgets)
+    if given["iterations"] is not None:
+        budgets = tuple(b for b in budgets if b < iterations) + (iterations,)
     preset = raw.get("preset", "righting" if study == "righting" else models.default_preset(model))
     if preset not in models.presets(model):
         raise ValueError(f"study config key 'preset': {preset!r} is not a preset of {model}; choose one of: "
@@ -174,6 +183,7 @@ def parse(text: str, smoke: bool = False, backend: str = "auto") -> StudyConfig:
     if len({c.name for c in cases}) != len(cases):
         raise ValueError("study config: two cases share a name.")
     if smoke:
+        cases = cases[:1]
         chains, iterations, budgets = SMOKE["chains"], SMOKE["iterations"], SMOKE["budgets"]
         annealing["chunk_size"] = SMOKE["chunk_size"]
         model_settings.update({k: SMOKE[k] for k in ("duration_s", "settle_s", "warmup_s")})
@@ -198,11 +208,12 @@ def parse(text: str, smoke: bool = False, backend: str = "auto") -> StudyConfig:
     return config
 
 
-def load(path: Path, smoke: bool = False, backend: str = "auto") -> StudyConfig:
+def load(path: Path, smoke: bool = False, backend: str = "auto", chains: int | None = None,
+         iterations: int | None = None) -> StudyConfig:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"study config {path} does not exist.")
-    return parse(path.read_text(), smoke, backend)
+    return parse(path.read_text(), smoke, backend, chains, iterations)
 
 
 def _jsonable(config: StudyConfig) -> dict:

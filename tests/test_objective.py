@@ -12,7 +12,8 @@ SCALES = {"energy": 10.0, "forward_velocity": 0.1, "smoothness": 32.0, "lateral_
 
 def terms(**kw):
     base = {"energy": 5.0, "forward_velocity": 0.2, "smoothness": 16.0, "lateral_drift": -0.05, "heading_change": -0.4,
-            "fallen": 1.0, "steadiness": 0.02, "righting_time": 0.5, "upright_after": 0.75}
+            "fallen": 1.0, "steadiness": 0.02, "righting_time": 0.5, "upright_after": 0.75,
+            "highest_up": 1.0}
     base.update(kw)
     return {k: jnp.asarray([v], jnp.float32) for k, v in base.items()}
 
@@ -84,3 +85,12 @@ def test_micro_batches_give_the_whole_population_s_energies():
     np.testing.assert_array_equal(np.asarray(terms_split["smoothness"]), np.asarray(terms_whole["smoothness"]))
     with pytest.raises(ValueError, match="micro-batches of 3"):
         jax.jit(objective.energy_function(model, micro_batch=3))(x, w)
+
+
+def test_a_body_that_never_rights_is_ranked_by_how_close_it_came():
+    w = Weights(velocity=0.0, righting=1.0).as_array()[None]
+    never = dict(righting_time=2.0, upright_after=0.0)  # the whole window (SCALES: 2 s) on its back
+    on_back = objective.combine(terms(**never, highest_up=-1.0), w, SCALES)
+    half_way = objective.combine(terms(**never, highest_up=0.2), w, SCALES)
+    righted = objective.combine(terms(righting_time=1.0, upright_after=1.0, highest_up=0.9), w, SCALES)
+    np.testing.assert_allclose([float(on_back[0]), float(half_way[0]), float(righted[0])], [3.0, 2.2, 0.5], rtol=1e-6)

@@ -98,7 +98,7 @@ def test_the_righting_study_runs_from_one_command(tmp_path, capsys):
     out = tmp_path / "righting"
     assert cli.main(["study", "experiments/study_righting.toml", "--smoke", "--out", str(out), "--no-progress"]) == 0
     record = json.loads((out / "study.json").read_text())
-    assert [row["case"] for row in record["rows"]] == ["upside down", "on its side", "random pose"]
+    assert [row["case"] for row in record["rows"]] == ["upside down"]  # a smoke study runs its first case
     for row, run in zip(record["rows"], record["runs"]):
         assert 0.0 <= row["righted_fraction"] <= 1.0
         # The share of chains that right themselves is that of the saved best tables, re-simulated.
@@ -109,7 +109,7 @@ def test_the_righting_study_runs_from_one_command(tmp_path, capsys):
     # Run again into the same directory: every finished run is kept, nothing is annealed again.
     capsys.readouterr()
     assert cli.main(["study", "experiments/study_righting.toml", "--smoke", "--out", str(out), "--no-progress"]) == 0
-    assert capsys.readouterr().out.count("finished before, kept") == 3
+    assert capsys.readouterr().out.count("finished before, kept") == 1
 
 
 @pytest.mark.slow
@@ -119,7 +119,7 @@ def test_the_damage_and_terrain_studies_run_from_one_command(name, tmp_path):
     assert cli.main(["study", f"experiments/study_{name}.toml", "--smoke", "--out", str(out), "--no-progress"]) == 0
     record = json.loads((out / "study.json").read_text())
     config = studies.load(f"experiments/study_{name}.toml")
-    assert len(record["rows"]) == len(config.cases) + (name == "terrain")
+    assert len(record["rows"]) == 1 + (name == "terrain") and len(config.cases) > 1
     for run in record["runs"]:
         assert [b["iteration"] for b in run["budgets"]] == [0, 2, 4]
         evaluations = [b["evaluations"] for b in run["budgets"]]

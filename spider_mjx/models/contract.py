@@ -253,7 +253,8 @@ def check_controls(model, controls, batched: bool = True, unit: str = "") -> np.
 
 
 TERM_NAMES = ("forward_velocity", "lateral_drift", "heading_change", "energy", "smoothness", "height_mean",
-              "airborne_fraction", "duty_factor", "lowest_up", "fallen", "steadiness", "righting_time", "upright_after")
+              "airborne_fraction", "duty_factor", "lowest_up", "fallen", "steadiness", "righting_time", "upright_after",
+              "highest_up")
 """What every model's ``terms`` returns (units: spider_mjx.experiment.TERM_UNITS; meanings: each model's docstring)."""
 
 

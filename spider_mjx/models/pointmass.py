@@ -61,8 +61,8 @@ heading (+x unless ``start_heading_rad`` turns it), "lateral" 90 degrees to its 
     and ticks of 1/2 k x^2 with x the muscle's displacement from its rest length L(0)), smoothness
     (Eu of the table), height_mean (m, C above the ground under it), airborne_fraction (ticks with
     no foot on the ground), duty_factor (mean fraction of ticks each present foot is on the
-    ground), lowest_up, fallen, righting_time and upright_after (the body's up axis: always 1, 0,
-    0 and 1 here, since the body cannot pitch or roll), and steadiness (m, the spread of the
+    ground), lowest_up, highest_up, fallen, righting_time and upright_after (the body's up axis:
+    always 1, 1, 0, 0 and 1 here, since the body cannot pitch or roll), and steadiness (m, the spread of the
     forward displacement per control period).
 
 Lost legs and terrain (``Conditions``): an amputated leg's four points have no mass (no weight, and
@@ -570,6 +570,7 @@ def _terms(tables, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True) -
         "airborne_fraction": tally.airborne / ticks,
         "duty_factor": tally.contact / (ticks * float(geo.present.sum())),
         "lowest_up": jnp.ones_like(zero),
+        "highest_up": jnp.ones_like(zero),
         "fallen": zero,
         "righting_time": zero,
         "upright_after": jnp.ones_like(zero),

@@ -306,7 +306,7 @@ def _terms(records, table, start_body, start_quat, layout: Layout, cfg: RigidCon
     forward, lateral = cfg.heading_frame(body[..., 0], body[..., 1])
     start_forward, start_lateral = cfg.heading_frame(start_body[..., 0], start_body[..., 1])
     up = up_component(quat, xp)
-    lowest_up = xp.min(up, axis=-1)
+    lowest_up, highest_up = xp.min(up, axis=-1), xp.max(up, axis=-1)
     upright = up >= UPRIGHT_MIN
     righted = xp.any(upright, axis=-1)
     first = xp.argmax(upright, axis=-1)
@@ -316,6 +316,7 @@ def _terms(records, table, start_body, start_quat, layout: Layout, cfg: RigidCon
         "lateral_drift": lateral[..., -1] - start_lateral,
         "heading_change": xp.sum(turn, axis=-1),
         "lowest_up": lowest_up,
+        "highest_up": highest_up,
         "fallen": (lowest_up < UPRIGHT_MIN).astype(lowest_up.dtype),
         "steadiness": period_spread(forward, start_forward, cfg.scored_periods(cfg.period_ticks), cfg.period_ticks, xp),
         "energy": xp.sum(records["work"], axis=-1),
