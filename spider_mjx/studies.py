@@ -48,14 +48,13 @@ import dataclasses
 import json
 import math
 import shutil
-import tomllib
 from collections.abc import Callable
 from pathlib import Path
 
 import jax
 import numpy as np
 
-from spider_mjx import experiment, models, population, runs, validation
+from spider_mjx import experiment, models, objective, population, runs, sweep, validation
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.experiment import RunOptions
 from spider_mjx.tables import Column, format_table
@@ -132,13 +131,7 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
     """Validate a TOML study config (building every case's model, so a bad setting is refused here, before anything
     compiles); any problem is one sentence naming the key. ``chains`` and ``iterations`` replace the config's (a
     smaller study on a CPU): budgets beyond the iterations are dropped, and the last iteration is always one."""
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"study config is not valid TOML: {err}.") from None
-    unknown = set(raw) - TOP_KEYS
-    if unknown:
-        raise ValueError(f"unknown key {sorted(unknown)[0]!r} in study config; allowed: {', '.join(sorted(TOP_KEYS))}.")
+    raw = sweep.read_toml(text, TOP_KEYS, "study config")
     study = raw.get("study")
     if study not in STUDIES:
         raise ValueError(f"study config key 'study' must be one of {', '.join(STUDIES)}, got {study!r}.")
@@ -274,8 +267,6 @@ class Study:
         result = {"name": name, "case": None if case is None else case.settings, "init_from": None if init_from is None
                   else str(init_from), "summary": {k: summary[k] for k in ("best_energy", "evaluations", "wall_time_s")},
                   "budgets": budgets}
-        if config.study == "righting":
-            result["righting"] = self._righting(model, summary, out)
         runs.atomic_write_json(out / RESULT_FILE, result)
         return result
 
@@ -292,9 +283,11 @@ class Study:
         return {"validated_speed_body_lengths_per_s": best["speed_body_lengths_per_s"], "straight": best["straight"],
                 "upright": best["upright"]}
 
-    def _righting(self, model, summary, out: Path) -> dict:
-        """Righting figures of every chain's best table, over the scored window and over validate_s."""
-        tables = np.load(out / "best_controls.npz")["controls"]
+    def righting(self, result: dict, case: Case) -> dict:
+        """Righting figures of every chain's best table of a finished run, over the scored window and over
+        validate_s (re-simulated from its best_controls.npz)."""
+        model = self.config.model_for(case, self.backend)
+        tables = np.load(self.out / result["name"] / "best_controls.npz")["controls"]
         scored = {k: np.asarray(v) for k, v in model.evaluate(tables).items()}
         long = models.variant(model, duration_s=self.config.validate_s)
         validated = {k: np.asarray(v) for k, v in long.evaluate(tables).items()}
@@ -304,10 +297,12 @@ class Study:
             times = terms["righting_time"][righted]
             return {"righted_fraction": float(righted.mean()),
                     "median_time_to_right_s": float(np.median(times)) if righted.any() else None,
-                    "stays_upright_fraction": float((righted & (terms["upright_after"] >= 0.99)).mean())}
+                    "stays_upright_fraction": float((righted & (terms["upright_after"] >= 0.99)).mean()),
+                    "most_upright": float(terms["highest_up"].max())}
 
-        return {"scored": figures(scored, model.config.duration_s), "validated": figures(validated,
-                                                                                        self.config.validate_s)}
+        return {"scored": figures(scored, model.config.duration_s),
+                "validated": figures(validated, self.config.validate_s),
+                "highest_up": scored["highest_up"].tolist()}
 
     def validated_elsewhere(self, source: dict, model) -> dict:
         """The validated speed on ``model`` of the best tables of the run in ``source`` (a run's result)."""
@@ -315,6 +310,31 @@ class Study:
         saved = np.load(out / "best_controls.npz")
         best = np.argsort(saved["best_energy"], kind="stable")[: self.config.validate_chains]
         return self._validated(model, saved["controls"][best])
+
+
+COLUMNS = {
+    "damage": [Column("case"), Column("intact_speed_body_lengths_per_s", "intact BL/s", "{:.2f}"),
+               Column("target_speed_body_lengths_per_s", "target BL/s", "{:.2f}"),
+               Column("damaged_start_speed_body_lengths_per_s", "intact gait damaged", "{:.2f}"),
+               Column("scratch_final_speed_body_lengths_per_s", "scratch final", "{:.2f}"),
+               Column("scratch_evaluations_to_target", "scratch evals to target", "{:d}"),
+               Column("scratch_wall_time_to_target_s", "scratch s", "{:.1f}"),
+               Column("warm_final_speed_body_lengths_per_s", "warm final", "{:.2f}"),
+               Column("warm_evaluations_to_target", "warm evals to target", "{:d}"),
+               Column("warm_wall_time_to_target_s", "warm s", "{:.1f}")],
+    "righting": [Column("case"), Column("chains", "chains", "{:d}"), Column("righted_fraction", "righted", "{:.2f}"),
+                 Column("median_time_to_right_s", "median s to right", "{:.2f}"),
+                 Column("stays_upright_fraction", "stays upright", "{:.2f}"),
+                 Column("most_upright", "most upright", "{:.2f}"),
+                 Column("validated_righted_fraction", "righted (validated)", "{:.2f}"),
+                 Column("validated_stays_upright_fraction", "stays upright (validated)", "{:.2f}"),
+                 Column("wall_time_s", "wall s", "{:.0f}")],
+    "terrain": [Column("terrain"), Column("case"), Column("flat_gait_speed_body_lengths_per_s", "flat gait BL/s", "{:.2f}"),
+                Column("flat_gait_straight", "straight"),
+                Column("own_gait_speed_body_lengths_per_s", "own gait BL/s", "{:.2f}"),
+                Column("own_gait_straight", "straight")],
+}
+"""The printed table of each study (study.md)."""
 
 
 def reached(budgets: list[dict], target: float) -> dict | None:
@@ -348,7 +368,7 @@ def run_study(config: StudyConfig, out: Path, backend: str = "auto", progress: b
         for i, case in enumerate(config.cases):
             result = study.run(f"case{i}", case)
             results.append(result)
-            r = result["righting"]
+            r = result["righting"] = study.righting(result, case)
             rows.append({"case": case.name, "chains": config.chains,
                          **{f"{k}": v for k, v in r["scored"].items()},
                          **{f"validated_{k}": v for k, v in r["validated"].items()},
@@ -370,7 +390,7 @@ def run_study(config: StudyConfig, out: Path, backend: str = "auto", progress: b
                         "flat_gait_straight": flat["budgets"][-1]["straight"],
                         "own_gait_speed_body_lengths_per_s": flat["budgets"][-1]["validated_speed_body_lengths_per_s"],
                         "own_gait_straight": flat["budgets"][-1]["straight"]})
-    table = format_table(rows, [Column(k) for k in rows[0]])
+    table = format_table(rows, COLUMNS[config.study])
     record = {"config": _jsonable(config), "versions": experiment.versions(), "device": str(jax.devices()[0]),
               "rows": rows, "runs": results}
     runs.atomic_write_json(Path(out) / "study.json", record)
@@ -390,15 +410,14 @@ def _figure(config: StudyConfig, results: list[dict], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
     if config.study == "righting":
-        names = [r["name"] for r in results]
-        cases = [c.name for c in config.cases]
-        ax.bar(np.arange(len(names)) - 0.2, [r["righting"]["scored"]["righted_fraction"] for r in results], 0.4,
-               label="rights itself (scored window)")
-        ax.bar(np.arange(len(names)) + 0.2, [r["righting"]["validated"]["stays_upright_fraction"] for r in results],
-               0.4, label=f"rights and stays upright ({config.validate_s:g} s)")
-        ax.set_xticks(np.arange(len(names)), cases)
-        ax.set_ylabel("share of chains")
-        ax.set_ylim(0, 1)
+        for i, r in enumerate(results):
+            up = np.asarray(r["righting"]["highest_up"])
+            jitter = np.random.default_rng(i).uniform(-0.25, 0.25, len(up))
+            ax.plot(i + jitter, up, ".", alpha=0.5, label="each chain's best table" if i == 0 else None)
+        ax.axhline(objective.UPRIGHT_MIN, color="k", ls="--", lw=1, label="upright (righted above)")
+        ax.set_xticks(np.arange(len(results)), [c.name for c in config.cases])
+        ax.set_ylabel("most upright moment: up-axis component")
+        ax.set_ylim(-1.05, 1.05)
     else:
         for r in results:
             label = r["name"] if r["case"] is None else f"{r['name']}"

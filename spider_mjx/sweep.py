@@ -99,15 +99,22 @@ def _setting(raw: dict, where: str) -> Setting:
     return Setting(label, w, annealing)
 
 
-def parse(text: str, smoke: bool = False) -> SweepConfig:
-    """Validate a TOML sweep config; any problem is a ValueError naming the key."""
+def read_toml(text: str, allowed: set[str], what: str) -> dict:
+    """The top-level table of a TOML config, or one sentence (``what`` names the config) for bad TOML or a key
+    not in ``allowed``."""
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"sweep config is not valid TOML: {err}.") from None
-    unknown = set(raw) - TOP_KEYS
+        raise ValueError(f"{what} is not valid TOML: {err}.") from None
+    unknown = set(raw) - allowed
     if unknown:
-        raise ValueError(f"unknown key {sorted(unknown)[0]!r} in sweep config; allowed: {', '.join(sorted(TOP_KEYS))}.")
+        raise ValueError(f"unknown key {sorted(unknown)[0]!r} in {what}; allowed: {', '.join(sorted(allowed))}.")
+    return raw
+
+
+def parse(text: str, smoke: bool = False) -> SweepConfig:
+    """Validate a TOML sweep config; any problem is a ValueError naming the key."""
+    raw = read_toml(text, TOP_KEYS, "sweep config")
     if raw.get("model") in models.RENAMED:
         raise ValueError(f"sweep config key 'model': {raw['model']!r} is now called {models.RENAMED[raw['model']]!r}.")
     if raw.get("model") not in models.NAMES:
