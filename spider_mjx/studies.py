@@ -219,7 +219,9 @@ class Study:
     def __init__(self, config: StudyConfig, out: Path, backend: str = "auto", progress: bool = True,
                  overwrite: bool = False, report: Callable[[str], None] = print):
         self.config, self.out, self.backend, self.progress, self.report = config, Path(out), backend, progress, report
-        self.out.mkdir(parents=True, exist_ok=True)
+        if self.out.exists() and not self.out.is_dir():
+            raise ValueError(f"--out {self.out} is a file, not a study directory.")
+        runs.check_writable(self.out / "study.json", "--out", create_folder=True)
         saved = self.out / "study_config.json"
         if saved.is_file() and json.loads(saved.read_text()) != _jsonable(config) and not overwrite:
             raise ValueError(f"{self.out} holds another study (its study_config.json differs): choose another --out, "

@@ -138,3 +138,18 @@ def test_a_study_refuses_a_directory_that_holds_another(tmp_path):
     studies.Study(first, tmp_path, report=lambda _: None)
     with pytest.raises(ValueError, match="holds another study"):
         studies.Study(second, tmp_path, report=lambda _: None)
+
+
+def test_a_sweep_gives_lost_legs_and_terrain_as_model_settings_and_saves_them():
+    from spider_mjx import sweep
+
+    config = sweep.parse('model = "pointmass"\n[model_settings]\nterrain = "rough:0.005,2"\ndisabled_legs = ["R4"]\n'
+                         'leg_loss = "limp"\n[[settings]]\nvelocity = 1.0\n')
+    chains = sweep.population(config)
+    saved = json.loads(json.dumps(chains.resolved()))  # as config.json holds it
+    model = saved["model_config"]
+    assert (model["terrain"], model["disabled_legs"], model["leg_loss"]) == ("rough:0.005,2", ["R4"], "limp")
+    assert Population.from_resolved(saved).model.config == chains.model.config
+    bad = 'model = "pointmass"\n[model_settings]\nterrain = "slope:90"\n[[settings]]\nvelocity = 1.0\n'
+    with pytest.raises(ValueError, match="terrain slope:90"):
+        sweep.population(sweep.parse(bad))
