@@ -397,14 +397,16 @@ def run_study(config: StudyConfig, out: Path, backend: str = "auto", progress: b
               "rows": rows, "runs": results}
     runs.atomic_write_json(Path(out) / "study.json", record)
     runs.atomic_write_bytes(Path(out) / "study.md", (table + "\n").encode())
-    _figure(config, results, Path(out) / "study.png")
+    _figure(config, results, rows, Path(out) / "study.png")
     report(table)
     report(f"wrote {Path(out) / 'study.json'}, study.md and study.png")
     return record
 
 
-def _figure(config: StudyConfig, results: list[dict], path: Path) -> None:
-    """Validated speed against evaluations for every run (damage and terrain), or the righted share (righting)."""
+def _figure(config: StudyConfig, results: list[dict], rows: list[dict], path: Path) -> None:
+    """Validated speed against evaluations for every run of a damage study (a colour per case, dashed from
+    scratch, solid warm-started, the target dotted), the flat and own gaits' validated speed per terrain, or every
+    chain's most upright moment per start pose (righting)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -420,12 +422,24 @@ def _figure(config: StudyConfig, results: list[dict], path: Path) -> None:
         ax.set_xticks(np.arange(len(results)), [c.name for c in config.cases])
         ax.set_ylabel("most upright moment: up-axis component")
         ax.set_ylim(-1.05, 1.05)
-    else:
-        for r in results:
-            label = r["name"] if r["case"] is None else f"{r['name']}"
-            ax.plot([b["evaluations"] for b in r["budgets"]],
-                    [b["validated_speed_body_lengths_per_s"] for b in r["budgets"]], "o-", label=label)
+    elif config.study == "damage":
+        curve = lambda r: ([b["evaluations"] for b in r["budgets"]],
+                           [b["validated_speed_body_lengths_per_s"] for b in r["budgets"]])
+        ax.plot(*curve(results[0]), "o-", color="k", label="intact")
+        for i, case in enumerate(config.cases):
+            colour = f"C{i}"
+            ax.plot(*curve(results[1 + 2 * i]), "o--", color=colour, label=f"{case.name}, from scratch")
+            ax.plot(*curve(results[2 + 2 * i]), "o-", color=colour, label=f"{case.name}, warm start")
+        ax.axhline(rows[0]["target_speed_body_lengths_per_s"], color="k", ls=":", lw=1,
+                   label=f"target: {config.recovery_fraction:.0%} of intact")
         ax.set_xlabel("evaluations (all chains)")
+        ax.set_ylabel(f"validated speed over {config.validate_s:g} s (BL/s)")
+    else:
+        where = np.arange(len(rows))
+        ax.bar(where - 0.2, [r["flat_gait_speed_body_lengths_per_s"] for r in rows], 0.4, label="gait learned on flat")
+        ax.bar(where + 0.2, [r["own_gait_speed_body_lengths_per_s"] for r in rows], 0.4,
+               label="gait learned on that terrain")
+        ax.set_xticks(where, [r["case"] for r in rows], fontsize=8)
         ax.set_ylabel(f"validated speed over {config.validate_s:g} s (BL/s)")
     ax.set_title(f"{config.study} study, {config.model} spider, {config.chains} chains")
     ax.legend(fontsize=7)
