@@ -36,7 +36,7 @@ Muscles (4 per leg, 32): the paper's eq. (2) relates a muscle's length to its jo
     on its joint's angle as the generalised force -dU/dtheta (eq. (3) applied to the muscle
     length) minus the damping.
 
-Forces: gravity 9.8 m/s^2 on every point mass; the ground z = 0 under every point: a one-sided
+Forces: gravity 9.8 m/s^2 on every point mass; the ground (z = 0, or the terrain's height) under every point: a one-sided
     normal spring-damper (penetration about 1 mm under the body's weight) and Coulomb friction by
     stick-slip anchors: a point touching down is tied to its touchdown point by a tangential
     spring-damper, and slides (its anchor dragged along) when that force would exceed mu * F_n.

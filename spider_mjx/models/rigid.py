@@ -1,13 +1,16 @@
 """Experiment II: the rigid-body spider (paper section 4) in MuJoCo MJX, or in MuJoCo C.
 
 The body is ``xmls/spider.xml`` (its header documents sizes, masses, joints and motors), loaded
-unchanged by ``mujoco.MjModel`` and ``mjx.put_model``. Names are looked up, never indices.
+unchanged by ``mujoco.MjModel`` and ``mjx.put_model`` unless the config's ``Conditions`` change it
+(``_changed_spec``: lost legs lose their motors' force, and amputated ones their mass and
+contacts; terrain adds a tilted floor, boxes or a height field; ``whole_legs_collide`` lets every
+leg capsule touch the ground). Names are looked up, never indices.
 
 Control: a (16, 4) table of commanded hip angular velocities (rad/s, within the motors' control
 range), rows in actuator order (L1 yaw, L1 pitch, ..., R4 pitch), each value held 250 ms, the
 table repeating every second (one control period). The control tick is 10 ms; physics sub-steps
-at the MJCF's timestep (default 5 ms). A candidate starts in the ``home`` keyframe (turned,
-raised or phase-shifted as ``ScoredWindow`` says), settles for ``settle_s`` with zero commands,
+at the MJCF's timestep (default 5 ms). A candidate starts in the ``home`` keyframe (in the
+``start_pose``, turned, raised or phase-shifted as ``ScoredWindow`` says), settles for ``settle_s`` with zero commands,
 runs its table unscored for ``warmup_s``, then is scored over ``duration_s``.
 
 Backends (identical terms from identical sensor readings, see ``_terms``):
@@ -25,7 +28,10 @@ rad/s), height_mean (m), airborne_fraction (ticks with neither a foot nor the bo
 ground), duty_factor (mean fraction of ticks a foot is on the ground), lowest_up (the least
 vertical component of the body's up axis, 1 level, -1 upside down), fallen (1 if it went below
 ``objective.UPRIGHT_MIN``, else 0), steadiness (m, the spread of the forward displacement per
-control period). A foot is on the ground when its tip is within 2 mm of touching.
+control period), righting_time (s, the first scored tick with the body's up axis within 60
+degrees of vertical; the duration if none), upright_after (the share of scored ticks from then on
+that are upright; 0 if never) and highest_up (the most vertical the up axis got). A foot is on the
+ground when its tip is within 2 mm of touching the ground under it; heights are above it.
 """
 
 from __future__ import annotations
