@@ -43,7 +43,7 @@ def test_the_point_mass_spider_walks_slower_uphill_and_faster_downhill(pointmass
     speed = {}
     for spec in ("slope:10", "slope:-10"):
         model = models.load("pointmass", duration_s=2.0, warmup_s=0.0, terrain=spec)
-        standing = model.trajectory(np.full(model.control_shape, 0.5, np.float32), seconds=1.5)
+        standing = model.trajectory(np.full(model.control_shape, 0.5, np.float32))
         # Standing still on the slope, it rests on the ground under it and, once it has landed, does not slide.
         assert standing.foot_contact[-1].sum() >= 4
         landed = standing.time_s >= 1.0

@@ -23,7 +23,7 @@ def test_a_model_keeps_the_contract(model):
     assert model.name in models.NAMES and len(model.leg_names) == 8
     assert model.default_preset in model.presets
     assert set(model.term_scales) == {"energy", "forward_velocity", "smoothness", "lateral_drift", "heading_change",
-                                      "steadiness"}
+                                      "steadiness", "righting_time"}
     assert all(v > 0 for v in model.term_scales.values()) and model.body_length_m > 0 and model.total_mass_kg > 0
 
 
