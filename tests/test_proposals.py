@@ -238,6 +238,7 @@ def test_bad_controls_are_one_sentence(spec, said):
         controls.parse(spec, (32, 100), 0.0, 1.0)
 
 
+@pytest.mark.slow
 def test_a_checkpoint_without_the_adapted_scales_is_one_sentence_on_resume(tmp_path, capsys):
     from spider_mjx import cli, runs
 

@@ -179,6 +179,7 @@ def test_torn_checkpoint_falls_back_to_the_previous_one(reference, tmp_path, mon
     assert (out / runs.CORRUPT_CHECKPOINT).read_bytes() == torn
 
 
+@pytest.mark.slow
 def test_a_kill_during_a_checkpoint_write_resumes_exactly(reference, tmp_path, monkeypatch, capsys):
     out = tmp_path / "torn-write"
     interrupted_run(out, monkeypatch, at_iteration=6)

@@ -124,6 +124,7 @@ def test_missing_config_is_one_sentence(tmp_path, capsys):
     assert "is a directory, not a TOML file" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_sweep_killed_at_a_random_moment_resumes_bitwise(tmp_path):
     config = tmp_path / "sweep.toml"
     config.write_text(GRID.replace("iterations = 4", "iterations = 8"))
