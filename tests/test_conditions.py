@@ -147,15 +147,20 @@ def test_rigid_terrain_standing_feet_on_the_ground():
         assert 0.09 < terms["height_mean"][0] < 0.13, (spec, terms["height_mean"])
 
 
+ROUGH_DISAGREES = pytest.mark.xfail(strict=True, reason=(
+    "MJX's height-field collision (convex prisms of the cells under a geom) is not MuJoCo C's: bodies part 6.5 mm "
+    "within 0.2 s, forward velocities of full evaluations by a median 14% (docs/studies.md)"))
+
+
 @pytest.mark.slow
-def test_backends_agree_on_rough_ground():
-    c, x = (models.load("rigid", backend=b, warmup_s=0.0, terrain="rough:0.01,0") for b in ("mujoco", "mjx"))
-    rng = np.random.default_rng(1)
-    tables = np.clip(alternating_gait() + rng.normal(0, 0.2, (4, 16, 4)), c.control_low, c.control_high)
-    vc = c.evaluate(tables.astype(np.float32))["forward_velocity"]
-    vx = np.asarray(x.evaluate(tables.astype(np.float32))["forward_velocity"])
-    assert np.all(np.abs(vc) > 0.01), vc
-    np.testing.assert_allclose(vx, vc, rtol=0.05)
+@pytest.mark.parametrize("spec", ["slope:10", "steps:0.01", pytest.param("rough:0.01,0", marks=ROUGH_DISAGREES)])
+def test_backends_agree_on_qpos_over_the_first_fifth_of_a_second_on_terrain(spec):
+    kw = dict(settle_s=0.0, warmup_s=0.0, duration_s=0.2, terrain=spec)
+    c, x = models.load("rigid", backend="mujoco", **kw), models.load("rigid", backend="mjx", **kw)
+    rng = np.random.default_rng(0)
+    for table in (alternating_gait(), rng.uniform(c.control_low, c.control_high, (16, 4)).astype(np.float32)):
+        np.testing.assert_allclose(x.trajectory(table).extra["qpos"], c.trajectory(table).extra["qpos"], atol=1e-4,
+                                   rtol=0)
 
 
 @pytest.mark.parametrize("argv, says", [
