@@ -264,8 +264,14 @@ class Study:
         space = chains.search_space
         budgets = []
         for snap in snapshots:
-            tables = np.asarray(space.render(snap.pop("best_x"), np)).reshape((-1,) + model.control_shape)
-            budgets.append({**snap, **self._validated(model, tables)})
+            best_x = snap.pop("best_x")
+            if config.study == "righting":  # righting is judged from the run's best tables (``righting``)
+                budgets.append(snap)
+            elif snap["iteration"] == config.iterations:  # the run's own validation: the same chains and settings
+                budgets.append({**snap, **_walking(summary["validation"])})
+            else:
+                tables = np.asarray(space.render(best_x, np)).reshape((-1,) + model.control_shape)
+                budgets.append({**snap, **self._validated(model, tables)})
         result = {"name": name, "case": None if case is None else case.settings, "init_from": None if init_from is None
                   else str(init_from), "summary": {k: summary[k] for k in ("best_energy", "evaluations", "wall_time_s")},
                   "budgets": budgets}
@@ -275,15 +281,14 @@ class Study:
     def _snapshot(self, state, elapsed_s: float) -> dict:
         """The lowest-energy chains' solutions at this point of a run, with its iteration, evaluations and time."""
         energy = np.asarray(state.best_energy)
-        best = np.argsort(energy, kind="stable")[: self.config.validate_chains]
+        best = validation.best_chains(energy, [np.arange(len(energy))], self.config.validate_chains)
         return {"iteration": int(state.iteration), "evaluations": int(np.sum(np.asarray(state.evaluations))),
                 "wall_time_s": float(elapsed_s), "best_x": np.asarray(state.best_x)[best]}
 
     def _validated(self, model, tables) -> dict:
         """Validated speed (BL/s) of the fastest straight (else upright, else any) of ``tables`` over validate_s."""
-        best = validation.validate(model, tables, list(range(len(tables))), [""] * len(tables), self.validation)
-        return {"validated_speed_body_lengths_per_s": best["speed_body_lengths_per_s"], "straight": best["straight"],
-                "upright": best["upright"]}
+        return _walking(validation.validate(model, tables, list(range(len(tables))), [""] * len(tables),
+                                            self.validation))
 
     def righting(self, result: dict, case: Case) -> dict:
         """Righting figures of every chain's best table of a finished run, over the scored window and over
@@ -310,8 +315,15 @@ class Study:
         """The validated speed on ``model`` of the best tables of the run in ``source`` (a run's result)."""
         out = self.out / source["name"]
         saved = np.load(out / "best_controls.npz")
-        best = np.argsort(saved["best_energy"], kind="stable")[: self.config.validate_chains]
+        energy = saved["best_energy"]
+        best = validation.best_chains(energy, [np.arange(len(energy))], self.config.validate_chains)
         return self._validated(model, saved["controls"][best])
+
+
+def _walking(validated: dict) -> dict:
+    """What a study keeps of a ``validation.validate`` result: its best chain's speed, straightness, uprightness."""
+    return {"validated_speed_body_lengths_per_s": validated["speed_body_lengths_per_s"],
+            "straight": validated["straight"], "upright": validated["upright"]}
 
 
 COLUMNS = {

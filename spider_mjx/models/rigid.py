@@ -296,6 +296,13 @@ def tick_records(sensors, substeps: int, layout: Layout, dt: float, xp):
             "work": _tick_sums(_motor_work(sensors, layout, dt, xp), substeps)}
 
 
+def _feet_down(foot_clearance, layout: Layout, xp):
+    """(..., 8) bool from the feet's heights above the ground under them: within 2 mm of touching, and not
+    amputated."""
+    contact = foot_clearance <= layout.foot_radius + CONTACT_TOLERANCE_M
+    return contact if np.all(layout.present) else contact & xp.asarray(layout.present)
+
+
 def _terms(records, table, start_body, start_quat, layout: Layout, cfg: RigidConfig, xp):
     """Terms of one candidate (or a batch, leading axes) from its scored per-tick records."""
     body, quat = records["body"], records["quat"]
@@ -305,9 +312,7 @@ def _terms(records, table, start_body, start_quat, layout: Layout, cfg: RigidCon
     if "foot_x" in records:
         foot_clearance = foot_clearance - layout.ground.height(records["foot_x"], records["foot_y"], xp)
         body_clearance = body_clearance - layout.ground.height(body[..., 0], body[..., 1], xp)
-    contact = foot_clearance <= layout.foot_radius + CONTACT_TOLERANCE_M
-    if not np.all(layout.present):
-        contact = contact & xp.asarray(layout.present)
+    contact = _feet_down(foot_clearance, layout, xp)
     body_down = body_clearance <= layout.body_radius + CONTACT_TOLERANCE_M
     forward, lateral = cfg.heading_frame(body[..., 0], body[..., 1])
     start_forward, start_lateral = cfg.heading_frame(start_body[..., 0], start_body[..., 1])
@@ -519,7 +524,7 @@ class RigidSpider:
     def on_ground(self, feet_m) -> np.ndarray:
         """(..., 8) bool from (..., 8, 3) foot tips: within 2 mm of touching the ground under them, and not amputated."""
         clearance = feet_m[..., 2] - self.layout.ground.height(feet_m[..., 0], feet_m[..., 1])
-        return (clearance <= self.layout.foot_radius + CONTACT_TOLERANCE_M) & self.layout.present
+        return _feet_down(clearance, self.layout, np)
 
     def trajectory(self, table, seconds: float | None = None) -> Trajectory:
         """Replay one (16, 4) table; ``seconds`` replaces the scored duration (the settle phase is kept before it).
