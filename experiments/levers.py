@@ -3,12 +3,13 @@
 Usage (on the GPU, with the host's CPUs for MuJoCo C):
     python experiments/levers.py --out data/levers_h100.json
 
-Per variant of the simulation settings: MJX throughput at one batch size (candidate-simulated
+Per variant of the simulation settings (MJX unless the variant names the ``warp`` backend): throughput at one batch size (candidate-simulated
 seconds per second, median of 3 after a compile), and fidelity: the forward velocity of 8
 perturbed walking gaits and 8 random tables over a full evaluation, MJX with the variant against
 MuJoCo C with the DEFAULT settings (the physics we claim), against MuJoCo C with the same variant,
 and against MuJoCo C with a converged solver (Newton up to 100 iterations: the MJCF's 4 stop short
-of convergence, so this is the physics the settings approximate), plus the count of candidates
+of convergence, so this is the physics the settings approximate; a variant that changes the model itself, its step,
+foot tips, friction cone or integrator, also against converged MuJoCo C of that model), plus the count of candidates
 that one side reports unstable (NaN) and the other not.
 XLA flags (``XLA_FLAGS``) and the matmul precision (``JAX_DEFAULT_MATMUL_PRECISION``) hold for a
 whole process: run the script once per setting; the JSON records the ones it ran under.
@@ -33,7 +34,22 @@ VARIANTS = {
     "Newton 30/8 (converged)": {"solver_iterations": 30},
     "MuJoCo Warp (Newton 4/8)": {"mjx_impl": "warp"},
     "MuJoCo Warp, Newton 30/8 (converged)": {"mjx_impl": "warp", "solver_iterations": 30},
+    "Newton 8/8": {"solver_iterations": 8},
+    "sphere tips": {"foot_tips": "sphere"},
+    "Newton 8/8 + sphere tips": {"solver_iterations": 8, "foot_tips": "sphere"},
+    "warp backend (Newton 4/8)": {"backend": "warp"},
+    "warp backend, Newton 8/8": {"backend": "warp", "solver_iterations": 8},
+    "warp backend, Newton 30/8": {"backend": "warp", "solver_iterations": 30},
+    "warp, Newton 30/8 + sphere tips": {"backend": "warp", "solver_iterations": 30, "foot_tips": "sphere"},
+    "warp, Newton 30/8 + pyramidal": {"backend": "warp", "solver_iterations": 30, "cone": "pyramidal"},
+    "warp, Newton 30/8 + implicitfast": {"backend": "warp", "solver_iterations": 30, "integrator": "implicitfast"},
+    "warp, Newton 30/8 + dt 10 ms": {"backend": "warp", "solver_iterations": 30, "timestep_s": 0.01},
+    "warp, Newton 30/8 + sphere tips + dt 10 ms": {"backend": "warp", "solver_iterations": 30, "foot_tips": "sphere",
+                                                   "timestep_s": 0.01},
 }
+MODEL_LEVERS = ("timestep_s", "foot_tips", "cone", "integrator")
+"""Settings that change the physics itself (not only how far the solver gets): a variant with any of them is also
+compared with converged MuJoCo C of the same model."""
 CONVERGED_ITERATIONS = 100  # a cap the converged reference never reaches: Newton stops at its tolerance first
 
 
@@ -116,18 +132,25 @@ def main() -> None:
     tables, c_default, c_converged = c_references()
     rows = []
     for name in args.variants:
-        settings = VARIANTS[name]
-        fast = models.load("rigid", backend="mjx", duration_s=args.duration_s, **settings)
-        batch = jnp.asarray(bench.random_tables(fast, args.batch))
+        settings = dict(VARIANTS[name])
+        backend = settings.pop("backend", "mjx")
+        fast = models.load("rigid", backend=backend, duration_s=args.duration_s, **settings)
+        batch = bench.random_tables(fast, args.batch)
+        batch = jnp.asarray(batch) if backend == "mjx" else batch
         first, median = bench.timed(lambda t: fast.evaluate(t, validate=False), batch)
         steps = fast.config.simulated_ticks * fast.substeps
-        mjx_v = np.asarray(models.load("rigid", backend="mjx", **settings).evaluate(tables)["forward_velocity"])
+        mjx_v = np.asarray(models.load("rigid", backend=backend, **settings).evaluate(tables)["forward_velocity"])
         c_same = np.asarray(models.load("rigid", backend="mujoco", **settings).evaluate(tables)["forward_velocity"])
-        row = {"variant": name, "settings": settings, "batch": args.batch, "compile_s": first - median,
+        row = {"variant": name, "backend": backend, "settings": settings, "batch": args.batch,
+               "compile_s": first - median,
                "seconds": median, "candidate_sim_s_per_s": args.batch * bench.simulated_seconds(fast) / median,
                "physics_steps_per_s": args.batch * steps / median,
                "vs_c_default": compare(mjx_v, c_default), "vs_c_same_settings": compare(mjx_v, c_same),
                "vs_c_converged": compare(mjx_v, c_converged)}
+        levers = {k: v for k, v in settings.items() if k in MODEL_LEVERS}
+        if levers:
+            same_model = models.load("rigid", backend="mujoco", solver_iterations=CONVERGED_ITERATIONS, **levers)
+            row["vs_c_converged_same_model"] = compare(mjx_v, np.asarray(same_model.evaluate(tables)["forward_velocity"]))
         print(json.dumps(row), flush=True)
         rows.append(row)
         # XLA flags and the matmul precision are per process: a row says which ones it ran under.

@@ -7,6 +7,7 @@ in the same process on the same machine. Nothing here is asserted: these are mea
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import statistics
 import time
@@ -23,7 +24,7 @@ from spider_mjx.tables import format_table
 from spider_mjx.viz.plots import throughput_plot
 
 GROUPS = ("rigid", "pointmass", "annealer", "functions")
-"""The rows a bench can run: the rigid spider's (MJX and its peers), the point-mass spider's, the annealer's
+"""The rows a bench can run: the rigid spider's (MJX, MuJoCo Warp where NVIDIA Warp is installed, and their peers), the point-mass spider's, the annealer's
 throughput, and the annealer's results on standard test functions against dual_annealing and evosax's SA."""
 DEFAULT_GROUPS = GROUPS[:3]
 """What ``spider-mjx bench`` runs unless told: the throughput rows."""
@@ -67,6 +68,30 @@ def rigid_mjx_rows(batches, duration_s, repeats) -> list[dict]:
             break
         rows.append({"row": "rigid mjx", "batch": batch, "compile_s": first - median, "seconds": median,
                      "candidate_sim_s_per_s": batch * simulated_seconds(model) / median,
+                     "physics_steps_per_s": batch * steps / median})
+    return rows
+
+
+def rigid_warp_rows(batches, duration_s, repeats, **settings) -> list[dict]:
+    """The warp backend (the whole evaluation in MuJoCo Warp) by batch size, then MuJoCo Warp's own step alone at
+    the same sizes (one graph-captured ``step`` of every world, no commands or scoring: the ceiling)."""
+    model = models.load("rigid", backend="warp", duration_s=duration_s, **settings)
+    steps = model.config.simulated_ticks * model.substeps
+    rows = []
+    for batch in batches:
+        tables = random_tables(model, batch)
+        try:
+            first, median = timed(lambda t: model.evaluate(t, validate=False), tables, repeats=repeats)
+        except Exception as err:  # out of device memory: the largest batch is reached
+            rows.append({"row": "rigid warp", "batch": batch, "error": f"{type(err).__name__}: {err}"[:200]})
+            break
+        rows.append({"row": "rigid warp", "batch": batch, "compile_s": first - median, "seconds": median,
+                     "candidate_sim_s_per_s": batch * simulated_seconds(model) / median,
+                     "physics_steps_per_s": batch * steps / median})
+    rollout = model.warp_rollout()
+    for batch in batches:
+        first, median = timed(lambda: rollout.bare_steps(batch, steps), repeats=repeats)
+        rows.append({"row": "MuJoCo Warp step alone", "batch": batch, "compile_s": first - median, "seconds": median,
                      "physics_steps_per_s": batch * steps / median})
     return rows
 
@@ -178,8 +203,10 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
     threads = os.cpu_count() or 1
     if smoke:
         mjx_batches, pm_batches, duration, repeats, peer_batch, anneal_batch, iterations = [2], [1, 4], 0.05, 1, 4, 4, 2
+        warp_batches = [2]
     else:
         mjx_batches = [1, 1024, 4096, 16384, 65536]
+        warp_batches = mjx_batches[1:]
         pm_batches = [1, 4096, 16384, 65536] + ([262144] if gpu else [])
         duration, repeats, peer_batch, anneal_batch, iterations = 1.0, 3, 1024, 4096 if gpu else 64, 10
     rows = []
@@ -187,10 +214,15 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
         print(f"timing the rigid spider: MJX at {mjx_batches} candidates, then mujoco.rollout and the mujoco backend "
               f"at {peer_batch} ...", flush=True)
         rows += rigid_mjx_rows(mjx_batches, duration, repeats)
+        if importlib.util.find_spec("warp") is not None:
+            print(f"timing the rigid spider in MuJoCo Warp at {warp_batches} candidates ...", flush=True)
+            rows += rigid_warp_rows(warp_batches, duration, repeats)
+        else:
+            print("no MuJoCo Warp rows: NVIDIA Warp is not installed (pip install -e '.[warp]')", flush=True)
         rows += rigid_peer_rows(peer_batch, duration, threads)
-        peer = rows[-2]["physics_steps_per_s"]
+        peer = next(row for row in rows if row["row"].startswith("mujoco.rollout"))["physics_steps_per_s"]
         for row in rows:
-            if row["row"] == "rigid mjx" and "physics_steps_per_s" in row:
+            if row["row"] in ("rigid mjx", "rigid warp", "MuJoCo Warp step alone") and "physics_steps_per_s" in row:
                 row["ratio_to_mujoco_rollout"] = row["physics_steps_per_s"] / peer
     if "pointmass" in groups:
         print(f"timing the point-mass spider at {pm_batches} candidates ...", flush=True)

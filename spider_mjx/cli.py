@@ -54,8 +54,9 @@ class AnnealFlags(AnnealConfig):
 class RunFlags:
     """The flags that ``anneal`` and ``sweep`` share: simulator, reporting, checkpoints, several processes."""
 
-    backend: Literal["auto", "mjx", "mujoco"] = "auto"
-    """Simulator of the rigid model: MJX (GPU default) or MuJoCo C on every CPU thread (CPU default)."""
+    backend: Literal["auto", "mjx", "mujoco", "warp"] = "auto"
+    """Simulator of the rigid model: MJX (GPU default), MuJoCo C on every CPU thread (CPU default), or MuJoCo Warp
+    (the whole evaluation in Warp kernels; needs the [warp] extra)."""
     options: Annotated[RunOptions, tyro.conf.arg(name="")] = RunOptions()
     coordinator_address: str | None = None
     """Multi-process run: host:port of process 0 (else read from the environment, e.g. SLURM)."""
@@ -176,8 +177,9 @@ class Study:
     smoke: bool = False
     """Shrink the study to seconds for tests: its first case only, 4 chains, 4 iterations, 0.3 s rollouts, 0.5 s
     validations."""
-    backend: Literal["auto", "mjx", "mujoco"] = "auto"
-    """Simulator of the rigid model: MJX (GPU default) or MuJoCo C on every CPU thread (CPU default)."""
+    backend: Literal["auto", "mjx", "mujoco", "warp"] = "auto"
+    """Simulator of the rigid model: MJX (GPU default), MuJoCo C on every CPU thread (CPU default), or MuJoCo Warp
+    (the whole evaluation in Warp kernels; needs the [warp] extra)."""
     chains: int | None = None
     """Chains of every run, replacing the config's (a smaller study for a CPU)."""
     iterations: int | None = None
@@ -328,7 +330,7 @@ def renamed_value(argv: list[str]) -> str | None:
         if flag == "--model":
             value = value or (argv[i + 1] if i + 1 < len(argv) else "")
             if value in models.RENAMED:
-                return f"--model {value} is now --model {models.RENAMED[value]} (--backend mjx|mujoco picks its simulator)."
+                return f"--model {value} is now --model {models.RENAMED[value]} (--backend mjx|mujoco|warp picks its simulator)."
     return None
 
 

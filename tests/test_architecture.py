@@ -35,6 +35,10 @@ def layers() -> tuple[dict, dict]:
     return of, allowed
 
 
+IMPORTED_WHERE_USED = {"spider_mjx.models.warp_rollout"}
+"""Package modules whose import needs an optional extra (NVIDIA Warp), imported where they are first used."""
+
+
 def package_imports(path: Path) -> list[tuple[str, bool, int]]:
     """(imported package module, inside a function?, line) of every import of the package in a file."""
     tree = ast.parse(path.read_text())
@@ -68,7 +72,7 @@ def test_imports_keep_to_the_layers_and_none_sits_in_a_function():
     for name, path in MODULES.items():
         for target, in_function, line in package_imports(path):
             where = f"{path.relative_to(ROOT)}:{line} imports {target}"
-            if in_function:
+            if in_function and target not in IMPORTED_WHERE_USED:
                 problems.append(f"{where} inside a function")
             if target == "spider_mjx" or name == "spider_mjx":
                 continue

@@ -158,10 +158,12 @@ def test_warp_buffers_hold_every_contact_a_rollout_makes(rigid_c):
     assert 0 < most_contacts <= contacts and 0 < most_rows <= rows
 
 
-def test_warp_physics_agrees_with_mujoco_c_once_the_solver_converges():
+@pytest.mark.slow
+def test_mjx_on_warp_agrees_with_mujoco_c_once_the_solver_converges():
     pytest.importorskip("warp")
-    # At the MJCF's 4 Newton iterations the solver stops short of convergence and MuJoCo Warp's solver, which is
-    # not MuJoCo C's step for step, ends elsewhere (README); converged, the three implementations agree.
+    # MJX's own FFI path to MuJoCo Warp (mjx_impl='warp'; tests/test_warp.py checks the warp backend). At the MJCF's
+    # 4 Newton iterations the solver stops short of convergence and MuJoCo Warp's solver, which is not MuJoCo C's
+    # step for step, ends elsewhere (docs/performance.md); converged, the three implementations agree.
     kw = dict(duration_s=0.5, warmup_s=0.0, solver_iterations=30)
     c, w = models.load("rigid", backend="mujoco", **kw), models.load("rigid", backend="mjx", mjx_impl="warp", **kw)
     rng = np.random.default_rng(0)

@@ -25,7 +25,7 @@ def check_name(name: str) -> str:
     """``name`` if it names a model, else ValueError in one sentence (naming the new name of an old one)."""
     if name in RENAMED:
         raise ValueError(f"the model {name!r} is now called {RENAMED[name]!r}: use --model {RENAMED[name]} "
-                         f"(and --backend mjx|mujoco for its simulator).")
+                         f"(and --backend mjx|mujoco|warp for its simulator).")
     if name not in _REGISTRY:
         raise ValueError(f"unknown model {name!r}; choose one of: {', '.join(NAMES)}.")
     return name

@@ -15,10 +15,16 @@ runs its table unscored for ``warmup_s``, then is scored over ``duration_s``.
 
 Backends (identical terms from identical sensor readings, see ``_terms``):
 * ``mjx``: ``jax.vmap`` over candidates of a ``lax.scan`` of ``mjx.step`` (GPU or CPU), with MJX's
-  own JAX physics (``mjx_impl='jax'``) or MuJoCo Warp's kernels (``mjx_impl='warp'``, needs
-  ``warp-lang``);
-* ``mujoco``: MuJoCo C through ``mujoco.rollout`` on all CPU threads (inside a jitted caller it
-  runs through ``jax.pure_callback``).
+  own JAX physics (``mjx_impl='jax'``) or MuJoCo Warp's kernels called once per step through JAX's
+  FFI (``mjx_impl='warp'``, needs ``warp-lang``);
+* ``warp``: the whole evaluation inside MuJoCo Warp (``warp_rollout``: commands written and terms
+  summed by Warp kernels, one CUDA graph per control tick on a GPU; needs ``warp-lang``; flat ground);
+* ``mujoco``: MuJoCo C through ``mujoco.rollout`` on all CPU threads.
+The ``mujoco`` and ``warp`` backends run inside a jitted caller through ``jax.pure_callback``.
+
+Model levers (each changes the MJCF for every backend alike, so they still agree): ``foot_tips='sphere'`` (each
+tarsus touches the ground only with a sphere at its tip, one contact instead of a capsule's two), ``cone``
+(friction cone), ``integrator``, ``timestep_s`` and the solver's iterations.
 
 Terms (scored window; "forward" is the start heading, +x unless ``start_heading_rad`` turns it,
 "lateral" 90 degrees to its left): forward_velocity (m/s, the cephalothorax's forward displacement
@@ -70,8 +76,11 @@ MOTOR_NAMES = tuple(f"{leg}_{axis}" for leg in LEG_NAMES for axis in ("yaw", "pi
 ROOT_BODY = "cephalothorax"
 LEG_SEGMENTS = ("femur", "tibia", "tarsus")
 CONTACT_TOLERANCE_M = 0.002
-BACKENDS = ("mjx", "mujoco")
+BACKENDS = ("mjx", "mujoco", "warp")
 MJX_IMPLS = ("jax", "warp")
+FOOT_TIPS = ("capsule", "sphere")
+CONES = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
+INTEGRATORS = {"Euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
 # Most contacts MuJoCo generates between the floor plane and one geom, by geom type.
 _FLOOR_CONTACTS = {mujoco.mjtGeom.mjGEOM_SPHERE: 1, mujoco.mjtGeom.mjGEOM_CAPSULE: 2}
 
@@ -87,7 +96,7 @@ class RigidConfig(ScoredWindow, Conditions):
     legs, terrain, the start pose)."""
 
     backend: str = "auto"
-    """'mjx', 'mujoco', or 'auto' (mjx on a GPU, mujoco otherwise)."""
+    """'mjx', 'mujoco', 'warp' (the whole evaluation in MuJoCo Warp), or 'auto' (mjx on a GPU, mujoco otherwise)."""
     seconds_per_value: float = 0.25
     values_per_cycle: int = 4
     timestep_s: float | None = None
@@ -95,6 +104,12 @@ class RigidConfig(ScoredWindow, Conditions):
     solver_iterations: int | None = None
     """Newton iterations; None keeps the MJCF's."""
     line_search_iterations: int | None = None
+    foot_tips: str = "capsule"
+    """What of a tarsus touches the ground: the whole 'capsule' (the MJCF's), or only a 'sphere' at its tip."""
+    cone: str | None = None
+    """Friction cone, 'elliptic' or 'pyramidal'; None keeps the MJCF's (elliptic)."""
+    integrator: str | None = None
+    """'Euler' or 'implicitfast'; None keeps the MJCF's (Euler)."""
     reference_power_w: float = 2.0
     """Objective reference: about the motor power of a random table (W)."""
     threads: int | None = None
@@ -112,15 +127,20 @@ class RigidConfig(ScoredWindow, Conditions):
         self.check_conditions()
         if not isinstance(self.whole_legs_collide, bool):
             raise ValueError(f"whole_legs_collide must be true or false, got {self.whole_legs_collide!r}.")
-        if self.mjx_impl == "warp" and self.terrain != "flat":
-            raise ValueError(f"terrain {self.terrain}: mjx_impl='warp' sizes its contacts for the flat floor only; "
-                             "use mjx_impl='jax' or the mujoco backend on other terrain.")
         if self.backend not in BACKENDS + ("auto",):
-            raise ValueError(f"backend must be one of mjx, mujoco, auto; got {self.backend!r}.")
+            raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, auto; got {self.backend!r}.")
         if self.mjx_impl not in MJX_IMPLS:
             raise ValueError(f"mjx_impl must be one of {', '.join(MJX_IMPLS)}; got {self.mjx_impl!r}.")
-        if self.mjx_impl == "warp" and importlib.util.find_spec("warp") is None:
-            raise ValueError("mjx_impl='warp' needs NVIDIA Warp: pip install -e '.[warp]' (the warp-lang package).")
+        for name, choices in (("foot_tips", FOOT_TIPS), ("cone", CONES), ("integrator", INTEGRATORS)):
+            value = getattr(self, name)
+            if value is not None and value not in choices:
+                raise ValueError(f"{name} must be one of {', '.join(choices)}; got {value!r}.")
+        on_warp = "backend='warp'" if self.backend == "warp" else "mjx_impl='warp'" if self.mjx_impl == "warp" else None
+        if on_warp and self.terrain != "flat":
+            raise ValueError(f"terrain {self.terrain}: {on_warp} sizes its contacts for the flat floor only; "
+                             "use the mjx backend (mjx_impl='jax') or the mujoco backend on other terrain.")
+        if on_warp and importlib.util.find_spec("warp") is None:
+            raise ValueError(f"{on_warp} needs NVIDIA Warp: pip install -e '.[warp]' (the warp-lang package).")
         self.check_window()
         for name in ("seconds_per_value", "reference_power_w"):
             value = getattr(self, name)
@@ -165,6 +185,15 @@ def _changed_spec(config: RigidConfig) -> mujoco.MjSpec:
             for segment in LEG_SEGMENTS:
                 geom = spec.geom(f"{leg}_{segment}")
                 geom.mass, geom.contype, geom.conaffinity = AMPUTATED_MASS_KG, 0, 0
+    if config.foot_tips == "sphere":
+        for leg in LEG_NAMES:
+            tarsus = spec.geom(f"{leg}_tarsus")
+            touches = not (leg in config.disabled_legs and config.leg_loss == "amputated")
+            spec.body(f"{leg}_leg").add_geom(
+                name=f"{leg}_tip", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[tarsus.size[0], 0, 0],
+                pos=spec.site(f"{leg}_foot").pos, mass=0.0, contype=0, conaffinity=int(touches),
+                condim=tarsus.condim, friction=tarsus.friction, rgba=tarsus.rgba)
+            tarsus.conaffinity = 0
     if config.whole_legs_collide:
         for leg in LEG_NAMES:
             if leg in config.disabled_legs and config.leg_loss == "amputated":
@@ -200,8 +229,12 @@ def _changed_spec(config: RigidConfig) -> mujoco.MjSpec:
 
 
 def load_mj_model(config: RigidConfig) -> mujoco.MjModel:
-    changed = config.disabled_legs or config.whole_legs_collide or config.terrain != "flat"
+    changed = config.disabled_legs or config.whole_legs_collide or config.terrain != "flat" or config.foot_tips != "capsule"
     model = _changed_spec(config).compile() if changed else mujoco.MjModel.from_xml_path(str(XML_PATH))
+    if config.cone is not None:
+        model.opt.cone = CONES[config.cone]
+    if config.integrator is not None:
+        model.opt.integrator = INTEGRATORS[config.integrator]
     if config.timestep_s is not None:
         model.opt.timestep = config.timestep_s
     if config.solver_iterations is not None:
@@ -432,8 +465,8 @@ class RigidSpider:
         self.substeps = int(round(config.tick_s / self.dt))
         self.control_shape = (len(MOTOR_NAMES), config.values_per_cycle)
         self.period_ticks = config.period_ticks
-        # Gaits found in MJX are checked against MuJoCo C.
-        self.reference_simulator = {"backend": "mujoco"} if backend == "mjx" else {}
+        # Gaits found in MJX or MuJoCo Warp are checked against MuJoCo C.
+        self.reference_simulator = {"backend": "mujoco"} if backend != "mujoco" else {}
         # Every motor shares one symmetric range in the MJCF: the annealer's scalar bounds.
         self.control_low = float(self.layout.ctrl_low.min())
         self.control_high = float(self.layout.ctrl_high.max())
@@ -454,6 +487,7 @@ class RigidSpider:
         }
         self.drawing = _drawing(self.mj_model, self.config)
         self._mjx = _mjx_functions(self.config) if backend == "mjx" else None
+        self._warp = None  # the warp backend's WarpRollout, made at its first use (it allocates on the device)
         self._pool = None
         # XLA may run independent host callbacks at once; the thread pool and its MjData are shared.
         self._pool_lock = threading.Lock()
@@ -485,11 +519,24 @@ class RigidSpider:
                 atexit.register(self._pool.close)
             return self._pool.rollout(self.mj_model, self._datas, np.tile(self._state0, (ctrl.shape[0], 1)), ctrl)
 
+    def warp_rollout(self):
+        """The warp backend's ``warp_rollout.WarpRollout`` of this spider (made once, at the first call)."""
+        with self._pool_lock:
+            if self._warp is None:
+                # Its kernels need NVIDIA Warp when it is imported: the one module imported where it is first used.
+                from spider_mjx.models import warp_rollout
+
+                scoring = warp_rollout.Scoring(**warp_scoring(self.mj_model, self.layout, self.config))
+                self._warp = warp_rollout.WarpRollout(self.mj_model, scoring, *warp_capacity(self.mj_model))
+            return self._warp
+
     def physics_steps(self, tables) -> tuple[np.ndarray, np.ndarray]:
         """qpos (B, steps, nq) and every sensor (B, steps, nsensor) at every physics step of a batch of tables."""
         tables = check_controls(self, tables, unit=" rad/s")
         if self.backend == "mjx":
             return tuple(np.asarray(a) for a in jax.device_get(self._mjx["batch_physics_steps"](jnp.asarray(tables))))
+        if self.backend == "warp":
+            return self.warp_rollout().physics_steps(tables)
         states, sensors = self._rollout_c(tables)
         return states[:, :, 1 : 1 + self.mj_model.nq], sensors  # FULLPHYSICS state: time, qpos, qvel, ...
 
@@ -512,14 +559,20 @@ class RigidSpider:
             return self._mjx["terms"](controls_batch)
         batch = controls_batch.shape[0]
         shapes = {k: jax.ShapeDtypeStruct((batch,), jnp.float32) for k in TERM_NAMES}
-        return jax.pure_callback(self._terms_c, shapes, controls_batch, vmap_method="sequential")
+        return jax.pure_callback(self._host_terms, shapes, controls_batch, vmap_method="sequential")
+
+    def _host_terms(self, tables) -> dict:
+        """Terms of the backends outside JAX: MuJoCo Warp's kernels or MuJoCo C."""
+        if self.backend == "warp":
+            return self.warp_rollout().terms(np.asarray(tables, np.float32))
+        return self._terms_c(tables)
 
     def evaluate(self, controls_batch, validate: bool = True) -> dict:
-        """The compiled terms of a batch (MJX's jit, or MuJoCo C); ``validate`` checks shape and bounds first."""
+        """The terms of a batch (MJX's jit, MuJoCo Warp or MuJoCo C); ``validate`` checks shape and bounds first."""
         tables = check_controls(self, controls_batch, unit=" rad/s") if validate else controls_batch
         if self.backend == "mjx":
             return self._mjx["jit_terms"](jnp.asarray(tables))
-        return self._terms_c(tables)
+        return self._host_terms(np.asarray(tables))
 
     def on_ground(self, feet_m) -> np.ndarray:
         """(..., 8) bool from (..., 8, 3) foot tips: within 2 mm of touching the ground under them, and not amputated."""
@@ -641,6 +694,23 @@ def _warp_model(mj_model: mujoco.MjModel):
     model = mjx.put_model(mj_model, impl="warp")
     quiet = model.opt._impl.replace(warn_overflow=int(OverflowType.ALL & ~OverflowType.ITERATIONS))
     return model.replace(opt=model.opt.replace(_impl=quiet))
+
+
+def warp_scoring(mj_model: mujoco.MjModel, layout: Layout, cfg: RigidConfig) -> dict:
+    """The fields of ``warp_rollout.Scoring``: what its kernels score a candidate with (sensor addresses, sizes, the
+    window)."""
+    address = np.arange(mj_model.nsensordata)
+    dt = float(mj_model.opt.timestep)
+    return dict(
+        substeps=int(round(cfg.tick_s / dt)), dt_s=dt, window=ScoredWindow(**{
+            f.name: getattr(cfg, f.name) for f in dataclasses.fields(ScoredWindow)}),
+        ticks_per_value=cfg.ticks_per_value, values_per_cycle=cfg.values_per_cycle, period_ticks=cfg.period_ticks,
+        body_pos=layout.body_pos.start, body_quat=layout.body_quat.start,
+        foot_z=tuple(int(a) for a in address[layout.foot_z]), present=tuple(bool(p) for p in np.broadcast_to(
+            layout.present, (len(LEG_NAMES),))), torque=tuple(int(a) for a in address[layout.torque]),
+        rate=tuple(int(a) for a in address[layout.rate]), motor_of_actuator=tuple(int(i) for i in layout.motor_of_actuator),
+        foot_down_m=layout.foot_radius + CONTACT_TOLERANCE_M, body_down_m=layout.body_radius + CONTACT_TOLERANCE_M,
+        upright_min=float(UPRIGHT_MIN), start_qpos=tuple(float(q) for q in layout.start))
 
 
 def warp_capacity(mj_model: mujoco.MjModel) -> tuple[int, int]:
