@@ -23,10 +23,11 @@ from spider_mjx import anneal, function_benchmark, models, objective, runs
 from spider_mjx.tables import format_table
 from spider_mjx.viz.plots import throughput_plot
 
-GROUPS = ("rigid", "pointmass", "annealer", "functions")
-"""The rows a bench can run: the rigid spider's (MJX, MuJoCo Warp where NVIDIA Warp is installed, and their peers), the point-mass spider's, the annealer's
+GROUPS = ("rigid", "warp", "pointmass", "annealer", "functions")
+"""The rows a bench can run: the rigid spider's on MJX, on MuJoCo Warp (where NVIDIA Warp is installed; with MuJoCo
+Warp's own step as the ceiling), either with its peers (mujoco.rollout and our mujoco backend), the point-mass spider's, the annealer's
 throughput, and the annealer's results on standard test functions against dual_annealing and evosax's SA."""
-DEFAULT_GROUPS = GROUPS[:3]
+DEFAULT_GROUPS = GROUPS[:4]
 """What ``spider-mjx bench`` runs unless told: the throughput rows."""
 
 # Peak memory bandwidth (bytes/s) by device kind, for the point-mass row's fraction.
@@ -211,14 +212,16 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
         duration, repeats, peer_batch, anneal_batch, iterations = 1.0, 3, 1024, 4096 if gpu else 64, 10
     rows = []
     if "rigid" in groups:
-        print(f"timing the rigid spider: MJX at {mjx_batches} candidates, then mujoco.rollout and the mujoco backend "
-              f"at {peer_batch} ...", flush=True)
+        print(f"timing the rigid spider on MJX at {mjx_batches} candidates ...", flush=True)
         rows += rigid_mjx_rows(mjx_batches, duration, repeats)
+    if "warp" in groups:
         if importlib.util.find_spec("warp") is not None:
             print(f"timing the rigid spider in MuJoCo Warp at {warp_batches} candidates ...", flush=True)
             rows += rigid_warp_rows(warp_batches, duration, repeats)
         else:
             print("no MuJoCo Warp rows: NVIDIA Warp is not installed (pip install -e '.[warp]')", flush=True)
+    if "rigid" in groups or "warp" in groups:
+        print(f"timing mujoco.rollout and the mujoco backend at {peer_batch} candidates ...", flush=True)
         rows += rigid_peer_rows(peer_batch, duration, threads)
         peer = next(row for row in rows if row["row"].startswith("mujoco.rollout"))["physics_steps_per_s"]
         for row in rows:

@@ -229,8 +229,10 @@ class Bench:
     """Every row at a tiny size (seconds on a CPU): for tests, not for numbers."""
     out: Path | None = Path("runs/bench.json")
     """Where the JSON of every row goes (None: print only)."""
-    groups: tuple[Literal["rigid", "pointmass", "annealer", "functions"], ...] = bench.DEFAULT_GROUPS
-    """Which rows to run: the rigid spider's (MJX and its peers), the point-mass spider's, the annealer's throughput;
+    groups: tuple[Literal["rigid", "warp", "pointmass", "annealer", "functions"], ...] = bench.DEFAULT_GROUPS
+    """Which rows to run: the rigid spider's on MJX, on MuJoCo Warp (with its own step alone as the ceiling; needs
+    the [warp] extra), either with its peers (mujoco.rollout, our mujoco backend), the point-mass spider's, the
+    annealer's throughput;
     functions: the annealer against scipy's dual_annealing and evosax's SA on standard test functions (64 chains,
     20,000 evaluations each, 10 and 30 dimensions; minutes on a CPU)."""
 
