@@ -40,6 +40,7 @@ VARIANTS = {
     "warp backend (Newton 4/8)": {"backend": "warp"},
     "warp backend, Newton 8/8": {"backend": "warp", "solver_iterations": 8},
     "warp backend, Newton 30/8": {"backend": "warp", "solver_iterations": 30},
+    "warp, Newton 8/8 + sphere tips": {"backend": "warp", "solver_iterations": 8, "foot_tips": "sphere"},
     "warp, Newton 30/8 + sphere tips": {"backend": "warp", "solver_iterations": 30, "foot_tips": "sphere"},
     "warp, Newton 30/8 + pyramidal": {"backend": "warp", "solver_iterations": 30, "cone": "pyramidal"},
     "warp, Newton 30/8 + implicitfast": {"backend": "warp", "solver_iterations": 30, "integrator": "implicitfast"},
@@ -66,7 +67,8 @@ def compare(a: np.ndarray, b: np.ndarray) -> dict:
     finite = np.isfinite(a) & np.isfinite(b)
     walking = finite[:8]
     rel = np.abs(a[:8] - b[:8])[walking] / np.maximum(np.abs(b[:8][walking]), 1e-3)
-    return {"walking_max_rel_error": float(rel.max()) if rel.size else None,
+    return {"walking_max_abs_error_m_per_s": float(np.abs(a[:8] - b[:8])[walking].max()) if walking.any() else None,
+            "walking_max_rel_error": float(rel.max()) if rel.size else None,
             "walking_median_rel_error": float(np.median(rel)) if rel.size else None,
             "random_max_abs_error_m_per_s": float(np.abs(a[8:] - b[8:])[finite[8:]].max()) if finite[8:].any() else None,
             "unstable_disagreements": int(np.sum(np.isfinite(a) != np.isfinite(b)))}
@@ -120,6 +122,8 @@ def main() -> None:
     parser.add_argument("--duration-s", type=float, default=1.5, help="scored seconds of the throughput rows")
     parser.add_argument("--variants", nargs="*", default=list(VARIANTS))
     parser.add_argument("--out", type=Path, default=Path("runs/levers.json"))
+    parser.add_argument("--fidelity-only", action="store_true",
+                        help="skip the throughput rows (fidelity needs no GPU: MuJoCo Warp and MJX run on a CPU too)")
     parser.add_argument("--c-convergence", action="store_true",
                         help="only print how far the MJCF's solver settings are from converged physics in MuJoCo C")
     args = parser.parse_args()
@@ -134,19 +138,20 @@ def main() -> None:
     for name in args.variants:
         settings = dict(VARIANTS[name])
         backend = settings.pop("backend", "mjx")
-        fast = models.load("rigid", backend=backend, duration_s=args.duration_s, **settings)
-        batch = bench.random_tables(fast, args.batch)
-        batch = jnp.asarray(batch) if backend == "mjx" else batch
-        first, median = bench.timed(lambda t: fast.evaluate(t, validate=False), batch)
-        steps = fast.config.simulated_ticks * fast.substeps
+        row = {"variant": name, "backend": backend, "settings": settings}
+        if not args.fidelity_only:
+            fast = models.load("rigid", backend=backend, duration_s=args.duration_s, **settings)
+            batch = bench.random_tables(fast, args.batch)
+            batch = jnp.asarray(batch) if backend == "mjx" else batch
+            first, median = bench.timed(lambda t: fast.evaluate(t, validate=False), batch)
+            steps = fast.config.simulated_ticks * fast.substeps
+            row.update(batch=args.batch, compile_s=first - median, seconds=median,
+                       candidate_sim_s_per_s=args.batch * bench.simulated_seconds(fast) / median,
+                       physics_steps_per_s=args.batch * steps / median)
         mjx_v = np.asarray(models.load("rigid", backend=backend, **settings).evaluate(tables)["forward_velocity"])
         c_same = np.asarray(models.load("rigid", backend="mujoco", **settings).evaluate(tables)["forward_velocity"])
-        row = {"variant": name, "backend": backend, "settings": settings, "batch": args.batch,
-               "compile_s": first - median,
-               "seconds": median, "candidate_sim_s_per_s": args.batch * bench.simulated_seconds(fast) / median,
-               "physics_steps_per_s": args.batch * steps / median,
-               "vs_c_default": compare(mjx_v, c_default), "vs_c_same_settings": compare(mjx_v, c_same),
-               "vs_c_converged": compare(mjx_v, c_converged)}
+        row.update(vs_c_default=compare(mjx_v, c_default), vs_c_same_settings=compare(mjx_v, c_same),
+                   vs_c_converged=compare(mjx_v, c_converged))
         levers = {k: v for k, v in settings.items() if k in MODEL_LEVERS}
         if levers:
             same_model = models.load("rigid", backend="mujoco", solver_iterations=CONVERGED_ITERATIONS, **levers)
@@ -154,7 +159,7 @@ def main() -> None:
         print(json.dumps(row), flush=True)
         rows.append(row)
         # XLA flags and the matmul precision are per process: a row says which ones it ran under.
-        result = {"device": jax.devices()[0].device_kind, "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        result = {"device": jax.devices()[0].device_kind, "fidelity_only": args.fidelity_only, "xla_flags": os.environ.get("XLA_FLAGS", ""),
                   "matmul_precision": str(jax.config.jax_default_matmul_precision), "rows": rows}
         args.out.parent.mkdir(parents=True, exist_ok=True)
         runs.atomic_write_json(args.out, result)

@@ -8,8 +8,8 @@ the Warp device:
   it reads from a device counter (zero while settling, each table value held ``ticks_per_value`` ticks, as
   ``rigid._control_steps``);
 * MuJoCo Warp then steps the physics ``substeps`` times, a kernel adding each step's motor work to the energy;
-* a kernel folds the tick's sensor readings into per-candidate running sums (``Sums``), and another advances the
-  counter.
+* a kernel folds the tick's sensor readings into per-candidate running sums (``SUM_COLUMNS`` numbers and the forward
+  position at the end of each scored control period), and another advances the counter.
 
 On a CUDA device one tick is captured once per batch size as a CUDA graph (Warp's solver then stops iterating as soon
 as every world has converged, through a conditional node) and launched for every tick; on the CPU the same kernels
