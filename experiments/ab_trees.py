@@ -21,7 +21,13 @@ from pathlib import Path
 ROWS = """
 import json
 from spider_mjx import bench
-rows = bench.pointmass_rows([16384, 65536], 1.0, 3) + bench.rigid_mjx_rows([4096, 16384], 1.0, 3)
+# Trees before the warp backend have rigid_mjx_rows(batches, duration_s, repeats); later ones rigid_rows(model, ...).
+if hasattr(bench, "rigid_mjx_rows"):
+    rigid = bench.rigid_mjx_rows([4096, 16384], 1.0, 3)
+else:
+    from spider_mjx import models
+    rigid = bench.rigid_rows(models.load("rigid", backend="mjx", duration_s=1.0), [4096, 16384], 3)
+rows = bench.pointmass_rows([16384, 65536], 1.0, 3) + rigid
 print("FROM", bench.__file__)
 print("ROWS" + json.dumps(rows))
 """

@@ -56,40 +56,31 @@ def simulated_seconds(model) -> float:
     return model.config.simulated_ticks * model.config.tick_s
 
 
-def rigid_mjx_rows(batches, duration_s, repeats) -> list[dict]:
-    model = models.load("rigid", backend="mjx", duration_s=duration_s)
+def rigid_rows(model, batches, repeats) -> list[dict]:
+    """The rigid spider's evaluation on its backend ('mjx' or 'warp') by batch size, up to the first that fails."""
+    backend = model.backend
     steps = model.config.simulated_ticks * model.substeps
     rows = []
     for batch in batches:
-        tables = jnp.asarray(random_tables(model, batch))
+        tables = random_tables(model, batch)
+        tables = jnp.asarray(tables) if backend == "mjx" else tables  # the warp backend reads host arrays
         try:
             first, median = timed(lambda t: model.evaluate(t, validate=False), tables, repeats=repeats)
         except Exception as err:  # out of device memory: the largest batch is reached
-            rows.append({"row": "rigid mjx", "batch": batch, "error": type(err).__name__})
+            rows.append({"row": f"rigid {backend}", "batch": batch, "error": type(err).__name__})
             break
-        rows.append({"row": "rigid mjx", "batch": batch, "compile_s": first - median, "seconds": median,
+        rows.append({"row": f"rigid {backend}", "batch": batch, "compile_s": first - median, "seconds": median,
                      "candidate_sim_s_per_s": batch * simulated_seconds(model) / median,
                      "physics_steps_per_s": batch * steps / median})
     return rows
 
 
-def rigid_warp_rows(batches, duration_s, repeats, **settings) -> list[dict]:
-    """The warp backend (the whole evaluation in MuJoCo Warp) by batch size, then MuJoCo Warp's own step alone at
-    the same sizes (one graph-captured ``step`` of every world, no commands or scoring: the ceiling)."""
-    model = models.load("rigid", backend="warp", duration_s=duration_s, **settings)
+def warp_step_rows(model, batches, repeats) -> list[dict]:
+    """MuJoCo Warp's own step alone for the warp-backend ``model`` (one graph-captured ``step`` of every world, no
+    commands or scoring: the ceiling of its rows), as many steps as its evaluation simulates."""
     steps = model.config.simulated_ticks * model.substeps
-    rows = []
-    for batch in batches:
-        tables = random_tables(model, batch)
-        try:
-            first, median = timed(lambda t: model.evaluate(t, validate=False), tables, repeats=repeats)
-        except Exception as err:  # out of device memory: the largest batch is reached
-            rows.append({"row": "rigid warp", "batch": batch, "error": f"{type(err).__name__}: {err}"[:200]})
-            break
-        rows.append({"row": "rigid warp", "batch": batch, "compile_s": first - median, "seconds": median,
-                     "candidate_sim_s_per_s": batch * simulated_seconds(model) / median,
-                     "physics_steps_per_s": batch * steps / median})
     rollout = model.warp_rollout()
+    rows = []
     for batch in batches:
         first, median = timed(lambda: rollout.bare_steps(batch, steps), repeats=repeats)
         rows.append({"row": "MuJoCo Warp step alone", "batch": batch, "compile_s": first - median, "seconds": median,
@@ -213,11 +204,12 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
     rows = []
     if "rigid" in groups:
         print(f"timing the rigid spider on MJX at {mjx_batches} candidates ...", flush=True)
-        rows += rigid_mjx_rows(mjx_batches, duration, repeats)
+        rows += rigid_rows(models.load("rigid", backend="mjx", duration_s=duration), mjx_batches, repeats)
     if "warp" in groups:
         if importlib.util.find_spec("warp") is not None:
             print(f"timing the rigid spider in MuJoCo Warp at {warp_batches} candidates ...", flush=True)
-            rows += rigid_warp_rows(warp_batches, duration, repeats)
+            warp = models.load("rigid", backend="warp", duration_s=duration)
+            rows += rigid_rows(warp, warp_batches, repeats) + warp_step_rows(warp, warp_batches, repeats)
         else:
             print("no MuJoCo Warp rows: NVIDIA Warp is not installed (pip install -e '.[warp]')", flush=True)
     if "rigid" in groups or "warp" in groups:

@@ -263,6 +263,12 @@ def up_component(quat, xp=np):
     return 1.0 - 2.0 * (quat[..., 1] ** 2 + quat[..., 2] ** 2)
 
 
+def quaternion_yaw(quat, xp=np):
+    """The heading (rad, about the vertical) of a body from its (..., 4) w, x, y, z quaternion."""
+    w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
+    return xp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
 def period_spread(forward, start, periods: int, period_ticks: int, xp=np):
     """Standard deviation of the forward displacement per control period (m) from the forward coordinate at every
     scored tick (..., ticks) and at the window's start (...): over its whole periods, 0 with fewer than two."""

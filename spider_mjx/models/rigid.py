@@ -66,8 +66,8 @@ with contextlib.redirect_stdout(io.StringIO()):
 from spider_mjx import controls  # noqa: E402
 from spider_mjx import terrain  # noqa: E402
 from spider_mjx.models.contract import (TERM_NAMES, Conditions, Drawing, ScoredWindow, Trajectory,  # noqa: E402
-                                        check_controls, disabled_look, period_spread, settings_from_json,
-                                        up_component, yaw_quaternion)
+                                        check_controls, disabled_look, period_spread, quaternion_yaw,
+                                        settings_from_json, up_component, yaw_quaternion)
 from spider_mjx.models.legs import LEG_NAMES, TETRAPOD_B, is_left  # noqa: E402
 from spider_mjx.objective import UPRIGHT_MIN, Weights  # noqa: E402
 
@@ -174,7 +174,7 @@ STEP_HALF_WIDTH_M = 5.0
 
 
 def _changed_spec(config: RigidConfig) -> mujoco.MjSpec:
-    """The MJCF with the config's lost legs, whole-leg contacts and terrain applied (``Conditions``)."""
+    """The MJCF with the config's lost legs, sphere foot tips, whole-leg contacts and terrain applied."""
     spec = mujoco.MjSpec.from_file(str(XML_PATH))
     for leg in config.disabled_legs:
         for axis in ("yaw", "pitch"):  # no force: the servo's gain and its bias are zero
@@ -186,17 +186,16 @@ def _changed_spec(config: RigidConfig) -> mujoco.MjSpec:
                 geom = spec.geom(f"{leg}_{segment}")
                 geom.mass, geom.contype, geom.conaffinity = AMPUTATED_MASS_KG, 0, 0
     if config.foot_tips == "sphere":
-        for leg in LEG_NAMES:
+        for leg, present in zip(LEG_NAMES, config.leg_present):
             tarsus = spec.geom(f"{leg}_tarsus")
-            touches = not (leg in config.disabled_legs and config.leg_loss == "amputated")
             spec.body(f"{leg}_leg").add_geom(
                 name=f"{leg}_tip", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[tarsus.size[0], 0, 0],
-                pos=spec.site(f"{leg}_foot").pos, mass=0.0, contype=0, conaffinity=int(touches),
+                pos=spec.site(f"{leg}_foot").pos, mass=0.0, contype=0, conaffinity=int(present),
                 condim=tarsus.condim, friction=tarsus.friction, rgba=tarsus.rgba)
             tarsus.conaffinity = 0
     if config.whole_legs_collide:
-        for leg in LEG_NAMES:
-            if leg in config.disabled_legs and config.leg_loss == "amputated":
+        for leg, present in zip(LEG_NAMES, config.leg_present):
+            if not present:
                 continue
             for segment in LEG_SEGMENTS[:-1]:
                 spec.geom(f"{leg}_{segment}").conaffinity = 1
@@ -287,11 +286,6 @@ class Layout:
 # MuJoCo C: a host callback must not call back into jax, or the CPU runtime deadlocks).
 
 
-def _yaw(quat, xp):
-    w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
-    return xp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
-
 def _motor_work(sensors, layout: Layout, dt: float, xp):
     """Work of all motors in one physics step, sum of |torque x rate| dt (J), from its sensor data (..., nsensor)."""
     return xp.sum(xp.abs(sensors[..., layout.torque] * sensors[..., layout.rate]), axis=-1) * dt
@@ -339,7 +333,7 @@ def _feet_down(foot_clearance, layout: Layout, xp):
 def _terms(records, table, start_body, start_quat, layout: Layout, cfg: RigidConfig, xp):
     """Terms of one candidate (or a batch, leading axes) from its scored per-tick records."""
     body, quat = records["body"], records["quat"]
-    yaw = xp.concatenate([_yaw(start_quat, xp)[..., None], _yaw(quat, xp)], axis=-1)
+    yaw = xp.concatenate([quaternion_yaw(start_quat, xp)[..., None], quaternion_yaw(quat, xp)], axis=-1)
     turn = xp.angle(xp.exp(1j * xp.diff(yaw, axis=-1)))
     foot_clearance, body_clearance = records["foot_z"], body[..., 2]
     if "foot_x" in records:
@@ -688,7 +682,7 @@ def _warp_model(mj_model: mujoco.MjModel):
     the MJCF's 4 for MuJoCo C and MJX alike: the iteration cap is a setting here, not an overflow)."""
     import warp
 
-    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+    from mujoco.mjx.third_party.mujoco_warp import OverflowType
 
     warp.config.log_level = warp.LOG_WARNING  # no banner and no line per compiled kernel module
     model = mjx.put_model(mj_model, impl="warp")
@@ -702,12 +696,10 @@ def warp_scoring(mj_model: mujoco.MjModel, layout: Layout, cfg: RigidConfig) -> 
     address = np.arange(mj_model.nsensordata)
     dt = float(mj_model.opt.timestep)
     return dict(
-        substeps=int(round(cfg.tick_s / dt)), dt_s=dt, window=ScoredWindow(**{
-            f.name: getattr(cfg, f.name) for f in dataclasses.fields(ScoredWindow)}),
+        substeps=int(round(cfg.tick_s / dt)), dt_s=dt, window=cfg,
         ticks_per_value=cfg.ticks_per_value, values_per_cycle=cfg.values_per_cycle, period_ticks=cfg.period_ticks,
         body_pos=layout.body_pos.start, body_quat=layout.body_quat.start,
-        foot_z=tuple(int(a) for a in address[layout.foot_z]), present=tuple(bool(p) for p in np.broadcast_to(
-            layout.present, (len(LEG_NAMES),))), torque=tuple(int(a) for a in address[layout.torque]),
+        foot_z=tuple(int(a) for a in address[layout.foot_z]), present=tuple(bool(p) for p in layout.present), torque=tuple(int(a) for a in address[layout.torque]),
         rate=tuple(int(a) for a in address[layout.rate]), motor_of_actuator=tuple(int(i) for i in layout.motor_of_actuator),
         foot_down_m=layout.foot_radius + CONTACT_TOLERANCE_M, body_down_m=layout.body_radius + CONTACT_TOLERANCE_M,
         upright_min=float(UPRIGHT_MIN), start_qpos=tuple(float(q) for q in layout.start))

@@ -29,10 +29,9 @@ import numpy as np
 import warp as wp
 
 from spider_mjx import controls
-from spider_mjx.models.contract import ScoredWindow
+from spider_mjx.models.contract import ScoredWindow, period_spread, quaternion_yaw
 
 import mujoco.mjx.third_party.mujoco_warp as mjw
-from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
 
 wp.config.log_level = wp.LOG_WARNING  # no banner and no line per compiled kernel module
 wp.config.quiet = True
@@ -183,10 +182,8 @@ class _Batch:
         sums = np.zeros((self.size, SUM_COLUMNS), np.float32)
         sums[:, LOWEST_UP], sums[:, HIGHEST_UP], sums[:, FIRST_UPRIGHT] = 2.0, -2.0, -1.0
         if s.window.lead_ticks == 0:  # the window starts at the start pose
-            forward, lateral = s.window.heading_frame(s.start_qpos[0], s.start_qpos[1])
-            w, x, y, z = s.start_qpos[3:7]
-            sums[:, START_FORWARD], sums[:, START_LATERAL] = forward, lateral
-            sums[:, LAST_YAW] = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+            sums[:, START_FORWARD], sums[:, START_LATERAL] = s.window.heading_frame(s.start_qpos[0], s.start_qpos[1])
+            sums[:, LAST_YAW] = quaternion_yaw(np.asarray(s.start_qpos[3:7]))
         self.sums.assign(sums)
         self.period_forward.zero_()
 
@@ -202,7 +199,7 @@ class WarpRollout:
         with wp.ScopedDevice(self.device):
             self.model = mjw.put_model(mj_model)
             # No line per step that the solver used all its (line-search) iterations: the caps are settings, not overflows.
-            self.model.opt.warn_overflow = int(OverflowType.ALL & ~OverflowType.ITERATIONS & ~OverflowType.LS_ITERATIONS)
+            self.model.opt.warn_overflow = int(mjw.OverflowType.ALL & ~mjw.OverflowType.ITERATIONS & ~mjw.OverflowType.LS_ITERATIONS)
             self.foot_z = wp.array(np.asarray(scoring.foot_z, np.int32), dtype=int)
             self.present = wp.array(np.asarray(scoring.present, np.int32), dtype=int)
             self.torque = wp.array(np.asarray(scoring.torque, np.int32), dtype=int)
@@ -275,11 +272,6 @@ class WarpRollout:
         lowest = sums[:, LOWEST_UP]
         first = sums[:, FIRST_UPRIGHT]
         righted = first >= 0
-        if periods < 2:
-            steadiness = np.zeros(len(tables), np.float32)
-        else:
-            steps = np.diff(np.concatenate([sums[:, START_FORWARD, None], period_forward[:, :periods]], axis=1), axis=1)
-            steadiness = np.std(steps, axis=1)
         terms = {
             "forward_velocity": (sums[:, LAST_FORWARD] - sums[:, START_FORWARD]) / w.duration_s,
             "lateral_drift": sums[:, LAST_LATERAL] - sums[:, START_LATERAL],
@@ -287,7 +279,8 @@ class WarpRollout:
             "lowest_up": lowest,
             "highest_up": sums[:, HIGHEST_UP],
             "fallen": (lowest < s.upright_min).astype(np.float32),
-            "steadiness": steadiness,
+            # period_forward holds one forward position per period: a "period" of one entry.
+            "steadiness": period_spread(period_forward, sums[:, START_FORWARD], periods, 1, np),
             "energy": sums[:, ENERGY],
             "smoothness": controls.smoothness(tables, np),
             "height_mean": sums[:, HEIGHT_SUM] / ticks,
