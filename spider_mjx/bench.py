@@ -97,8 +97,9 @@ def bare_rollout(model, tables: np.ndarray, threads: int):
         return timed(lambda: pool.rollout(model.mj_model, datas, initial, ctrl), repeats=3)
 
 
-def rigid_peer_rows(batch, duration_s, threads) -> list[dict]:
-    model = models.load("rigid", backend="mujoco", duration_s=duration_s, threads=threads)
+def rigid_peer_rows(batch, duration_s, threads, **settings) -> list[dict]:
+    """mujoco.rollout and the mujoco backend on ``threads`` host threads, of the rigid spider with ``settings``."""
+    model = models.load("rigid", backend="mujoco", duration_s=duration_s, threads=threads, **settings)
     steps = model.config.simulated_ticks * model.substeps
     tables = random_tables(model, batch)
     _, bare = bare_rollout(model, tables, threads)
@@ -187,8 +188,13 @@ def evosax_row(model, energy, weights, x0, iterations, ours_s) -> dict:
             "evaluations_per_s": chains * iterations / theirs, "ours_over_evosax_evaluations_per_s": theirs / ours_s}
 
 
-def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = DEFAULT_GROUPS) -> list[dict]:
-    """Time the ``groups``' rows (``smoke``: tiny sizes), print them, and write them to ``out`` (JSON and a plot)."""
+def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = DEFAULT_GROUPS,
+        rigid_settings: dict | None = None) -> list[dict]:
+    """Time the ``groups``' rows (``smoke``: tiny sizes), print them, and write them to ``out`` (JSON and a plot).
+
+    ``rigid_settings`` (``solver_iterations``, ``foot_tips``, ...) set the rigid spider of the rigid and warp rows and
+    of their peers alike, so that every ratio compares one model."""
+    rigid_settings = dict(rigid_settings or {})
     if out is not None:
         runs.check_writable(Path(out), "--out", create_folder=True)  # before any row runs
     gpu = any(d.platform == "gpu" for d in jax.devices())
@@ -204,17 +210,18 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
     rows = []
     if "rigid" in groups:
         print(f"timing the rigid spider on MJX at {mjx_batches} candidates ...", flush=True)
-        rows += rigid_rows(models.load("rigid", backend="mjx", duration_s=duration), mjx_batches, repeats)
+        rows += rigid_rows(models.load("rigid", backend="mjx", duration_s=duration, **rigid_settings), mjx_batches,
+                           repeats)
     if "warp" in groups:
         if importlib.util.find_spec("warp") is not None:
             print(f"timing the rigid spider in MuJoCo Warp at {warp_batches} candidates ...", flush=True)
-            warp = models.load("rigid", backend="warp", duration_s=duration)
+            warp = models.load("rigid", backend="warp", duration_s=duration, **rigid_settings)
             rows += rigid_rows(warp, warp_batches, repeats) + warp_step_rows(warp, warp_batches, repeats)
         else:
             print("no MuJoCo Warp rows: NVIDIA Warp is not installed (pip install -e '.[warp]')", flush=True)
     if "rigid" in groups or "warp" in groups:
         print(f"timing mujoco.rollout and the mujoco backend at {peer_batch} candidates ...", flush=True)
-        rows += rigid_peer_rows(peer_batch, duration, threads)
+        rows += rigid_peer_rows(peer_batch, duration, threads, **rigid_settings)
         peer = next(row for row in rows if row["row"].startswith("mujoco.rollout"))["physics_steps_per_s"]
         for row in rows:
             if row["row"] in ("rigid mjx", "rigid warp", "MuJoCo Warp step alone") and "physics_steps_per_s" in row:
@@ -228,7 +235,7 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
         rows += annealer_rows(model, anneal_batch, iterations)
     device = jax.devices()[0]
     result = {"device": f"{device.platform} {device.device_kind}", "host_threads": threads, "smoke": smoke,
-              "groups": list(groups), "rows": rows}
+              "groups": list(groups), "rigid_settings": rigid_settings, "rows": rows}
     if rows:
         print(format_rows(result))
     if "functions" in groups:
@@ -250,5 +257,8 @@ COLUMNS = ("row", "batch", "seconds", "compile_s", "candidate_sim_s_per_s", "phy
 
 
 def format_rows(result: dict) -> str:
-    """The device line, then every row as a table (a row's missing measurements left blank)."""
-    return f"device: {result['device']}, host threads: {result['host_threads']}\n" + format_table(result["rows"], COLUMNS)
+    """The device line (with the rigid spider's settings where set), then every row as a table (a row's missing
+    measurements left blank)."""
+    settings = ", ".join(f"{k}={v}" for k, v in result.get("rigid_settings", {}).items())
+    return (f"device: {result['device']}, host threads: {result['host_threads']}"
+            + (f", rigid spider: {settings}" if settings else "") + "\n" + format_table(result["rows"], COLUMNS))

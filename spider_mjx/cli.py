@@ -136,6 +136,12 @@ class Anneal:
     """Seed of --start-pose random."""
     whole_legs_collide: bool = False
     """rigid: every leg capsule touches the ground, not only the tarsi and the body (needed to right from the back)."""
+    solver_iterations: int | None = None
+    """rigid: Newton iterations per physics step (default: the MJCF's 4; 8 reaches converged physics,
+    docs/performance.md)."""
+    foot_tips: Literal["capsule", "sphere"] = "capsule"
+    """rigid: what of a tarsus touches the ground, the whole capsule (the MJCF's) or a sphere at its tip (one
+    contact per foot instead of two)."""
     init_from: Path | None = None
     """Warm start: every chain starts from the best controls of this finished run (of the same model and --controls):
     the best of the chains with its own objective setting where the run has one, else its best chain."""
@@ -235,6 +241,10 @@ class Bench:
     annealer's throughput;
     functions: the annealer against scipy's dual_annealing and evosax's SA on standard test functions (64 chains,
     20,000 evaluations each, 10 and 30 dimensions; minutes on a CPU)."""
+    solver_iterations: int | None = None
+    """The rigid spider's Newton iterations in the rigid and warp rows and their peers (default: the MJCF's 4)."""
+    foot_tips: Literal["capsule", "sphere"] = "capsule"
+    """The rigid spider's foot tips in the rigid and warp rows and their peers (default: the MJCF's capsules)."""
 
 
 Command = Union[
@@ -281,6 +291,7 @@ def anneal(args: Anneal) -> dict:
     window = {"duration_s": args.duration_s, "settle_s": args.settle_s, "warmup_s": args.warmup_s}
     settings = {k: v for k, v in window.items() if v is not None}
     settings.update(condition_settings(args))
+    settings.update(physics_settings(args, models.check_name(args.model)))
     model = population.load_model(args.model, args.run.backend, **settings)
     config = population.optimizer_config(args.optimizer, model, args.chains, args.annealing.config(),
                                          args.learning_rate, args.population_size, args.std_init)
@@ -303,6 +314,27 @@ def condition_settings(args: Anneal) -> dict:
         raise ValueError("--whole-legs-collide applies to the rigid model only (the point-mass spider's ground "
                          "touches every point).")
     return settings
+
+
+def physics_settings(args: Anneal | Bench, model: str) -> dict:
+    """The rigid spider's solver and foot-tip flags that differ from the MJCF's (refused for another model)."""
+    default = type(args)()
+    settings = {name: getattr(args, name) for name in ("solver_iterations", "foot_tips")
+                if getattr(args, name) != getattr(default, name)}
+    if settings and model != "rigid":
+        flag = "--" + next(iter(settings)).replace("_", "-")
+        raise ValueError(f"{flag} applies to the rigid model only (the point-mass spider has no contact solver).")
+    if args.solver_iterations is not None and args.solver_iterations < 1:
+        raise ValueError(f"--solver-iterations must be a positive integer, got {args.solver_iterations}.")
+    return settings
+
+
+def run_bench(args: Bench) -> list[dict]:
+    settings = physics_settings(args, "rigid")
+    if settings and not {"rigid", "warp"} & set(args.groups):
+        flag = "--" + next(iter(settings)).replace("_", "-")
+        raise ValueError(f"{flag} applies to the rigid and warp groups only; --groups is {' '.join(args.groups)}.")
+    return bench.run(args.smoke, args.out, args.groups, settings)
 
 
 def run_sweep(args: Sweep) -> dict:
@@ -379,7 +411,7 @@ def parse(argv: list[str]) -> Command | str:
 
 
 FLAG_FIELDS = tuple(f.name for f in dataclasses.fields(AnnealConfig)) + tuple(
-    f.name for f in dataclasses.fields(Conditions)) + ("whole_legs_collide",)
+    f.name for f in dataclasses.fields(Conditions)) + ("whole_legs_collide", "solver_iterations", "foot_tips")
 """Settings whose messages start with their field name; the command line says their flag instead."""
 
 
@@ -410,7 +442,7 @@ def main(argv: list[str] | None = None) -> int:
             config = studies.load(command.config, command.smoke, command.backend, command.chains, command.iterations)
             studies.run_study(config, command.out, command.backend, command.progress, command.overwrite)
         elif isinstance(command, Bench):
-            bench.run(command.smoke, command.out, command.groups)
+            run_bench(command)
     except experiment.RunInterrupted as err:
         print(f"spider-mjx: {err}", file=sys.stderr)
         return 130  # the shell's code for a command stopped by Ctrl-C (128 + SIGINT)

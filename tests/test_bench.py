@@ -59,6 +59,9 @@ def test_bench_runs_only_the_groups_asked_for(tmp_path, capsys):
     assert cli.main(["bench", "--smoke", "--groups", "gpu"]) == 2  # a choice it does not know: one sentence
     err = capsys.readouterr().err
     assert "invalid choice 'gpu' for argument '--groups'" in err and err.count("\n") == 1
+    assert cli.main(["bench", "--smoke", "--groups", "pointmass", "--foot-tips", "sphere", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--foot-tips applies to the rigid and warp groups only" in err and err.count("\n") == 1
 
 
 def test_the_function_benchmark_prints_every_method_with_float64_results(tmp_path, capsys):

@@ -50,6 +50,9 @@ def test_bad_flag_exits_2_without_traceback():
         (["--cooling-factor", "0.9", "0.8", "0.7", "--chains", "8"], "--cooling-factor gives 3 values for 8 chains"),
         (["--initial-temperature", "1", "2", "--chains", "4"], "--initial-temperature gives 2 values for 4 chains"),
         (["--optimizer", "cmaes", "--chains", "20"], "multiple of --population-size"),
+        (["--foot-tips", "sphere"], "--foot-tips applies to the rigid model only"),
+        (["--model", "rigid", "--solver-iterations", "0"], "--solver-iterations must be a positive integer, got 0."),
+        (["--model", "rigid", "--foot-tips", "ball"], "invalid choice 'ball' for argument '--foot-tips'"),
     ],
 )
 def test_bad_values_refused_before_anything_is_written(tmp_path, capsys, args, message):
@@ -101,6 +104,24 @@ def test_main_job_writes_a_run_directory_and_replays(tmp_path, capsys):
     again = json.loads((out / "validation.json").read_text())
     assert [c["speed_body_lengths_per_s"] for c in again["chains"]] == [c["speed_body_lengths_per_s"]
                                                                           for c in validated["chains"]]
+
+
+def test_a_rigid_run_keeps_its_solver_and_foot_tips_for_replays(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main(["anneal", "--model", "rigid", "--backend", "mujoco", "--foot-tips", "sphere",
+                     "--solver-iterations", "8", "--out", str(out), "--chains", "2", "--iterations", "2",
+                     "--duration-s", "0.2", "--warmup-s", "0", "--validate-chains", "0", "--rerun", "off",
+                     "--no-progress"]) == 0
+    saved = models.load_saved(json.loads((out / "config.json").read_text()))
+    assert saved.config.foot_tips == "sphere" and saved.mj_model.opt.iterations == 8
+    best = np.load(out / "best_controls.npz")["controls"]
+    vx = json.loads((out / "summary.json").read_text())["forward_velocity_m_per_s"]
+    chain = int(json.loads((out / "summary.json").read_text())["best_chain"])
+    kw = dict(backend="mujoco", duration_s=0.2, warmup_s=0.0)
+    ours = models.load("rigid", foot_tips="sphere", solver_iterations=8, **kw).evaluate(best[chain:chain + 1])
+    capsules = models.load("rigid", **kw).evaluate(best[chain:chain + 1])
+    np.testing.assert_allclose(float(ours["forward_velocity"][0]), vx, rtol=1e-5, atol=1e-7)
+    assert float(capsules["forward_velocity"][0]) != vx  # the settings changed the physics the run scored
 
 
 def test_replay_of_a_missing_directory_is_one_sentence(tmp_path, capsys):

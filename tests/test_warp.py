@@ -47,6 +47,23 @@ def test_kernel_sums_give_the_terms_of_the_recorded_steps(warp_and_c):
         np.testing.assert_allclose(again[name], terms[name][1:3], rtol=1e-5, atol=1e-7, err_msg=name)
 
 
+def test_cuda_graphs_compute_what_the_kernels_one_by_one_do(warp_and_c):
+    warp, _ = warp_and_c
+    rollout = warp.warp_rollout()
+    if not rollout.use_graphs:
+        pytest.skip("no CUDA device: the kernels run one by one, as the test above checks")
+    tables = fidelity_tables(warp)
+    graphed = rollout.sums(tables)  # one captured graph per tick
+    rollout.use_graphs = False
+    try:
+        one_by_one = rollout.sums(tables)
+    finally:
+        rollout.use_graphs = True
+    assert np.isfinite(graphed[0]).all()
+    for a, b in zip(graphed, one_by_one):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
 def test_warp_agrees_with_mujoco_c_once_the_solver_converges(warp_and_c):
     warp, c = warp_and_c
     tables = fidelity_tables(c)
