@@ -20,6 +20,7 @@ import numpy as np
 from mujoco import rollout
 
 from spider_mjx import anneal, function_benchmark, models, objective, runs
+from spider_mjx.models.rigid import RigidConfig
 from spider_mjx.tables import format_table
 from spider_mjx.viz.plots import throughput_plot
 
@@ -195,6 +196,7 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
     ``rigid_settings`` (``solver_iterations``, ``foot_tips``, ...) set the rigid spider of the rigid and warp rows and
     of their peers alike, so that every ratio compares one model."""
     rigid_settings = dict(rigid_settings or {})
+    RigidConfig(**rigid_settings)  # a bad setting is one sentence before anything is written or compiled
     if out is not None:
         runs.check_writable(Path(out), "--out", create_folder=True)  # before any row runs
     gpu = any(d.platform == "gpu" for d in jax.devices())

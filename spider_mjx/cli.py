@@ -264,7 +264,7 @@ def settings_given(args: Anneal) -> list[str]:
     given += ["backend"] if args.run.backend != default.run.backend else []
     given += [f.name for f in dataclasses.fields(AnnealConfig)
               if getattr(args.annealing, f.name) != getattr(default.annealing, f.name)]
-    return ["--" + name.replace("_", "-") for name in given]
+    return [flag(name) for name in given]
 
 
 def anneal(args: Anneal) -> dict:
@@ -280,9 +280,9 @@ def anneal(args: Anneal) -> dict:
         raise ValueError("--chains must be positive.")
     if args.duration_s is not None and not args.duration_s > 0:
         raise ValueError("--duration-s must be positive.")
-    for flag, value in (("--settle-s", args.settle_s), ("--warmup-s", args.warmup_s)):
+    for option, value in (("--settle-s", args.settle_s), ("--warmup-s", args.warmup_s)):
         if value is not None and not value >= 0:
-            raise ValueError(f"{flag} must be a number of seconds >= 0, got {value:g}.")
+            raise ValueError(f"{option} must be a number of seconds >= 0, got {value:g}.")
     weights = population.resolve_weights(args.model, args.preset, energy=args.energy_weight,
                                          velocity=args.velocity_weight, smoothness=args.smoothness_weight,
                                          lateral=args.lateral_weight, heading=args.heading_weight,
@@ -291,7 +291,11 @@ def anneal(args: Anneal) -> dict:
     window = {"duration_s": args.duration_s, "settle_s": args.settle_s, "warmup_s": args.warmup_s}
     settings = {k: v for k, v in window.items() if v is not None}
     settings.update(condition_settings(args))
-    settings.update(physics_settings(args, models.check_name(args.model)))
+    physics = physics_settings(args)
+    if physics and models.check_name(args.model) != "rigid":
+        raise ValueError(f"{flag(next(iter(physics)))} applies to the rigid model only (the point-mass spider has no "
+                         "contact solver).")
+    settings.update(physics)
     model = population.load_model(args.model, args.run.backend, **settings)
     config = population.optimizer_config(args.optimizer, model, args.chains, args.annealing.config(),
                                          args.learning_rate, args.population_size, args.std_init)
@@ -316,24 +320,18 @@ def condition_settings(args: Anneal) -> dict:
     return settings
 
 
-def physics_settings(args: Anneal | Bench, model: str) -> dict:
-    """The rigid spider's solver and foot-tip flags that differ from the MJCF's (refused for another model)."""
+def physics_settings(args: Anneal | Bench) -> dict:
+    """The rigid spider's solver and foot-tip flags that differ from the MJCF's."""
     default = type(args)()
-    settings = {name: getattr(args, name) for name in ("solver_iterations", "foot_tips")
-                if getattr(args, name) != getattr(default, name)}
-    if settings and model != "rigid":
-        flag = "--" + next(iter(settings)).replace("_", "-")
-        raise ValueError(f"{flag} applies to the rigid model only (the point-mass spider has no contact solver).")
-    if args.solver_iterations is not None and args.solver_iterations < 1:
-        raise ValueError(f"--solver-iterations must be a positive integer, got {args.solver_iterations}.")
-    return settings
+    return {name: getattr(args, name) for name in ("solver_iterations", "foot_tips")
+            if getattr(args, name) != getattr(default, name)}
 
 
 def run_bench(args: Bench) -> list[dict]:
-    settings = physics_settings(args, "rigid")
+    settings = physics_settings(args)
     if settings and not {"rigid", "warp"} & set(args.groups):
-        flag = "--" + next(iter(settings)).replace("_", "-")
-        raise ValueError(f"{flag} applies to the rigid and warp groups only; --groups is {' '.join(args.groups)}.")
+        raise ValueError(f"{flag(next(iter(settings)))} applies to the rigid and warp groups only; --groups is "
+                         f"{' '.join(args.groups)}.")
     return bench.run(args.smoke, args.out, args.groups, settings)
 
 
@@ -360,8 +358,8 @@ def replay(args: Replay) -> dict:
 def renamed_value(argv: list[str]) -> str | None:
     """The sentence for a ``--model`` value that names a model by its former name, if one does."""
     for i, arg in enumerate(argv):
-        flag, _, value = arg.partition("=")
-        if flag == "--model":
+        option, _, value = arg.partition("=")
+        if option == "--model":
             value = value or (argv[i + 1] if i + 1 < len(argv) else "")
             if value in models.RENAMED:
                 return f"--model {value} is now --model {models.RENAMED[value]} (--backend mjx|mujoco|warp picks its simulator)."
@@ -415,11 +413,16 @@ FLAG_FIELDS = tuple(f.name for f in dataclasses.fields(AnnealConfig)) + tuple(
 """Settings whose messages start with their field name; the command line says their flag instead."""
 
 
+def flag(name: str) -> str:
+    """The command-line flag of a setting's field name: ``solver_iterations`` -> ``--solver-iterations``."""
+    return "--" + name.replace("_", "-")
+
+
 def as_flags(message: str) -> str:
     """A sentence that starts with a setting's field name (``step_tails must ...``) names its flag instead."""
     for name in FLAG_FIELDS:
         if re.match(rf"{name}\b(?!-)", message):
-            return "--" + name.replace("_", "-") + message[len(name):]
+            return flag(name) + message[len(name):]
     return message
 
 

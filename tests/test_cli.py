@@ -115,8 +115,8 @@ def test_a_rigid_run_keeps_its_solver_and_foot_tips_for_replays(tmp_path, capsys
     saved = models.load_saved(json.loads((out / "config.json").read_text()))
     assert saved.config.foot_tips == "sphere" and saved.mj_model.opt.iterations == 8
     best = np.load(out / "best_controls.npz")["controls"]
-    vx = json.loads((out / "summary.json").read_text())["forward_velocity_m_per_s"]
-    chain = int(json.loads((out / "summary.json").read_text())["best_chain"])
+    summary = json.loads((out / "summary.json").read_text())
+    vx, chain = summary["forward_velocity_m_per_s"], int(summary["best_chain"])
     kw = dict(backend="mujoco", duration_s=0.2, warmup_s=0.0)
     ours = models.load("rigid", foot_tips="sphere", solver_iterations=8, **kw).evaluate(best[chain:chain + 1])
     capsules = models.load("rigid", **kw).evaluate(best[chain:chain + 1])

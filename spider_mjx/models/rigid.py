@@ -699,7 +699,8 @@ def warp_scoring(mj_model: mujoco.MjModel, layout: Layout, cfg: RigidConfig) -> 
         substeps=int(round(cfg.tick_s / dt)), dt_s=dt, window=cfg,
         ticks_per_value=cfg.ticks_per_value, values_per_cycle=cfg.values_per_cycle, period_ticks=cfg.period_ticks,
         body_pos=layout.body_pos.start, body_quat=layout.body_quat.start,
-        foot_z=tuple(int(a) for a in address[layout.foot_z]), present=tuple(bool(p) for p in layout.present), torque=tuple(int(a) for a in address[layout.torque]),
+        foot_z=tuple(int(a) for a in address[layout.foot_z]), present=tuple(bool(p) for p in layout.present),
+        torque=tuple(int(a) for a in address[layout.torque]),
         rate=tuple(int(a) for a in address[layout.rate]), motor_of_actuator=tuple(int(i) for i in layout.motor_of_actuator),
         foot_down_m=layout.foot_radius + CONTACT_TOLERANCE_M, body_down_m=layout.body_radius + CONTACT_TOLERANCE_M,
         upright_min=float(UPRIGHT_MIN), start_qpos=tuple(float(q) for q in layout.start))
