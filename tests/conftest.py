@@ -8,8 +8,9 @@ import tempfile  # noqa: E402
 
 import jax  # noqa: E402
 
-# Tests build the same computations many times (every run compiles its chunk afresh): a compilation cache for the
-# session lets an identical one load instead of compiling again. It lives and dies with the test session.
+# Tests build the same computations many times (every run compiles its chunk afresh): a compilation cache lets an
+# identical one load instead of compiling again. Each test process (pytest-xdist's workers run the test files in
+# parallel, see pyproject.toml) has its own, which lives and dies with it: JAX's cache writes are not safe to share.
 _CACHE = tempfile.TemporaryDirectory(prefix="spider_mjx_jax_cache_")
 jax.config.update("jax_compilation_cache_dir", _CACHE.name)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
