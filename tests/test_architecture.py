@@ -139,13 +139,14 @@ def test_private_use_is_found(tmp_path):
     assert len(list(private_uses(sample))) == 2
 
 
-def test_importing_the_command_line_starts_no_jax_backend():
-    # A multi-process run must call jax.distributed.initialize before JAX's backend starts.
-    code = "import jax._src.xla_bridge as xb, spider_mjx.cli; print(bool(xb._backends))"
+def test_importing_the_command_line_starts_no_jax_backend_and_loads_no_mjx():
+    # A multi-process run must call jax.distributed.initialize before JAX's backend starts; MJX takes seconds to
+    # import, which --help, a bad flag's sentence and a MuJoCo C run need not wait for.
+    code = "import sys, jax._src.xla_bridge as xb, spider_mjx.cli; print(bool(xb._backends), 'mujoco.mjx' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          env={"JAX_PLATFORMS": "cpu", "PATH": ""})
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "False False"
 
 
 @pytest.mark.parametrize("module", ["spider_mjx.anneal", "spider_mjx.models", "spider_mjx.experiment"])

@@ -59,17 +59,13 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-# Importing MJX prints a line to stdout when the optional NVIDIA Warp is not installed (the CPU install has none).
-with contextlib.redirect_stdout(io.StringIO()):
-    from mujoco import mjx
-
-from spider_mjx import controls  # noqa: E402
-from spider_mjx import terrain  # noqa: E402
-from spider_mjx.models.contract import (TERM_NAMES, Conditions, Drawing, ScoredWindow, Trajectory,  # noqa: E402
+from spider_mjx import controls
+from spider_mjx import terrain
+from spider_mjx.models.contract import (TERM_NAMES, Conditions, Drawing, ScoredWindow, Trajectory,
                                         check_controls, disabled_look, period_spread, quaternion_yaw,
                                         settings_from_json, up_component, yaw_quaternion)
-from spider_mjx.models.legs import LEG_NAMES, TETRAPOD_B, is_left  # noqa: E402
-from spider_mjx.objective import UPRIGHT_MIN, Weights  # noqa: E402
+from spider_mjx.models.legs import LEG_NAMES, TETRAPOD_B, is_left
+from spider_mjx.objective import UPRIGHT_MIN, Weights
 
 XML_PATH = Path(__file__).parent / "xmls" / "spider.xml"
 MOTOR_NAMES = tuple(f"{leg}_{axis}" for leg in LEG_NAMES for axis in ("yaw", "pitch"))
@@ -677,6 +673,15 @@ def terms_from_records(records, tables, layout: Layout, cfg: RigidConfig, xp):
     return _terms(scored, tables, start_body, start_quat, layout, cfg, xp)
 
 
+def _mjx():
+    """MuJoCo MJX, imported when an MJX model is first built rather than with this module: it takes seconds, which
+    the command line's help, its errors and every MuJoCo C run would otherwise wait for. Importing it prints a line
+    to stdout when the optional NVIDIA Warp is not installed (the CPU install has none)."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        from mujoco import mjx
+    return mjx
+
+
 def _warp_model(mj_model: mujoco.MjModel):
     """MJX's model on MuJoCo Warp, without its per-step warning that the solver used all its iterations (true at
     the MJCF's 4 for MuJoCo C and MJX alike: the iteration cap is a setting here, not an overflow)."""
@@ -685,7 +690,7 @@ def _warp_model(mj_model: mujoco.MjModel):
     from mujoco.mjx.third_party.mujoco_warp import OverflowType
 
     warp.config.log_level = warp.LOG_WARNING  # no banner and no line per compiled kernel module
-    model = mjx.put_model(mj_model, impl="warp")
+    model = _mjx().put_model(mj_model, impl="warp")
     quiet = model.opt._impl.replace(warn_overflow=int(OverflowType.ALL & ~OverflowType.ITERATIONS))
     return model.replace(opt=model.opt.replace(_impl=quiet))
 
@@ -727,6 +732,7 @@ def _mjx_functions(config: RigidConfig) -> dict:
     dt = float(mj_model.opt.timestep)
     substeps = int(round(config.tick_s / dt))
     home = jnp.asarray(layout.start, jnp.float32)
+    mjx = _mjx()
     if config.mjx_impl == "warp":
         model = _warp_model(mj_model)
         contacts, rows = warp_capacity(mj_model)
