@@ -62,8 +62,9 @@ def test_backends_agree_on_qpos_over_the_first_fifth_of_a_second():
 
 
 def test_backends_agree_on_forward_velocity_of_full_evaluations():
-    # The paper's window, 3.5 s simulated: with the default 1 s warm-up (4.5 s) 3 of these 8 gaits part by up to 19%
-    # at the MJCF's 4 solver iterations (docs/results.md), as chaotic gaits drift apart with time.
+    # The paper's window, 3.5 s simulated. Over it MJX's float32 rounding, which contacts amplify, moves single gaits
+    # by a few mm/s when only XLA's optimization level changes (up to 12% of a slow one), their median by at most 2.5%
+    # (experiments/backend_rounding.py, docs/results.md): the check is of the physics, not of one compiler's rounding.
     c, x = (models.load("rigid", backend=backend, warmup_s=0.0) for backend in ("mujoco", "mjx"))
     rng = np.random.default_rng(1)
     gait = alternating_gait()
@@ -72,7 +73,9 @@ def test_backends_agree_on_forward_velocity_of_full_evaluations():
     vc = c.evaluate(tables)["forward_velocity"]
     vx = np.asarray(x.evaluate(tables)["forward_velocity"])
     assert np.all(np.abs(vc) > 0.01), vc  # the comparison is of candidates that move
-    np.testing.assert_allclose(vx, vc, rtol=0.05)
+    difference = np.abs(vx - vc)
+    assert np.median(difference / np.abs(vc)) < 0.05, difference / np.abs(vc)
+    assert np.all(difference < 0.05 * c.body_length_m), difference  # 0.05 body lengths/s
 
 
 @pytest.mark.slow
