@@ -34,7 +34,9 @@ def runs_on_the_pointmass_spider(names):
     weights = objective.weight_matrix(models.presets("pointmass")["velocity-only"], chains)
     x0 = jax.random.uniform(jax.random.key(0), (chains, 3200))
     e0 = np.asarray(energy(x0, weights)[0])
-    settings = configs(0.0, 1.0, population_size=4)
+    # One chunk each, so each optimizer compiles the physics once (chunking has its own tests).
+    settings = {name: dataclasses.replace(c, chunk_size=c.iterations)
+                for name, c in configs(0.0, 1.0, population_size=4).items()}
     results = {name: driver.run(optimizers.module(name), energy, x0, key=3, config=settings[name],
                                 chain_params=weights) for name in names}
     return e0, results, chains
