@@ -63,7 +63,7 @@ def test_backends_agree_on_qpos_over_the_first_fifth_of_a_second():
 
 def test_backends_agree_on_forward_velocity_of_full_evaluations():
     # The paper's window, 3.5 s simulated. Over it MJX's float32 rounding, which contacts amplify, moves single gaits
-    # by a few mm/s when only XLA's optimization level changes (up to 12% of a slow one), their median by at most 2.5%
+    # by up to 2.6 mm/s when only XLA's optimization level changes (11.6% of a slow one), their median by up to 2.54%
     # (experiments/backend_rounding.py, docs/results.md): the check is of the physics, not of one compiler's rounding.
     c, x = (models.load("rigid", backend=backend, warmup_s=0.0) for backend in ("mujoco", "mjx"))
     rng = np.random.default_rng(1)
