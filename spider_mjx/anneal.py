@@ -406,8 +406,8 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
 def make_chunk(energy_fn: EnergyFn, config: AnnealConfig) -> Callable:
     """A jitted ``(state, chain_params, length) -> (state, chunk_summary)`` running ``length`` steps."""
 
-    def summarise(state, metrics):
-        accepted = jnp.mean(metrics["accepted"], axis=0)
+    def summarise(state, metrics, length):
+        accepted = jnp.sum(metrics["accepted"], axis=0) / length
         return {"temperature": state.temperature, "acceptance_ratio": accepted, "rejection_ratio": 1.0 - accepted,
                 "restarts": state.restarts, "reverts_in_chunk": jnp.sum(metrics["reverted"], axis=0),
                 "nonfinite": state.nonfinite, "annealing_steps": state.annealing_steps,

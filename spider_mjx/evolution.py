@@ -157,7 +157,7 @@ def step(state: EvolutionState, energy_fn, config: EvolutionConfig, chain_params
 
 def make_chunk(energy_fn: Callable, config: EvolutionConfig) -> Callable:
     """A jitted ``(state, chain_params, length) -> (state, chunk_summary)`` running ``length`` generations."""
-    return search.scan_chunk(step, energy_fn, config, lambda state, std: {"search_std": std[-1]})
+    return search.scan_chunk(step, energy_fn, config, lambda state, std, length: {"search_std": std[length - 1]})
 
 
 def run(energy_fn: Callable, x0, **kwargs) -> driver.Result:

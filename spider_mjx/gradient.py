@@ -127,8 +127,8 @@ def step(state: GradientState, energy_fn, config: GradientConfig, chain_params=N
 
 def make_chunk(energy_fn: Callable, config: GradientConfig) -> Callable:
     """A jitted ``(state, chain_params, length) -> (state, chunk_summary)`` running ``length`` updates."""
-    return search.scan_chunk(step, energy_fn, config, lambda state, norms: {
-        "gradient_norm": norms[-1], "nonfinite_gradients": state.nonfinite_gradients})
+    return search.scan_chunk(step, energy_fn, config, lambda state, norms, length: {
+        "gradient_norm": norms[length - 1], "nonfinite_gradients": state.nonfinite_gradients})
 
 
 def run(energy_fn: Callable, x0, **kwargs) -> driver.Result:

@@ -144,22 +144,34 @@ def from_unit(u, config):
 
 
 def scan_chunk(step: Callable, energy_fn: Callable, config, summarise: Callable) -> Callable:
-    """A jitted ``(state, chain_params, length) -> (state, summary)`` scanning ``step`` ``length`` times.
+    """A jitted ``(state, chain_params, length) -> (state, summary)`` running ``step`` ``length`` times.
 
     ``step(state, energy_fn, config, chain_params) -> (state, per_step)``; the summary holds the
-    iteration, energy, best energy and evaluations of every chain, and ``summarise(state, per_step)``.
-    The state passed in is donated: XLA writes the new state into its buffers (one state in device
-    memory instead of two), so the old one cannot be read after the call.
+    iteration, energy, best energy and evaluations of every chain, and ``summarise(state, per_step,
+    length)``, where ``per_step`` stacks the steps' outputs in rows of ``min(chunk_size, iterations)``
+    and the rows from ``length`` on are zeros. ``length`` is an argument of the compiled program, not
+    part of it: a run whose last chunk is shorter compiles once. The state passed in is donated: XLA
+    writes the new state into its buffers (one state in device memory instead of two), so the old one
+    cannot be read after the call.
     """
+    rows = min(config.chunk_size, config.iterations)
 
     def chunk(state, chain_params, length):
-        state, per_step = jax.lax.scan(lambda s, _: step(s, energy_fn, config, chain_params), state, None,
-                                       length=length)
+        def one(s):
+            return step(s, energy_fn, config, chain_params)
+
+        def body(carry):
+            i, s, stacked = carry
+            s, per_step = one(s)
+            return i + 1, s, jax.tree.map(lambda rows_of, row: rows_of.at[i].set(row), stacked, per_step)
+
+        empty = jax.tree.map(lambda row: jnp.zeros((rows, *row.shape), row.dtype), jax.eval_shape(one, state)[1])
+        _, state, per_step = jax.lax.while_loop(lambda carry: carry[0] < length, body, (0, state, empty))
         return state, {"iteration": jnp.broadcast_to(state.iteration, state.energy.shape), "energy": state.energy,
-                       "best_energy": state.best_energy, **summarise(state, per_step),
+                       "best_energy": state.best_energy, **summarise(state, per_step, length),
                        "evaluations": state.evaluations}
 
-    return jax.jit(chunk, static_argnums=2, donate_argnums=0)
+    return jax.jit(chunk, donate_argnums=0)
 
 
 def as_leaf_dict(tree) -> dict:

@@ -114,6 +114,25 @@ def test_adam_converges_on_the_sphere_and_respects_the_box():
     np.testing.assert_allclose(np.asarray(shifted.x), 5.0, atol=1e-5)
 
 
+@pytest.mark.parametrize("name", ["sa", "gradient"])  # evolution: test_evolution_results_do_not_depend_on_the_chunk_size
+def test_a_shorter_last_chunk_is_the_same_program_and_summarises_only_its_own_steps(name):
+    method = optimizers.module(name)
+    config = dataclasses.replace(configs(-5.12, 5.12, population_size=4)[name], iterations=5, chunk_size=3)
+    x0 = jax.random.uniform(jax.random.key(2), (8, 3), minval=-5.0, maxval=5.0)
+    state = method.init(functions.rastrigin, x0, key=0, config=config)
+    chunk = method.make_chunk(functions.rastrigin, config)
+    # The length of a chunk is an input of one compiled program (a run of 3 + 2 iterations compiles once).
+    assert chunk.lower(state, None, 3).as_text() == chunk.lower(state, None, 2).as_text()
+    chunked, stepwise = (driver.run(method, functions.rastrigin, x0, key=0, config=dataclasses.replace(config,
+                         chunk_size=size)).history for size in (3, 1))
+    over_chunk = {"acceptance_ratio": np.mean, "rejection_ratio": np.mean, "reverts_in_chunk": np.sum}
+    for series, last in chunked.items():
+        # The last chunk ran iterations 4 and 5: its summary is theirs, step by step.
+        of_steps = over_chunk.get(series, lambda rows, axis: rows[-1])(stepwise[series][3:], axis=0)
+        np.testing.assert_allclose(last[-1], of_steps, rtol=1e-6, err_msg=series)
+    assert np.ptp(stepwise["energy"][-1]) > 0 and chunked.keys() == stepwise.keys()
+
+
 @pytest.mark.parametrize("name", ["sa", "cmaes", "openes", "gradient"])
 def test_the_stored_controls_are_the_evaluated_ones(name):
     # The energy function hands back what it was given: the best (and current) controls must be exactly the
@@ -136,6 +155,8 @@ def test_evolution_results_do_not_depend_on_the_chunk_size():
         if jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
             a, b = jax.random.key_data(a), jax.random.key_data(b)
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # 30 = 4 x 7 + 2: the last chunk's spread is that of its second generation, as in one chunk.
+    np.testing.assert_array_equal(runs[1].history["search_std"][-1], runs[0].history["search_std"][-1])
 
 
 def test_a_strategy_must_not_mix_objective_weights():
