@@ -28,13 +28,12 @@ ITERATIONS = (4, 8)
 def velocities() -> list[dict]:
     """Forward velocity (m/s) of the 8 gaits on MuJoCo C and MJX, per solver iteration cap, in this process."""
     from spider_mjx import models
-    from spider_mjx.models.rigid import alternating_gait
+    from spider_mjx.models.rigid import comparison_gaits
 
     rows = []
     for iterations in ITERATIONS:
         c, x = (models.load("rigid", backend=b, warmup_s=0.0, solver_iterations=iterations) for b in ("mujoco", "mjx"))
-        noisy = alternating_gait() + np.random.default_rng(1).normal(0, 0.2, (8, 16, 4))
-        tables = np.clip(noisy, c.control_low, c.control_high).astype(np.float32)
+        tables = comparison_gaits(np.random.default_rng(1), 8, 0, c.control_low, c.control_high)
         rows.append({"solver_iterations": iterations,
                      "mujoco_c_m_per_s": np.asarray(c.evaluate(tables)["forward_velocity"]).tolist(),
                      "mjx_m_per_s": np.asarray(x.evaluate(tables)["forward_velocity"]).tolist()})

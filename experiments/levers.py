@@ -55,12 +55,9 @@ CONVERGED_ITERATIONS = 100  # a cap the converged reference never reaches: Newto
 
 
 def fidelity_tables(model, seed: int = 0) -> np.ndarray:
-    from spider_mjx.models.rigid import alternating_gait
+    from spider_mjx.models.rigid import comparison_gaits
 
-    rng = np.random.default_rng(seed)
-    walking = alternating_gait()[None] + rng.normal(0.0, 0.2, (8, 16, 4))
-    random = rng.uniform(model.control_low, model.control_high, (8, 16, 4))
-    return np.clip(np.concatenate([walking, random]), model.control_low, model.control_high).astype(np.float32)
+    return comparison_gaits(np.random.default_rng(seed), 8, 8, model.control_low, model.control_high)
 
 
 def compare(a: np.ndarray, b: np.ndarray) -> dict:

@@ -8,7 +8,7 @@ import pytest
 
 from spider_mjx import models, objective
 from spider_mjx.models import rigid
-from spider_mjx.models.rigid import alternating_gait
+from spider_mjx.models.rigid import alternating_gait, comparison_gaits
 
 
 def test_mjcf_structure(rigid_c):
@@ -66,10 +66,7 @@ def test_backends_agree_on_forward_velocity_of_full_evaluations():
     # by up to 2.6 mm/s when only XLA's optimization level changes (11.6% of a slow one), their median by up to 2.54%
     # (experiments/backend_rounding.py, docs/results.md): the check is of the physics, not of one compiler's rounding.
     c, x = (models.load("rigid", backend=backend, warmup_s=0.0) for backend in ("mujoco", "mjx"))
-    rng = np.random.default_rng(1)
-    gait = alternating_gait()
-    noisy = gait + rng.normal(0, 0.2, (8, 16, 4))
-    tables = np.clip(noisy, c.control_low, c.control_high).astype(np.float32)
+    tables = comparison_gaits(np.random.default_rng(1), 8, 0, c.control_low, c.control_high)
     vc = c.evaluate(tables)["forward_velocity"]
     vx = np.asarray(x.evaluate(tables)["forward_velocity"])
     assert np.all(np.abs(vc) > 0.01), vc  # the comparison is of candidates that move
@@ -169,10 +166,7 @@ def test_mjx_on_warp_agrees_with_mujoco_c_once_the_solver_converges():
     # step for step, ends elsewhere (docs/performance.md); converged, the three implementations agree.
     kw = dict(duration_s=0.5, warmup_s=0.0, solver_iterations=30)
     c, w = models.load("rigid", backend="mujoco", **kw), models.load("rigid", backend="mjx", mjx_impl="warp", **kw)
-    rng = np.random.default_rng(0)
-    tables = np.clip(np.concatenate([alternating_gait()[None] + rng.normal(0, 0.2, (2, 16, 4)),
-                                     rng.uniform(c.control_low, c.control_high, (2, 16, 4))]),
-                     c.control_low, c.control_high).astype(np.float32)
+    tables = comparison_gaits(np.random.default_rng(0), 2, 2, c.control_low, c.control_high)
     tc, tw = c.evaluate(tables), jax.device_get(w.evaluate(tables))
     assert np.all(np.abs(tc["forward_velocity"]) > 0.01), tc["forward_velocity"]
     np.testing.assert_allclose(tw["forward_velocity"], tc["forward_velocity"], rtol=1e-3)

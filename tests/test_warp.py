@@ -7,7 +7,7 @@ import pytest
 from spider_mjx import cli, models
 from spider_mjx.models import rigid
 from spider_mjx.models.contract import TERM_NAMES
-from spider_mjx.models.rigid import alternating_gait
+from spider_mjx.models.rigid import alternating_gait, comparison_gaits
 
 # Scored over two control periods of 0.4 s (so the steadiness term is a spread), started turned and phase-shifted,
 # with a converged solver: MuJoCo Warp and MuJoCo C then agree (docs/performance.md).
@@ -16,10 +16,7 @@ WINDOW = dict(settle_s=0.05, warmup_s=0.05, duration_s=0.8, seconds_per_value=0.
 
 
 def fidelity_tables(model, seed=0):
-    rng = np.random.default_rng(seed)
-    return np.clip(np.concatenate([alternating_gait()[None] + rng.normal(0, 0.2, (2, 16, 4)),
-                                   rng.uniform(model.control_low, model.control_high, (2, 16, 4))]),
-                   model.control_low, model.control_high).astype(np.float32)
+    return comparison_gaits(np.random.default_rng(seed), 2, 2, model.control_low, model.control_high)
 
 
 @pytest.fixture(scope="module")
