@@ -659,7 +659,6 @@ def alternating_gait(direction=1.0, yaw_rate=3.0, pitch_rate=2.0):
     return table
 
 
-
 def comparison_gaits(rng: np.random.Generator, walking: int, random: int, low: float, high: float) -> np.ndarray:
     """(walking + random, 16, 4) float32 hip-rate tables (rad/s) on which simulators are compared: ``walking``
     alternating gaits with N(0, 0.2 rad/s) noise on every value (candidates that move, each a little differently),
@@ -667,6 +666,7 @@ def comparison_gaits(rng: np.random.Generator, walking: int, random: int, low: f
     noisy = alternating_gait()[None] + rng.normal(0.0, 0.2, (walking, 16, 4))
     uniform = rng.uniform(low, high, (random, 16, 4))
     return np.clip(np.concatenate([noisy, uniform]), low, high).astype(np.float32)
+
 
 def terms_from_records(records, tables, layout: Layout, cfg: RigidConfig, xp):
     """Terms from the per-tick records (..., ticks, ...) of a settled, warmed-up, then scored run."""
