@@ -128,6 +128,41 @@ def test_trajectory_matches_evaluate(pointmass):
     assert record.points_m.shape == (len(record.time_s), 33, 3)
 
 
+def test_a_perturbed_start_runs_the_nominal_program_turned_raised_or_shifted(pointmass):
+    table = table_from_angles(pointmass, tetrapod_angles(pointmass))
+    shift = 7  # ticks
+    nominal, rolled = (jax.device_get(pointmass.evaluate(t[None])) for t in (table, np.roll(table, -shift, axis=1)))
+    nominal_path = pointmass.trajectory(table).body_position_m
+    compiles = []
+
+    def listen(event, seconds, **kwargs):
+        if event.startswith("/jax/core/compile/"):
+            compiles.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        turned = jax.device_get(models.variant(pointmass, start_heading_rad=0.5).evaluate(table[None]))
+        shifted = jax.device_get(models.variant(pointmass, phase_offset_s=shift * pointmass.config.tick_s)
+                                 .evaluate(table[None]))
+        raised_path = models.variant(pointmass, start_raise_m=0.005).trajectory(table).body_position_m
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert compiles == []  # the start is an input of the compiled evaluation, not a constant of it
+    # Flat ground and isotropic friction: the turned start walks the same in its own frame.
+    for name in ("forward_velocity", "lateral_drift", "heading_change", "energy"):
+        np.testing.assert_allclose(turned[name], nominal[name], rtol=1e-3, atol=1e-4, err_msg=name)
+    # Starting the table 7 ticks into its cycle is running the table rolled by 7 columns.
+    for name in nominal:
+        np.testing.assert_allclose(shifted[name], rolled[name], rtol=1e-5, atol=1e-6, err_msg=name)
+    # Raised 5 mm, the body falls freely through the first tick (semi-implicit Euler's fall over its sub-steps).
+    cfg = pointmass.config
+    dt = cfg.tick_s / cfg.substeps
+    fall = cfg.gravity_m_per_s2 * dt**2 * sum(range(1, cfg.substeps + 1))
+    assert raised_path[0, 2] == pytest.approx(pointmass.geometry.start_height + 0.005 - fall, abs=1e-6)
+    assert nominal_path[0, 2] > raised_path[0, 2] - 0.005 + 1e-4  # while the nominal start's feet already push
+    assert nominal["forward_velocity"][0] > 0.05
+
+
 def test_bad_controls_and_settings_refused(pointmass):
     with pytest.raises(ValueError, match="shape"):
         pointmass.evaluate(np.zeros((2, 16, 4), np.float32))

@@ -471,12 +471,40 @@ def _ground_on_every_group(x: Points, v: Points, anchor: Points, geo: Geometry, 
     return Points(forces.body, *(Vec3(*(c * geo.present for c in f)) for f in forces[1:])), anchor
 
 
-def _initial_state(geo: Geometry, cfg: PointMassConfig, batch_shape):
-    """Rest pose dropped from ``drop_height_m`` (plus ``start_raise_m``), turned to ``start_heading_rad``, at rest,
+class _Start(NamedTuple):
+    """A config's start (``ScoredWindow``'s start fields) as float32 scalars passed to the compiled evaluation
+    rather than folded into it, so that every start of one spider (the validation's perturbed ones) shares one
+    compiled program."""
+
+    cos_heading: jax.Array
+    sin_heading: jax.Array
+    heading_rad: jax.Array
+    raise_m: jax.Array
+    phase_ticks: jax.Array  # a whole number, float so that the gradient's pass over the start is all float
+
+
+def _start_of(cfg: PointMassConfig) -> _Start:
+    heading = cfg.start_heading_rad
+    return _Start(*(np.float32(v) for v in (math.cos(heading), math.sin(heading), heading, cfg.start_raise_m,
+                                           cfg.phase_ticks)))
+
+
+def _without_start(cfg: PointMassConfig) -> PointMassConfig:
+    """The config every start of ``cfg`` shares its compiled functions with."""
+    return dataclasses.replace(cfg, start_heading_rad=0.0, start_raise_m=0.0, phase_offset_s=0.0)
+
+
+def _heading_frame(x, y, start: _Start):
+    """``ScoredWindow.heading_frame`` of the start's heading: (forward along it, lateral to its left)."""
+    return x * start.cos_heading + y * start.sin_heading, y * start.cos_heading - x * start.sin_heading
+
+
+def _initial_state(geo: Geometry, start: _Start, batch_shape):
+    """Rest pose dropped from ``drop_height_m`` (plus the start's raise), turned to the start's heading, at rest,
     every anchor under its point."""
     zero = _zero_coordinates(batch_shape)
-    q = zero._replace(body=zero.body._replace(z=zero.body.z + geo.start_height + cfg.start_raise_m),
-                      yaw=zero.yaw + cfg.start_heading_rad)
+    q = zero._replace(body=zero.body._replace(z=zero.body.z + geo.start_height + start.raise_m),
+                      yaw=zero.yaw + start.heading_rad)
     return q, zero, Points(*((p.x, p.y) for p in _points(q, geo)))
 
 
@@ -490,10 +518,11 @@ def _tick(state, command, geo: Geometry, cfg: PointMassConfig, unrolled: bool = 
     return state, target
 
 
-def _command(commands, t, cfg: PointMassConfig):
+def _command(commands, t, start: _Start, cfg: PointMassConfig):
     """The four (8, B) commands in force at tick t, from ``_commands_batch_last``'s (V, 4, 8, B): the first column
-    (``phase_offset_s`` into the cycle) while settling, then one column per tick, repeating."""
-    column = jax.lax.rem(jnp.maximum(t - cfg.settle_ticks, 0) + cfg.phase_ticks, cfg.values_per_cycle)
+    (the start's phase into the cycle) while settling, then one column per tick, repeating."""
+    phase = start.phase_ticks.astype(jnp.int32)
+    column = jax.lax.rem(jnp.maximum(t - cfg.settle_ticks, 0) + phase, cfg.values_per_cycle)
     return tuple(jax.lax.dynamic_index_in_dim(commands, column, 0, keepdims=False))
 
 
@@ -522,21 +551,21 @@ def _commands_batch_last(tables):
     return jnp.transpose(tables.reshape(batch, N_LEGS, N_MUSCLES_PER_LEG, values), (3, 2, 1, 0))
 
 
-def _terms(tables, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True) -> dict:
-    """(B, 32, V) tables -> the scored terms of the module docstring, (B,) each."""
+def _terms(tables, start: _Start, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True) -> dict:
+    """(B, 32, V) tables from ``start`` -> the scored terms of the module docstring, (B,) each."""
     lead, ticks, period = cfg.lead_ticks, cfg.score_ticks, cfg.values_per_cycle
     periods = cfg.scored_periods(period)
     commands = _commands_batch_last(tables)
-    state = _initial_state(geo, cfg, (tables.shape[0],))
-    forward, lateral = cfg.heading_frame(state[0].body.x, state[0].body.y)
+    state = _initial_state(geo, start, (tables.shape[0],))
+    forward, lateral = _heading_frame(state[0].body.x, state[0].body.y, start)
     zero = jnp.zeros_like(forward)
     tally = _Tally(forward, lateral, state[0].yaw, zero, zero, zero, zero, forward, zero, zero, zero)
 
     def tick(t, carry):
         state, tally = carry
-        state, _ = _tick(state, _command(commands, t, cfg), geo, cfg, unrolled)
+        state, _ = _tick(state, _command(commands, t, start, cfg), geo, cfg, unrolled)
         q = state[0]
-        forward, lateral = cfg.heading_frame(q.body.x, q.body.y)
+        forward, lateral = _heading_frame(q.body.x, q.body.y, start)
         contact = _on_ground(_points(q, geo).feet, geo).astype(jnp.float32)
         scored, starting = t >= lead, t == lead - 1
         boundary = scored & (jax.lax.rem(t - lead + 1, period) == 0)
@@ -555,7 +584,7 @@ def _terms(tables, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True) -
         return state, tally
 
     (q, _, _), tally = jax.lax.fori_loop(0, lead + ticks, tick, (state, tally))
-    forward, lateral = cfg.heading_frame(q.body.x, q.body.y)
+    forward, lateral = _heading_frame(q.body.x, q.body.y, start)
     if periods >= 2:
         mean = tally.period_sum / periods
         steadiness = jnp.sqrt(jnp.maximum(tally.period_square / periods - mean**2, 0.0))
@@ -588,31 +617,34 @@ def _terms_function(geo: Geometry, cfg: PointMassConfig):
     unrolled = functools.partial(_terms, geo=geo, cfg=cfg)
     looped = functools.partial(_terms, geo=geo, cfg=cfg, unrolled=False)
     terms = jax.custom_vjp(unrolled)
-    terms.defvjp(lambda tables: (unrolled(tables), tables), lambda tables, g: jax.vjp(looped, tables)[1](g))
+    terms.defvjp(lambda tables, start: (unrolled(tables, start), (tables, start)),
+                 lambda inputs, g: jax.vjp(looped, *inputs)[1](g))
     return terms
 
 
-def _trajectory(table, geo: Geometry, cfg: PointMassConfig):
-    """Per-tick records of one candidate: its points, joint angles, contacts and energies."""
+def _trajectory(table, start: _Start, geo: Geometry, cfg: PointMassConfig):
+    """Per-tick records of one candidate from ``start``: its points, joint angles, contacts and energies."""
     commands = _commands_batch_last(table[None])
 
     def tick(state, t):
-        state, target = _tick(state, _command(commands, t, cfg), geo, cfg)
+        state, target = _tick(state, _command(commands, t, start, cfg), geo, cfg)
         q = state[0]
         return state, {"points": _points(q, geo), "joint_angles": q.theta, "heading": q.yaw[0, 0],
                        "muscle_energy": _muscle_energy(q.theta, geo)[0, 0],
                        "mechanical_energy": _mechanical_energy(state, target, geo, cfg)[0, 0]}
 
-    _, records = jax.lax.scan(tick, _initial_state(geo, cfg, (1,)), jnp.arange(cfg.simulated_ticks))
+    _, records = jax.lax.scan(tick, _initial_state(geo, start, (1,)), jnp.arange(cfg.simulated_ticks))
     return records
 
 
 @functools.lru_cache(maxsize=None)
 def _compiled(cfg: PointMassConfig):
+    """Geometry, terms (tables, start), their jit and the jitted trajectory (table, start) of a start-free config."""
     geo = Geometry(cfg)
     in_one_pass = _terms_function(geo, cfg)
-    terms = lambda tables: batching.in_slices(in_one_pass, tables, cfg.slice_candidates * jax.device_count())
-    return geo, terms, jax.jit(terms), jax.jit(lambda table: _trajectory(table, geo, cfg))
+    terms = lambda tables, start: batching.in_slices(lambda t: in_one_pass(t, start), tables,
+                                                     cfg.slice_candidates * jax.device_count())
+    return geo, terms, jax.jit(terms), jax.jit(lambda table, start: _trajectory(table, start, geo, cfg))
 
 
 PRESETS = {
@@ -658,7 +690,8 @@ class PointMassSpider:
         self.control_shape = (N_LEGS * N_MUSCLES_PER_LEG, config.values_per_cycle)
         self.period_ticks = config.values_per_cycle
         self.reference_simulator = {}
-        self.geometry, self._terms, self._jit_terms, self._trajectory = _compiled(config)
+        self.geometry, self._terms, self._jit_terms, self._trajectory = _compiled(_without_start(config))
+        self._start = _start_of(config)
         self.body_length_m = config.body_length_m
         self.total_mass_kg = float(self.geometry.mass.sum())
         self.leg_names = LEG_NAMES
@@ -682,11 +715,11 @@ class PointMassSpider:
 
     def terms(self, controls_batch):
         """Pure, jittable: (B, 32, V) commands -> dict of (B,) terms (see the module docstring)."""
-        return self._terms(controls_batch)
+        return self._terms(controls_batch, self._start)
 
     def evaluate(self, controls_batch, validate: bool = True) -> dict:
         """Jitted ``terms``: (B, 32, V) -> dict of (B,) arrays; ``validate`` checks shape and bounds first."""
-        return self._jit_terms(check_controls(self, controls_batch) if validate else controls_batch)
+        return self._jit_terms(check_controls(self, controls_batch) if validate else controls_batch, self._start)
 
     def trajectory(self, table, seconds: float | None = None) -> Trajectory:
         """Replay one (32, V) table; ``seconds`` replaces the scored duration (the settle phase is kept before it).
@@ -698,7 +731,7 @@ class PointMassSpider:
         table = check_controls(self, table, batched=False)
         if seconds is not None and seconds != self.config.duration_s:
             return PointMassSpider(dataclasses.replace(self.config, duration_s=seconds)).trajectory(table)
-        records = jax.device_get(self._trajectory(table))
+        records = jax.device_get(self._trajectory(table, self._start))
         positions = _positions(records.pop("points"))
         feet = positions[:, FOOT_POINTS]
         extra = {"joint_angles": np.stack([t[..., 0] for t in records["joint_angles"]], axis=-1),
