@@ -22,6 +22,12 @@ LEG_LOSSES = ("amputated", "limp")
 START_POSES = ("upright", "upside-down", "on-side", "random")
 
 
+def in_heading_frame(x, y, cos, sin):
+    """Positions (numpy or jax arrays) in the frame of the heading with this cosine and sine: (forward along it,
+    lateral to its left)."""
+    return x * cos + y * sin, y * cos - x * sin
+
+
 @dataclasses.dataclass(frozen=True)
 class ScoredWindow:
     """When a candidate is scored, and how it starts: the settings every model's config shares (SI units).
@@ -84,10 +90,14 @@ class ScoredWindow:
         """(simulated_ticks,) the end of every tick from the start of the scored window (a Trajectory's ``time_s``)."""
         return (np.arange(self.simulated_ticks) - self.lead_ticks + 1) * self.tick_s
 
+    @property
+    def heading_cos_sin(self) -> tuple[float, float]:
+        """The start heading's cosine and sine."""
+        return math.cos(self.start_heading_rad), math.sin(self.start_heading_rad)
+
     def heading_frame(self, x, y):
         """Positions (numpy or jax arrays) in the frame of the start heading: (forward along it, lateral to its left)."""
-        cos, sin = math.cos(self.start_heading_rad), math.sin(self.start_heading_rad)
-        return x * cos + y * sin, y * cos - x * sin
+        return in_heading_frame(x, y, *self.heading_cos_sin)
 
     def scored_periods(self, period_ticks: int) -> int:
         """Whole control periods in the scored window (the spread of per-period displacement uses these)."""

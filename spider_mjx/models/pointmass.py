@@ -86,7 +86,7 @@ import numpy as np
 
 from spider_mjx import batching, controls
 from spider_mjx.models.contract import (Conditions, Drawing, ScoredWindow, Trajectory, check_controls, disabled_look,
-                                        settings_from_json, yaw_quaternion)
+                                        in_heading_frame, settings_from_json, yaw_quaternion)
 from spider_mjx.models.legs import LEG_NAMES, N_LEGS
 from spider_mjx.objective import Weights
 from spider_mjx.terrain import Terrain
@@ -484,19 +484,13 @@ class _Start(NamedTuple):
 
 
 def _start_of(cfg: PointMassConfig) -> _Start:
-    heading = cfg.start_heading_rad
-    return _Start(*(np.float32(v) for v in (math.cos(heading), math.sin(heading), heading, cfg.start_raise_m,
+    return _Start(*(np.float32(v) for v in (*cfg.heading_cos_sin, cfg.start_heading_rad, cfg.start_raise_m,
                                            cfg.phase_ticks)))
 
 
 def _without_start(cfg: PointMassConfig) -> PointMassConfig:
     """The config every start of ``cfg`` shares its compiled functions with."""
     return dataclasses.replace(cfg, start_heading_rad=0.0, start_raise_m=0.0, phase_offset_s=0.0)
-
-
-def _heading_frame(x, y, start: _Start):
-    """``ScoredWindow.heading_frame`` of the start's heading: (forward along it, lateral to its left)."""
-    return x * start.cos_heading + y * start.sin_heading, y * start.cos_heading - x * start.sin_heading
 
 
 def _initial_state(geo: Geometry, start: _Start, batch_shape):
@@ -557,7 +551,7 @@ def _terms(tables, start: _Start, geo: Geometry, cfg: PointMassConfig, unrolled:
     periods = cfg.scored_periods(period)
     commands = _commands_batch_last(tables)
     state = _initial_state(geo, start, (tables.shape[0],))
-    forward, lateral = _heading_frame(state[0].body.x, state[0].body.y, start)
+    forward, lateral = in_heading_frame(state[0].body.x, state[0].body.y, start.cos_heading, start.sin_heading)
     zero = jnp.zeros_like(forward)
     tally = _Tally(forward, lateral, state[0].yaw, zero, zero, zero, zero, forward, zero, zero, zero)
 
@@ -565,7 +559,7 @@ def _terms(tables, start: _Start, geo: Geometry, cfg: PointMassConfig, unrolled:
         state, tally = carry
         state, _ = _tick(state, _command(commands, t, start, cfg), geo, cfg, unrolled)
         q = state[0]
-        forward, lateral = _heading_frame(q.body.x, q.body.y, start)
+        forward, lateral = in_heading_frame(q.body.x, q.body.y, start.cos_heading, start.sin_heading)
         contact = _on_ground(_points(q, geo).feet, geo).astype(jnp.float32)
         scored, starting = t >= lead, t == lead - 1
         boundary = scored & (jax.lax.rem(t - lead + 1, period) == 0)
@@ -584,7 +578,7 @@ def _terms(tables, start: _Start, geo: Geometry, cfg: PointMassConfig, unrolled:
         return state, tally
 
     (q, _, _), tally = jax.lax.fori_loop(0, lead + ticks, tick, (state, tally))
-    forward, lateral = _heading_frame(q.body.x, q.body.y, start)
+    forward, lateral = in_heading_frame(q.body.x, q.body.y, start.cos_heading, start.sin_heading)
     if periods >= 2:
         mean = tally.period_sum / periods
         steadiness = jnp.sqrt(jnp.maximum(tally.period_square / periods - mean**2, 0.0))

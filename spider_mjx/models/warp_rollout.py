@@ -21,7 +21,6 @@ replays and for checking the sums against ``rigid.terms_from_records``.
 from __future__ import annotations
 
 import dataclasses
-import math
 import threading
 
 import mujoco
@@ -224,7 +223,7 @@ class WarpRollout:
                 wp.launch(_record, dim=b.size, inputs=[step, b.data.qpos, b.data.sensordata, record[1], record[2]])
         if score:
             wp.launch(_score_tick, dim=b.size,
-                      inputs=[b.tick, w.lead_ticks, math.cos(w.start_heading_rad), math.sin(w.start_heading_rad),
+                      inputs=[b.tick, w.lead_ticks, *w.heading_cos_sin,
                               s.body_pos, s.body_quat, self.foot_z, self.present, s.foot_down_m, s.body_down_m,
                               s.upright_min, s.period_ticks, b.data.sensordata, b.sums, b.period_forward])
         wp.launch(_advance, dim=1, inputs=[b.tick])
