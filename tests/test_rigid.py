@@ -89,6 +89,44 @@ def test_mjx_terms_reduced_in_the_loop_equal_terms_from_every_physics_step(rigid
         np.testing.assert_allclose(reduced[name], value, rtol=1e-5, atol=1e-7, err_msg=name)
 
 
+@pytest.mark.slow
+def test_mjx_runs_another_start_on_the_nominal_program_turned_raised_shifted_or_flipped():
+    nominal = models.load("rigid", backend="mjx", duration_s=1.0, warmup_s=0.5)
+    gait = alternating_gait()
+    tables = np.stack([gait, np.roll(gait, -1, axis=1)])  # the second: one value (25 ticks) into its cycle
+    walked, rolled = (jax.device_get(nominal.evaluate(t[None])) for t in tables)
+    qpos, _ = nominal.physics_steps(gait[None])
+    compiles = []
+
+    def listen(event, seconds, **kwargs):
+        if event.startswith("/jax/core/compile/"):
+            compiles.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        turned = jax.device_get(models.variant(nominal, start_heading_rad=np.pi / 2).evaluate(gait[None]))
+        shifted = jax.device_get(models.variant(nominal, phase_offset_s=0.25).evaluate(gait[None]))
+        raised_qpos, _ = models.variant(nominal, start_raise_m=0.005).physics_steps(gait[None])
+        flipped = jax.device_get(models.variant(nominal, start_pose="upside-down").evaluate(gait[None]))
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert compiles == []  # the start is an input of the compiled evaluation and replay, not a constant of them
+    assert walked["forward_velocity"][0] > 0.05
+    # Flat ground, isotropic friction: turned a quarter turn, the gait walks as far along its own heading (scored
+    # along +x instead, it would not move forward at all but sideways by its whole path). Within 15%: float32
+    # rounding, which contacts amplify, moves single gaits by up to 11.6% (test_backends_agree_on_forward_velocity...).
+    np.testing.assert_allclose(turned["forward_velocity"], walked["forward_velocity"], rtol=0.15)
+    np.testing.assert_allclose(turned["lateral_drift"], walked["lateral_drift"], atol=0.1 * nominal.body_length_m)
+    np.testing.assert_allclose(turned["heading_change"], walked["heading_change"], atol=0.05)
+    # Starting the table one value (0.25 s) into its cycle is running the table rolled by one column.
+    for name in walked:
+        np.testing.assert_allclose(shifted[name], rolled[name], rtol=1e-5, atol=1e-7, err_msg=name)
+    # Raised 5 mm, the body starts 5 mm higher (less its fall through the first 5 ms step).
+    assert 0.005 - 2e-4 < raised_qpos[0, 0, 2] - qpos[0, 0, 2] <= 0.005 + 1e-6
+    # Started on its back, it does not right itself with a walking gait.
+    assert flipped["highest_up"][0] < -0.5 < walked["lowest_up"][0]
+
+
 @pytest.mark.parametrize("backend", ["mujoco", pytest.param("mjx", marks=pytest.mark.slow)])
 def test_nan_candidate_gets_infinite_energy_and_spreads_nowhere(backend, rigid_c, rigid_mjx):
     model = rigid_c if backend == "mujoco" else rigid_mjx

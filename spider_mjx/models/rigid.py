@@ -16,7 +16,8 @@ runs its table unscored for ``warmup_s``, then is scored over ``duration_s``.
 Backends (identical terms from identical sensor readings, see ``_terms``):
 * ``mjx``: ``jax.vmap`` over candidates of a ``lax.scan`` of ``mjx.step`` (GPU or CPU), with MJX's
   own JAX physics (``mjx_impl='jax'``) or MuJoCo Warp's kernels called once per step through JAX's
-  FFI (``mjx_impl='warp'``, needs ``warp-lang``);
+  FFI (``mjx_impl='warp'``, needs ``warp-lang``); the start (qpos, heading, phase) is an input of the compiled
+  programs, so every start of one spider shares them;
 * ``warp``: the whole evaluation inside MuJoCo Warp (``warp_rollout``: commands written and terms
   summed by Warp kernels, one CUDA graph per control tick on a GPU; needs ``warp-lang``; flat ground);
 * ``mujoco``: MuJoCo C through ``mujoco.rollout`` on all CPU threads.
@@ -52,6 +53,7 @@ import math
 import os
 import threading
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -62,8 +64,8 @@ from mujoco import rollout as mj_rollout
 from spider_mjx import controls
 from spider_mjx import terrain
 from spider_mjx.models.contract import (TERM_NAMES, Conditions, Drawing, ScoredWindow, Trajectory,
-                                        check_controls, disabled_look, period_spread, quaternion_yaw,
-                                        settings_from_json, up_component, yaw_quaternion)
+                                        check_controls, disabled_look, in_heading_frame, period_spread,
+                                        quaternion_yaw, settings_from_json, up_component, yaw_quaternion)
 from spider_mjx.models.legs import LEG_NAMES, TETRAPOD_B, is_left
 from spider_mjx.objective import UPRIGHT_MIN, Weights
 
@@ -326,8 +328,9 @@ def _feet_down(foot_clearance, layout: Layout, xp):
     return contact if np.all(layout.present) else contact & xp.asarray(layout.present)
 
 
-def _terms(records, table, start_body, start_quat, layout: Layout, cfg: RigidConfig, xp):
-    """Terms of one candidate (or a batch, leading axes) from its scored per-tick records."""
+def _terms(records, table, start_body, start_quat, heading_cos_sin, layout: Layout, cfg: RigidConfig, xp):
+    """Terms of one candidate (or a batch, leading axes) from its scored per-tick records; forward and lateral are
+    along and across the start heading of cosine and sine ``heading_cos_sin``."""
     body, quat = records["body"], records["quat"]
     yaw = xp.concatenate([quaternion_yaw(start_quat, xp)[..., None], quaternion_yaw(quat, xp)], axis=-1)
     turn = xp.angle(xp.exp(1j * xp.diff(yaw, axis=-1)))
@@ -337,8 +340,8 @@ def _terms(records, table, start_body, start_quat, layout: Layout, cfg: RigidCon
         body_clearance = body_clearance - layout.ground.height(body[..., 0], body[..., 1], xp)
     contact = _feet_down(foot_clearance, layout, xp)
     body_down = body_clearance <= layout.body_radius + CONTACT_TOLERANCE_M
-    forward, lateral = cfg.heading_frame(body[..., 0], body[..., 1])
-    start_forward, start_lateral = cfg.heading_frame(start_body[..., 0], start_body[..., 1])
+    forward, lateral = in_heading_frame(body[..., 0], body[..., 1], *heading_cos_sin)
+    start_forward, start_lateral = in_heading_frame(start_body[..., 0], start_body[..., 1], *heading_cos_sin)
     up = up_component(quat, xp)
     lowest_up, highest_up = xp.min(up, axis=-1), xp.max(up, axis=-1)
     upright = up >= UPRIGHT_MIN
@@ -364,12 +367,13 @@ def _terms(records, table, start_body, start_quat, layout: Layout, cfg: RigidCon
     }
 
 
-def _control_steps(table, layout: Layout, cfg: RigidConfig, substeps: int, xp):
-    """(..., 16, 4) table -> (..., steps, nu) commands per physics step in actuator order (zero while settling)."""
+def _control_steps(table, layout: Layout, cfg: RigidConfig, substeps: int, phase_ticks, xp):
+    """(..., 16, 4) table -> (..., steps, nu) commands per physics step in actuator order (zero while settling), the
+    table started ``phase_ticks`` ticks into its cycle."""
     # Rows put in actuator order first: the (..., 16, 4) table, not the (..., steps, 16) commands, is permuted.
     table = table[..., layout.motor_of_actuator, :]
     ticks = xp.arange(cfg.simulated_ticks)
-    running = xp.maximum(ticks - cfg.settle_ticks, 0) + cfg.phase_ticks
+    running = xp.maximum(ticks - cfg.settle_ticks, 0) + phase_ticks
     columns = (running // cfg.ticks_per_value) % table.shape[-1]
     per_tick = xp.where((ticks >= cfg.settle_ticks)[:, None], xp.moveaxis(table[..., columns], -1, -2), 0.0)
     return xp.repeat(per_tick, substeps, axis=-2)
@@ -476,7 +480,8 @@ class RigidSpider:
             "righting_time": config.duration_s,
         }
         self.drawing = _drawing(self.mj_model, self.config)
-        self._mjx = _mjx_functions(self.config) if backend == "mjx" else None
+        self._mjx = _mjx_functions(_without_start(self.config)) if backend == "mjx" else None
+        self._start = _start_of(self.layout, self.config)
         self._warp = None  # the warp backend's WarpRollout, made at its first use (it allocates on the device)
         self._pool = None
         # XLA may run independent host callbacks at once; the thread pool and its MjData are shared.
@@ -495,7 +500,8 @@ class RigidSpider:
 
     def actuator_controls(self, tables: np.ndarray) -> np.ndarray:
         """(B, 16, 4) tables -> (B, steps, nu) float64 commands per physics step, in actuator order."""
-        return _control_steps(np.asarray(tables, np.float64), self.layout, self.config, self.substeps, np)
+        return _control_steps(np.asarray(tables, np.float64), self.layout, self.config, self.substeps,
+                              self.config.phase_ticks, np)
 
     def _rollout_c(self, tables: np.ndarray):
         """Physics-step states and sensor data of a batch through mujoco.rollout (float64)."""
@@ -524,7 +530,8 @@ class RigidSpider:
         """qpos (B, steps, nq) and every sensor (B, steps, nsensor) at every physics step of a batch of tables."""
         tables = check_controls(self, tables, unit=" rad/s")
         if self.backend == "mjx":
-            return tuple(np.asarray(a) for a in jax.device_get(self._mjx["batch_physics_steps"](jnp.asarray(tables))))
+            steps = self._mjx["batch_physics_steps"](jnp.asarray(tables), self._start)
+            return tuple(np.asarray(a) for a in jax.device_get(steps))
         if self.backend == "warp":
             return self.warp_rollout().physics_steps(tables)
         states, sensors = self._rollout_c(tables)
@@ -546,7 +553,7 @@ class RigidSpider:
     def terms(self, controls_batch):
         """Pure, jittable: (B, 16, 4) commands -> dict of (B,) terms."""
         if self.backend == "mjx":
-            return self._mjx["terms"](controls_batch)
+            return self._mjx["terms"](controls_batch, self._start)
         batch = controls_batch.shape[0]
         shapes = {k: jax.ShapeDtypeStruct((batch,), jnp.float32) for k in TERM_NAMES}
         return jax.pure_callback(self._host_terms, shapes, controls_batch, vmap_method="sequential")
@@ -561,7 +568,7 @@ class RigidSpider:
         """The terms of a batch (MJX's jit, MuJoCo Warp or MuJoCo C); ``validate`` checks shape and bounds first."""
         tables = check_controls(self, controls_batch, unit=" rad/s") if validate else controls_batch
         if self.backend == "mjx":
-            return self._mjx["jit_terms"](jnp.asarray(tables))
+            return self._mjx["jit_terms"](jnp.asarray(tables), self._start)
         return self._host_terms(np.asarray(tables))
 
     def on_ground(self, feet_m) -> np.ndarray:
@@ -579,7 +586,7 @@ class RigidSpider:
         if seconds is not None and seconds != self.config.duration_s:
             return RigidSpider(dataclasses.replace(self.config, duration_s=seconds)).trajectory(table)
         if self.backend == "mjx":
-            qpos, sensors = jax.device_get(self._mjx["physics_steps"](jnp.asarray(table)))
+            qpos, sensors = jax.device_get(self._mjx["physics_steps"](jnp.asarray(table), self._start))
         else:
             qpos, sensors = (a[0] for a in self.physics_steps(table[None]))
         qpos = np.asarray(qpos)[self.substeps - 1 :: self.substeps]
@@ -670,16 +677,20 @@ def comparison_gaits(rng: np.random.Generator, walking: int, random: int, low: f
 
 def terms_from_records(records, tables, layout: Layout, cfg: RigidConfig, xp):
     """Terms from the per-tick records (..., ticks, ...) of a settled, warmed-up, then scored run."""
+    return _terms_from_records(records, tables, layout.start, cfg.heading_cos_sin, layout, cfg, xp)
+
+
+def _terms_from_records(records, tables, start, heading_cos_sin, layout: Layout, cfg: RigidConfig, xp):
+    """``terms_from_records`` of a run from start qpos ``start`` with the start heading's ``heading_cos_sin``."""
     lead = cfg.lead_ticks
     if lead > 0:
         start_body, start_quat = records["body"][..., lead - 1, :], records["quat"][..., lead - 1, :]
     else:
-        start = layout.start
         start_body = xp.broadcast_to(xp.asarray(start[:3]), records["body"].shape[:-2] + (3,))
         start_quat = xp.broadcast_to(xp.asarray(start[3:7]), records["quat"].shape[:-2] + (4,))
     scored = {k: v[..., lead:, :] for k, v in records.items() if k != "work"}
     scored["work"] = records["work"][..., lead:]
-    return _terms(scored, tables, start_body, start_quat, layout, cfg, xp)
+    return _terms(scored, tables, start_body, start_quat, heading_cos_sin, layout, cfg, xp)
 
 
 def _mjx():
@@ -734,42 +745,69 @@ def warp_capacity(mj_model: mujoco.MjModel) -> tuple[int, int]:
     return contacts, contacts * rows_per_contact + int(np.sum(mj_model.jnt_limited))
 
 
+class _Start(NamedTuple):
+    """A config's start (its qpos, the heading's cosine and sine, the phase in ticks) passed to the compiled MJX
+    evaluation and replays rather than folded into them, so that every start of one spider (another pose, or the
+    validation's turned, raised and phase-shifted ones) shares one compiled program."""
+
+    qpos: jax.Array  # (nq,) float32: ``start_qpos``
+    cos_heading: jax.Array
+    sin_heading: jax.Array
+    phase_ticks: jax.Array  # int32
+
+
+def _start_of(layout: Layout, cfg: RigidConfig) -> _Start:
+    cos, sin = cfg.heading_cos_sin
+    return _Start(np.asarray(layout.start, np.float32), np.float32(cos), np.float32(sin), np.int32(cfg.phase_ticks))
+
+
+def _without_start(cfg: RigidConfig) -> RigidConfig:
+    """The config every start of ``cfg`` (its pose, heading, raise and phase) shares its compiled MJX functions
+    with."""
+    return dataclasses.replace(cfg, start_pose="upright", start_pose_seed=0, start_heading_rad=0.0, start_raise_m=0.0,
+                               phase_offset_s=0.0)
+
+
 @functools.lru_cache(maxsize=None)
 def _mjx_functions(config: RigidConfig) -> dict:
+    """The MJX evaluation and replays of ``config``'s spider, each taking the ``_Start`` after the tables; the
+    config's own start fields are not read (``_without_start``)."""
     mj_model = load_mj_model(config)
     layout = Layout(mj_model, config)
     dt = float(mj_model.opt.timestep)
     substeps = int(round(config.tick_s / dt))
-    home = jnp.asarray(layout.start, jnp.float32)
     mjx = _mjx()
     if config.mjx_impl == "warp":
         model = _warp_model(mj_model)
         contacts, rows = warp_capacity(mj_model)
 
-        def initial_data(batch):
+        def initial_data(batch, start):
             """MuJoCo Warp's contact buffer is shared by the whole batch: room for every candidate's most contacts."""
             data = mjx.make_data(mj_model, impl="warp", naconmax=batch * contacts, njmax=rows)
-            return data.replace(qpos=home)
+            return data.replace(qpos=start.qpos)
     else:
         model = mjx.put_model(mj_model)
-        data_jax = mjx.make_data(model).replace(qpos=home)
+        data_jax = mjx.make_data(model)
 
-        def initial_data(batch):
-            return data_jax
+        def initial_data(batch, start):
+            return data_jax.replace(qpos=start.qpos)
 
     def physics_step(d, u):
         return mjx.step(model, d.replace(ctrl=u))
 
-    def simulate(table):
+    def control_steps(table, start):
+        return _control_steps(table, layout, config, substeps, start.phase_ticks, jnp)
+
+    def simulate(table, start):
         """qpos and every sensor at every physics step of one candidate (replays)."""
 
         def record(d, u):
             d = physics_step(d, u)
             return d, (d.qpos, d.sensordata)
 
-        return jax.lax.scan(record, initial_data(1), _control_steps(table, layout, config, substeps, jnp))[1]
+        return jax.lax.scan(record, initial_data(1, start), control_steps(table, start))[1]
 
-    def tick_records(table, data0):
+    def tick_records(table, data0, start):
         """The per-tick records of one candidate from only what the terms read at each physics step (15 readings
         and the motors' work), not every sensor: a candidate's memory does not grow with what is not scored."""
 
@@ -777,17 +815,18 @@ def _mjx_functions(config: RigidConfig) -> dict:
             d = physics_step(d, u)
             return d, {**_readings(d.sensordata, layout), "work": _motor_work(d.sensordata, layout, dt, jnp)}
 
-        ctrl = _control_steps(table, layout, config, substeps, jnp)
-        steps = jax.lax.scan(read, data0, ctrl, unroll=config.scan_unroll)[1]
+        steps = jax.lax.scan(read, data0, control_steps(table, start), unroll=config.scan_unroll)[1]
         work = steps.pop("work")
         return _per_tick(steps, work, substeps)
 
-    def terms(tables):
-        data0 = initial_data(tables.shape[0])
-        return jax.vmap(lambda table: terms_from_records(tick_records(table, data0), table, layout, config, jnp))(tables)
+    def terms(tables, start):
+        data0 = initial_data(tables.shape[0], start)
+        heading = (start.cos_heading, start.sin_heading)
+        return jax.vmap(lambda table: _terms_from_records(tick_records(table, data0, start), table, start.qpos, heading,
+                                                          layout, config, jnp))(tables)
 
     return {"terms": terms, "jit_terms": jax.jit(terms), "physics_steps": jax.jit(simulate),
-            "batch_physics_steps": jax.jit(jax.vmap(simulate))}
+            "batch_physics_steps": jax.jit(jax.vmap(simulate, in_axes=(0, None)))}
 
 
 def load(**overrides) -> RigidSpider:
