@@ -4,6 +4,7 @@ import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
+import contextlib  # noqa: E402
 import tempfile  # noqa: E402
 
 import jax  # noqa: E402
@@ -65,3 +66,19 @@ def rigid_c():
 def rigid_mjx():
     """The rigid spider on MJX (compiled once for the session)."""
     return models.load("rigid", backend="mjx")
+
+
+@contextlib.contextmanager
+def compiles_during():
+    """Collects the name of every JAX compile event while the block runs (a list, filled as they happen)."""
+    compiles = []
+
+    def listen(event, seconds, **kwargs):
+        if event.startswith("/jax/core/compile/"):
+            compiles.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        yield compiles
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import table_from_angles, tetrapod_angles
+from conftest import compiles_during, table_from_angles, tetrapod_angles
 
 from spider_mjx import anneal, models, objective
 from spider_mjx.models import pointmass as pm
@@ -133,20 +133,11 @@ def test_a_perturbed_start_runs_the_nominal_program_turned_raised_or_shifted(poi
     shift = 7  # ticks
     nominal, rolled = (jax.device_get(pointmass.evaluate(t[None])) for t in (table, np.roll(table, -shift, axis=1)))
     nominal_path = pointmass.trajectory(table).body_position_m
-    compiles = []
-
-    def listen(event, seconds, **kwargs):
-        if event.startswith("/jax/core/compile/"):
-            compiles.append(event)
-
-    jax.monitoring.register_event_duration_secs_listener(listen)
-    try:
+    with compiles_during() as compiles:
         turned = jax.device_get(models.variant(pointmass, start_heading_rad=0.5).evaluate(table[None]))
         shifted = jax.device_get(models.variant(pointmass, phase_offset_s=shift * pointmass.config.tick_s)
                                  .evaluate(table[None]))
         raised_path = models.variant(pointmass, start_raise_m=0.005).trajectory(table).body_position_m
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listen)
     assert compiles == []  # the start is an input of the compiled evaluation, not a constant of it
     # Flat ground and isotropic friction: the turned start walks the same in its own frame.
     for name in ("forward_velocity", "lateral_drift", "heading_change", "energy"):

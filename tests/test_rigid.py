@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from conftest import compiles_during
 
 from spider_mjx import models, objective
 from spider_mjx.models import rigid
@@ -96,20 +97,11 @@ def test_mjx_runs_another_start_on_the_nominal_program_turned_raised_shifted_or_
     tables = np.stack([gait, np.roll(gait, -1, axis=1)])  # the second: one value (25 ticks) into its cycle
     walked, rolled = (jax.device_get(nominal.evaluate(t[None])) for t in tables)
     qpos, _ = nominal.physics_steps(gait[None])
-    compiles = []
-
-    def listen(event, seconds, **kwargs):
-        if event.startswith("/jax/core/compile/"):
-            compiles.append(event)
-
-    jax.monitoring.register_event_duration_secs_listener(listen)
-    try:
+    with compiles_during() as compiles:
         turned = jax.device_get(models.variant(nominal, start_heading_rad=np.pi / 2).evaluate(gait[None]))
         shifted = jax.device_get(models.variant(nominal, phase_offset_s=0.25).evaluate(gait[None]))
         raised_qpos, _ = models.variant(nominal, start_raise_m=0.005).physics_steps(gait[None])
         flipped = jax.device_get(models.variant(nominal, start_pose="upside-down").evaluate(gait[None]))
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listen)
     assert compiles == []  # the start is an input of the compiled evaluation and replay, not a constant of them
     assert walked["forward_velocity"][0] > 0.05
     # Flat ground, isotropic friction: turned a quarter turn, the gait walks as far along its own heading (scored
