@@ -289,13 +289,13 @@ def initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
     chains = x0.shape[0]
     chain_keys = jax.random.split(key, chains)
     step_scale = jnp.full((chains, len(config.mixture.names)), config.step_size, jnp.float32)
-    energy, aux = search.evaluate(energy_fn, x0, chain_params)
-    evaluations = jnp.ones((chains,), jnp.int32)
     if config.initial_temperature is None:
-        t0 = _auto_temperature(energy_fn, x0, energy, chain_keys, step_scale, config, chain_params)
-        evaluations = evaluations + config.auto_temperature_rounds
+        energy, aux, t0 = _evaluate_with_auto_temperature(energy_fn, x0, chain_keys, step_scale, config, chain_params)
+        evaluations = jnp.full((chains,), 1 + config.auto_temperature_rounds, jnp.int32)
     else:
+        energy, aux = search.evaluate(energy_fn, x0, chain_params)
         t0 = config.per_chain("initial_temperature", chains)
+        evaluations = jnp.ones((chains,), jnp.int32)
     zeros = jnp.zeros((chains,), jnp.int32)
     return AnnealState(
         key=chain_keys, iteration=jnp.zeros((), jnp.int32),
@@ -308,13 +308,20 @@ def initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
     )
 
 
-def _auto_temperature(energy_fn, x0, energy, chain_keys, step_scale, config, chain_params) -> Array:
-    def sample(r):
-        # Negative iteration indices keep these streams apart from the annealing iterations.
-        keys, _ = _iteration_keys(chain_keys, -1 - r)
-        return search.evaluate(energy_fn, _propose(keys, x0, step_scale, config)[0], chain_params)[0]
+def _evaluate_with_auto_temperature(energy_fn, x0, chain_keys, step_scale, config, chain_params):
+    """x0's energy and aux, and T0 from ``auto_temperature_rounds`` proposals from x0.
 
-    e = jax.lax.map(sample, jnp.arange(config.auto_temperature_rounds, dtype=jnp.int32)).T  # (chains, rounds)
+    x0 is round 0 of the same loop as the proposals, so the energy function (the physics) is compiled once.
+    """
+    def evaluate_round(r):
+        # Negative iteration indices keep these streams apart from the annealing iterations.
+        keys, _ = _iteration_keys(chain_keys, -r)
+        x = jnp.where(r == 0, x0, _propose(keys, x0, step_scale, config)[0])
+        return search.evaluate(energy_fn, x, chain_params)
+
+    energies, auxes = jax.lax.map(evaluate_round, jnp.arange(1 + config.auto_temperature_rounds, dtype=jnp.int32))
+    energy, aux = energies[0], jax.tree.map(lambda a: a[0], auxes)
+    e = energies[1:].T  # (chains, rounds)
     de = e - energy[:, None]
     uphill = jnp.isfinite(de) & (de > 0)
     mean_up = jnp.sum(jnp.where(uphill, de, 0.0), axis=1) / jnp.maximum(jnp.sum(uphill, axis=1), 1)
@@ -322,7 +329,7 @@ def _auto_temperature(energy_fn, x0, energy, chain_keys, step_scale, config, cha
     scale = jnp.sum(jnp.where(finite, jnp.abs(e), 0.0), axis=1) / jnp.maximum(jnp.sum(finite, axis=1), 1)
     fallback = jnp.where(scale > 0, scale, 1.0)
     t0 = jnp.where(jnp.any(uphill, axis=1), -mean_up / math.log(config.auto_acceptance), fallback)
-    return t0.astype(jnp.float32)
+    return energy, aux, t0.astype(jnp.float32)
 
 
 def _adapted_scales(state: AnnealState, which: Array, accept: Array, config: AnnealConfig) -> Array:
