@@ -291,11 +291,10 @@ def initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
     step_scale = jnp.full((chains, len(config.mixture.names)), config.step_size, jnp.float32)
     if config.initial_temperature is None:
         energy, aux, t0 = _evaluate_with_auto_temperature(energy_fn, x0, chain_keys, step_scale, config, chain_params)
-        evaluations = jnp.full((chains,), 1 + config.auto_temperature_rounds, jnp.int32)
     else:
         energy, aux = search.evaluate(energy_fn, x0, chain_params)
         t0 = config.per_chain("initial_temperature", chains)
-        evaluations = jnp.ones((chains,), jnp.int32)
+    evaluations = jnp.full((chains,), config.initial_evaluations, jnp.int32)
     zeros = jnp.zeros((chains,), jnp.int32)
     return AnnealState(
         key=chain_keys, iteration=jnp.zeros((), jnp.int32),
@@ -314,7 +313,8 @@ def _evaluate_with_auto_temperature(energy_fn, x0, chain_keys, step_scale, confi
     x0 is round 0 of the same loop as the proposals, so the energy function (the physics) is compiled once.
     """
     def evaluate_round(r):
-        # Negative iteration indices keep these streams apart from the annealing iterations.
+        # Round r >= 1 proposes with iteration index -r: negative indices keep these streams apart from the
+        # annealing iterations. Round 0's proposal is discarded (x0 is evaluated instead).
         keys, _ = _iteration_keys(chain_keys, -r)
         x = jnp.where(r == 0, x0, _propose(keys, x0, step_scale, config)[0])
         return search.evaluate(energy_fn, x, chain_params)
