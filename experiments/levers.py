@@ -47,6 +47,15 @@ VARIANTS = {
     "warp, Newton 30/8 + dt 10 ms": {"backend": "warp", "solver_iterations": 30, "timestep_s": 0.01},
     "warp, Newton 30/8 + sphere tips + dt 10 ms": {"backend": "warp", "solver_iterations": 30, "foot_tips": "sphere",
                                                    "timestep_s": 0.01},
+    "warp, Newton 8/8 + sphere tips + pyramidal": {"backend": "warp", "solver_iterations": 8, "foot_tips": "sphere",
+                                                   "cone": "pyramidal"},
+    "warp, Newton 8/4 + sphere tips": {"backend": "warp", "solver_iterations": 8, "line_search_iterations": 4,
+                                       "foot_tips": "sphere"},
+    "warp, Newton 8/8 + sphere tips + dt 10 ms": {"backend": "warp", "solver_iterations": 8, "foot_tips": "sphere",
+                                                  "timestep_s": 0.01},
+    "warp, Newton 8/8 + sphere tips + pyramidal + dt 10 ms": {"backend": "warp", "solver_iterations": 8,
+                                                              "foot_tips": "sphere", "cone": "pyramidal",
+                                                              "timestep_s": 0.01},
 }
 MODEL_LEVERS = ("timestep_s", "foot_tips", "cone", "integrator")
 """Settings that change the physics itself (not only how far the solver gets): a variant with any of them is also

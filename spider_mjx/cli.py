@@ -142,6 +142,9 @@ class Anneal:
     foot_tips: Literal["capsule", "sphere"] = "capsule"
     """rigid: what of a tarsus touches the ground, the whole capsule (the MJCF's) or a sphere at its tip (one
     contact per foot instead of two)."""
+    cone: Literal["elliptic", "pyramidal"] = "elliptic"
+    """rigid: the friction cone, elliptic (the MJCF's) or pyramidal (other physics, about twice the speed on MuJoCo
+    Warp: docs/performance.md)."""
     init_from: Path | None = None
     """Warm start: every chain starts from the best controls of this finished run (of the same model and --controls):
     the best of the chains with its own objective setting where the run has one, else its best chain."""
@@ -245,6 +248,8 @@ class Bench:
     """The rigid spider's Newton iterations in the rigid and warp rows and their peers (default: the MJCF's 4)."""
     foot_tips: Literal["capsule", "sphere"] = "capsule"
     """The rigid spider's foot tips in the rigid and warp rows and their peers (default: the MJCF's capsules)."""
+    cone: Literal["elliptic", "pyramidal"] = "elliptic"
+    """The rigid spider's friction cone in the rigid and warp rows and their peers (default: the MJCF's elliptic)."""
 
 
 Command = Union[
@@ -321,9 +326,9 @@ def condition_settings(args: Anneal) -> dict:
 
 
 def physics_settings(args: Anneal | Bench) -> dict:
-    """The rigid spider's solver and foot-tip flags that differ from the MJCF's."""
+    """The rigid spider's solver, foot-tip and friction-cone flags that differ from the MJCF's."""
     default = type(args)()
-    return {name: getattr(args, name) for name in ("solver_iterations", "foot_tips")
+    return {name: getattr(args, name) for name in ("solver_iterations", "foot_tips", "cone")
             if getattr(args, name) != getattr(default, name)}
 
 
@@ -409,7 +414,7 @@ def parse(argv: list[str]) -> Command | str:
 
 
 FLAG_FIELDS = tuple(f.name for f in dataclasses.fields(AnnealConfig)) + tuple(
-    f.name for f in dataclasses.fields(Conditions)) + ("whole_legs_collide", "solver_iterations", "foot_tips")
+    f.name for f in dataclasses.fields(Conditions)) + ("whole_legs_collide", "solver_iterations", "foot_tips", "cone")
 """Settings whose messages start with their field name; the command line says their flag instead."""
 
 

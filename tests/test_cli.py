@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -53,6 +54,8 @@ def test_bad_flag_exits_2_without_traceback():
         (["--foot-tips", "sphere"], "--foot-tips applies to the rigid model only"),
         (["--model", "rigid", "--solver-iterations", "0"], "--solver-iterations must be a positive integer, got 0."),
         (["--model", "rigid", "--foot-tips", "ball"], "invalid choice 'ball' for argument '--foot-tips'"),
+        (["--cone", "pyramidal"], "--cone applies to the rigid model only"),
+        (["--model", "rigid", "--cone", "round"], "invalid choice 'round' for argument '--cone'"),
     ],
 )
 def test_bad_values_refused_before_anything_is_written(tmp_path, capsys, args, message):
@@ -106,19 +109,21 @@ def test_main_job_writes_a_run_directory_and_replays(tmp_path, capsys):
                                                                           for c in validated["chains"]]
 
 
-def test_a_rigid_run_keeps_its_solver_and_foot_tips_for_replays(tmp_path, capsys):
+def test_a_rigid_run_keeps_its_solver_foot_tips_and_cone_for_replays(tmp_path, capsys):
     out = tmp_path / "run"
     assert cli.main(["anneal", "--model", "rigid", "--backend", "mujoco", "--foot-tips", "sphere",
-                     "--solver-iterations", "8", "--out", str(out), "--chains", "2", "--iterations", "2",
-                     "--duration-s", "0.2", "--warmup-s", "0", "--validate-chains", "0", "--rerun", "off",
-                     "--no-progress"]) == 0
+                     "--cone", "pyramidal", "--solver-iterations", "8", "--out", str(out), "--chains", "2",
+                     "--iterations", "2", "--duration-s", "0.2", "--warmup-s", "0", "--validate-chains", "0",
+                     "--rerun", "off", "--no-progress"]) == 0
     saved = models.load_saved(json.loads((out / "config.json").read_text()))
     assert saved.config.foot_tips == "sphere" and saved.mj_model.opt.iterations == 8
+    assert saved.mj_model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
     best = np.load(out / "best_controls.npz")["controls"]
     summary = json.loads((out / "summary.json").read_text())
     vx, chain = summary["forward_velocity_m_per_s"], int(summary["best_chain"])
     kw = dict(backend="mujoco", duration_s=0.2, warmup_s=0.0)
-    ours = models.load("rigid", foot_tips="sphere", solver_iterations=8, **kw).evaluate(best[chain:chain + 1])
+    ours = models.load("rigid", foot_tips="sphere", cone="pyramidal", solver_iterations=8, **kw)
+    ours = ours.evaluate(best[chain:chain + 1])
     capsules = models.load("rigid", **kw).evaluate(best[chain:chain + 1])
     np.testing.assert_allclose(float(ours["forward_velocity"][0]), vx, rtol=1e-5, atol=1e-7)
     assert float(capsules["forward_velocity"][0]) != vx  # the settings changed the physics the run scored
