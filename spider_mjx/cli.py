@@ -325,10 +325,14 @@ def condition_settings(args: Anneal) -> dict:
     return settings
 
 
+PHYSICS_FLAGS = ("solver_iterations", "foot_tips", "cone")
+"""The rigid spider's settings that ``anneal`` and ``bench`` take as flags of the same names."""
+
+
 def physics_settings(args: Anneal | Bench) -> dict:
     """The rigid spider's solver, foot-tip and friction-cone flags that differ from the MJCF's."""
     default = type(args)()
-    return {name: getattr(args, name) for name in ("solver_iterations", "foot_tips", "cone")
+    return {name: getattr(args, name) for name in PHYSICS_FLAGS
             if getattr(args, name) != getattr(default, name)}
 
 
@@ -414,7 +418,7 @@ def parse(argv: list[str]) -> Command | str:
 
 
 FLAG_FIELDS = tuple(f.name for f in dataclasses.fields(AnnealConfig)) + tuple(
-    f.name for f in dataclasses.fields(Conditions)) + ("whole_legs_collide", "solver_iterations", "foot_tips", "cone")
+    f.name for f in dataclasses.fields(Conditions)) + ("whole_legs_collide",) + PHYSICS_FLAGS
 """Settings whose messages start with their field name; the command line says their flag instead."""
 
 
