@@ -7,9 +7,12 @@ Usage (one GPU; a few minutes per method at 5,000 evaluations per chain):
 
 A method is ``NAME[@CONTROLS]``: ``sa-paper`` (the paper's annealer: Gaussian steps on 5% of the
 values, revert), ``sa`` (the project's default annealer, ``population.DEFAULT_ANNEALING``: its
-mixture of table kernels), ``sa-restart`` and ``sa-adaptive`` (the default with restarts from the
+mixture of table kernels with population moves, and Boltzmann resampling), ``sa-alone`` (the
+same table kernels without population moves or resampling, each chain on its own: the default
+before them), ``sa-restart`` and ``sa-adaptive`` (the default with restarts from the
 population's best, or with steps adapted to 20% acceptance), ``sa-cauchy`` (the paper's with
-heavy-tailed steps),
+heavy-tailed steps), each with ``+MODIFIER``s of ``SA_MODIFIERS`` (``sa+de+pa``: population moves
+and resampling),
 ``cmaes``, ``sep-cmaes``, ``openes`` (evosax) and ``gradient`` (Adam through the physics,
 point-mass only); ``@fourier:K`` searches K Fourier harmonics per control function instead of
 the table. Every method gets the same objective (the model's default weights), the same
@@ -39,24 +42,58 @@ TITLES = {"pointmass": "point-mass spider", "rigid": "rigid spider"}
 CHUNK = 50
 
 
+FORMER_TABLE_PROPOSAL = "bump:0.3,mirror-bump:0.2,tetrapod-bump:0.2,shift:0.1,values:0.2"
+"""The table kernels of the default annealer before it had population moves."""
+SA_MODIFIERS = {
+    "de": {"population_share": 0.3},
+    "de50": {"population_share": 0.5},
+    "pa": {"resampling": "boltzmann", "resample_interval": 100},
+    "pa500": {"resampling": "boltzmann", "resample_interval": 500},
+    "acc": {"schedule": "acceptance"},
+    "rb": {"restart": "population-best"},
+    "one5": {"step_adaptation": "one-fifth"},
+}
+"""``sa+MOD+MOD...``: settings on top of an annealer (de: a 30% share of the de kernel in the mixture, de50: 50%)."""
+
+
+def with_population_share(config, share: float, controls: str):
+    """The annealer with the de kernel taking ``share`` of its proposals, the others scaled down."""
+    from spider_mjx import population, proposals
+
+    base = population.COEFFICIENT_PROPOSAL if controls.startswith("fourier") else config.proposal
+    mixture = proposals.parse_mixture(base)
+    others = {n: p for n, p in zip(mixture.names, mixture.probabilities) if n != "de"}
+    parts = [f"{n}:{p / sum(others.values()) * (1 - share):.4g}" for n, p in others.items()]
+    return dataclasses.replace(config, proposal=",".join(parts + [f"de:{share:g}"]))
+
+
 def method_config(method: str, model, chains: int, population_size: int):
     """(optimizer name, its config, controls spec) of a method name."""
     from spider_mjx import anneal, population
 
     name, _, controls = method.partition("@")
-    optimizer = "sa" if name.startswith("sa") else name
+    controls = controls or "table"
+    base, *modifiers = name.split("+")
+    optimizer = "sa" if base.startswith("sa") else base
     annealing = {
         "sa-paper": anneal.AnnealConfig(move_fraction=0.05),
         "sa": population.DEFAULT_ANNEALING,
+        "sa-alone": dataclasses.replace(population.PAPER_ANNEALING, proposal=FORMER_TABLE_PROPOSAL),
         "sa-restart": dataclasses.replace(population.DEFAULT_ANNEALING, restart="population-best"),
         "sa-adaptive": dataclasses.replace(population.DEFAULT_ANNEALING, step_adaptation="one-fifth"),
         "sa-cauchy": anneal.AnnealConfig(move_fraction=0.05, step_tails="cauchy"),
     }
-    if optimizer == "sa" and name not in annealing:
+    if (optimizer == "sa" and base not in annealing) or (modifiers and optimizer != "sa") or any(
+            m not in SA_MODIFIERS for m in modifiers):
         raise SystemExit(f"unknown method {method!r}")
-    config = population.optimizer_config(optimizer, model, chains, annealing.get(name, population.DEFAULT_ANNEALING),
-                                         population_size=population_size)
-    return optimizer, dataclasses.replace(config, chunk_size=CHUNK), controls or "table"
+    settings = annealing.get(base, population.DEFAULT_ANNEALING)
+    for modifier in modifiers:
+        changes = dict(SA_MODIFIERS[modifier])
+        if "population_share" in changes:
+            settings = with_population_share(settings, changes.pop("population_share"), controls)
+        settings = dataclasses.replace(settings, **changes)
+    config = population.optimizer_config(optimizer, model, chains, settings, population_size=population_size)
+    return optimizer, dataclasses.replace(config, chunk_size=CHUNK), controls
 
 
 def measure(args) -> None:
@@ -87,8 +124,8 @@ def measure(args) -> None:
                                 [weights.label()] * chains, args.seed, optimizer, controls=controls)
         population.check()
         space, config = population.search_space, population.config
-        if optimizer == "sa" and config.restart == "population-best":
-            config = dataclasses.replace(config, restart_group_size=args.chains)  # one group per replica
+        if optimizer == "sa":
+            config = dataclasses.replace(config, group_size=args.chains)  # one group per replica
         energy = objective.energy_function(model, None, space)
         x0 = space.initial(jax.random.key(args.seed), chains)
         module = optimizers.module(optimizer)

@@ -32,10 +32,30 @@ The rules, per chain:
   success rule of evolution strategies with a target of 0.2), within ``[min_step_size, 1]`` (a
   phase shift: half a cycle). An adapted scale depends on the chain's history, so such a chain
   samples the Boltzmann distribution only approximately: a tool for optimisation, not for sampling.
+* **Groups**: the chains of one objective setting are a group of ``group_size`` consecutive chains
+  (a sweep's block; None: all chains). Whatever the chains share stays inside a group.
+* **Population moves** (the ``de`` kernel, ter Braak's differential-evolution Monte Carlo): a chain
+  steps along the difference of two other chains of its group. Each group is split into two
+  halves; at even iterations the first half may draw ``de`` and takes its two partners from the
+  second half, at odd iterations the other way round, and the half that gives the differences
+  draws from the mixture's other kernels. A chain's move is then symmetric given chains that do
+  not move with the population in the same iteration, so every chain's Metropolis rule keeps the
+  product of the chains' Boltzmann distributions (a move of both halves at once would not).
 * **Restart** (``restart``): ``"revert"`` is the paper's revert above; ``"population-best"``
-  instead moves a chain whose window fired to the best solution found so far in its group of
-  ``restart_group_size`` consecutive chains (a sweep's chains of one weight setting; None: all
-  chains), with that solution's energy, so the chains of a setting search as one population.
+  instead moves a chain whose window fired to the best solution found so far in its group,
+  with that solution's energy, so the chains of a setting search as one population.
+* **Resampling** (``resampling="boltzmann"``, population annealing after Hukushima & Iba and
+  Machta): every ``resample_interval`` iterations each chain takes the current solution (with
+  its energy, aux and previous solution) of a chain of its group drawn in proportion to
+  ``exp(-(beta - beta_last) * E)``, ``beta`` the group's mean inverse temperature now and
+  ``beta_last`` at the last resampling: the Boltzmann weight by which the cooling since then
+  reweights the group. A chain keeps its own temperature, counters and best.
+* **Schedule** (``schedule``): ``"accepts"`` is the paper's cooling above; ``"acceptance"``
+  steers every chain's temperature after each proposal so that its acceptance follows a path
+  that falls geometrically from ``auto_acceptance`` at the first iteration to
+  ``final_acceptance`` at the last (``iterations``): ``log T`` shrinks by ``schedule_rate * (1 -
+  target)`` on an accept and grows by ``schedule_rate * target`` on a reject, which settles the
+  acceptance at the target.
 * **Automatic initial temperature** (``initial_temperature=None``): each chain makes
   ``auto_temperature_rounds`` proposals from ``x0``; ``T0`` is set so
   that the mean uphill move would be accepted with probability ``auto_acceptance`` (Kirkpatrick
@@ -66,11 +86,20 @@ from spider_mjx import driver, proposals, search
 
 Array = jax.Array
 EnergyFn = Callable[..., Any]
+MIN_POPULATION_GROUP = 4
+"""Chains a group needs for population moves (two halves of two); a smaller group draws from the other kernels."""
 
 
 @dataclasses.dataclass(frozen=True)
 class AnnealConfig(search.SearchConfig):
-    """Hyper-parameters of the annealer. Defaults follow the paper where it gives a number."""
+    """Hyper-parameters of the annealer.
+
+    The defaults are the best general-purpose annealer measured on the standard test functions
+    (docs/baselines.md): the paper's cooling and revert, with Cauchy steps on one coordinate at a
+    time (and each other with probability 1%) of a scale drawn log-uniformly from 1e-5 of the box to
+    the whole box, half of them along the differences of the group's chains (``de``). :data:`PAPER`
+    is the paper's annealer.
+    """
 
     initial_temperature: float | tuple[float, ...] | None = None
     """T0 in energy units (one, or one per chain); None picks it from sampled uphill moves."""
@@ -82,15 +111,15 @@ class AnnealConfig(search.SearchConfig):
     """Revert when a window's rejection ratio exceeds this (paper: 0.998)."""
     rejection_window: int = 1000
     """Proposals per tumbling window of the rejection ratio."""
-    step_size: float = 0.1
+    step_size: float = 1.0
     """Largest proposal standard deviation, as a fraction of (high - low)."""
-    min_step_size: float = 1e-4
+    min_step_size: float = 1e-5
     """Smallest proposal standard deviation, as a fraction of (high - low)."""
-    move_fraction: float = 1.0
-    """Probability that a coordinate is perturbed by the ``values`` kernel (small local moves: < 1)."""
-    step_tails: Literal["gaussian", "cauchy"] = "gaussian"
+    move_fraction: float = 0.01
+    """Probability that a coordinate is perturbed by the ``values`` and ``de`` kernels (one is in any case)."""
+    step_tails: Literal["gaussian", "cauchy"] = "cauchy"
     """Distribution of the ``values`` kernel's steps: Gaussian, or Cauchy (heavy-tailed, for distant basins)."""
-    proposal: str | tuple = "values"
+    proposal: str | tuple = "de:0.5,values:0.5"
     """The proposal kernels and their probabilities, "name:p,..." (``spider_mjx.proposals.NAMES``), or a tuple of
     (kernel, probability) pairs of the caller's own symmetric kernels ``(key, x, scale, low, high) -> x'``."""
     table_shape: tuple[int, int] | None = None
@@ -104,9 +133,22 @@ class AnnealConfig(search.SearchConfig):
     """one-fifth: change of a kernel's log-scale on an accept."""
     restart: Literal["revert", "population-best"] = "revert"
     """When a rejection window fires: revert to the previous solution (the paper's), or restart from the best
-    solution of the chain's group of ``restart_group_size`` chains."""
-    restart_group_size: int | None = None
-    """population-best: consecutive chains that share their best (one weight setting; None: all chains)."""
+    solution of the chain's group."""
+    group_size: int | None = None
+    """Consecutive chains of one objective setting (None: all chains): population moves, restarts from the group's
+    best and resampling stay inside a group."""
+    resampling: Literal["off", "boltzmann"] = "off"
+    """Population annealing: every resample_interval iterations each group's chains are resampled by the Boltzmann
+    weights of the cooling since the last resampling (off: the chains never copy each other's solutions)."""
+    resample_interval: int = 100
+    """boltzmann resampling: iterations between two resamplings."""
+    schedule: Literal["accepts", "acceptance"] = "accepts"
+    """Cooling: the paper's (cooling_factor after accepts_per_temperature accepts), or each chain's temperature steered
+    so that its acceptance follows a path from auto_acceptance down to final_acceptance over the iterations."""
+    final_acceptance: float = 0.01
+    """acceptance schedule: the acceptance ratio the path reaches at the last iteration."""
+    schedule_rate: float = 0.05
+    """acceptance schedule: change of log T per proposal (down on an accept, up on a reject)."""
     auto_temperature_rounds: int = 8
     """Proposals per chain used to pick T0 when initial_temperature is None."""
     auto_acceptance: float = 0.8
@@ -122,9 +164,12 @@ class AnnealConfig(search.SearchConfig):
             "auto_acceptance": self.auto_acceptance,
             "target_acceptance": self.target_acceptance,
             "adaptation_rate": self.adaptation_rate,
+            "final_acceptance": self.final_acceptance,
+            "schedule_rate": self.schedule_rate,
         }
         search.check_numbers(floats)
-        search.check_positive_integers(self, ("accepts_per_temperature", "rejection_window", "auto_temperature_rounds"))
+        search.check_positive_integers(self, ("accepts_per_temperature", "rejection_window", "auto_temperature_rounds",
+                                               "resample_interval"))
         per_chain = {"cooling_factor": self.cooling_factor}
         if self.initial_temperature is not None:
             per_chain["initial_temperature"] = self.initial_temperature
@@ -160,12 +205,23 @@ class AnnealConfig(search.SearchConfig):
             raise ValueError(f"step_adaptation must be off or one-fifth, got {self.step_adaptation!r}.")
         if self.restart not in ("revert", "population-best"):
             raise ValueError(f"restart must be revert or population-best, got {self.restart!r}.")
-        if self.restart_group_size is not None:
-            search.check_positive_integers(self, ("restart_group_size",))
+        if self.resampling not in ("off", "boltzmann"):
+            raise ValueError(f"resampling must be off or boltzmann, got {self.resampling!r}.")
+        if self.schedule not in ("accepts", "acceptance"):
+            raise ValueError(f"schedule must be accepts or acceptance, got {self.schedule!r}.")
+        if not 0 < self.final_acceptance < 1:
+            raise ValueError(f"final_acceptance must lie in (0, 1), got {self.final_acceptance!r}.")
+        if not 0 < self.schedule_rate <= 1:
+            raise ValueError(f"schedule_rate must lie in (0, 1], got {self.schedule_rate!r}.")
+        if self.group_size is not None:
+            search.check_positive_integers(self, ("group_size",))
         if self.table_shape is not None and (len(self.table_shape) != 2 or any(
                 isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0 for n in self.table_shape)):
             raise ValueError(f"table_shape must be two positive integers (functions, values), got {self.table_shape!r}.")
-        self.mixture  # refuses a bad proposal
+        mixture = self.mixture  # refuses a bad proposal
+        if mixture.population.all():
+            raise ValueError(f"proposal {self.proposal!r} has only population kernels ({', '.join(mixture.names)}): "
+                             "the half of a group that gives the differences needs another kernel (values, say).")
         if self.table_shape is not None:
             self.check_table_kernels()
 
@@ -202,8 +258,10 @@ class AnnealConfig(search.SearchConfig):
         self.check_table_kernels()
         if self.table_shape is not None and int(np.prod(self.table_shape)) != dim:
             raise ValueError(f"table_shape {tuple(self.table_shape)} does not hold the {dim} coordinates of a solution.")
-        if self.restart == "population-best" and chains % (self.restart_group_size or chains):
-            raise ValueError(f"{chains} chains do not split into restart groups of {self.restart_group_size}.")
+        size = self.group_size or chains
+        if chains % size:
+            raise ValueError(f"{chains} chains do not split into groups of {self.group_size}.")
+
 
     @property
     def max_window_rejections(self) -> int:
@@ -221,6 +279,11 @@ class AnnealConfig(search.SearchConfig):
     def initial_evaluations(self) -> int:
         """Evaluations per chain spent by ``init``: x0, plus the proposals that pick an automatic T0."""
         return 1 + (self.auto_temperature_rounds if self.initial_temperature is None else 0)
+
+
+PAPER = AnnealConfig(step_size=0.1, min_step_size=1e-4, move_fraction=1.0, step_tails="gaussian", proposal="values")
+"""The paper's annealer: Gaussian steps of every coordinate of up to 10% of the box (down to 1e-4), 0.95 cooling per
+10 accepts, the revert after a window of 99.8% rejections, every chain on its own."""
 
 
 class AnnealState(NamedTuple):
@@ -248,27 +311,70 @@ class AnnealState(NamedTuple):
     restarts: Array  # (chains,) rejection-ratio reverts (or restarts from the group's best)
     nonfinite: Array  # (chains,) proposals whose energy was NaN or inf
     step_scale: Array  # (chains, kernels) each kernel's adapted scale (its start, step_size, when not adapted)
+    resampled_beta: Array  # (chains,) the group's mean 1/T at its last resampling (at the start: 1/T0)
 
 
-def _propose(keys: Array, x: Array, step_scale: Array, config: AnnealConfig) -> tuple[Array, Array]:
+def _propose(keys: Array, x: Array, step_scale: Array, config: AnnealConfig,
+             iteration: Array) -> tuple[Array, Array]:
     """(candidates, kernel index of each chain's proposal)."""
     low, high = config.bounds(x.shape[1])
-    kernels = config.kernels()
-    log_p = jnp.log(jnp.asarray(config.mixture.probabilities, jnp.float32))
+    mixture = config.mixture
+    log_p = jnp.log(jnp.asarray(mixture.probabilities, jnp.float32))
     log_range = math.log(config.min_step_size / config.step_size)
+    population = mixture.population
+    with_population = population.any() and _groups(x.shape[0], config)[1] >= MIN_POPULATION_GROUP
+    if with_population:
+        moves_with_group, difference = _partner_differences(keys, x, config, iteration)
+    else:  # no population kernel, or too few chains to draw two partners from the other half: the others only
+        moves_with_group, difference = jnp.zeros(x.shape[0], bool), jnp.zeros_like(x)
+    # The half that gives the differences (and a group too small to give them) draws from the other kernels only.
+    log_p_alone = jnp.where(jnp.asarray(population), -jnp.inf, log_p)
+    kernels = tuple(k if is_population else (lambda key, xi, scale, lo, hi, d, k=k: k(key, xi, scale, lo, hi))
+                    for k, is_population in zip(config.kernels(), population))
 
-    def one(key, xi, scales):
+    def one(key, xi, scales, with_group, di):
         k_kernel, k_scale, k_move = jax.random.split(key, 3)
-        which = jax.random.categorical(k_kernel, log_p) if len(kernels) > 1 else jnp.zeros((), jnp.int32)
+        if len(kernels) == 1:
+            which = jnp.zeros((), jnp.int32)
+        elif population.any():
+            which = jax.random.categorical(k_kernel, jnp.where(with_group, log_p, log_p_alone))
+        else:
+            which = jax.random.categorical(k_kernel, log_p)
         if config.step_adaptation == "off":
             scale = config.step_size * jnp.exp(jax.random.uniform(k_scale) * log_range)
         else:
             scale = scales[which]
         if len(kernels) == 1:
-            return kernels[0](k_move, xi, scale, low, high), which
-        return jax.lax.switch(which, kernels, k_move, xi, scale, low, high), which
+            return kernels[0](k_move, xi, scale, low, high, di), which
+        return jax.lax.switch(which, kernels, k_move, xi, scale, low, high, di), which
 
-    return jax.vmap(one)(keys, x, step_scale)
+    return jax.vmap(one)(keys, x, step_scale, moves_with_group, difference)
+
+
+def _partner_differences(keys: Array, x: Array, config: AnnealConfig, iteration: Array) -> tuple[Array, Array]:
+    """((chains,) whether a chain's half may move with the population at this iteration, (chains, D) x_a - x_b of two
+    distinct chains drawn from the other half of its group).
+
+    A group's first half (local index < size // 2) moves with the population at even iterations, its second half at
+    odd ones; the draws come from each chain's own key, so they do not depend on how the chains are laid out.
+    """
+    chains = x.shape[0]
+    size = config.group_size or chains
+    local = jnp.arange(chains) % size
+    first = size // 2
+    in_second = local >= first
+    other_start = jnp.where(in_second, 0, first) + (jnp.arange(chains) - local)
+    other_size = jnp.where(in_second, first, size - first)
+
+    def partners(key, n):
+        k_a, k_b = jax.random.split(jax.random.fold_in(key, 1))
+        a = jax.random.randint(k_a, (), 0, n)
+        b = jax.random.randint(k_b, (), 0, n - 1)
+        return a, b + (b >= a)
+
+    a, b = jax.vmap(partners)(keys, other_size)
+    moves_with_group = in_second == (iteration % 2 == 1)
+    return moves_with_group, x[other_start + a] - x[other_start + b]
 
 
 def _iteration_keys(state_key: Array, iteration: Array) -> tuple[Array, Array]:
@@ -304,6 +410,7 @@ def initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
         initial_temperature=t0, temperature=t0, annealing_steps=zeros, accepts_at_temperature=zeros,
         window_proposals=zeros, window_rejections=zeros, evaluations=evaluations,
         accepted=zeros, restarts=zeros, nonfinite=zeros, step_scale=step_scale,
+        resampled_beta=_group_mean(1.0 / t0, config),
     )
 
 
@@ -316,7 +423,7 @@ def _evaluate_with_auto_temperature(energy_fn, x0, chain_keys, step_scale, confi
         # Round r >= 1 proposes with iteration index -r: negative indices keep these streams apart from the
         # annealing iterations. Round 0's proposal is discarded (x0 is evaluated instead).
         keys, _ = _iteration_keys(chain_keys, -r)
-        x = jnp.where(r == 0, x0, _propose(keys, x0, step_scale, config)[0])
+        x = jnp.where(r == 0, x0, _propose(keys, x0, step_scale, config, -r)[0])
         return search.evaluate(energy_fn, x, chain_params)
 
     energies, auxes = jax.lax.map(evaluate_round, jnp.arange(1 + config.auto_temperature_rounds, dtype=jnp.int32))
@@ -343,19 +450,57 @@ def _adapted_scales(state: AnnealState, which: Array, accept: Array, config: Ann
     return jnp.clip(scaled, config.min_step_size, jnp.asarray(config.mixture.max_scales()))
 
 
+def _groups(chains: int, config: AnnealConfig) -> tuple[int, int]:
+    """(groups, chains per group)."""
+    size = config.group_size or chains
+    return chains // size, size
+
+
+def _group_mean(values: Array, config: AnnealConfig) -> Array:
+    """Each chain's group's mean of ``values`` (chains,)."""
+    groups, size = _groups(values.shape[0], config)
+    return jnp.repeat(jnp.mean(values.reshape(groups, size), axis=1), size)
+
+
 def _group_best(best: dict, config: AnnealConfig) -> dict:
-    """For every chain, the best solution (x, energy, aux) of its group of ``restart_group_size`` chains."""
-    chains = best["best_energy"].shape[0]
-    size = config.restart_group_size or chains
-    groups = best["best_energy"].reshape(chains // size, size)
-    source = (jnp.argmin(groups, axis=1) + jnp.arange(chains // size) * size).repeat(size)
+    """For every chain, the best solution (x, energy, aux) of its group."""
+    groups, size = _groups(best["best_energy"].shape[0], config)
+    source = (jnp.argmin(best["best_energy"].reshape(groups, size), axis=1) + jnp.arange(groups) * size).repeat(size)
     return {name: jax.tree.map(lambda leaf: leaf[source], best[f"best_{name}"]) for name in ("x", "energy", "aux")}
+
+
+def _resample_sources(keys: Array, energy: Array, beta_change: Array, config: AnnealConfig) -> Array:
+    """(chains,) the chain whose solution each chain takes: one of its group, drawn by its own key in proportion to
+    ``exp(-beta_change * E)`` (a chain of non-finite energy never; in a group of none finite, every chain alike).
+
+    Every chain draws from its group's (size,) log-weights: a resampling holds (chains, group size) of them, 1 GiB
+    for one group of 16,384 chains.
+    """
+    groups, size = _groups(energy.shape[0], config)
+    grouped = energy.reshape(groups, size)
+    lowest = jnp.min(jnp.where(jnp.isfinite(grouped), grouped, jnp.inf), axis=1, keepdims=True)
+    log_w = jnp.where(jnp.isfinite(grouped), -beta_change.reshape(groups, size)[:, :1] * (grouped - lowest), -jnp.inf)
+    log_w = jnp.where(jnp.isfinite(lowest), log_w, 0.0)  # a group of no finite energy: every chain alike
+    log_w = jnp.repeat(log_w, size, axis=0)  # (chains, size): each chain's weights over its group
+    local = jax.vmap(lambda k, w: jax.random.categorical(jax.random.fold_in(k, 2), w))(keys, log_w)
+    return local + (jnp.arange(energy.shape[0]) // size) * size
+
+
+def _temperature(state: AnnealState, accept: Array, annealing_steps: Array, config: AnnealConfig) -> Array:
+    """Every chain's temperature after a proposal, by the config's schedule."""
+    if config.schedule == "accepts":
+        cooling = config.per_chain("cooling_factor", state.energy.shape[0])
+        return state.initial_temperature * cooling ** annealing_steps.astype(jnp.float32)
+    progress = state.iteration.astype(jnp.float32) / max(config.iterations - 1, 1)
+    target = config.auto_acceptance * (config.final_acceptance / config.auto_acceptance) ** jnp.minimum(progress, 1.0)
+    change = jnp.where(accept, -config.schedule_rate * (1.0 - target), config.schedule_rate * target)
+    return state.temperature * jnp.exp(change)
 
 
 def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_params=None) -> tuple[AnnealState, dict]:
     """One proposal round for every chain. Returns the new state and per-chain metrics."""
     k_prop, k_acc = _iteration_keys(state.key, state.iteration)
-    candidate, which = _propose(k_prop, state.x, state.step_scale, config)
+    candidate, which = _propose(k_prop, state.x, state.step_scale, config, state.iteration)
     cand_energy, cand_aux = search.evaluate(energy_fn, candidate, chain_params)
 
     finite = jnp.isfinite(cand_energy)
@@ -377,8 +522,7 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     cool = accepts >= config.accepts_per_temperature
     annealing_steps = state.annealing_steps + cool
     accepts = jnp.where(cool, 0, accepts)
-    cooling = config.per_chain("cooling_factor", state.energy.shape[0])
-    temperature = state.initial_temperature * cooling ** annealing_steps.astype(jnp.float32)
+    temperature = _temperature(state, accept, annealing_steps, config)
 
     window_proposals = state.window_proposals + 1
     window_rejections = state.window_rejections + (~accept)
@@ -394,6 +538,18 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     energy = pick(revert, restart_from["energy"], energy)
     aux = pick(revert, restart_from["aux"], aux)
 
+    resampled_beta = state.resampled_beta
+    if config.resampling == "boltzmann":
+        def resample(carried):
+            beta = _group_mean(1.0 / temperature, config)
+            source = _resample_sources(k_acc, carried[1], jnp.maximum(beta - state.resampled_beta, 0.0), config)
+            return jax.tree.map(lambda leaf: leaf[source], carried[:-1]) + (beta,)
+
+        due = (state.iteration + 1) % config.resample_interval == 0
+        carried = (x, energy, aux, previous_x, previous_energy, previous_aux, resampled_beta)
+        x, energy, aux, previous_x, previous_energy, previous_aux, resampled_beta = jax.lax.cond(
+            due, resample, lambda c: c, carried)
+
     new_state = AnnealState(
         key=state.key, iteration=state.iteration + 1,
         x=x, energy=energy, aux=aux,
@@ -404,7 +560,7 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
         window_proposals=window_proposals, window_rejections=window_rejections,
         evaluations=state.evaluations + 1, accepted=state.accepted + accept,
         restarts=state.restarts + revert, nonfinite=state.nonfinite + (~finite),
-        step_scale=_adapted_scales(state, which, accept, config),
+        step_scale=_adapted_scales(state, which, accept, config), resampled_beta=resampled_beta,
     )
     metrics = {"accepted": accept, "reverted": revert, "nonfinite": ~finite, "candidate_energy": cand_energy}
     return new_state, metrics

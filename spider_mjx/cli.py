@@ -17,6 +17,7 @@ import dataclasses  # noqa: E402
 import io  # noqa: E402
 import re  # noqa: E402
 import sys  # noqa: E402
+from collections.abc import Collection  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Annotated, Literal, Union  # noqa: E402
 
@@ -42,12 +43,10 @@ class AnnealFlags(AnnealConfig):
     proposal: str = "values"
     """Proposal kernels and their probabilities, "name:p,...": values (Gaussian steps on --move-fraction of the
     values), function, bump, shift (one control function: Gaussian steps, a smooth periodic bump, a phase shift),
-    and each of those on a leg and its mirror (mirror-bump, ...) or on a tetrapod (tetrapod-bump, ...)."""
+    each of those on a leg and its mirror (mirror-bump, ...) or on a tetrapod (tetrapod-bump, ...), and de (a step
+    along the difference of two other chains of the same objective setting)."""
     table_shape: Annotated[tuple[int, int] | None, tyro.conf.Suppress] = None
-    restart_group_size: Annotated[int | None, tyro.conf.Suppress] = None
-
-    def config(self) -> AnnealConfig:
-        return AnnealConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(AnnealConfig)})
+    group_size: Annotated[int | None, tyro.conf.Suppress] = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,6 +95,9 @@ class Anneal:
     righting_weight: float | None = None
     """v8: time to right the body (per scored duration) plus the share of ticks not upright after it (overrides the
     preset; the rigid preset righting sets it)."""
+    annealer: Literal["default", "paper"] = "default"
+    """sa: the annealer's settings, the measured best (population moves and resampling, docs/baselines.md) or the
+    paper's (Gaussian steps on 5% of the values, each chain on its own); annealing flags given beside it change them."""
     optimizer: OptimizerName = "sa"
     """Search method: sa (the paper's simulated annealing), cmaes, sep-cmaes, openes (evosax), gradient (Adam).
     gradient differentiates through the physics (pointmass only). Each spends one evaluation per chain and iteration."""
@@ -107,9 +109,10 @@ class Anneal:
     """gradient, openes: Adam's learning rate as a fraction of the control range (default 0.01 and 0.05)."""
     chains: int = 32
     """Independent chains (the population; one batched evaluation of every chain per iteration)."""
-    controls: str = "table"
+    controls: str | None = None
     """What the optimizer searches: the control table's values (table), or K Fourier harmonics of every control
-    function (fourier:K, rendered into the table within the bounds)."""
+    function (fourier:K, rendered into the table within the bounds); default: the model's, fourier:3 for pointmass
+    and table for rigid."""
     seed: int = 0
     """PRNG seed of the initial controls and of the annealer."""
     out: Path = Path("runs/anneal")
@@ -272,7 +275,7 @@ def settings_given(args: Anneal) -> list[str]:
     return [flag(name) for name in given]
 
 
-def anneal(args: Anneal) -> dict:
+def anneal(args: Anneal, typed: Collection[str] = ()) -> dict:
     if args.resume is not None:
         given = settings_given(args)
         if given:
@@ -302,12 +305,26 @@ def anneal(args: Anneal) -> dict:
                          "contact solver).")
     settings.update(physics)
     model = population.load_model(args.model, args.run.backend, **settings)
-    config = population.optimizer_config(args.optimizer, model, args.chains, args.annealing.config(),
+    config = population.optimizer_config(args.optimizer, model, args.chains, annealing_config(args, typed),
                                          args.learning_rate, args.population_size, args.std_init)
     chains = population.anneal_population(model, weights, args.chains, args.seed, args.optimizer, config, args.controls)
     if args.init_from is not None:
         chains = experiment.warm_start(chains, args.init_from)
     return experiment.run(chains, args.out, args.run.options, args.overwrite)
+
+
+def annealing_config(args: Anneal, typed: Collection[str] = ()) -> AnnealConfig:
+    """The annealer of ``--annealer`` with the annealing flags given beside it: those typed (``typed``, the options
+    of the command line, as ``typed_options`` lists them) and those whose value is not the default preset's."""
+    default = Anneal().annealing
+    given = {f.name: getattr(args.annealing, f.name) for f in dataclasses.fields(AnnealConfig)
+             if flag(f.name) in typed or getattr(args.annealing, f.name) != getattr(default, f.name)}
+    return dataclasses.replace(population.ANNEALERS[args.annealer], **given)
+
+
+def typed_options(argv: list[str]) -> set[str]:
+    """The ``--options`` of a command line (``--name=value`` as ``--name``)."""
+    return {arg.partition("=")[0] for arg in argv if arg.startswith("--")}
 
 
 def condition_settings(args: Anneal) -> dict:
@@ -443,7 +460,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         if isinstance(command, Anneal):
-            anneal(command)
+            anneal(command, typed_options(argv))
         elif isinstance(command, Replay):
             replay(command)
         elif isinstance(command, Sweep):

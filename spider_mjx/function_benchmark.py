@@ -3,8 +3,10 @@
 For each function of ``functions.BENCHMARKS`` and each dimension, every method gets the same
 budget of evaluations per run, and a run's result is the lowest value it evaluated:
 
-* ``sa``: this package's annealer with :data:`GENERAL_ANNEALING`, 64 independent chains from
-  uniformly random starts (each chain one run of ``evaluations``, its automatic T0 included);
+* ``sa``: this package's annealer with its defaults (``anneal.AnnealConfig()``), 64 chains from
+  uniformly random starts, one group (each chain one run of ``evaluations``, its automatic T0
+  included); ``sa (paper)``: the same with the paper's settings (``anneal.PAPER``), every chain
+  on its own;
 * ``dual_annealing``: ``scipy.optimize.dual_annealing`` without its local search
   (``no_local_search=True``), ``maxfun=evaluations``, one run per seed (16 seeds);
 * ``evosax SA``: evosax's SimulatedAnnealing, 64 independent single-candidate strategies, its
@@ -27,10 +29,8 @@ import numpy as np
 from spider_mjx import anneal, functions
 from spider_mjx.tables import Column, format_table
 
-GENERAL_ANNEALING = anneal.AnnealConfig(move_fraction=0.01, step_size=1.0, min_step_size=1e-5, step_tails="cauchy",
-                                        chunk_size=2000)
-"""The annealer's settings for a box-bounded function: a Cauchy step on one coordinate at a time (and on each other
-one with probability 1%), of a scale drawn log-uniformly from 1e-5 of the box to the whole box."""
+CHUNK = 2000
+"""Iterations per compiled chunk of the annealer's runs (a test function costs nothing: long chunks)."""
 COLUMNS = (Column("function"), Column("dim", "D", "{:d}"), Column("method"), Column("runs", "runs", "{:d}"),
            Column("median", "median best", "{:.3g}"), Column("best", "best", "{:.3g}"),
            Column("worst", "worst", "{:.3g}"), Column("seconds", "wall s", "{:.1f}"))
@@ -41,11 +41,11 @@ def float64_values(name: str, x) -> np.ndarray:
 
 
 def ours(name: str, dim: int, evaluations: int, chains: int, seed: int,
-         settings: anneal.AnnealConfig = GENERAL_ANNEALING) -> tuple[np.ndarray, float]:
-    """The float64 best values of ``chains`` independent chains of the annealer (``settings`` in the function's box)
-    and the wall time."""
+         settings: anneal.AnnealConfig = anneal.AnnealConfig()) -> tuple[np.ndarray, float]:
+    """The float64 best values of ``chains`` chains of the annealer (``settings`` in the function's box) and the wall
+    time."""
     fn, half = functions.BENCHMARKS[name]
-    config = dataclasses.replace(settings, low=-half, high=half)
+    config = dataclasses.replace(settings, low=-half, high=half, chunk_size=CHUNK)
     config = dataclasses.replace(config, iterations=evaluations - config.initial_evaluations)
     x0 = jax.random.uniform(jax.random.key(seed), (chains, dim), minval=-half, maxval=half)
     started = time.perf_counter()
@@ -102,6 +102,7 @@ def run(dims: tuple[int, ...] = (10, 30), evaluations: int = 20000, chains: int 
             report(f"{name}, {dim} dimensions, {evaluations} evaluations per run ...")
             for method, (values, seconds) in (
                     ("sa (ours)", ours(name, dim, evaluations, chains, 0)),
+                    ("sa (paper)", ours(name, dim, evaluations, chains, 0, anneal.PAPER)),
                     ("dual_annealing", dual_annealing(name, dim, evaluations, seeds)),
                     ("evosax SA", evosax_annealing(name, dim, evaluations, chains, 0))):
                 rows.append({"function": name, "dim": dim, "method": method, "runs": len(values),

@@ -12,7 +12,7 @@ import dataclasses
 import jax
 import numpy as np
 
-from spider_mjx import models, objective, optimizers, search
+from spider_mjx import anneal, models, objective, optimizers, search
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.controls import Controls, parse as parse_controls
 from spider_mjx.evolution import EvolutionConfig
@@ -20,13 +20,24 @@ from spider_mjx.gradient import GradientConfig
 from spider_mjx.models import SpiderModel
 from spider_mjx.search import SearchConfig
 
-TABLE_PROPOSAL = "bump:0.3,mirror-bump:0.2,tetrapod-bump:0.2,shift:0.1,values:0.2"
+TABLE_PROPOSAL = "bump:0.21,mirror-bump:0.14,tetrapod-bump:0.14,shift:0.07,values:0.14,de:0.3"
 """The annealer's proposals on control tables: smooth bumps on one function, on a leg and its mirror, on a tetrapod,
-phase shifts, and Gaussian steps on 5% of the values (docs/baselines.md measures the choice)."""
-COEFFICIENT_PROPOSAL = "values"
+phase shifts, Gaussian steps on 5% of the values, and steps along the differences of the setting's chains
+(docs/baselines.md measures the choice)."""
+COEFFICIENT_PROPOSAL = "values:0.7,de:0.3"
 """The annealer's proposals on Fourier coefficients (``--controls fourier:K``), where bumps and shifts do not apply."""
-DEFAULT_ANNEALING = AnnealConfig(move_fraction=0.05, proposal=TABLE_PROPOSAL)
-"""The annealer's settings for control tables, unless a run says otherwise."""
+PAPER_ANNEALING = dataclasses.replace(anneal.PAPER, move_fraction=0.05)
+"""The paper's annealer on control tables (``--annealer paper``): Gaussian steps on 5% of the values, each chain on its
+own."""
+DEFAULT_ANNEALING = dataclasses.replace(PAPER_ANNEALING, proposal=TABLE_PROPOSAL, resampling="boltzmann")
+"""The annealer's settings for the spiders, unless a run says otherwise: the paper's cooling and revert, the mixture
+of table kernels with population moves, and the population resampled by its Boltzmann weights every 100 iterations."""
+ANNEALERS = {"default": DEFAULT_ANNEALING, "paper": PAPER_ANNEALING}
+"""The annealer presets of ``--annealer``."""
+
+
+RENAMED_SETTINGS = {"restart_group_size": "group_size"}
+"""Optimizer settings of earlier config.json files under their present names."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,8 +68,8 @@ class Population:
     """The run directory a warm start's ``initial`` vectors come from."""
 
     def __post_init__(self):
-        """The optimizer's box is that of the searched vectors; the annealer's table kernels and population restarts
-        learn the table's shape and the chains of one setting here."""
+        """The optimizer's box is that of the searched vectors; the annealer's table kernels learn the table's shape
+        here, and its groups (population moves, restarts, resampling) the chains of one setting."""
         low, high = self.search_space.bounds()
         derived = ({"low": float(low[0]), "high": float(high[0])} if self.search_space.harmonics is None
                    else {"low": tuple(map(float, low)), "high": tuple(map(float, high))})
@@ -66,8 +77,7 @@ class Population:
             derived["table_shape"] = self.search_space.shape
             if self.search_space.harmonics is not None and self.config.proposal == TABLE_PROPOSAL:
                 derived["proposal"] = COEFFICIENT_PROPOSAL
-            if self.config.restart == "population-best":
-                derived["restart_group_size"] = self.chains_per_setting
+            derived["group_size"] = self.chains_per_setting
         self.config = dataclasses.replace(self.config, **derived)
 
     @property
@@ -124,9 +134,10 @@ class Population:
 
     @classmethod
     def from_resolved(cls, saved: dict) -> "Population":
-        """The population of a ``config.json`` (run directories of renamed models included)."""
+        """The population of a ``config.json`` (run directories of renamed models and settings included)."""
         model = models.load_saved(saved)
-        settings = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["optimizer_config"].items()}
+        settings = {RENAMED_SETTINGS.get(k, k): tuple(v) if isinstance(v, list) else v
+                    for k, v in saved["optimizer_config"].items()}
         sweep = saved.get("sweep")
         blocks = SweepBlocks(tuple(sweep["settings"]), sweep["chains_per_setting"]) if sweep else None
         return cls(saved["command"], model, optimizers.module(saved["optimizer"]).Config(**settings),
@@ -181,11 +192,14 @@ def optimizer_config(optimizer: str, model: SpiderModel, chains: int, annealing:
 
 
 def anneal_population(model: SpiderModel, weights: objective.Weights, chains: int, seed: int = 0,
-                      optimizer: str = "sa", config: SearchConfig | None = None, controls: str = "table") -> Population:
+                      optimizer: str = "sa", config: SearchConfig | None = None,
+                      controls: str | None = None) -> Population:
     """One objective setting for every chain (the ``anneal`` command); ``config`` defaults to the optimizer's
-    config from ``optimizer_config``; ``controls`` is what the optimizer searches (``table`` or ``fourier:K``)."""
+    config from ``optimizer_config``; ``controls`` is what the optimizer searches (``table`` or ``fourier:K``; None:
+    the model's ``default_controls``)."""
     if chains <= 0:
         raise ValueError("--chains must be positive.")
+    controls = controls if controls is not None else model.default_controls
     config = config if config is not None else optimizer_config(optimizer, model, chains)
     return Population("anneal", model, config, objective.weight_matrix(weights, chains), [weights.label()] * chains,
                       seed, optimizer, controls=controls)

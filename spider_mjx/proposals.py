@@ -29,6 +29,19 @@ Boltzmann distribution inside the box with no correction:
   the same segment seen from either end of the move, so the kernel stays symmetric (reflecting
   each value on its own would not be). A phase shift is a permutation drawn with its inverse's
   probability.
+
+* ``de`` (differential evolution, ter Braak 2006, DE-MC): the only *population* kernel. It
+  steps along the difference ``x_a - x_b`` of two other chains of the chain's group (the
+  annealer draws them; ``difference`` below), restricted to the coordinates moved with
+  probability ``move_fraction`` (one at least; DREAM's crossover), with a length of
+  ``gamma = 2.38 / sqrt(2 m)`` differences (``m`` moved coordinates; ter Braak's optimal
+  length for a Gaussian target), or of one whole difference with probability ``JUMP_PROBABILITY``
+  (the jump between modes), jittered by ``JITTER`` and of either sign. The step moves along a
+  line, reflected into that line's segment inside the box as for a bump: symmetric, given the
+  other chains. Its steps shrink and turn with the group: the chains' spread teaches it the
+  landscape's scales and the directions along which the good solutions lie. (The annealer keeps
+  the product of the chains' Boltzmann distributions exact by letting only one half of a group
+  use it at a time, its partners drawn from the other half, which then makes no population move.)
 """
 
 from __future__ import annotations
@@ -44,12 +57,18 @@ import numpy as np
 from spider_mjx.models.legs import N_LEGS, TETRAPOD_A, TETRAPOD_B
 
 Kernel = Callable[..., jax.Array]
-"""``(key, x (D,), scale (), low (D,), high (D,)) -> x' (D,)``."""
+"""``(key, x (D,), scale (), low (D,), high (D,)) -> x' (D,)``; a population kernel takes ``difference`` (D,) after."""
 GROUPS = ("", "mirror-", "tetrapod-")
 MOVES = ("function", "bump", "shift")
 TABLE_KERNELS = tuple(group + move for group in GROUPS for move in MOVES)
-NAMES = ("values",) + TABLE_KERNELS
+POPULATION_KERNELS = ("de",)
+"""Kernels that move along the difference of two other chains of the group."""
+NAMES = ("values",) + TABLE_KERNELS + POPULATION_KERNELS
 """Every kernel name a mixture may use."""
+JUMP_PROBABILITY = 0.1
+"""de: the share of its steps that are one whole difference long (ter Braak's jumps between modes)."""
+JITTER = 0.1
+"""de: the relative spread of its step length."""
 MAX_SCALE = {"shift": 0.5}
 """The largest scale of a move (a phase shift: half a cycle); the others: the whole box."""
 
@@ -68,6 +87,11 @@ class Mixture:
 
     names: tuple[str, ...]
     probabilities: tuple[float, ...]
+
+    @property
+    def population(self) -> np.ndarray:
+        """(kernels,) bool: which kernels move along the differences of other chains."""
+        return np.array([n in POPULATION_KERNELS for n in self.names])
 
     def max_scales(self) -> np.ndarray:
         """(kernels,) the largest scale of each kernel."""
@@ -110,7 +134,7 @@ def parse_mixture(spec: str) -> Mixture:
 
 def check_table(name: str, table_shape: tuple[int, int] | None) -> None:
     """Refuse (one sentence) the table kernel ``name`` on solutions of ``table_shape`` (None: not a table)."""
-    if name == "values":
+    if name in ("values",) + POPULATION_KERNELS:
         return
     if table_shape is None:
         raise ValueError(f"proposal kernel {name!r} needs the solution's table shape (table_shape = (functions, "
@@ -153,6 +177,39 @@ def values_kernel(move_fraction: float, tails: str = "gaussian") -> Kernel:
             moved = moved | (jnp.arange(x.shape[0]) == jax.random.randint(k_one, (), 0, x.shape[0]))
             noise = jnp.where(moved, noise, 0.0)
         return reflect(x + noise, low, high)
+
+    return kernel
+
+
+def line_segment(x, direction, low, high):
+    """(t_low <= 0, t_high >= 0): the steps t for which ``x + t * direction`` stays inside the box."""
+    moving = direction != 0
+    safe = jnp.where(moving, direction, 1.0)
+    a, b = (low - x) / safe, (high - x) / safe
+    return (jnp.max(jnp.where(moving, jnp.minimum(a, b), -jnp.inf)),
+            jnp.min(jnp.where(moving, jnp.maximum(a, b), jnp.inf)))
+
+
+def differential_kernel(move_fraction: float) -> Kernel:
+    """The ``de`` kernel: a step along ``difference`` (two other chains' solutions, x_a - x_b) on the coordinates
+    moved with probability ``move_fraction`` (and one at random in any case), ``2.38 / sqrt(2 m)`` differences long
+    (``m`` moved coordinates), or one difference with probability ``JUMP_PROBABILITY``, of random sign, reflected
+    along its line into the box."""
+
+    def kernel(key, x, scale, low, high, difference):
+        k_mask, k_one, k_jump, k_length, k_sign = jax.random.split(key, 5)
+        moved = jnp.ones(x.shape, bool)
+        if move_fraction < 1.0:
+            moved = jax.random.uniform(k_mask, x.shape) < move_fraction
+            moved = moved | (jnp.arange(x.shape[0]) == jax.random.randint(k_one, (), 0, x.shape[0]))
+        direction = jnp.where(moved, difference, 0.0)
+        m = jnp.maximum(jnp.sum(direction != 0), 1).astype(jnp.float32)
+        gamma = jnp.where(jax.random.uniform(k_jump) < JUMP_PROBABILITY, 1.0, 2.38 / jnp.sqrt(2.0 * m))
+        sign = jnp.where(jax.random.bernoulli(k_sign), 1.0, -1.0)
+        length = sign * gamma * (1.0 + JITTER * jax.random.normal(k_length))
+        t_low, t_high = line_segment(x, direction, low, high)
+        t = jnp.where(jnp.isfinite(t_high), reflect(length, t_low, t_high), 0.0)
+        return jnp.clip(x + t * direction, low, high)
 
     return kernel
 
@@ -201,6 +258,14 @@ def table_kernel(name: str, table_shape: tuple[int, int]) -> Kernel:
 
 def kernels(mixture: Mixture, table_shape: tuple[int, int] | None, move_fraction: float,
             tails: str = "gaussian") -> tuple[Kernel, ...]:
-    """The kernel functions of a mixture, in its order (``move_fraction`` and ``tails``: the values kernel's)."""
-    return tuple(values_kernel(move_fraction, tails) if name == "values" else table_kernel(name, table_shape)
-                 for name in mixture.names)
+    """The kernel functions of a mixture, in its order (``move_fraction``: the values and de kernels'; ``tails``: the
+    values kernel's)."""
+
+    def one(name):
+        if name == "values":
+            return values_kernel(move_fraction, tails)
+        if name == "de":
+            return differential_kernel(move_fraction)
+        return table_kernel(name, table_shape)
+
+    return tuple(one(name) for name in mixture.names)

@@ -13,7 +13,8 @@ A sweep config is TOML::
 
     [annealing]                    # optional: AnnealConfig fields shared by every chain, over the
     move_fraction = 0.05           # defaults of `spider-mjx anneal` (population.DEFAULT_ANNEALING)
-    proposal = "bump:0.5,values:0.5"
+    proposal = "bump:0.5,values:0.3,de:0.2"
+    resampling = "off"             # population moves and resampling stay inside a setting's chains
 
     [grid]                         # every combination of these lists ...
     energy = [0.0, 1.0]
@@ -47,7 +48,7 @@ from spider_mjx.tables import Column, format_table
 
 TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "controls", "model_settings", "annealing", "grid",
             "settings"}
-DERIVED_ANNEALING = {"low", "high", "iterations", "table_shape", "restart_group_size"}
+DERIVED_ANNEALING = {"low", "high", "iterations", "table_shape", "group_size"}
 """AnnealConfig fields a sweep config does not give: the box and table shape come from the model and the controls,
 the restart groups are the settings, the iterations a top key."""
 PER_CHAIN_ANNEALING = ("cooling_factor", "initial_temperature")

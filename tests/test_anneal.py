@@ -1,5 +1,6 @@
 """The annealer's rules, statistics and guarantees, on energies whose answers are known."""
 
+import dataclasses
 import math
 
 import jax
@@ -9,6 +10,11 @@ import pytest
 
 from spider_mjx import anneal, functions
 from spider_mjx.anneal import AnnealConfig
+
+
+def paper(**settings):
+    """The paper's annealer (Gaussian steps of every coordinate up to 10% of the box) with ``settings``."""
+    return dataclasses.replace(anneal.PAPER, **settings)
 
 
 def constant(value):
@@ -127,7 +133,8 @@ def test_nan_region_never_accepted_and_other_chains_untouched():
     def poisoned(x, params):
         return jnp.where(params["bad"], jnp.nan, functions.rastrigin(x))
 
-    cfg = AnnealConfig(low=-5.12, high=5.12, iterations=300, chunk_size=100, initial_temperature=5.0)
+    # Each chain on its own (no population moves, whose partners would see the poisoned chains' solutions).
+    cfg = AnnealConfig(low=-5.12, high=5.12, iterations=300, chunk_size=100, initial_temperature=5.0, proposal="values")
     x0 = jax.random.uniform(jax.random.key(2), (chains, 2), minval=-5, maxval=5)
     clean = anneal.run(lambda x, p: functions.rastrigin(x), x0, key=9, config=cfg, chain_params={"bad": bad})
     dirty = anneal.run(poisoned, x0, key=9, config=cfg, chain_params={"bad": bad})

@@ -69,8 +69,8 @@ def test_the_function_benchmark_prints_every_method_with_float64_results(tmp_pat
     assert cli.main(["bench", "--smoke", "--groups", "functions", "--out", str(out)]) == 0
     result = json.loads(out.read_text())
     rows = result["functions"]
-    assert [r["method"] for r in rows] == ["sa (ours)", "dual_annealing", "evosax SA"]
-    assert [r["runs"] for r in rows] == [4, 2, 4]
+    assert [r["method"] for r in rows] == ["sa (ours)", "sa (paper)", "dual_annealing", "evosax SA"]
+    assert [r["runs"] for r in rows] == [4, 4, 2, 4]
     for r in rows:  # Ackley is >= 0 everywhere and < its value at a random point after 200 evaluations
         assert 0 <= r["best"] <= r["median"] <= r["worst"] < 22.0
     printed = capsys.readouterr().out

@@ -56,6 +56,12 @@ def test_bad_flag_exits_2_without_traceback():
         (["--model", "rigid", "--foot-tips", "ball"], "invalid choice 'ball' for argument '--foot-tips'"),
         (["--cone", "pyramidal"], "--cone applies to the rigid model only"),
         (["--model", "rigid", "--cone", "round"], "invalid choice 'round' for argument '--cone'"),
+        (["--resample-interval", "0"], "--resample-interval must be a positive integer"),
+        (["--resampling", "often"], "invalid choice 'often' for argument '--resampling'"),
+        (["--final-acceptance", "1"], "--final-acceptance must lie in (0, 1)"),
+        (["--annealer", "fast"], "invalid choice 'fast' for argument '--annealer'"),
+        (["--proposal", "de"], "--proposal 'de' has only population kernels"),
+        (["--proposal", "bump:0.5,values:0.5"], "--controls fourier:3 searches Fourier coefficients"),
     ],
 )
 def test_bad_values_refused_before_anything_is_written(tmp_path, capsys, args, message):
@@ -197,3 +203,14 @@ def test_a_command_line_that_cannot_be_read_is_one_sentence_pointing_at_the_subc
     assert err.count("\n") == 1 and said in err and "│" not in err
     help_of = args[0] if args[0] in cli.SUBCOMMANDS else None
     assert (f"spider-mjx {help_of} --help" if help_of else "spider-mjx --help") in err
+
+
+def test_the_annealer_presets_and_the_flags_given_beside_them():
+    from spider_mjx import population
+
+    paper = cli.parse(["anneal", "--annealer", "paper"])
+    assert cli.annealing_config(paper) == population.PAPER_ANNEALING
+    argv = ["anneal", "--annealer", "paper", "--resampling", "boltzmann"]  # the default's value, typed: kept
+    changed = cli.annealing_config(cli.parse(argv), cli.typed_options(argv))
+    assert changed.resampling == "boltzmann" and changed.proposal == population.PAPER_ANNEALING.proposal
+    assert cli.annealing_config(cli.parse(["anneal"])) == population.DEFAULT_ANNEALING

@@ -10,7 +10,7 @@ import pytest
 from spider_mjx import anneal, controls, driver, functions, proposals
 from spider_mjx.anneal import AnnealConfig
 
-from test_anneal import constant, leaves_equal
+from test_anneal import constant, leaves_equal, paper
 
 SHAPE = (8, 8)  # a table of 8 functions (one per leg) of 8 values
 SMOOTH_KERNELS = [n for n in proposals.NAMES if not n.endswith("shift")]
@@ -23,7 +23,7 @@ def flat_run(name, x0, iterations, **settings):
     return anneal.run(constant(0.0), x0, key=3, config=cfg)
 
 
-@pytest.mark.parametrize("name, tails", [(n, "gaussian") for n in SMOOTH_KERNELS] + [("values", "cauchy")])
+@pytest.mark.parametrize("name, tails", [(n, "gaussian") for n in SMOOTH_KERNELS if n != "de"] + [("values", "cauchy")])
 def test_every_kernel_keeps_the_uniform_distribution_of_the_box(name, tails):
     """A symmetric kernel leaves the uniform distribution of the box unchanged on a flat energy (every proposal is
     accepted); a clipped bump or a bump reflected value by value would pile mass onto the bounds or off them."""
@@ -90,7 +90,7 @@ def test_group_kernels_move_the_functions_of_a_group_by_the_same_change(name):
 
 
 def test_one_fifth_adaptation_settles_at_its_target_acceptance_on_a_quadratic():
-    cfg = AnnealConfig(low=-5.0, high=5.0, initial_temperature=1e-3, cooling_factor=1.0, rejection_ratio=1.0,
+    cfg = paper(low=-5.0, high=5.0, initial_temperature=1e-3, cooling_factor=1.0, rejection_ratio=1.0,
                        step_adaptation="one-fifth", target_acceptance=0.2, adaptation_rate=0.1, iterations=1500,
                        chunk_size=500)
     x0 = jax.random.uniform(jax.random.key(0), (256, 5), minval=-5, maxval=5)
@@ -113,7 +113,7 @@ def test_each_kernel_of_a_mixture_adapts_its_own_scale():
     def energy(x):
         return jnp.where(jnp.any(x >= 1.0, axis=1), jnp.inf, 0.0)
 
-    cfg = AnnealConfig(low=0.0, high=1.0, initial_temperature=1.0, rejection_ratio=1.0, iterations=400,
+    cfg = paper(low=0.0, high=1.0, initial_temperature=1.0, rejection_ratio=1.0, iterations=400,
                        chunk_size=400, step_adaptation="one-fifth", proposal=((refused, 0.5), (kept, 0.5)))
     result = anneal.run(energy, jnp.full((16, 2), 0.5), key=0, config=cfg)
     scales = np.asarray(result.state.step_scale)
@@ -124,7 +124,7 @@ def test_each_kernel_of_a_mixture_adapts_its_own_scale():
 def restart_config(**settings):
     settings = {"iterations": 120, "chunk_size": 40, "initial_temperature": 0.01, **settings}
     return AnnealConfig(low=-5.12, high=5.12, rejection_window=10, rejection_ratio=0.5, restart="population-best",
-                        restart_group_size=4, **settings)
+                        group_size=4, **settings)
 
 
 def test_population_restart_moves_a_stuck_chain_to_its_group_s_best():
@@ -168,9 +168,9 @@ def test_population_restarts_beat_independent_chains_on_rastrigin_at_equal_evalu
     x0 = jax.random.uniform(jax.random.key(4), (64, 6), minval=-5, maxval=5)
     settings = {"iterations": 1500, "chunk_size": 500, "rejection_window": 50, "rejection_ratio": 0.8,
                 "initial_temperature": 0.1}
-    alone = anneal.run(functions.rastrigin, x0, key=1, config=AnnealConfig(low=-5.12, high=5.12, **settings))
-    together = anneal.run(functions.rastrigin, x0, key=1, config=AnnealConfig(
-        low=-5.12, high=5.12, restart="population-best", restart_group_size=16, **settings))
+    alone = anneal.run(functions.rastrigin, x0, key=1, config=paper(low=-5.12, high=5.12, **settings))
+    together = anneal.run(functions.rastrigin, x0, key=1, config=paper(
+        low=-5.12, high=5.12, restart="population-best", group_size=16, **settings))
     assert int(np.sum(np.asarray(together.state.restarts))) > 64
     assert float(np.median(np.asarray(together.best_energy))) < 0.5 * float(np.median(np.asarray(alone.best_energy)))
 
@@ -191,7 +191,7 @@ def test_population_restarts_beat_independent_chains_on_rastrigin_at_equal_evalu
         ({"target_acceptance": float("nan")}, "target_acceptance must be a number"),
         ({"adaptation_rate": 0.0}, "adaptation_rate must lie in (0, 1]"),
         ({"restart": "random"}, "revert or population-best"),
-        ({"restart_group_size": 0}, "restart_group_size must be a positive integer"),
+        ({"group_size": 0}, "group_size must be a positive integer"),
     ],
 )
 def test_bad_proposal_settings_are_one_sentence(settings, said):
@@ -201,9 +201,9 @@ def test_bad_proposal_settings_are_one_sentence(settings, said):
 
 
 def test_settings_that_do_not_fit_the_chains_are_refused_before_compiling():
-    with pytest.raises(ValueError, match="restart groups of 3"):
+    with pytest.raises(ValueError, match="groups of 3"):
         anneal.init(functions.sphere, jnp.zeros((8, 2)), key=jax.random.key(0),
-                    config=AnnealConfig(restart="population-best", restart_group_size=3))
+                    config=AnnealConfig(restart="population-best", group_size=3))
     with pytest.raises(ValueError, match="needs the solution's table shape"):
         anneal.init(functions.sphere, jnp.zeros((8, 6)), key=jax.random.key(0), config=AnnealConfig(proposal="bump"))
     with pytest.raises(ValueError, match="does not hold the 6 coordinates"):

@@ -59,7 +59,7 @@ def test_grid_and_list_expand_to_settings():
         ('model = "pointmass"', "empty grid"),
         ('model = "pointmass"\ncontrols = 3\n[grid]\nvelocity = [1.0]', "controls"),
         ('model = "pointmass"\n[annealing]\ntable_shape = [2, 3]\n[grid]\nvelocity = [1.0]', "table_shape"),
-        ('model = "pointmass"\n[annealing]\nrestart_group_size = 2\n[grid]\nvelocity = [1.0]', "restart_group_size"),
+        ('model = "pointmass"\n[annealing]\ngroup_size = 2\n[grid]\nvelocity = [1.0]', "group_size"),
         ('model = "pointmass"\n[grid', "TOML"),
     ],
 )
@@ -73,7 +73,7 @@ def test_a_sweep_of_fourier_controls_restarts_within_each_setting():
         "chunk_size = 2", 'chunk_size = 2\nproposal = "function:0.5,values:0.5"\nrestart = "population-best"')
     population = sweep.population(sweep.parse(text))
     assert population.controls == "fourier:2" and population.config.table_shape == (32, 5)
-    assert population.config.restart_group_size == 2  # the chains of one setting
+    assert population.config.group_size == 2  # the chains of one setting
     assert len(population.config.low) == 160 and population.config.low[:2] == (0.0, -0.5)
     with pytest.raises(ValueError, match="sweep config key 'controls': fourier:60 needs"):
         sweep.population(sweep.parse(text.replace("fourier:2", "fourier:60")))

@@ -235,6 +235,7 @@ class SpiderModel(Protocol):
     term_scales: dict[str, float]  # reference magnitudes of the objective's terms
     presets: dict[str, Weights]  # named objective weights (the paper's settings)
     default_preset: str
+    default_controls: str  # what the optimizer searches unless told (``spider_mjx.controls.parse``)
     drawing: Drawing
 
     period_ticks: int  # ticks of one control period (the table's cycle)

@@ -652,6 +652,8 @@ PRESETS = {
 with penalties on sideways drift, turning and uneven strides, so that the best gaits walk straight for longer than
 they are scored (docs/results.md measures it)."""
 DEFAULT_PRESET = "walk"
+DEFAULT_CONTROLS = "fourier:3"
+"""What `spider-mjx anneal` searches unless --controls says otherwise: three Fourier harmonics per muscle: the best measured with the default annealer (docs/baselines.md)."""
 FOOT_POINTS = LEG_POINT_CHAINS[:, -1]
 BODY_RGBA = (0.35, 0.25, 0.2, 1.0)
 LEG_RGBA = (0.45, 0.3, 0.2, 1.0)
@@ -678,6 +680,7 @@ class PointMassSpider:
     control_low, control_high = 0.0, 1.0
     presets = PRESETS
     default_preset = DEFAULT_PRESET
+    default_controls = DEFAULT_CONTROLS
 
     def __init__(self, config: PointMassConfig):
         self.config = config

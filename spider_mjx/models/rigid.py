@@ -440,6 +440,8 @@ PRESETS = {
 "walk": ev-lateral with penalties on turning, falling and uneven strides (docs/results.md measures it), and
 "righting": the time to right the body and staying upright afterwards (with ``start_pose`` on its back or side)."""
 DEFAULT_PRESET = "walk"
+DEFAULT_CONTROLS = "table"
+"""What `spider-mjx anneal` searches unless --controls says otherwise: the paper's velocity tables."""
 
 
 class RigidSpider:
@@ -448,6 +450,7 @@ class RigidSpider:
     name = "rigid"
     presets = PRESETS
     default_preset = DEFAULT_PRESET
+    default_controls = DEFAULT_CONTROLS
 
     def __init__(self, config: RigidConfig):
         backend = default_backend() if config.backend == "auto" else config.backend
