@@ -248,7 +248,8 @@ class Study:
         config = self.config
         model = config.model_for(case, self.backend)
         weights = population.resolve_weights(config.model, config.preset)
-        chains = population.anneal_population(model, weights, config.chains, config.seed, "sa", config.annealing_config)
+        chains = population.anneal_population(model, weights, config.chains, config.seed, "sa", config.annealing_config,
+                                              "table")  # a study compares tables (its warm starts and figures)
         if init_from is not None:
             chains = experiment.warm_start(chains, init_from)
         self.report(f"{name}: {config.chains} chains, {config.iterations} iterations"
