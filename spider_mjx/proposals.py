@@ -162,6 +162,12 @@ def group_rows(group: str, functions: int) -> np.ndarray:
     return rows
 
 
+def moved_coordinates(k_mask, k_one, dim: int, move_fraction: float) -> jax.Array:
+    """(dim,) bool: each coordinate with probability ``move_fraction``, and one drawn at random in any case."""
+    moved = jax.random.uniform(k_mask, (dim,)) < move_fraction
+    return moved | (jnp.arange(dim) == jax.random.randint(k_one, (), 0, dim))
+
+
 def values_kernel(move_fraction: float, tails: str = "gaussian") -> Kernel:
     """A step of scale ``scale * (high - low)`` on each coordinate with probability ``move_fraction`` (and on one
     coordinate drawn at random in any case, so no proposal repeats the solution), reflected into the box: Gaussian,
@@ -173,9 +179,7 @@ def values_kernel(move_fraction: float, tails: str = "gaussian") -> Kernel:
         k_move, k_mask, k_one = jax.random.split(key, 3)
         noise = draw(k_move, x.shape, x.dtype) * scale * (high - low)
         if move_fraction < 1.0:
-            moved = jax.random.uniform(k_mask, x.shape) < move_fraction
-            moved = moved | (jnp.arange(x.shape[0]) == jax.random.randint(k_one, (), 0, x.shape[0]))
-            noise = jnp.where(moved, noise, 0.0)
+            noise = jnp.where(moved_coordinates(k_mask, k_one, x.shape[0], move_fraction), noise, 0.0)
         return reflect(x + noise, low, high)
 
     return kernel
@@ -198,10 +202,7 @@ def differential_kernel(move_fraction: float) -> Kernel:
 
     def kernel(key, x, scale, low, high, difference):
         k_mask, k_one, k_jump, k_length, k_sign = jax.random.split(key, 5)
-        moved = jnp.ones(x.shape, bool)
-        if move_fraction < 1.0:
-            moved = jax.random.uniform(k_mask, x.shape) < move_fraction
-            moved = moved | (jnp.arange(x.shape[0]) == jax.random.randint(k_one, (), 0, x.shape[0]))
+        moved = moved_coordinates(k_mask, k_one, x.shape[0], move_fraction) if move_fraction < 1.0 else True
         direction = jnp.where(moved, difference, 0.0)
         m = jnp.maximum(jnp.sum(direction != 0), 1).astype(jnp.float32)
         gamma = jnp.where(jax.random.uniform(k_jump) < JUMP_PROBABILITY, 1.0, 2.38 / jnp.sqrt(2.0 * m))
