@@ -110,9 +110,9 @@ class Anneal:
     chains: int = 32
     """Independent chains (the population; one batched evaluation of every chain per iteration)."""
     controls: str | None = None
-    """What the optimizer searches: the control table's values (table), or K Fourier harmonics of every control
-    function (fourier:K, rendered into the table within the bounds); default: the model's, fourier:3 for pointmass
-    and table for rigid."""
+    """What the optimizer searches: the control table's values (table), the table with every function's mean
+    removed (zero-mean), a posture angle per motor and a zero-mean table (posture, rigid only), or K Fourier harmonics
+    of every control function (fourier:K); default: the model's (docs/results.md)."""
     seed: int = 0
     """PRNG seed of the initial controls and of the annealer."""
     out: Path = Path("runs/anneal")

@@ -374,7 +374,7 @@ class Run:
         }
         if validated:
             summary["validation"] = validated
-        coefficients = {} if self.space.harmonics is None else {"coefficients": searched}
+        coefficients = {} if self.space.searches_table else {"coefficients": searched}
         runs.atomic_write_npz(out / "best_controls.npz", controls=controls_out, best_energy=best_energy,
                               weights=chain_weights, **coefficients)
         runs.atomic_write_npz(out / "history.npz", **history)
@@ -495,7 +495,7 @@ def warm_start(population: Population, run_dir: Path, flag: str = "--init-from")
     if controls != population.controls:
         raise ValueError(f"{flag} {run_dir} searched --controls {controls}; this run searches --controls "
                          f"{population.controls}: give the same.")
-    if controls == "table":
+    if population.search_space.searches_table:
         searched = np.asarray(saved["controls"], np.float32)
         if searched.shape[1:] != model.control_shape:
             raise ValueError(f"{flag} {run_dir} has control tables of shape {searched.shape[1:]}; this run's are "

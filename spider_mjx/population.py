@@ -14,7 +14,7 @@ import numpy as np
 
 from spider_mjx import anneal, models, objective, optimizers, search
 from spider_mjx.anneal import AnnealConfig
-from spider_mjx.controls import Controls, parse as parse_controls
+from spider_mjx.controls import Controls, needs_posture, parse as parse_controls
 from spider_mjx.evolution import EvolutionConfig
 from spider_mjx.gradient import GradientConfig
 from spider_mjx.models import SpiderModel
@@ -25,7 +25,8 @@ TABLE_PROPOSAL = "bump:0.21,mirror-bump:0.14,tetrapod-bump:0.14,shift:0.07,value
 phase shifts, Gaussian steps on 5% of the values, and steps along the differences of the setting's chains
 (docs/baselines.md measures the choice)."""
 COEFFICIENT_PROPOSAL = "values:0.7,de:0.3"
-"""The annealer's proposals on Fourier coefficients (``--controls fourier:K``), where bumps and shifts do not apply."""
+"""The annealer's proposals on vectors that are not tables (``--controls fourier:K`` or ``posture``), where bumps and
+shifts do not apply."""
 PAPER_ANNEALING = dataclasses.replace(anneal.PAPER, move_fraction=0.05)
 """The paper's annealer on control tables (``--annealer paper``): Gaussian steps on 5% of the values, each chain on its
 own."""
@@ -61,7 +62,8 @@ class Population:
     optimizer: str = "sa"
     sweep: SweepBlocks | None = None
     controls: str = "table"
-    """What the optimizer searches: the tables themselves, or fourier:K harmonics per control function."""
+    """What the optimizer searches (``spider_mjx.controls.parse``): the tables, zero-mean tables, a posture and a
+    zero-mean table, or fourier:K harmonics per control function."""
     initial: np.ndarray | None = None
     """(chains, dim) searched vectors every chain starts from (a warm start); None: uniformly random ones."""
     init_from: str | None = None
@@ -69,13 +71,17 @@ class Population:
 
     def __post_init__(self):
         """The optimizer's box is that of the searched vectors; the annealer's table kernels learn the table's shape
-        here, and its groups (population moves, restarts, resampling) the chains of one setting."""
-        low, high = self.search_space.bounds()
-        derived = ({"low": float(low[0]), "high": float(high[0])} if self.search_space.harmonics is None
+        here, and its groups (population moves, restarts, resampling) the chains of one setting. Controls with a
+        posture column give the model one (its ``posture`` setting)."""
+        self.model = model_for_controls(self.model, self.controls)
+        space = self.search_space
+        low, high = space.bounds()
+        uniform = bool(np.all(low == low[0]) and np.all(high == high[0]))
+        derived = ({"low": float(low[0]), "high": float(high[0])} if uniform
                    else {"low": tuple(map(float, low)), "high": tuple(map(float, high))})
         if isinstance(self.config, AnnealConfig):
-            derived["table_shape"] = self.search_space.shape
-            if self.search_space.harmonics is not None and self.config.proposal == TABLE_PROPOSAL:
+            derived["table_shape"] = space.shape
+            if not space.table_kernels and self.config.proposal == TABLE_PROPOSAL:
                 derived["proposal"] = COEFFICIENT_PROPOSAL
             derived["group_size"] = self.chains_per_setting
         self.config = dataclasses.replace(self.config, **derived)
@@ -84,7 +90,8 @@ class Population:
     def search_space(self) -> Controls:
         """How a searched vector becomes a control table of the model."""
         model = self.model
-        return parse_controls(self.controls, model.control_shape, model.control_low, model.control_high)
+        return parse_controls(self.controls, model.control_shape, model.control_low, model.control_high,
+                              model.posture_limit_rad)
 
     @property
     def chains(self) -> int:
@@ -103,11 +110,11 @@ class Population:
     def check(self) -> None:
         """Refuse, in one sentence, an optimizer config that does not fit the chains (before anything is written)."""
         config, chains = self.config, self.chains
-        if isinstance(config, AnnealConfig) and self.search_space.harmonics is not None:
+        if isinstance(config, AnnealConfig) and not self.search_space.table_kernels:
             moves = [n for n in config.mixture.names if n.endswith(("bump", "shift"))]
             if moves:
                 raise ValueError(f"--proposal kernel {moves[0]} changes the values of a table, but --controls "
-                                 f"{self.controls} searches Fourier coefficients: use the values or function kernels.")
+                                 f"{self.controls} searches other coordinates: use the values or function kernels.")
         if isinstance(config, AnnealConfig):
             for name in ("cooling_factor", "initial_temperature"):
                 values = np.asarray(getattr(config, name) if getattr(config, name) is not None else 1.0)
@@ -143,6 +150,17 @@ class Population:
         return cls(saved["command"], model, optimizers.module(saved["optimizer"]).Config(**settings),
                    objective.padded(saved["chain_weights"]), list(saved["chain_labels"]), saved["seed"],
                    saved["optimizer"], blocks, saved.get("controls", "table"), init_from=saved.get("init_from"))
+
+
+def model_for_controls(model: SpiderModel, controls: str) -> SpiderModel:
+    """``model``, given a posture column (its ``posture`` setting) where ``controls`` searches one; one sentence for a
+    model that has none."""
+    if not needs_posture(controls) or model.posture_limit_rad is not None:
+        return model
+    if "posture" not in {f.name for f in dataclasses.fields(model.config)}:
+        raise ValueError(f"--controls posture needs a spider whose motors hold a set-point angle (the rigid spider), "
+                         f"not {model.name}.")
+    return models.variant(model, posture=True)
 
 
 def load_model(name: str, backend: str = "auto", **settings) -> SpiderModel:

@@ -55,13 +55,14 @@ import jax
 import numpy as np
 
 from spider_mjx import experiment, models, objective, population, runs, sweep, validation
+from spider_mjx.controls import parse as parse_controls
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.experiment import RunOptions
 from spider_mjx.tables import Column, format_table
 
 STUDIES = ("damage", "righting", "terrain")
 TOP_KEYS = {"study", "model", "chains", "iterations", "budgets", "seed", "preset", "validate_s", "validate_chains",
-            "recovery_fraction", "model_settings", "annealing", "cases"}
+            "recovery_fraction", "controls", "model_settings", "annealing", "cases"}
 CASE_KEYS = {"damage": {"disabled_legs", "leg_loss"}, "righting": {"start_pose", "start_pose_seed"},
              "terrain": {"terrain"}}
 """The model settings that make a study's cases (a case may also give any other model setting)."""
@@ -94,11 +95,14 @@ class StudyConfig:
     model_settings: dict
     annealing: dict
     cases: tuple[Case, ...]
+    controls: str = "table"
+    """What every run searches (``spider_mjx.controls.parse``)."""
 
     def model_for(self, case: Case | None = None, backend: str = "auto"):
-        """The model of a case (None: the baseline), its settings over the study's."""
+        """The model of a case (None: the baseline), its settings over the study's (and a posture column where the
+        controls search one)."""
         settings = {**self.model_settings, **({} if case is None else case.settings)}
-        return population.load_model(self.model, backend, **settings)
+        return population.model_for_controls(population.load_model(self.model, backend, **settings), self.controls)
 
     @property
     def annealing_config(self) -> AnnealConfig:
@@ -181,9 +185,12 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
         annealing["chunk_size"] = SMOKE["chunk_size"]
         model_settings.update({k: SMOKE[k] for k in ("duration_s", "settle_s", "warmup_s")})
         numbers["validate_s"] = SMOKE["validate_s"]
+    searched = raw.get("controls", "table")
+    if not isinstance(searched, str):
+        raise ValueError(f"study config key 'controls' must be a string such as table or zero-mean, got {searched!r}.")
     config = StudyConfig(study, model, chains, iterations, tuple(sorted(set(budgets))), seed, preset,
                          numbers["validate_s"], min(validate_chains, chains), numbers["recovery_fraction"],
-                         model_settings, annealing, cases)
+                         model_settings, annealing, cases, searched)
     try:
         annealing_config = config.annealing_config
     except (TypeError, ValueError) as err:
@@ -194,6 +201,8 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
     for case in (None, *cases):
         try:
             model_of = config.model_for(case, backend)
+            parse_controls(config.controls, model_of.control_shape, model_of.control_low, model_of.control_high,
+                           model_of.posture_limit_rad)
         except (TypeError, ValueError) as err:
             where = "[model_settings]" if case is None else f"case {case.name!r}"
             raise ValueError(f"study config {where}: {err}") from None
@@ -249,7 +258,7 @@ class Study:
         model = config.model_for(case, self.backend)
         weights = population.resolve_weights(config.model, config.preset)
         chains = population.anneal_population(model, weights, config.chains, config.seed, "sa", config.annealing_config,
-                                              "table")  # a study compares tables (its warm starts and figures)
+                                              config.controls)
         if init_from is not None:
             chains = experiment.warm_start(chains, init_from)
         self.report(f"{name}: {config.chains} chains, {config.iterations} iterations"

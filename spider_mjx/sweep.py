@@ -43,7 +43,7 @@ import numpy as np
 
 from spider_mjx import controls, gait, models, objective, validation
 from spider_mjx.anneal import AnnealConfig
-from spider_mjx.population import DEFAULT_ANNEALING, Population, SweepBlocks
+from spider_mjx.population import DEFAULT_ANNEALING, Population, SweepBlocks, model_for_controls
 from spider_mjx.tables import Column, format_table
 
 TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "controls", "model_settings", "annealing", "grid",
@@ -159,7 +159,7 @@ def parse(text: str, smoke: bool = False) -> SweepConfig:
         annealing["chunk_size"] = SMOKE["chunk_size"]
     controls = raw.get("controls", "table")
     if not isinstance(controls, str):
-        raise ValueError(f"sweep config key 'controls' must be a string (table or fourier:K), got {controls!r}.")
+        raise ValueError(f"sweep config key 'controls' must be a string (table, zero-mean, posture or fourier:K), got {controls!r}.")
     return SweepConfig(raw["model"], chains, iterations, seed, model_settings, annealing, tuple(settings), controls)
 
 
@@ -182,7 +182,9 @@ def population(sweep: SweepConfig, backend: str = "auto") -> Population:
     labels = [s.name for s in sweep.settings for _ in range(n)]
     blocks = SweepBlocks(tuple(s.name for s in sweep.settings), n)
     try:
-        space = controls.parse(sweep.controls, model.control_shape, model.control_low, model.control_high)
+        model = model_for_controls(model, sweep.controls)
+        space = controls.parse(sweep.controls, model.control_shape, model.control_low, model.control_high,
+                               model.posture_limit_rad)
     except ValueError as err:
         raise ValueError(f"sweep config key 'controls': {str(err).removeprefix('--controls ')}") from None
     return Population("sweep", model, config, weights, labels, sweep.seed, sweep=blocks, controls=space.spec)

@@ -41,7 +41,7 @@ def test_bad_flag_exits_2_without_traceback():
         (["--proposal", "bump:0"], "--proposal gives kernel 'bump' a probability that is not a positive number"),
         (["--proposal", "bump", "--controls", "fourier:3"], "--proposal kernel bump changes the values of a table"),
         (["--controls", "fourier:60"], "--controls fourier:60 needs"),
-        (["--controls", "sines"], "--controls must be table or fourier:K"),
+        (["--controls", "sines"], "--controls must be table, zero-mean, posture or fourier:K"),
         (["--step-tails", "laplace"], "invalid choice 'laplace' for argument '--step-tails'"),
         (["--target-acceptance", "1.5"], "--target-acceptance must lie in (0, 1)"),
         (["--adaptation-rate", "0"], "--adaptation-rate must lie in (0, 1]"),
@@ -61,7 +61,7 @@ def test_bad_flag_exits_2_without_traceback():
         (["--final-acceptance", "1"], "--final-acceptance must lie in (0, 1)"),
         (["--annealer", "fast"], "invalid choice 'fast' for argument '--annealer'"),
         (["--proposal", "de"], "--proposal 'de' has only population kernels"),
-        (["--proposal", "bump:0.5,values:0.5"], "--controls fourier:3 searches Fourier coefficients"),
+        (["--proposal", "bump:0.5,values:0.5"], "--controls fourier:3 searches other coordinates"),
     ],
 )
 def test_bad_values_refused_before_anything_is_written(tmp_path, capsys, args, message):

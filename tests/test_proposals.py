@@ -231,8 +231,9 @@ def test_fourier_controls_render_smooth_tables_within_the_bounds():
     np.testing.assert_array_equal(np.asarray(table.render(jnp.asarray(random_tables.reshape(64, -1)))), random_tables)
 
 
-@pytest.mark.parametrize("spec, said", [("fourier", "table or fourier:K"), ("fourier:0", "K <= 49"),
-                                        ("fourier:50", "2K + 1 <= 100"), ("sines:3", "table or fourier:K")])
+@pytest.mark.parametrize("spec, said", [("fourier", "table, zero-mean, posture or fourier:K"), ("fourier:0", "K <= 49"),
+                                        ("fourier:50", "2K + 1 <= 100"), ("sines:3", "table, zero-mean, posture or fourier:K"),
+                                        ("posture", "hold a set-point angle")])
 def test_bad_controls_are_one_sentence(spec, said):
     with pytest.raises(ValueError, match=said.replace("+", r"\+")):
         controls.parse(spec, (32, 100), 0.0, 1.0)

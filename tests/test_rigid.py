@@ -73,7 +73,9 @@ def test_backends_agree_on_forward_velocity_of_full_evaluations():
     assert np.all(np.abs(vc) > 0.01), vc  # the comparison is of candidates that move
     difference = np.abs(vx - vc)
     assert np.median(difference / np.abs(vc)) < 0.05, difference / np.abs(vc)
-    assert np.all(difference < 0.05 * c.body_length_m), difference  # 0.05 body lengths/s
+    # Each within 0.05 body lengths/s or 5% of its speed: the walking gaits move about 2 body lengths/s since the set
+    # point stops at the joint's limit, and the rounding's spread grows with a gait's speed.
+    assert np.all(difference < np.maximum(0.05 * c.body_length_m, 0.05 * np.abs(vc))), difference
 
 
 @pytest.mark.slow
@@ -202,3 +204,43 @@ def test_mjx_on_warp_agrees_with_mujoco_c_once_the_solver_converges():
     np.testing.assert_allclose(tw["forward_velocity"], tc["forward_velocity"], rtol=1e-3)
     np.testing.assert_allclose(tw["energy"], tc["energy"], rtol=1e-3)
     np.testing.assert_allclose(w.trajectory(tables[0]).extra["qpos"], c.trajectory(tables[0]).extra["qpos"], atol=1e-3)
+
+
+def _hips_at_limits(spider, table, seconds):
+    """The share of hip joints within 1 degree of a limit at each of ``seconds`` after the settle phase."""
+    hips = spider.trajectory(table).extra["qpos"][:, 7:]
+    near = np.abs(np.abs(hips) - rigid.JOINT_LIMIT_RAD) < np.radians(1.0)
+    ticks = spider.config.settle_ticks + np.round(np.asarray(seconds) / spider.config.tick_s).astype(int) - 1
+    return near.mean(axis=1)[ticks]
+
+
+def _per_period_forward(spider, table):
+    """Forward displacement (m) of the body in every control period after the settle phase."""
+    body = spider.trajectory(table).body_position_m
+    ends = spider.config.settle_ticks - 1 + spider.period_ticks * np.arange(int(spider.config.duration_s) + 1)
+    return np.diff(body[ends, 0])
+
+
+def test_a_drifting_table_pins_the_hips_only_where_the_set_point_winds_up(rigid_c):
+    # The diagnosis of Experiment II's transients: a row whose values do not sum to zero moves its set point by its
+    # mean each period. Wound up past the joint's limit (the MJCF as read before), the set point never comes back and
+    # the hips stay on their limits within a few periods; held at the limit, it leaves it when the command reverses.
+    wound = models.variant(rigid_c, windup=True, duration_s=6.0, warmup_s=0.0)
+    held = models.variant(rigid_c, duration_s=6.0, warmup_s=0.0)
+    tables = np.random.default_rng(0).uniform(rigid_c.control_low, rigid_c.control_high, (3, 16, 4)).astype(np.float32)
+    assert np.median(np.abs(tables.mean(axis=-1))) > 0.3  # rad/s: most rows drift, by 0.075 rad a period or more
+    for table in tables:
+        assert _hips_at_limits(wound, table, [5.0, 6.0]).min() >= 0.8
+        assert _hips_at_limits(held, table, np.arange(5.0, 6.0, 0.1)).mean() <= 0.6
+
+
+@pytest.mark.parametrize("backend", ["mujoco", pytest.param("mjx", marks=pytest.mark.slow)])
+def test_a_periodic_table_moves_the_body_the_same_each_period_from_its_second_on(backend):
+    # The alternating tetrapod's rows sum to zero: the set points return every period, and so does the stride.
+    spider = models.load("rigid", backend=backend, duration_s=6.0, warmup_s=0.0)
+    steps = _per_period_forward(spider, rigid.alternating_gait())
+    assert np.median(steps[1:]) > 0.15  # m per 1-s period: 1.5 body lengths/s and more
+    np.testing.assert_allclose(steps[1:], np.median(steps[1:]), rtol=0.05)
+    wound = _per_period_forward(models.load("rigid", backend=backend, duration_s=6.0, warmup_s=0.0, windup=True),
+                                rigid.alternating_gait())
+    assert np.median(wound[1:]) < 0.6 * np.median(steps[1:])  # a set point wound past the limit loses most strides

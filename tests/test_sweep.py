@@ -111,7 +111,8 @@ def test_sweep_runs_as_one_population_and_writes_a_table(tmp_path, capsys):
 
 
 def test_smoke_shrinks_the_paper_sweeps():
-    for path in ("experiments/exp1_pointmass.toml", "experiments/exp2_rigid.toml", "experiments/exp2_rigid_cpu.toml"):
+    for path in ("experiments/exp1_pointmass.toml", "experiments/exp2_rigid.toml", "experiments/exp2_rigid_cpu.toml",
+                 "experiments/exp2_rigid_paper.toml"):
         config = sweep.load(path, smoke=True)
         assert config.chains_per_setting == 2 and config.iterations == 4
         assert len(config.settings) == 5  # the paper's four and walk

@@ -18,7 +18,8 @@ RENAMED = {"mjx": "rigid"}
 
 __all__ = ["NAMES", "RENAMED", "Drawing", "SpiderModel", "Trajectory", "check_name", "default_preset", "load", "load_saved", "presets", "variant"]
 SETTINGS_BEFORE_WARMUP = {"warmup_s": 0.0}
-"""Settings a run directory's config.json lacks when it was written before they existed: what its run used."""
+"""Settings a run directory's config.json lacks when it was written before they existed: what its run used (each
+model's ``SETTINGS_OF_EARLIER_RUNS`` adds its own)."""
 
 
 def check_name(name: str) -> str:
@@ -39,7 +40,8 @@ def load_saved(saved: dict, **overrides) -> SpiderModel:
     """The model a run directory's ``config.json`` names (its ``model`` and ``model_config``, a renamed model under
     its new name), with any settings overridden."""
     name = RENAMED.get(saved["model"], saved["model"])
-    return load(name, **{**SETTINGS_BEFORE_WARMUP, **saved["model_config"], **overrides})
+    earlier = {**SETTINGS_BEFORE_WARMUP, **_REGISTRY[check_name(name)].SETTINGS_OF_EARLIER_RUNS}
+    return load(name, **{**earlier, **saved["model_config"], **overrides})
 
 
 def variant(model: SpiderModel, **overrides) -> SpiderModel:

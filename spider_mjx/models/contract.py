@@ -236,6 +236,7 @@ class SpiderModel(Protocol):
     presets: dict[str, Weights]  # named objective weights (the paper's settings)
     default_preset: str
     default_controls: str  # what the optimizer searches unless told (``spider_mjx.controls.parse``)
+    posture_limit_rad: float | None  # the largest posture angle of a table's first column (None: tables have none)
     drawing: Drawing
 
     period_ticks: int  # ticks of one control period (the table's cycle)

@@ -652,6 +652,8 @@ PRESETS = {
 with penalties on sideways drift, turning and uneven strides, so that the best gaits walk straight for longer than
 they are scored (docs/results.md measures it)."""
 DEFAULT_PRESET = "walk"
+SETTINGS_OF_EARLIER_RUNS: dict = {}
+"""Settings a run directory's config.json lacks when it was written before they existed (none of this model's)."""
 DEFAULT_CONTROLS = "fourier:3"
 """What `spider-mjx anneal` searches unless --controls says otherwise: three Fourier harmonics per muscle: the best measured with the default annealer (docs/baselines.md)."""
 FOOT_POINTS = LEG_POINT_CHAINS[:, -1]
@@ -681,6 +683,7 @@ class PointMassSpider:
     presets = PRESETS
     default_preset = DEFAULT_PRESET
     default_controls = DEFAULT_CONTROLS
+    posture_limit_rad = None
 
     def __init__(self, config: PointMassConfig):
         self.config = config

@@ -8,8 +8,12 @@ leg capsule touch the ground). Names are looked up, never indices.
 
 Control: a (16, 4) table of commanded hip angular velocities (rad/s, within the motors' control
 range), rows in actuator order (L1 yaw, L1 pitch, ..., R4 pitch), each value held 250 ms, the
-table repeating every second (one control period). The control tick is 10 ms; physics sub-steps
-at the MJCF's timestep (default 5 ms). A candidate starts in the ``home`` keyframe (in the
+table repeating every second (one control period). A motor's command moves its servo's set point,
+which stays within the joint's +-30 degrees (``windup=True``: within +-30 rad, the MJCF as runs
+before this setting read it, where a set point winds up far past the joint's limit). With
+``posture=True`` each row starts with a set-point angle (rad): the motor is commanded at angle /
+``settle_s`` throughout the settle phase, so the cycle starts from that posture, and the table is
+(16, 1 + 4). The control tick is 10 ms; physics sub-steps at the MJCF's timestep (default 5 ms). A candidate starts in the ``home`` keyframe (in the
 ``start_pose``, turned, raised or phase-shifted as ``ScoredWindow`` says), settles for ``settle_s`` with zero commands,
 runs its table unscored for ``warmup_s``, then is scored over ``duration_s``.
 
@@ -120,11 +124,18 @@ class RigidConfig(ScoredWindow, Conditions):
     whole_legs_collide: bool = False
     """Every leg capsule touches the ground, not only the tarsi and the body (a spider on its back rests on its
     femurs and tibiae: righting needs it)."""
+    posture: bool = False
+    """The controls start every row with a set-point angle (rad) that the motor reaches while the spider settles,
+    and the cycle starts from: (16, 1 + values_per_cycle) (``--controls posture`` searches it)."""
+    windup: bool = False
+    """Set points held within +-30 rad instead of the joint's +-30 degrees: the MJCF as read before this setting
+    (a set point then winds up past the joint's limit), for the run directories made with it."""
 
     def __post_init__(self):
         self.check_conditions()
-        if not isinstance(self.whole_legs_collide, bool):
-            raise ValueError(f"whole_legs_collide must be true or false, got {self.whole_legs_collide!r}.")
+        for name in ("whole_legs_collide", "posture", "windup"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}.")
         if self.backend not in BACKENDS + ("auto",):
             raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, auto; got {self.backend!r}.")
         if self.mjx_impl not in MJX_IMPLS:
@@ -144,6 +155,9 @@ class RigidConfig(ScoredWindow, Conditions):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"{name} must be a finite number, got {value!r}.")
+        if self.posture and self.settle_s < POSTURE_SETTLE_MIN_S:
+            raise ValueError(f"posture needs settle_s >= {POSTURE_SETTLE_MIN_S:.3g} s (a motor reaches any angle of "
+                             f"its joint's range at its top rate in that time), got {self.settle_s!r}.")
         ticks_per_value = self.seconds_per_value / self.tick_s
         if abs(ticks_per_value - round(ticks_per_value)) > 1e-6 or ticks_per_value < 1:
             raise ValueError("seconds_per_value must be a whole number of ticks.")
@@ -165,6 +179,14 @@ class RigidConfig(ScoredWindow, Conditions):
         return self.ticks_per_value * self.values_per_cycle
 
 
+JOINT_LIMIT_RAD = math.radians(30.0)
+"""Every hip joint's range is +-this (the MJCF's ``hip`` class), and so is its motor's set point."""
+POSTURE_SETTLE_MIN_S = JOINT_LIMIT_RAD / math.pi
+"""The shortest settle phase in which a motor at its top rate (pi rad/s) reaches any posture angle."""
+WINDUP_RANGE_RAD = 30.0
+"""The set point's range as the MJCF was read before ``windup`` existed (its actrange, meant in degrees)."""
+SETTINGS_OF_EARLIER_RUNS = {"windup": True}
+"""Settings a run directory's config.json lacks when it was written before they existed: what its run used."""
 AMPUTATED_MASS_KG = 1e-6
 """Mass of each capsule of an amputated leg: MuJoCo needs a moving body to have some (its joints keep the motor
 armature, so nothing divides by zero); 1 mg in a spider of about 1 kg."""
@@ -238,6 +260,8 @@ def load_mj_model(config: RigidConfig) -> mujoco.MjModel:
         model.opt.iterations = config.solver_iterations
     if config.line_search_iterations is not None:
         model.opt.ls_iterations = config.line_search_iterations
+    if config.windup:
+        model.actuator_actrange[:] = (-WINDUP_RANGE_RAD, WINDUP_RANGE_RAD)
     return model
 
 
@@ -357,7 +381,7 @@ def _terms(records, table, start_body, start_quat, heading_cos_sin, layout: Layo
         "fallen": (lowest_up < UPRIGHT_MIN).astype(lowest_up.dtype),
         "steadiness": period_spread(forward, start_forward, cfg.scored_periods(cfg.period_ticks), cfg.period_ticks, xp),
         "energy": xp.sum(records["work"], axis=-1),
-        "smoothness": controls.smoothness(table, xp),
+        "smoothness": controls.smoothness(cycle_of(table, cfg), xp),
         "height_mean": xp.mean(body_clearance, axis=-1),
         "airborne_fraction": xp.mean(~xp.any(contact, axis=-1) & ~body_down, axis=-1),
         "duty_factor": xp.mean(contact, axis=(-1, -2)) * (len(LEG_NAMES) / float(np.sum(layout.present))),
@@ -368,15 +392,24 @@ def _terms(records, table, start_body, start_quat, heading_cos_sin, layout: Layo
 
 
 def _control_steps(table, layout: Layout, cfg: RigidConfig, substeps: int, phase_ticks, xp):
-    """(..., 16, 4) table -> (..., steps, nu) commands per physics step in actuator order (zero while settling), the
-    table started ``phase_ticks`` ticks into its cycle."""
+    """(..., 16, 4) table (or (..., 16, 1 + 4) with ``posture``) -> (..., steps, nu) commands per physics step in
+    actuator order: zero while settling (with ``posture``: each row's angle / ``settle_s``), then the table's cycle
+    started ``phase_ticks`` ticks into it."""
     # Rows put in actuator order first: the (..., 16, 4) table, not the (..., steps, 16) commands, is permuted.
     table = table[..., layout.motor_of_actuator, :]
+    settling = table[..., 0] / cfg.settle_s if cfg.posture else xp.zeros_like(table[..., 0])
+    table = cycle_of(table, cfg)
     ticks = xp.arange(cfg.simulated_ticks)
     running = xp.maximum(ticks - cfg.settle_ticks, 0) + phase_ticks
     columns = (running // cfg.ticks_per_value) % table.shape[-1]
-    per_tick = xp.where((ticks >= cfg.settle_ticks)[:, None], xp.moveaxis(table[..., columns], -1, -2), 0.0)
+    per_tick = xp.where((ticks >= cfg.settle_ticks)[:, None], xp.moveaxis(table[..., columns], -1, -2),
+                        settling[..., None, :])
     return xp.repeat(per_tick, substeps, axis=-2)
+
+
+def cycle_of(table, cfg: RigidConfig):
+    """The (..., 16, 4) velocity table of a control table: all of it, or (``posture``) what follows the angles."""
+    return table[..., 1:] if cfg.posture else table
 
 
 POSE_QUATERNIONS = {"upright": (1.0, 0.0, 0.0, 0.0), "upside-down": (0.0, 1.0, 0.0, 0.0),
@@ -440,8 +473,9 @@ PRESETS = {
 "walk": ev-lateral with penalties on turning, falling and uneven strides (docs/results.md measures it), and
 "righting": the time to right the body and staying upright afterwards (with ``start_pose`` on its back or side)."""
 DEFAULT_PRESET = "walk"
-DEFAULT_CONTROLS = "table"
-"""What `spider-mjx anneal` searches unless --controls says otherwise: the paper's velocity tables."""
+DEFAULT_CONTROLS = "zero-mean"
+"""What `spider-mjx anneal` searches unless --controls says otherwise: velocity tables whose rows sum to zero, so that
+every set point returns each period (docs/results.md compares them with the paper's raw tables and with postures)."""
 
 
 class RigidSpider:
@@ -460,7 +494,9 @@ class RigidSpider:
         self.layout = Layout(self.mj_model, self.config)
         self.dt = float(self.mj_model.opt.timestep)
         self.substeps = int(round(config.tick_s / self.dt))
-        self.control_shape = (len(MOTOR_NAMES), config.values_per_cycle)
+        self.control_shape = (len(MOTOR_NAMES), int(config.posture) + config.values_per_cycle)
+        self.posture_limit_rad = JOINT_LIMIT_RAD if config.posture else None
+        """The largest posture angle of a control table's first column (None: the tables have no posture)."""
         self.period_ticks = config.period_ticks
         # Gaits found in MJX or MuJoCo Warp are checked against MuJoCo C.
         self.reference_simulator = {"backend": "mujoco"} if backend != "mujoco" else {}
@@ -469,6 +505,9 @@ class RigidSpider:
         self.control_high = float(self.layout.ctrl_high.max())
         if not (np.all(self.layout.ctrl_low == self.control_low) and np.all(self.layout.ctrl_high == self.control_high)):
             raise ValueError("every motor of the MJCF must share one control range.")
+        hips = self.mj_model.jnt_range[self.mj_model.actuator_trnid[:, 0]]
+        if not np.allclose(hips, (-JOINT_LIMIT_RAD, JOINT_LIMIT_RAD)):
+            raise ValueError("every motor's joint in the MJCF must have the range +-30 degrees (JOINT_LIMIT_RAD).")
         sphere = self.mj_model.geom(ROOT_BODY).size[0]
         self.body_length_m = float(2 * sphere)
         self.total_mass_kg = float(self.mj_model.body_subtreemass[self.mj_model.body(ROOT_BODY).id])
@@ -726,6 +765,7 @@ def warp_scoring(mj_model: mujoco.MjModel, layout: Layout, cfg: RigidConfig) -> 
     return dict(
         substeps=int(round(cfg.tick_s / dt)), dt_s=dt, window=cfg,
         ticks_per_value=cfg.ticks_per_value, values_per_cycle=cfg.values_per_cycle, period_ticks=cfg.period_ticks,
+        posture=cfg.posture,
         body_pos=layout.body_pos.start, body_quat=layout.body_quat.start,
         foot_z=tuple(int(a) for a in address[layout.foot_z]), present=tuple(bool(p) for p in layout.present),
         torque=tuple(int(a) for a in address[layout.torque]),

@@ -5,8 +5,8 @@ candidate. An evaluation of a batch copies its tables in once and the terms out 
 the Warp device:
 
 * every control tick, a kernel writes each world's commands into ``ctrl`` from its table and the tick number, which
-  it reads from a device counter (zero while settling, each table value held ``ticks_per_value`` ticks, as
-  ``rigid._control_steps``);
+  it reads from a device counter (zero while settling, or with ``posture`` each row's angle over the settle phase;
+  then each table value held ``ticks_per_value`` ticks, as ``rigid._control_steps``);
 * MuJoCo Warp then steps the physics ``substeps`` times, a kernel adding each step's motor work to the energy;
 * a kernel folds the tick's sensor readings into per-candidate running sums (``SUM_COLUMNS`` numbers and the forward
   position at the end of each scored control period), and another advances the counter.
@@ -51,6 +51,8 @@ class Scoring:
     ticks_per_value: int
     values_per_cycle: int
     period_ticks: int
+    posture: bool
+    """Each table row starts with a posture angle, commanded at angle / settle_s while settling."""
     body_pos: int
     """Sensor address of the cephalothorax's x (y and z follow)."""
     body_quat: int
@@ -67,14 +69,16 @@ class Scoring:
 
 
 @wp.kernel
-def _write_ctrl(tick: wp.array(dtype=int), settle_ticks: int, phase_ticks: int, ticks_per_value: int,
-                tables: wp.array3d(dtype=float), ctrl: wp.array2d(dtype=float)):
+def _write_ctrl(tick: wp.array(dtype=int), settle_ticks: int, phase_ticks: int, ticks_per_value: int, posture: int,
+                settle_s: float, tables: wp.array3d(dtype=float), ctrl: wp.array2d(dtype=float)):
     world, actuator = wp.tid()
     t = tick[0]
     value = float(0.0)
     if t >= settle_ticks:
-        column = ((t - settle_ticks + phase_ticks) // ticks_per_value) % tables.shape[2]
+        column = posture + ((t - settle_ticks + phase_ticks) // ticks_per_value) % (tables.shape[2] - posture)
         value = tables[world, actuator, column]
+    elif posture == 1:
+        value = tables[world, actuator, 0] / settle_s
     ctrl[world, actuator] = value
 
 
@@ -163,7 +167,7 @@ class _Batch:
         with wp.ScopedDevice(device):
             self.data = mjw.make_data(rollout.mj_model, nworld=batch, naconmax=batch * rollout.contacts,
                                       njmax=rollout.constraint_rows)
-            self.tables = wp.zeros((batch, len(s.torque), s.values_per_cycle), dtype=float)
+            self.tables = wp.zeros((batch, len(s.torque), int(s.posture) + s.values_per_cycle), dtype=float)
             self.tick = wp.zeros(1, dtype=int)
             self.sums = wp.zeros((batch, SUM_COLUMNS), dtype=float)
             self.period_forward = wp.zeros((batch, max(s.window.scored_periods(s.period_ticks), 1)), dtype=float)
@@ -211,8 +215,9 @@ class WarpRollout:
     # -- one tick ----------------------------------------------------------------------------------------------
     def _tick(self, b: _Batch, score: bool = True, record=None) -> None:
         s, w = self.scoring, self.scoring.window
-        wp.launch(_write_ctrl, dim=(b.size, len(s.torque)), inputs=[b.tick, w.settle_ticks, w.phase_ticks,
-                                                                    s.ticks_per_value, b.tables, b.data.ctrl])
+        wp.launch(_write_ctrl, dim=(b.size, len(s.torque)),
+                  inputs=[b.tick, w.settle_ticks, w.phase_ticks, s.ticks_per_value, int(s.posture), float(w.settle_s),
+                          b.tables, b.data.ctrl])
         for sub in range(s.substeps):
             mjw.step(self.model, b.data)
             if score:
@@ -281,7 +286,7 @@ class WarpRollout:
             # period_forward holds one forward position per period: a "period" of one entry.
             "steadiness": period_spread(period_forward, sums[:, START_FORWARD], periods, 1, np),
             "energy": sums[:, ENERGY],
-            "smoothness": controls.smoothness(tables, np),
+            "smoothness": controls.smoothness(tables[..., int(s.posture):], np),
             "height_mean": sums[:, HEIGHT_SUM] / ticks,
             "airborne_fraction": sums[:, AIRBORNE_TICKS] / ticks,
             "duty_factor": sums[:, FOOT_CONTACTS] / (ticks * float(sum(s.present))),

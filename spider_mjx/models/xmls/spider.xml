@@ -10,8 +10,10 @@
   universal joint: yaw about the body's vertical, then pitch about the leg's horizontal tangent
   (MuJoCo chains joints of one body, so the two axes stay perpendicular), each limited to
   +-30 degrees. One velocity motor per hip axis (16), as ODE's joint motors: the commanded
-  angular velocity (within +-pi rad/s) moves the motor's set point, and a servo (5 N m/rad,
-  joint damping 0.05 N m s/rad) drives the joint after it with torque capped at 0.6 N m.
+  angular velocity (within +-pi rad/s) moves the motor's set point, held within the joint's
+  +-30 degrees (actrange is in radians: MuJoCo converts no actuator range from degrees), and a
+  servo (5 N m/rad, joint damping 0.05 N m s/rad) drives the joint after it with torque capped
+  at 0.6 N m.
 
   Solver settings, chosen against MuJoCo C (docs/performance.md): MJX and C agree to ~1e-4 in qpos over
   3.5 s only with the Euler integrator and elliptic friction cones. With implicitfast they part
@@ -40,7 +42,7 @@
          actuator's activation) at that rate within the joint's range, and a stiff servo drives
          the joint after it with its torque capped; a zero command holds the joint still. -->
     <default class="motor">
-      <intvelocity kp="5" ctrlrange="-3.14159 3.14159" actrange="-30 30" forcerange="-0.6 0.6"/>
+      <intvelocity kp="5" ctrlrange="-3.14159 3.14159" actrange="-0.5235988 0.5235988" forcerange="-0.6 0.6"/>
     </default>
   </default>
 
