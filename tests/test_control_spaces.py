@@ -81,3 +81,14 @@ def test_a_posture_is_reached_while_the_spider_settles(rigid_c):
     assert np.all(error[:, 0::2] < np.radians(3)) and np.median(error) < np.radians(1)  # yaw rows are even
     plain = models.variant(rigid_c, duration_s=1.0, warmup_s=0.0).trajectory(np.zeros((16, 4), np.float32))
     assert np.abs(plain.extra["qpos"][-1, joints]).max() < np.radians(4)  # without a posture the hips stay at home
+
+
+def test_run_directories_from_before_the_set_point_range_replay_with_it_wound_up():
+    # A config.json without ``windup`` was written when every set point wound up past its joint's limit.
+    earlier = models.load_saved({"model": "rigid", "model_config": {"backend": "mujoco"}})
+    assert earlier.config.windup and earlier.mj_model.actuator_actrange.max() == rigid.WINDUP_RANGE_RAD
+    now = models.load_saved({"model": "rigid", "model_config": {"backend": "mujoco", "windup": False}})
+    assert not now.config.windup
+    np.testing.assert_allclose(now.mj_model.actuator_actrange, np.tile([-1, 1], (16, 1)) * rigid.JOINT_LIMIT_RAD,
+                               rtol=1e-6)
+    assert not models.load("rigid", backend="mujoco").config.windup  # a new run holds its set points in the range
