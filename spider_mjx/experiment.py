@@ -223,10 +223,11 @@ class Run:
         population.check()
         options.validation.check(population.model, population.chains_per_setting)
         existed = Path(out).exists()
-        out = runs.prepare(out, overwrite)
+        out = runs.prepare(out, overwrite, report)
         try:
             return cls(population, out, options, None, {}, report)
         except Exception:
+            runs.release(out)
             if not existed:
                 shutil.rmtree(out, ignore_errors=True)
             else:
@@ -244,6 +245,7 @@ class Run:
         if population.init_from is not None:
             population.initial = np.load(out / INITIAL_CONTROLS)["searched"]
         options.validation.check(population.model, population.chains_per_setting)
+        runs.lock(out, report)  # before anything of a process that may still write here is touched
         unfinished = runs.remove_unfinished_writes(out)
         if unfinished:
             report(f"removed {len(unfinished)} unfinished write(s) of a stopped process: {', '.join(unfinished)}")
@@ -401,6 +403,7 @@ class Run:
                     f"lengths/s); {result.evaluations} evaluations, {self.wall_time_s:.1f} s this session; wrote {out}")
         if validated:
             self.report(validation_sentence(validated))
+        runs.release(out)  # the results are written: the directory is free for replays, resumes and studies
         return summary
 
     def complete(self) -> dict:
@@ -433,6 +436,7 @@ def resume(out: Path, options: RunOptions = RunOptions(), report: Callable[[str]
     if run.finished:
         report(f"{out} is finished (iteration {int(run.state.iteration)} of {run.population.config.iterations}): "
                "nothing to do; its results stand")
+        runs.release(out)
         return json.loads((Path(out) / "summary.json").read_text())
     return run.complete()
 

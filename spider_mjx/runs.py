@@ -1,8 +1,14 @@
-"""The run directory: configuration, summary, best controls and histories, written atomically."""
+"""The run directory: configuration, summary, best controls and histories, written atomically, by one process.
+
+A running (or resuming) process holds the directory's lock (``LOCK_FILE``, an ``flock`` the kernel
+releases when the process ends, a crash included); a second run, resume or overwrite of a locked
+directory is refused in one sentence, and the lock of a process that died is taken over with one.
+"""
 
 from __future__ import annotations
 
 import csv
+import fcntl
 import hashlib
 import io
 import json
@@ -74,9 +80,20 @@ def _refuse_below_a_file(path: Path, flag: str) -> None:
         raise ValueError(f"{flag} {path} lies below {blocking}, which is a file.")
 
 
+def _probe(folder: Path, what: str) -> None:
+    """One sentence (``what`` names the path as the user gave it) unless a file can be created in ``folder`` and
+    removed again: permissions alone do not tell (a read-only or special filesystem, root on /sys)."""
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".spider-mjx-probe.", suffix=".tmp")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise ValueError(f"{what}: no file can be written in {folder}: {(err.strerror or str(err)).lower()}.") from None
+
+
 def check_writable(path: Path, flag: str, create_folder: bool = False) -> None:
     """One sentence naming ``flag`` unless a file can be created at ``path``: its folder exists (or, with
-    ``create_folder``, can be made) and is writable."""
+    ``create_folder``, can be made) and a probe file can be written in it and removed."""
     parent = Path(path).parent
     _refuse_below_a_file(Path(path), flag)
     if create_folder and not parent.exists():
@@ -88,21 +105,23 @@ def check_writable(path: Path, flag: str, create_folder: bool = False) -> None:
         raise ValueError(f"{flag} {path}: the folder {parent} does not exist.")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ValueError(f"{flag} {path}: the folder {parent} is not writable.")
+    _probe(parent, f"{flag} {path}")
 
 
-def prepare(out: Path, overwrite: bool) -> Path:
-    """Create the run directory, refusing to reuse a non-empty one unless ``overwrite`` (process 0 only).
+def prepare(out: Path, overwrite: bool, report=print) -> Path:
+    """Create the run directory and take its lock (``lock``), refusing to reuse a non-empty one unless ``overwrite``
+    (process 0 only).
 
     Every refusal is one sentence naming ``--out``: a path that is a file or lies below one, a
-    folder that cannot be created or written, a directory that is not empty.
+    folder that cannot be created or written, a directory another process holds, a directory that is
+    not empty.
     """
     out = Path(out)
     if not sharding.is_writer():
         return out
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a directory.")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise ValueError(f"run directory {out} already exists and is not empty; pass --overwrite or choose another --out.")
+    existed = out.is_dir()
     _refuse_below_a_file(out, "--out")
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -110,7 +129,68 @@ def prepare(out: Path, overwrite: bool) -> Path:
         raise ValueError(f"--out {out} cannot be created: {err.strerror.lower()}.") from None
     if not os.access(out, os.W_OK | os.X_OK):
         raise ValueError(f"--out {out} is not writable.")
+    _probe(out, f"--out {out}")
+    lock(out, report)
+    if existed and any(p.name != LOCK_FILE for p in out.iterdir()) and not overwrite:
+        release(out)
+        raise ValueError(f"run directory {out} already exists and is not empty; pass --overwrite or choose another --out.")
     return out
+
+
+# -- the lock ------------------------------------------------------------------------------------
+
+LOCK_FILE = ".lock"
+"""Holds the pid of the process that writes the run directory, locked with flock while it runs."""
+_HELD: dict[Path, int] = {}
+"""The run directories this process holds, and the open file of each lock."""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def lock(out: Path, report=print) -> None:
+    """Hold ``out``'s lock until this process ends or ``release``; one sentence if another process holds it.
+
+    A lock file left by a process that ended without releasing it (killed, crashed) is taken over, and
+    ``report`` says so. Taking a lock this process holds already does nothing.
+    """
+    out = Path(out)
+    key = out.resolve()
+    if not sharding.is_writer() or key in _HELD:
+        return
+    try:
+        fd = os.open(out / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as err:
+        raise ValueError(f"--out {out}: its lock file cannot be made: {(err.strerror or str(err)).lower()}.") from None
+    recorded = os.read(fd, 32).decode(errors="replace").strip()
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        holder = f" (pid {recorded})" if recorded else ""
+        raise ValueError(f"run directory {out} is in use by another spider-mjx process{holder}: wait for it to end "
+                         f"or choose another --out.") from None
+    if recorded.isdigit() and int(recorded) != os.getpid() and not _alive(int(recorded)):
+        report(f"{out}: took over the lock of process {recorded}, which ended without releasing it")
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    _HELD[key] = fd
+
+
+def release(out: Path) -> None:
+    """Give up ``out``'s lock (the lock file stays, empty)."""
+    fd = _HELD.pop(Path(out).resolve(), None)
+    if fd is not None:
+        os.ftruncate(fd, 0)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
 
 
 # -- checkpoints ---------------------------------------------------------------------------------

@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -270,3 +271,64 @@ def test_quaternion_order():
 def test_resume_of_a_missing_run_is_one_sentence(tmp_path, capsys):
     assert cli.main(["anneal", "--resume", str(tmp_path / "nothing")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+HOLD_LOCK = "import sys, time; from spider_mjx import runs; runs.lock(sys.argv[1]); print('locked', flush=True); time.sleep(120)"
+
+
+def _holder(out):
+    """A second process holding ``out``'s lock (it says so on stdout first)."""
+    proc = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(out)], stdout=subprocess.PIPE, text=True,
+                            env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    assert proc.stdout.readline().strip() == "locked"
+    return proc
+
+
+def _contents(out):
+    return {p.name: p.read_bytes() for p in sorted(out.iterdir()) if p.name != runs.LOCK_FILE}
+
+
+def test_a_run_directory_in_use_by_another_process_is_refused_and_left_as_it_is(reference, tmp_path, capsys):
+    out = tmp_path / "busy"
+    shutil.copytree(reference, out)
+    before = _contents(out)
+    proc = _holder(out)
+    try:
+        for args in (["--resume", str(out), "--no-progress"], ["--out", str(out), "--overwrite", *RUN]):
+            assert cli.main(["anneal", *args]) == 2
+            err = capsys.readouterr().err
+            assert f"is in use by another spider-mjx process (pid {proc.pid})" in err and err.count("\n") == 1
+        assert _contents(out) == before  # the running one's files are untouched
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def test_the_lock_of_a_killed_process_is_taken_over_with_a_sentence(tmp_path):
+    out = tmp_path / "crashed"
+    out.mkdir()
+    proc = _holder(out)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    said = []
+    runs.lock(out, said.append)
+    try:
+        assert said == [f"{out}: took over the lock of process {proc.pid}, which ended without releasing it"]
+        assert (out / runs.LOCK_FILE).read_text().strip() == str(os.getpid())
+    finally:
+        runs.release(out)
+    assert (out / runs.LOCK_FILE).read_text() == ""
+    runs.lock(out, said.append)  # a released lock is taken without a word
+    runs.release(out)
+    assert len(said) == 1
+
+
+def test_writability_is_checked_by_writing(tmp_path, monkeypatch):
+    def refuse(*args, dir=None, **kwargs):
+        raise OSError(30, "Read-only file system")
+
+    monkeypatch.setattr(runs.tempfile, "mkstemp", refuse)  # a filesystem that grants permission but takes no file
+    with pytest.raises(ValueError, match=r"--out .*: no file can be written in .*: read-only file system\.$"):
+        runs.check_writable(tmp_path / "bench.json", "--out")
+    with pytest.raises(ValueError, match="no file can be written"):
+        runs.prepare(tmp_path / "run", overwrite=False)
