@@ -169,14 +169,18 @@ def write_recording(path: Path, model: SpiderModel, history, logged, labels, tab
     """Chain series (the optimizer's ``series`` of ``history``) and replays (``seconds`` long, default the scored
     window) into an .rrd, written beside the target and moved into place."""
     tmp = path.with_name(f".{path.name}.tmp")
-    rec = recording.open_recording("save", tmp, series)
-    recording.label_chains(rec, logged, labels, series)
-    if history:
-        recording.log_chain_history(rec, history, logged, series)
-    recording.log_replays(rec, model, tables, replayed, seconds)
-    rec.flush()
-    rec.disconnect()
-    tmp.replace(path)
+    try:
+        rec = recording.open_recording("save", tmp, series)
+        recording.label_chains(rec, logged, labels, series)
+        if history:
+            recording.log_chain_history(rec, history, logged, series)
+        recording.log_replays(rec, model, tables, replayed, seconds)
+        rec.flush()
+        rec.disconnect()
+        tmp.replace(path)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise runs.WriteFailed(path, err) from None
 
 
 class Run:

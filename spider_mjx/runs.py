@@ -23,35 +23,63 @@ import numpy as np
 from spider_mjx import optimizers, sharding
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that a reader sees the old file or the new one, never a torn one.
+class WriteFailed(Exception):
+    """A result or checkpoint could not be written (no space, an I/O error): the file it was to replace is intact."""
 
-    In a multi-process run only process 0 writes; the others return at once.
-    """
-    if not sharding.is_writer():
-        return
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    def __init__(self, path: Path, err: OSError):
+        self.path = Path(path)
+        super().__init__(f"could not write {path}: {(err.strerror or str(err)).lower()}")
+
+
+def _written(path: Path, data: bytes) -> str:
+    """``data`` in a new temporary file beside ``path`` (flushed to the disk); its name. WriteFailed (naming
+    ``path``) where the disk refuses, and no temporary file is left."""
+    tmp = None
     try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         os.fchmod(fd, 0o644)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        return tmp
+    except BaseException as err:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        if isinstance(err, OSError):
+            raise WriteFailed(path, err) from None
         raise
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that a reader sees the old file or the new one, never a torn one.
+
+    In a multi-process run only process 0 writes; the others return at once. WriteFailed when the disk
+    refuses (the old file stays).
+    """
+    if not sharding.is_writer():
+        return
+    path = Path(path)
+    tmp = _written(path, data)
+    try:
+        os.replace(tmp, path)
+    except OSError as err:
+        Path(tmp).unlink(missing_ok=True)
+        raise WriteFailed(path, err) from None
 
 
 def atomic_write_json(path: Path, obj) -> None:
     atomic_write_bytes(path, (json.dumps(obj, indent=2, default=_jsonable) + "\n").encode())
 
 
-def atomic_write_npz(path: Path, **arrays) -> None:
+def npz_bytes(**arrays) -> bytes:
     buf = io.BytesIO()
     np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
-    atomic_write_bytes(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def atomic_write_npz(path: Path, **arrays) -> None:
+    atomic_write_bytes(path, npz_bytes(**arrays))
 
 
 def atomic_write_csv(path: Path, rows: list[dict]) -> None:
@@ -231,7 +259,8 @@ def _digest(arrays: dict) -> str:
 
 
 def save_checkpoint(out: Path, state, history: dict, optimizer: str = "sa") -> None:
-    """Write the state and history atomically, keeping the previous checkpoint beside it.
+    """Write the state and history atomically, keeping the previous checkpoint beside it (a write the disk refuses,
+    WriteFailed, leaves both as they were).
 
     Every process must call it (the state is gathered from all of them); process 0 writes.
     """
@@ -243,9 +272,10 @@ def save_checkpoint(out: Path, state, history: dict, optimizer: str = "sa") -> N
     arrays.update({f"history/{k}": np.asarray(v) for k, v in history.items()})
     arrays["sha256"] = np.asarray(_digest(arrays))
     latest = Path(out) / CHECKPOINT
+    tmp = _written(latest, npz_bytes(**arrays))  # all of it on the disk before the good one is rotated
     if latest.exists():
         os.replace(latest, Path(out) / PREVIOUS_CHECKPOINT)
-    atomic_write_npz(latest, **arrays)
+    os.replace(tmp, latest)
 
 
 def _read_checkpoint(path: Path):

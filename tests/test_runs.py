@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -332,3 +333,30 @@ def test_writability_is_checked_by_writing(tmp_path, monkeypatch):
         runs.check_writable(tmp_path / "bench.json", "--out")
     with pytest.raises(ValueError, match="no file can be written"):
         runs.prepare(tmp_path / "run", overwrite=False)
+
+
+@pytest.mark.parametrize("name, at_write", [("checkpoint.npz", 3), pytest.param("history.npz", 1, marks=pytest.mark.slow),
+                                            pytest.param("summary.json", 1, marks=pytest.mark.slow)])
+def test_a_full_disk_stops_the_run_with_a_sentence_and_it_resumes_exactly(reference, tmp_path, monkeypatch, capsys,
+                                                                       name, at_write):
+    out = tmp_path / "full"
+    mkstemp = runs.tempfile.mkstemp
+    count = {"writes": 0}
+
+    def disk_fills(*args, prefix="", **kwargs):  # the temporary file of the at_write-th write of ``name``
+        if prefix == f".{name}.":
+            count["writes"] += 1
+            if count["writes"] == at_write:
+                raise OSError(28, "No space left on device")
+        return mkstemp(*args, prefix=prefix, **kwargs)
+
+    monkeypatch.setattr(runs.tempfile, "mkstemp", disk_fills)
+    assert cli.main(["anneal", "--out", str(out), *RUN]) == 1
+    err = capsys.readouterr().err
+    assert f"could not write {out / name}: no space left on device" in err and err.count("\n") == 1
+    assert "--resume" in err and not list(out.glob(".*.tmp"))
+    state, _, used = runs.load_checkpoint(out)  # the good checkpoint stays, readable
+    assert used.name == runs.CHECKPOINT and not (out / "summary.json").exists()
+    monkeypatch.setattr(runs.tempfile, "mkstemp", mkstemp)  # space is back
+    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert_same_run(reference, out)
