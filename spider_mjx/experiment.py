@@ -245,7 +245,7 @@ class Run:
         out = Path(out)
         if not (out / "config.json").is_file():
             raise FileNotFoundError(f"{out / 'config.json'} does not exist; is {out} a run directory?")
-        population = Population.from_resolved(json.loads((out / "config.json").read_text()))
+        population = population_of(out)
         if population.init_from is not None:
             population.initial = np.load(out / INITIAL_CONTROLS)["searched"]
         options.validation.check(population.model, population.chains_per_setting)
@@ -481,7 +481,32 @@ def finished_run(run_dir: Path) -> tuple[dict, np.lib.npyio.NpzFile]:
     if not (run_dir / "best_controls.npz").is_file():
         raise FileNotFoundError(f"{run_dir} has no results yet (no best_controls.npz): finish it with "
                                 f"`spider-mjx anneal --resume {run_dir}`, then replay it.")
-    return json.loads((run_dir / "config.json").read_text()), np.load(run_dir / "best_controls.npz")
+    saved = runs.read_npz(run_dir / "best_controls.npz", run_dir, ("controls", "best_energy"))
+    controls, energy = saved["controls"], saved["best_energy"]
+    if controls.ndim < 2 or energy.shape != controls.shape[:1] or not np.issubdtype(controls.dtype, np.floating):
+        raise ValueError(f"{run_dir / 'best_controls.npz'} holds controls of shape {controls.shape} and energies of "
+                         f"shape {energy.shape}: not one table and one energy per chain.")
+    config = runs.read_json_object(run_dir / "config.json", run_dir)
+    population_of(run_dir, config)  # every setting of the run checked, in one sentence
+    return config, saved
+
+
+def population_of(run_dir: Path, saved: dict | None = None) -> Population:
+    """The population a run directory's config.json describes; one sentence when it cannot be one."""
+    path = Path(run_dir) / "config.json"
+    saved = runs.read_json_object(path, run_dir) if saved is None else saved
+    try:
+        population = Population.from_resolved(saved)
+    except KeyError as err:
+        raise ValueError(f"{path} has no {err.args[0]!r}: it is not the config.json of a spider_mjx run.") from None
+    except (TypeError, AttributeError, IndexError, OverflowError, MemoryError) as err:
+        raise ValueError(f"{path} does not describe a run: {err}.".replace("..", ".")) from None
+    weights = population.chain_weights
+    if not np.all(np.isfinite(weights)) or len(population.chain_labels) != population.chains:
+        raise ValueError(f"{path}: its chain weights must be finite numbers, with one label per chain.")
+    if isinstance(population.seed, bool) or not isinstance(population.seed, int):
+        raise ValueError(f"{path}: its seed must be an integer, got {population.seed!r}.")
+    return population
 
 
 def warm_start(population: Population, run_dir: Path, flag: str = "--init-from") -> Population:

@@ -14,6 +14,7 @@ import io
 import json
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 
 import jax
@@ -165,6 +166,45 @@ def prepare(out: Path, overwrite: bool, report=print) -> Path:
     return out
 
 
+# -- reading a run directory back ---------------------------------------------------------------
+
+def inside(path: Path, run_dir: Path) -> Path:
+    """``path``, refused in one sentence when it is a link that leads out of ``run_dir`` (a hostile or moved file)."""
+    path, run_dir = Path(path), Path(run_dir)
+    if path.is_symlink() and run_dir.resolve() not in path.resolve().parents:
+        raise ValueError(f"{path} is a link to {path.resolve()}, outside the run directory {run_dir}: refused.")
+    return path
+
+
+def read_json_object(path: Path, run_dir: Path) -> dict:
+    """The JSON object (a dict) in ``path`` of ``run_dir``; one sentence when it is not one."""
+    try:
+        saved = json.loads(inside(path, run_dir).read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path} is not valid JSON ({err.__class__.__name__}: {str(err).rstrip('.')}).") from None
+    if not isinstance(saved, dict):
+        raise ValueError(f"{path} holds a {type(saved).__name__}, not the object of a spider_mjx run.")
+    return saved
+
+
+def read_npz(path: Path, run_dir: Path, keys: tuple[str, ...]) -> dict:
+    """The arrays ``keys`` of the .npz ``path`` of ``run_dir`` (no pickled objects); one sentence when it cannot
+    be read or lacks one."""
+    try:
+        with np.load(inside(path, run_dir), allow_pickle=False) as f:
+            missing = [k for k in keys if k not in f.files]
+            if missing:
+                raise ValueError(f"{path} has no {missing[0]!r} array: it is not a spider_mjx file of its kind.")
+            return {k: f[k] for k in f.files}
+    except ValueError as err:
+        if "pickle" in str(err):
+            raise ValueError(f"{path} holds pickled objects, which are never loaded: refused.") from None
+        raise
+    except (OSError, EOFError, zipfile.BadZipFile) as err:
+        raise ValueError(f"{path} cannot be read ({(str(err) or err.__class__.__name__).rstrip('.')}): it is "
+                         "truncated or not an .npz file.") from None
+
+
 # -- the lock ------------------------------------------------------------------------------------
 
 LOCK_FILE = ".lock"
@@ -279,8 +319,7 @@ def save_checkpoint(out: Path, state, history: dict, optimizer: str = "sa") -> N
 
 
 def _read_checkpoint(path: Path):
-    with np.load(path) as f:
-        arrays = {k: f[k] for k in f.files}
+    arrays = read_npz(path, path.parent, ("sha256", "optimizer"))
     digest = str(arrays.pop("sha256"))
     if digest != _digest(arrays):
         raise ValueError(f"{path} fails its checksum")

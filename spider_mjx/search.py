@@ -29,6 +29,10 @@ import jax.numpy as jnp
 import numpy as np
 
 
+MAX_ITERATIONS = 2**31 - 1
+"""The most iterations a run may have: the state's iteration counter is an int32."""
+
+
 @dataclasses.dataclass(frozen=True)
 class SearchConfig:
     """What every optimizer's config has: the box, the iteration budget and the chunk length."""
@@ -54,6 +58,9 @@ class SearchConfig:
         if not np.all(low < high):
             raise ValueError("low must be strictly below high in every coordinate.")
         check_positive_integers(self, ("iterations", "chunk_size"))
+        if self.iterations > MAX_ITERATIONS:
+            raise ValueError(f"iterations must be at most {MAX_ITERATIONS:,} (the iteration counter is a 32-bit "
+                             f"integer on the device), got {self.iterations}.")
 
     @property
     def initial_evaluations(self) -> int:

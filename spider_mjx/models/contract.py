@@ -28,6 +28,10 @@ def in_heading_frame(x, y, cos, sin):
     return x * cos + y * sin, y * cos - x * sin
 
 
+MAX_SIMULATED_TICKS = 10_000_000
+"""The most control ticks one candidate simulates (28 hours at 10 ms): beyond, a window is a typo, not a study."""
+
+
 @dataclasses.dataclass(frozen=True)
 class ScoredWindow:
     """When a candidate is scored, and how it starts: the settings every model's config shares (SI units).
@@ -57,6 +61,10 @@ class ScoredWindow:
                 raise ValueError(f"{name} must be a finite number, got {value!r}.")
         if self.duration_s < self.tick_s or self.settle_s < 0 or self.warmup_s < 0 or self.tick_s <= 0:
             raise ValueError("duration_s must be at least one tick, settle_s and warmup_s >= 0 and tick_s > 0.")
+        total = self.settle_s + self.warmup_s + self.duration_s
+        if total / self.tick_s > MAX_SIMULATED_TICKS:
+            raise ValueError(f"settle_s + warmup_s + duration_s must be at most {MAX_SIMULATED_TICKS:,} ticks of "
+                             f"{self.tick_s:g} s, got {total:g} s.")
         if self.start_raise_m < 0:
             raise ValueError(f"start_raise_m must be >= 0 (the body starts above the ground), got {self.start_raise_m!r}.")
         ticks = self.phase_offset_s / self.tick_s
