@@ -575,9 +575,9 @@ def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None
            report: Callable[[str], None] = print) -> dict:
     """Re-simulate a saved chain of a run directory (default: the best), report its terms; returns them."""
     run_dir = Path(run_dir)
-    saved_config, saved = finished_run(run_dir)
     if seconds is not None and not seconds > 0:
         raise ValueError(f"--seconds must be positive, got {seconds:g}.")
+    saved_config, saved = finished_run(run_dir)
     controls, best_energy = saved["controls"], saved["best_energy"]
     chain = int(np.argmin(best_energy)) if chain is None else chain
     if not 0 <= chain < controls.shape[0]:

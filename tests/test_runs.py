@@ -68,7 +68,7 @@ def test_a_run_writes_every_file(reference):
     history = np.load(reference / "history.npz")
     assert history["energy"].shape == (4, 4)  # 4 chunks x 4 chains
     np.testing.assert_array_equal(history["iteration"][:, 0], [3, 6, 9, 12])
-    assert not [p for p in reference.iterdir() if p.name.startswith(".")]  # no temporary files left
+    assert not [p for p in reference.iterdir() if p.name.startswith(".") and p.name != runs.LOCK_FILE]  # no temporary files left
 
 
 def test_recording_holds_chain_series_and_replays(reference):

@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from spider_mjx import cli
+from spider_mjx import cli, runs
 from spider_mjx.viz import video
 
 av = pytest.importorskip("av")
@@ -56,7 +56,7 @@ def test_pointmass_replay_writes_an_mp4_with_the_spider_in_it(run_dir, capsys):
     centre = np.stack([f[56:64, 76:84].reshape(-1, 3).mean(0) for f in frames])
     assert np.all(centre[:, 0] > centre[:, 2] + 20)
     assert np.abs(frames[-1].astype(float) - frames[0]).mean() > 1.0  # the legs moved
-    assert not [p for p in run_dir.iterdir() if p.name.startswith(".")]  # no temporary file left
+    assert not [p for p in run_dir.iterdir() if p.name.startswith(".") and p.name != runs.LOCK_FILE]  # no temporary file left
 
 
 @needs_renderer
