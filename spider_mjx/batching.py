@@ -14,22 +14,24 @@ import jax.numpy as jnp
 
 def auto_micro_batch(terms_fn: Callable, control_shape: tuple[int, ...], population: int,
                      memory_fraction: float = 0.5) -> int | None:
-    """A micro-batch that keeps one evaluation within ``memory_fraction`` of each device's memory.
+    """A micro-batch that keeps one device's evaluation within ``memory_fraction`` of its memory.
 
-    None when the whole population fits, or on a CPU (no device memory limit is reported). The
-    per-candidate memory comes from XLA's memory analysis of ``terms_fn`` at a probe batch.
+    Each device evaluates its own ``population / devices`` chains (``sharding.split_evaluation``); the
+    micro-batch is the candidates one device simulates at once, a divisor of its share. None when the
+    share fits, or on a CPU (no device memory limit is reported). The per-candidate memory comes from
+    XLA's memory analysis of ``terms_fn`` at a probe batch.
     """
-    devices = jax.devices()
     local = jax.local_devices()[0]
     stats = local.memory_stats() if hasattr(local, "memory_stats") else None
     if not stats or "bytes_limit" not in stats:
         return None
-    probe = min(population, 256)
+    share = population // jax.device_count()
+    probe = min(share, 256)
     per_candidate = evaluation_bytes(terms_fn, control_shape, probe) / probe
-    fits = int(memory_fraction * stats["bytes_limit"] * len(devices) / max(per_candidate, 1.0))
-    if population <= fits:
+    fits = int(memory_fraction * stats["bytes_limit"] / max(per_candidate, 1.0))
+    if share <= fits:
         return None
-    return max(d for d in range(1, population + 1) if population % d == 0 and d <= max(fits, 1))
+    return max(d for d in range(1, share + 1) if share % d == 0 and d <= max(fits, 1))
 
 
 def evaluation_bytes(terms_fn: Callable, control_shape: tuple[int, ...], batch: int) -> int:

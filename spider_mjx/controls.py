@@ -125,7 +125,9 @@ class Controls:
         if self.kind == "table":
             return searched
         if self.kind == "fourier":
-            return xp.clip(searched @ xp.asarray(self.basis()), self.low, self.high)
+            # A sum of products rather than a matrix product: XLA's matrix products round by the batch's size and
+            # layout, so one device and several would render the same harmonics to other bits.
+            return xp.clip(xp.sum(searched[..., None] * xp.asarray(self.basis()), axis=-2), self.low, self.high)
         if self.kind == "zero-mean":
             return centred(searched, self.low, self.high, xp)
         return xp.concatenate([searched[..., :1], centred(searched[..., 1:], self.low, self.high, xp)], axis=-1)

@@ -1,7 +1,7 @@
 """One host loop for every population optimizer: ``lax.scan`` chunks on the device, the host in between.
 
 The optimizer is a module of the shape that :mod:`spider_mjx.search` describes; :func:`run` drives
-its jitted chunks, shards the chain axis over every device, shows progress, hands every chunk's
+its jitted chunks, splits the evaluation over every device (``sharding``), shows progress, hands every chunk's
 per-chain summary to a callback, and turns a first Ctrl-C into a stop after the running chunk.
 """
 
@@ -53,7 +53,7 @@ def run(
     ``callback(state, summary)`` runs on the host after every chunk with the chunk's per-chain
     summary (numpy arrays); ``progress`` shows a tqdm bar. Passing ``state`` resumes from it (its
     buffers are donated to the first chunk, so keep a host copy if it is needed afterwards).
-    With several devices the chain axis is sharded over all of them. Ctrl-C stops the run after
+    With several devices each evaluates its own chains and the state stays whole on every device. Ctrl-C stops the run after
     the chunk in flight and its callback, with KeyboardInterrupt (a second Ctrl-C stops at once):
     the chunk's input state is already donated, so the callback's state is the one to save.
     """
@@ -64,7 +64,8 @@ def run(
         mesh = sharding.chain_mesh()
         chains = state.energy.shape[0]
         sharding.check_divisible(chains, mesh)
-        state, chain_params = sharding.shard_chains((state, chain_params), mesh, chains)
+        state, chain_params = sharding.replicate((state, chain_params), mesh)
+        energy_fn = sharding.split_evaluation(energy_fn, mesh)
     chunk = method.make_chunk(energy_fn, config)
     history: dict[str, list] = {}
     done = int(state.iteration)

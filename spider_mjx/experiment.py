@@ -84,7 +84,8 @@ class RunOptions:
     top: int = 5
     """Chains listed in the printed table."""
     micro_batch: int = 0
-    """Candidates simulated at a time (0: the whole population, split automatically if it would not fit)."""
+    """Candidates each device simulates at a time, of the chains it evaluates (0: all of them, split automatically
+    if they would not fit)."""
     validate_chains: int | None = None
     """Best chains of each objective setting re-simulated at the end for --validate-s seconds (default 8, or all of
     a setting's when it has fewer; 0: none)."""
@@ -116,9 +117,16 @@ class RunInterrupted(Exception):
     """Ctrl-C stopped a run; the message says which checkpoint is kept and how to continue."""
 
 
+def device_share(chains: int) -> int:
+    """The chains each device evaluates (``sharding.split_evaluation``)."""
+    return chains // jax.device_count()
+
+
 def check_micro_batch(micro_batch: int | None, chains: int) -> None:
-    if micro_batch and chains % micro_batch:
-        raise ValueError(f"--micro-batch {micro_batch} does not divide the {chains} chains.")
+    share, devices = device_share(chains), jax.device_count()
+    if micro_batch and share % micro_batch:
+        each = f" each of the {devices} devices evaluates" if devices > 1 else ""
+        raise ValueError(f"--micro-batch {micro_batch} does not divide the {share} chains{each}.")
 
 
 def validated_cells(row: dict) -> dict:
@@ -198,7 +206,8 @@ class Run:
         self.micro_batch = options.micro_batch or batching.auto_micro_batch(model.terms, model.control_shape, chains)
         check_micro_batch(self.micro_batch, chains)
         self.energy_fn = objective.energy_function(
-            model, self.micro_batch if self.micro_batch and self.micro_batch < chains else None, self.space)
+            model, self.micro_batch if self.micro_batch and self.micro_batch < device_share(chains) else None,
+            self.space)
         if len(jax.devices()) > 1:
             sharding.check_divisible(chains, sharding.chain_mesh())  # before anything compiles
         if state is None:
@@ -282,7 +291,8 @@ class Run:
         population, options, out = self.population, self.options, self.out
         model, chains, series = population.model, population.chains, self.method.SERIES
         where = f"{model.backend} backend" if hasattr(model, "backend") else jax.devices()[0].platform
-        split = f", {self.micro_batch} candidates at a time" if self.micro_batch and self.micro_batch < chains else ""
+        split = (f", {self.micro_batch} candidates at a time" + (" per device" if jax.device_count() > 1 else "")
+                 if self.micro_batch and self.micro_batch < device_share(chains) else "")
         verb = "annealing" if population.optimizer == "sa" else f"optimising ({population.optimizer})"
         self.report(f"{verb} {chains} chains of the {model.name} spider for {population.config.iterations} "
                     f"iterations on {where}{split}")
@@ -411,8 +421,12 @@ class Run:
         return summary
 
     def complete(self) -> dict:
-        """Optimise what is left, then finish; returns the summary."""
-        return self.finish(self.optimise())
+        """Optimise what is left, then finish; returns the summary. The lock is given up however it ends (an
+        interrupt, a failed write), so that this process, or another, can resume the directory."""
+        try:
+            return self.finish(self.optimise())
+        finally:
+            runs.release(self.out)
 
 
 def validation_sentence(validated: dict) -> str:

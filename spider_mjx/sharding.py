@@ -1,11 +1,20 @@
-"""The population axis sharded over every visible device (one mesh axis, ``chains``).
+"""Several devices: the evaluation split by chain, the optimizer whole on every device; same seed, same bits.
 
-Each chain's computation is independent and seeded by its own PRNG stream, so sharding changes
-where a chain runs, not what it draws. A simulated spider's energies may still differ in their
-last float32 bits: the partitioned program is compiled apart from the one-device program, and its
-arithmetic need not round alike (the per-device batch width alone does not do it: one device gives
-the same bits for 8 candidates at once and in four batches of 2). An acceptance that hangs on those
-bits could then go the other way (tests/test_sharding.py checks the decisions; docs/devices.md).
+With more than one device, ``driver.run`` keeps the optimizer's state whole on every device
+(:func:`replicate`) and splits only the batched evaluation over them (:func:`split_evaluation`: a
+``shard_map`` over the chain axis, one mesh axis ``chains``), so every device simulates its own chains
+with a one-device program while the optimizer's update runs as it does on one device. Two things make
+the bits those of one device:
+
+* an update that mixes chains (an evolution strategy's tell, a group's mean) partitioned over the
+  devices would sum in another order; computed whole it does not;
+* XLA rewrites arithmetic on constants (a division by a constant into a multiplication by its
+  reciprocal, constants folded ahead) differently in a one-device program and in one compiled for
+  several; a model passes the constants of its physics through :func:`runtime_values`, which hides
+  them from those rewrites. The point-mass spider's physics does, and gives the same bits on any number
+  of devices; MJX's physics (the rigid spider) has constants of its own inside MuJoCo's code and may
+  differ in its last bits, so an acceptance that hangs on them can go the other way (docs/devices.md).
+
 A chain count that does not divide over the devices is refused with the numbers to use instead.
 """
 
@@ -14,6 +23,7 @@ from __future__ import annotations
 import os
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
@@ -31,17 +41,29 @@ def check_divisible(chains: int, mesh: Mesh) -> None:
                          f"(e.g. {lower or n} or {upper}).")
 
 
+def runtime_values(tree):
+    """``tree``'s leaves (arrays or scalars) as values computed at run time, not constants XLA may rewrite.
+
+    Inside a jitted function, call it on the constants a computation closes over (a model's geometry,
+    MJX's model): behind ``lax.optimization_barrier`` XLA cannot fold them or turn a division by one into a
+    multiplication by its reciprocal, rewrites it makes differently in a one-device program and in one
+    partitioned over several devices. With them, the arithmetic, and so every bit, is the same on 1 or N
+    devices.
+    """
+    leaves, treedef = jax.tree.flatten(tree)
+    return jax.tree.unflatten(treedef, jax.lax.optimization_barrier([jnp.asarray(leaf) for leaf in leaves]))
+
+
 def _is_key(leaf) -> bool:
     return isinstance(leaf, jax.Array) and jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key)
 
 
-def shard_chains(tree, mesh: Mesh, chains: int):
-    """Place every array whose leading axis is the chain axis across the mesh; replicate the rest.
+def replicate(tree, mesh: Mesh):
+    """Every array of ``tree`` whole on every device of the mesh (PRNG keys included).
 
-    Every process holds the whole (identical) value; each device takes its own rows of it, so the
-    same code serves one process and several (``jax.distributed``).
+    Every process holds the whole (identical) value and places it on its own devices, so the same code
+    serves one process and several (``jax.distributed``).
     """
-    split = NamedSharding(mesh, PartitionSpec("chains"))
     whole = NamedSharding(mesh, PartitionSpec())
 
     def place(leaf):
@@ -49,10 +71,31 @@ def shard_chains(tree, mesh: Mesh, chains: int):
             impl = jax.random.key_impl(leaf)
             return jax.random.wrap_key_data(place(jax.random.key_data(leaf)), impl=impl)
         value = np.asarray(leaf)
-        target = split if value.ndim and value.shape[0] == chains else whole
-        return jax.make_array_from_callback(value.shape, target, lambda index: value[index])
+        return jax.make_array_from_callback(value.shape, whole, lambda index: value[index])
 
     return jax.tree.map(place, tree)
+
+
+def split_evaluation(energy_fn, mesh: Mesh):
+    """``energy_fn(x[, chain_params])`` with each device evaluating its own block of chains (``shard_map``).
+
+    Inputs and outputs are whole arrays on every device (what the optimizer computes with them stays
+    whole: partitioned, its sums would run in another order); arrays whose leading axis is the chain axis
+    are split over the devices, the rest is given to each whole. The chain count must divide over the
+    devices (``check_divisible``).
+    """
+    whole = NamedSharding(mesh, PartitionSpec())
+    split = PartitionSpec("chains")
+
+    def evaluate(x, *chain_params):
+        chains = x.shape[0]
+        specs = jax.tree.map(lambda leaf: split if jnp.ndim(leaf) and leaf.shape[0] == chains else PartitionSpec(),
+                             chain_params)
+        per_device = jax.shard_map(energy_fn, mesh=mesh, in_specs=(split, *specs), out_specs=split, check_vma=False)
+        inputs = jax.lax.with_sharding_constraint((x, *chain_params), whole)
+        return jax.lax.with_sharding_constraint(per_device(*inputs), whole)
+
+    return evaluate
 
 
 def to_host(tree):
@@ -63,6 +106,8 @@ def to_host(tree):
             return jax.random.wrap_key_data(np.asarray(gather(jax.random.key_data(leaf))), impl=impl)
         if not isinstance(leaf, jax.Array) or leaf.is_fully_addressable:
             return np.asarray(leaf)
+        if leaf.sharding.is_fully_replicated:  # whole on this process's devices too
+            return np.asarray(leaf.addressable_data(0))
         return np.asarray(multihost_utils.process_allgather(leaf, tiled=True))
 
     return jax.tree.map(gather, tree)

@@ -200,7 +200,7 @@ def test_mjx_on_warp_agrees_with_mujoco_c_once_the_solver_converges():
     c, w = models.load("rigid", backend="mujoco", **kw), models.load("rigid", backend="mjx", mjx_impl="warp", **kw)
     tables = comparison_gaits(np.random.default_rng(0), 2, 2, c.control_low, c.control_high)
     tc, tw = c.evaluate(tables), jax.device_get(w.evaluate(tables))
-    assert np.all(np.abs(tc["forward_velocity"]) > 0.01), tc["forward_velocity"]
+    assert np.all(np.abs(tc["forward_velocity"][:2]) > 0.01), tc["forward_velocity"]  # the two walking gaits move
     np.testing.assert_allclose(tw["forward_velocity"], tc["forward_velocity"], rtol=1e-3)
     np.testing.assert_allclose(tw["energy"], tc["energy"], rtol=1e-3)
     np.testing.assert_allclose(w.trajectory(tables[0]).extra["qpos"], c.trajectory(tables[0]).extra["qpos"], atol=1e-3)

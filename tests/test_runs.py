@@ -215,7 +215,8 @@ def test_a_run_stopped_before_its_first_checkpoint_resumes_from_the_beginning(re
     interrupted_run(out, monkeypatch, at_iteration=3)
     for name in (runs.CHECKPOINT, runs.PREVIOUS_CHECKPOINT):  # as if killed before any checkpoint was written
         (out / name).unlink(missing_ok=True)
-    assert sorted(p.name for p in out.iterdir()) == ["config.json"]
+    assert sorted(p.name for p in out.iterdir() if p.name != runs.LOCK_FILE) == ["config.json"]
+    assert (out / runs.LOCK_FILE).read_text() == ""  # the interrupted run gave its lock up
     assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
     assert_same_run(reference, out)
 

@@ -1,4 +1,4 @@
-"""Chains sharded over 4 forced host devices give the results of one device."""
+"""The same seed gives the same bits on 1, 2 and 4 forced host devices and in two processes."""
 
 import os
 import subprocess
@@ -11,45 +11,78 @@ import pytest
 
 SCRIPT = r'''
 import sys, jax, numpy as np
-from spider_mjx import anneal, functions, models, objective
+from pathlib import Path
+from spider_mjx import anneal, cli, evolution, functions
 assert len(jax.devices()) == DEVICES, jax.devices()
-cfg = anneal.AnnealConfig(low=-5.12, high=5.12, iterations=60, chunk_size=20)
+out, results = Path(sys.argv[1]), {}
+cfg = anneal.AnnealConfig(low=-5.12, high=5.12, iterations=60, chunk_size=20, resampling="boltzmann", resample_interval=7)
 x0 = jax.random.uniform(jax.random.key(4), (8, 3), minval=-5, maxval=5)
 r = anneal.run(functions.rastrigin, x0, key=11, config=cfg)
-model = models.load("pointmass", duration_s=0.2, settle_s=0.1, warmup_s=0.0)
-weights = objective.weight_matrix(objective.Weights(velocity=1.0), 8)
-cfg = anneal.AnnealConfig(low=0.0, high=1.0, iterations=6, chunk_size=3, move_fraction=0.05)
-p = anneal.run(objective.energy_function(model), jax.random.uniform(jax.random.key(0), (8, 3200)), key=1,
-               config=cfg, chain_params=weights)
+results.update(rastrigin_x=r.state.x, rastrigin_best=r.best_energy)
+for algorithm in ("cmaes", "sep-cmaes", "openes"):
+    es = evolution.run(functions.rastrigin, x0, key=11, config=evolution.EvolutionConfig(
+        low=-5.12, high=5.12, iterations=30, chunk_size=10, algorithm=algorithm, population_size=4))
+    results.update({f"{algorithm}_x": es.state.x, f"{algorithm}_best": es.best_energy})
+RUN = ["--chains", "8", "--iterations", "6", "--chunk-size", "3", "--duration-s", "0.2", "--warmup-s", "0", "--seed", "5",
+       "--no-progress", "--rerun", "off", "--validate-chains", "0"]
+assert cli.main(["anneal", "--out", str(out / "sa"), *RUN]) == 0
+assert cli.main(["anneal", "--out", str(out / "es"), "--optimizer", "sep-cmaes", "--population-size", "4", *RUN]) == 0
+assert cli.main(["sweep", str(out.parent / "sweep.toml"), "--out", str(out / "sweep"), "--no-progress", "--rerun", "off",
+                 "--validate-chains", "0"]) == 0
+for run in ("sa", "es", "sweep"):
+    best = np.load(out / run / "best_controls.npz")
+    results.update({f"{run}_controls": best["controls"], f"{run}_energy": best["best_energy"]})
 try:
-    anneal.run(functions.rastrigin, x0[:6], key=11, config=anneal.AnnealConfig(low=-5.12, high=5.12, iterations=2))
-    message = "accepted"
+    anneal.run(functions.rastrigin, x0[:5], key=11, config=anneal.AnnealConfig(low=-5.12, high=5.12, iterations=2))
+    results["message"] = "accepted"
 except ValueError as err:
-    message = str(err)
-np.savez(sys.argv[1], rastrigin_x=np.asarray(r.state.x), rastrigin_best=np.asarray(r.best_energy),
-         pointmass_x=np.asarray(p.state.x), pointmass_best=np.asarray(p.best_energy), message=np.asarray(message))
+    results["message"] = str(err)
+np.savez(out / "results.npz", **{k: np.asarray(v) for k, v in results.items()})
 '''
 
+SWEEP = """
+model = "pointmass"
+chains_per_setting = 4
+iterations = 6
+seed = 2
+[model_settings]
+duration_s = 0.2
+warmup_s = 0.0
+[annealing]
+chunk_size = 3
+[[settings]]
+name = "velocity-only"
+velocity = 1.0
+[[settings]]
+name = "paper-best"
+energy = 1.0
+velocity = 10.0
+smoothness = 100.0
+"""
 
-def run_with_devices(devices, out):
+
+def run_with_devices(devices, tmp_path):
+    (tmp_path / "sweep.toml").write_text(SWEEP)
+    out = tmp_path / f"devices{devices}"
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
     code = SCRIPT.replace("DEVICES", str(devices))
-    done = subprocess.run([sys.executable, "-c", code, str(out)], env=env, capture_output=True, text=True, timeout=600)
+    done = subprocess.run([sys.executable, "-c", code, str(out)], env=env, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-2000:]
-    return np.load(out)
+    return np.load(out / "results.npz")
 
 
 @pytest.mark.slow
-def test_four_devices_match_one(tmp_path):
-    one = run_with_devices(1, tmp_path / "one.npz")
-    four = run_with_devices(4, tmp_path / "four.npz")
-    for name in ("rastrigin_x", "rastrigin_best", "pointmass_x"):
-        np.testing.assert_array_equal(four[name], one[name])
-    # The chains decide alike (same x), but the partitioned program's point-mass arithmetic rounds apart from the
-    # one-device program's, so the energies agree to float32 rounding only (docs/devices.md).
-    np.testing.assert_allclose(four["pointmass_best"], one["pointmass_best"], rtol=1e-5, atol=1e-5)
+def test_two_and_four_devices_give_the_bits_of_one(tmp_path):
+    # The annealer (with a group's resampling), the three evolution strategies, and the point-mass spider's anneal,
+    # baseline and sweep through the command line: the same best controls and energies, bit for bit.
+    one = run_with_devices(1, tmp_path)
     assert str(one["message"]) == "accepted"
-    assert "6 chains do not divide over 4 devices" in str(four["message"])
+    for devices in (2, 4):
+        other = run_with_devices(devices, tmp_path)
+        for name in one.files:
+            if name != "message":
+                np.testing.assert_array_equal(other[name], one[name], err_msg=f"{name} on {devices} devices")
+        assert f"5 chains do not divide over {devices} devices" in str(other["message"])
 
 
 def free_port():
@@ -88,9 +121,8 @@ def test_two_processes_match_one_and_resume(tmp_path, monkeypatch):
     two_processes("--out", str(distributed), *RUN)
     one, _, _ = runs.load_checkpoint(reference)
     two, _, _ = runs.load_checkpoint(distributed)
-    np.testing.assert_array_equal(np.asarray(two.x), np.asarray(one.x))
-    np.testing.assert_array_equal(np.asarray(two.accepted), np.asarray(one.accepted))
-    np.testing.assert_allclose(np.asarray(two.best_energy), np.asarray(one.best_energy), rtol=1e-5, atol=1e-5)
+    for field in ("x", "accepted", "best_x", "best_energy", "energy"):
+        np.testing.assert_array_equal(np.asarray(getattr(two, field)), np.asarray(getattr(one, field)), err_msg=field)
     # A run interrupted after its first chunk, resumed by two processes, ends where one process does.
     interrupted = tmp_path / "interrupted"
     interrupted_run(interrupted, monkeypatch, at_iteration=3, args=RUN)

@@ -75,6 +75,7 @@ point clears the ground under it.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import math
@@ -84,7 +85,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spider_mjx import batching, controls
+from spider_mjx import batching, controls, sharding
 from spider_mjx.models.contract import (Conditions, Drawing, ScoredWindow, Trajectory, check_controls, disabled_look,
                                         in_heading_frame, settings_from_json, yaw_quaternion)
 from spider_mjx.models.legs import LEG_NAMES, N_LEGS
@@ -141,10 +142,9 @@ class PointMassConfig(ScoredWindow, Conditions):
     """Height of the lowest point above the ground at the start."""
     # Computation.
     slice_candidates: int = 32768
-    """Most candidates each device simulates at once: larger batches run in slices of at most this many per
-    device (a batch is taken to be spread over every device, as the annealer shards it), one slice after
-    another, which keeps a GPU's working set small enough to run faster than all at once
-    (docs/performance.md)."""
+    """Most candidates one evaluation simulates at once (on several devices the driver gives each its own
+    chains to evaluate): larger batches run in slices of at most this many, one slice after another, which
+    keeps a GPU's working set small enough to run faster than all at once (docs/performance.md)."""
 
     def __post_init__(self):
         self.check_conditions()
@@ -307,6 +307,19 @@ class Geometry:
         legs_n = joint_n if present.all() else joint_n * self.present
         self.weight_n = Points(body_n, legs_n, legs_n, legs_n, legs_n)
         """Weight of one point of each group (N, negative: downwards; (8, 1) per leg, 0 for an amputated one)."""
+
+    PHYSICS_CONSTANTS = ("legs", "muscles", "inertia", "weight_n", "segment", "elevation_rest", "rest_bend",
+                         "start_height", "driven")
+    """The constants the physics computes with (``present`` and ``ground`` also decide what is traced)."""
+
+    def at_run_time(self) -> "Geometry":
+        """A copy whose physics constants are run-time values inside a jit (``sharding.runtime_values``), so that
+        the physics rounds alike on any number of devices."""
+        geo = copy.copy(self)
+        values = sharding.runtime_values(tuple(getattr(self, name) for name in self.PHYSICS_CONSTANTS))
+        for name, value in zip(self.PHYSICS_CONSTANTS, values):
+            setattr(geo, name, value)
+        return geo
 
 
 def _zero_coordinates(batch_shape, xp=jnp) -> Coordinates:
@@ -549,6 +562,7 @@ def _terms(tables, start: _Start, geo: Geometry, cfg: PointMassConfig, unrolled:
     """(B, 32, V) tables from ``start`` -> the scored terms of the module docstring, (B,) each."""
     lead, ticks, period = cfg.lead_ticks, cfg.score_ticks, cfg.values_per_cycle
     periods = cfg.scored_periods(period)
+    geo, start = geo.at_run_time(), sharding.runtime_values(start)
     commands = _commands_batch_last(tables)
     state = _initial_state(geo, start, (tables.shape[0],))
     forward, lateral = in_heading_frame(state[0].body.x, state[0].body.y, start.cos_heading, start.sin_heading)
@@ -619,6 +633,7 @@ def _terms_function(geo: Geometry, cfg: PointMassConfig):
 def _trajectory(table, start: _Start, geo: Geometry, cfg: PointMassConfig):
     """Per-tick records of one candidate from ``start``: its points, joint angles, contacts and energies."""
     commands = _commands_batch_last(table[None])
+    geo, start = geo.at_run_time(), sharding.runtime_values(start)
 
     def tick(state, t):
         state, target = _tick(state, _command(commands, t, start, cfg), geo, cfg)
@@ -636,8 +651,7 @@ def _compiled(cfg: PointMassConfig):
     """Geometry, terms (tables, start), their jit and the jitted trajectory (table, start) of a start-free config."""
     geo = Geometry(cfg)
     in_one_pass = _terms_function(geo, cfg)
-    terms = lambda tables, start: batching.in_slices(lambda t: in_one_pass(t, start), tables,
-                                                     cfg.slice_candidates * jax.device_count())
+    terms = lambda tables, start: batching.in_slices(lambda t: in_one_pass(t, start), tables, cfg.slice_candidates)
     return geo, terms, jax.jit(terms), jax.jit(lambda table, start: _trajectory(table, start, geo, cfg))
 
 
