@@ -44,8 +44,8 @@ def check_divisible(chains: int, mesh: Mesh) -> None:
 def runtime_values(tree):
     """``tree``'s leaves (arrays or scalars) as values computed at run time, not constants XLA may rewrite.
 
-    Inside a jitted function, call it on the constants a computation closes over (a model's geometry,
-    MJX's model): behind ``lax.optimization_barrier`` XLA cannot fold them or turn a division by one into a
+    Inside a jitted function, call it on the constants a computation closes over (the point-mass spider's
+    geometry and start): behind ``lax.optimization_barrier`` XLA cannot fold them or turn a division by one into a
     multiplication by its reciprocal, rewrites it makes differently in a one-device program and in one
     partitioned over several devices. With them, the arithmetic, and so every bit, is the same on 1 or N
     devices.
