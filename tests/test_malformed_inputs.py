@@ -1,25 +1,21 @@
 """Malformed or hostile files of a run directory, sweeps and studies: each is one sentence and exit status 2."""
 
-import dataclasses
 import json
 import os
 import shutil
 
 import numpy as np
 import pytest
+from test_runs import library_run
 
-from spider_mjx import cli, experiment, models, population, runs
+from spider_mjx import cli, runs
 
 
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
     """A finished run of 4 point-mass chains (what every case below spoils a copy of)."""
     out = tmp_path_factory.mktemp("malformed") / "run"
-    model = models.load("pointmass", duration_s=0.2, warmup_s=0.0)
-    annealing = dataclasses.replace(population.DEFAULT_ANNEALING, iterations=4, chunk_size=2)
-    chains = population.anneal_population(model, population.resolve_weights("pointmass"), 4, seed=0,
-                                          config=population.optimizer_config("sa", model, 4, annealing))
-    experiment.run(chains, out, experiment.RunOptions(progress=False, validate_chains=0))
+    library_run(out, duration_s=0.2, iterations=4, chunk_size=2, seed=0)
     return out
 
 

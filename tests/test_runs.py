@@ -47,15 +47,20 @@ def assert_same_run(a, b, series=("energy", "best_energy", "temperature", "itera
     np.testing.assert_array_equal(np.load(a / "best_controls.npz")["controls"], np.load(b / "best_controls.npz")["controls"])
 
 
+def library_run(out, duration_s, iterations, chunk_size, seed, **options) -> dict:
+    """A run of 4 point-mass chains (the default annealer and weights, no warm-up) through the library, not the CLI."""
+    model = models.load("pointmass", duration_s=duration_s, warmup_s=0.0)
+    annealing = dataclasses.replace(population.DEFAULT_ANNEALING, iterations=iterations, chunk_size=chunk_size)
+    chains = population.anneal_population(model, population.resolve_weights("pointmass"), 4, seed=seed,
+                                          config=population.optimizer_config("sa", model, 4, annealing))
+    return experiment.run(chains, out, experiment.RunOptions(progress=False, validate_chains=0, **options))
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     """The library's run of what RUN asks the command line for (the runs compared with it go through the CLI)."""
     out = tmp_path_factory.mktemp("runs") / "reference"
-    model = models.load("pointmass", duration_s=0.3, warmup_s=0.0)
-    annealing = dataclasses.replace(population.DEFAULT_ANNEALING, iterations=12, chunk_size=3)
-    chains = population.anneal_population(model, population.resolve_weights("pointmass"), 4, seed=3,
-                                          config=population.optimizer_config("sa", model, 4, annealing))
-    summary = experiment.run(chains, out, experiment.RunOptions(progress=False, checkpoint_every=1, validate_chains=0))
+    summary = library_run(out, duration_s=0.3, iterations=12, chunk_size=3, seed=3, checkpoint_every=1)
     assert summary["evaluations"] == 4 * (1 + 8 + 12)
     return out
 
