@@ -11,6 +11,8 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
+from spider_mjx import sharding
+
 
 def auto_micro_batch(terms_fn: Callable, control_shape: tuple[int, ...], population: int,
                      memory_fraction: float = 0.5) -> int | None:
@@ -25,7 +27,7 @@ def auto_micro_batch(terms_fn: Callable, control_shape: tuple[int, ...], populat
     stats = local.memory_stats() if hasattr(local, "memory_stats") else None
     if not stats or "bytes_limit" not in stats:
         return None
-    share = population // jax.device_count()
+    share = sharding.device_share(population)
     probe = min(share, 256)
     per_candidate = evaluation_bytes(terms_fn, control_shape, probe) / probe
     fits = int(memory_fraction * stats["bytes_limit"] / max(per_candidate, 1.0))

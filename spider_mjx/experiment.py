@@ -117,13 +117,8 @@ class RunInterrupted(Exception):
     """Ctrl-C stopped a run; the message says which checkpoint is kept and how to continue."""
 
 
-def device_share(chains: int) -> int:
-    """The chains each device evaluates (``sharding.split_evaluation``)."""
-    return chains // jax.device_count()
-
-
 def check_micro_batch(micro_batch: int | None, chains: int) -> None:
-    share, devices = device_share(chains), jax.device_count()
+    share, devices = sharding.device_share(chains), jax.device_count()
     if micro_batch and share % micro_batch:
         each = f" each of the {devices} devices evaluates" if devices > 1 else ""
         raise ValueError(f"--micro-batch {micro_batch} does not divide the {share} chains{each}.")
@@ -206,7 +201,7 @@ class Run:
         self.micro_batch = options.micro_batch or batching.auto_micro_batch(model.terms, model.control_shape, chains)
         check_micro_batch(self.micro_batch, chains)
         self.energy_fn = objective.energy_function(
-            model, self.micro_batch if self.micro_batch and self.micro_batch < device_share(chains) else None,
+            model, self.micro_batch if self.micro_batch and self.micro_batch < sharding.device_share(chains) else None,
             self.space)
         if len(jax.devices()) > 1:
             sharding.check_divisible(chains, sharding.chain_mesh())  # before anything compiles
@@ -292,7 +287,7 @@ class Run:
         model, chains, series = population.model, population.chains, self.method.SERIES
         where = f"{model.backend} backend" if hasattr(model, "backend") else jax.devices()[0].platform
         split = (f", {self.micro_batch} candidates at a time" + (" per device" if jax.device_count() > 1 else "")
-                 if self.micro_batch and self.micro_batch < device_share(chains) else "")
+                 if self.micro_batch and self.micro_batch < sharding.device_share(chains) else "")
         verb = "annealing" if population.optimizer == "sa" else f"optimising ({population.optimizer})"
         self.report(f"{verb} {chains} chains of the {model.name} spider for {population.config.iterations} "
                     f"iterations on {where}{split}")
@@ -417,14 +412,14 @@ class Run:
                     f"lengths/s); {result.evaluations} evaluations, {self.wall_time_s:.1f} s this session; wrote {out}")
         if validated:
             self.report(validation_sentence(validated))
-        runs.release(out)  # the results are written: the directory is free for replays, resumes and studies
         return summary
 
-    def complete(self) -> dict:
-        """Optimise what is left, then finish; returns the summary. The lock is given up however it ends (an
-        interrupt, a failed write), so that this process, or another, can resume the directory."""
+    def complete(self, on_chunk: Callable[[object, float], None] | None = None) -> dict:
+        """Optimise what is left (``on_chunk`` as for ``optimise``), then finish; returns the summary. The lock is
+        given up however it ends (the results written, an interrupt, a failed write), so that this process, or
+        another, can replay, resume or study the directory."""
         try:
-            return self.finish(self.optimise())
+            return self.finish(self.optimise(on_chunk))
         finally:
             runs.release(self.out)
 

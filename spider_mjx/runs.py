@@ -52,8 +52,9 @@ def _written(path: Path, data: bytes) -> str:
         raise
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that a reader sees the old file or the new one, never a torn one.
+def atomic_write_bytes(path: Path, data: bytes, keep_previous: Path | None = None) -> None:
+    """Write ``data`` to ``path`` so that a reader sees the old file or the new one, never a torn one; with
+    ``keep_previous``, the old file is moved there once all of ``data`` is on the disk.
 
     In a multi-process run only process 0 writes; the others return at once. WriteFailed when the disk
     refuses (the old file stays).
@@ -63,6 +64,8 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     path = Path(path)
     tmp = _written(path, data)
     try:
+        if keep_previous is not None and path.exists():
+            os.replace(path, keep_previous)
         os.replace(tmp, path)
     except OSError as err:
         Path(tmp).unlink(missing_ok=True)
@@ -311,11 +314,7 @@ def save_checkpoint(out: Path, state, history: dict, optimizer: str = "sa") -> N
     arrays["optimizer"] = np.asarray(optimizer)
     arrays.update({f"history/{k}": np.asarray(v) for k, v in history.items()})
     arrays["sha256"] = np.asarray(_digest(arrays))
-    latest = Path(out) / CHECKPOINT
-    tmp = _written(latest, npz_bytes(**arrays))  # all of it on the disk before the good one is rotated
-    if latest.exists():
-        os.replace(latest, Path(out) / PREVIOUS_CHECKPOINT)
-    os.replace(tmp, latest)
+    atomic_write_bytes(Path(out) / CHECKPOINT, npz_bytes(**arrays), keep_previous=Path(out) / PREVIOUS_CHECKPOINT)
 
 
 def _read_checkpoint(path: Path):

@@ -41,6 +41,11 @@ def check_divisible(chains: int, mesh: Mesh) -> None:
                          f"(e.g. {lower or n} or {upper}).")
 
 
+def device_share(chains: int) -> int:
+    """The chains each device evaluates (``split_evaluation``)."""
+    return chains // jax.device_count()
+
+
 def runtime_values(tree):
     """``tree``'s leaves (arrays or scalars) as values computed at run time, not constants XLA may rewrite.
 

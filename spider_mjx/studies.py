@@ -270,7 +270,7 @@ class Study:
             if int(state.iteration) in config.budgets:
                 snapshots.append(self._snapshot(state, elapsed_s))
 
-        summary = run.finish(run.optimise(at_budget))
+        summary = run.complete(at_budget)
         space = chains.search_space
         budgets = []
         for snap in snapshots:
