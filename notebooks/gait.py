@@ -10,9 +10,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path("notebooks").resolve()))
 import matplotlib.pyplot as plt
 import numpy as np
-from _common import RUN, load_config, save
+from _common import FIGURES, RUN, load_config, save
 
 from spider_mjx import gait, models
+from spider_mjx.viz import plots
 
 config = load_config()
 replay_on_the_cpu = {"backend": "mujoco"} if "backend" in config["model_config"] else {}  # the rigid spider's
@@ -24,14 +25,12 @@ best = {s: int(np.flatnonzero(labels == s)[np.argmin(saved["best_energy"][labels
 records = {s: model.trajectory(saved["controls"][c]) for s, c in best.items()}
 
 # %%
-fig, axes = plt.subplots(len(settings), 1, figsize=(9, 2.2 * len(settings)), squeeze=False)
-for ax, setting in zip(axes[:, 0], settings):
-    record = records[setting]
-    contact = record.foot_contact[record.scored]
-    gait.footfall_diagram(ax, contact, record.time_s[record.scored], model.leg_names)
-    ax.set_title(f"{setting}: {gait.classify(contact)}, duty factor {gait.duty_factors(contact).mean():.2f}", fontsize=9)
-fig.tight_layout()
-print(save(fig, "footfall"))
+panels = [{"title": setting, "contact": records[setting].foot_contact[records[setting].scored],
+           "time_s": records[setting].time_s[records[setting].scored], "leg_names": model.leg_names}
+          for setting in settings]
+footfall = FIGURES / f"{RUN.name}_footfall.png"
+footfall.write_bytes(plots.footfall_png(panels))
+print(footfall)
 
 # %%
 fig, ax = plt.subplots(figsize=(6, 5))

@@ -95,6 +95,11 @@ class Anneal:
     righting_weight: float | None = None
     """v8: time to right the body (per scored duration) plus the share of ticks not upright after it (overrides the
     preset; the rigid preset righting sets it)."""
+    flight_weight: float | None = None
+    """v9: the share of scored time with no foot on the ground, a hop's flight phase (overrides the preset)."""
+    support_weight: float | None = None
+    """v10: how far the mean duty factor (share of time a foot is down) falls short of a walk's 0.5 (overrides the
+    preset)."""
     annealer: Literal["default", "paper"] = "default"
     """sa: the annealer's settings, the measured best (population moves and resampling, docs/baselines.md) or the
     paper's (Gaussian steps on 5% of the values, each chain on its own); annealing flags given beside it change them."""
@@ -221,6 +226,9 @@ class Replay:
     """Video height in pixels (even)."""
     fps: int = 30
     """Video frames per simulated second (real time when played)."""
+    footfall: Path | None = None
+    """Also draw the chain's footfall (Hildebrand) diagram over the scored window into this PNG: when each foot is
+    on the ground, with the gait class, flight share and duty factor."""
     validate: bool = False
     """Instead of one chain: validate the best chains of each setting (DIR/validation.json)."""
     validate_chains: int | None = None
@@ -295,7 +303,8 @@ def anneal(args: Anneal, typed: Collection[str] = ()) -> dict:
                                          velocity=args.velocity_weight, smoothness=args.smoothness_weight,
                                          lateral=args.lateral_weight, heading=args.heading_weight,
                                          upright=args.upright_weight, steadiness=args.steadiness_weight,
-                                         righting=args.righting_weight)
+                                         righting=args.righting_weight, flight=args.flight_weight,
+                                         support=args.support_weight)
     window = {"duration_s": args.duration_s, "settle_s": args.settle_s, "warmup_s": args.warmup_s}
     settings = {k: v for k, v in window.items() if v is not None}
     settings.update(condition_settings(args))
@@ -378,7 +387,7 @@ def replay(args: Replay) -> dict:
                                              args.validate_perturbed)
         return experiment.validate_run(args.run, config)
     video = None if args.mp4 is None else experiment.VideoRequest(args.mp4, args.width, args.height, args.fps)
-    return experiment.replay(args.run, args.chain, args.seconds, args.rerun, video)
+    return experiment.replay(args.run, args.chain, args.seconds, args.rerun, video, args.footfall)
 
 
 def renamed_value(argv: list[str]) -> str | None:

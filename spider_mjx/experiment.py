@@ -37,7 +37,7 @@ from spider_mjx.models import SpiderModel
 from spider_mjx.models.contract import TERM_NAMES
 from spider_mjx.population import Population
 from spider_mjx.tables import Column, format_table
-from spider_mjx.viz import recording, video
+from spider_mjx.viz import plots, recording, video
 
 # Per-term units, for summaries and tables.
 TERM_UNITS = {
@@ -63,7 +63,9 @@ SUMMARY_COLUMNS = (Column("chain", "chain", "{:d}"), Column("E", "E"), Column("e
 VALIDATED_COLUMNS = (Column("validated_speed", "valid. BL/s", "{:.3f}"),
                      Column("validated_turn", "valid. turn (rad)", "{:.2f}"),
                      Column("validated_drift", "valid. y (m)", "{:.3f}"), Column("validated_upright", "upright"),
-                     Column("validated_straight", "straight"), Column("validated_worst", "worst BL/s", "{:.3f}"))
+                     Column("validated_straight", "straight"), Column("validated_worst", "worst BL/s", "{:.3f}"),
+                     Column("validated_gait", "gait"), Column("validated_flight", "flight", "{:.1%}"),
+                     Column("validated_duty", "duty", "{:.2f}"))
 """The cells of ``validated_cells`` in the printed tables."""
 
 
@@ -129,7 +131,8 @@ def validated_cells(row: dict) -> dict:
     return {"validated_speed": row["speed_body_lengths_per_s"], "validated_turn": row["heading_change_rad"],
             "validated_drift": row["lateral_drift_m"], "validated_upright": "yes" if row["upright"] else "no",
             "validated_straight": "yes" if row["straight"] else "no",
-            "validated_worst": row["worst"]["speed_body_lengths_per_s"]}
+            "validated_worst": row["worst"]["speed_body_lengths_per_s"], "validated_gait": row["gait"],
+            "validated_flight": row["flight_fraction"], "validated_duty": row["duty_factor"]}
 
 
 def validate_best(population: Population, best_energy, controls, config: validation.ValidationConfig,
@@ -430,8 +433,9 @@ def validation_sentence(validated: dict) -> str:
     kind = "straight and upright" if v["straight"] else "upright, not straight" if v["upright"] else "not upright"
     return (f"validated over {v['seconds']:g} s: best chain {v['best_chain']} ({kind}) walks "
             f"{v['speed_body_lengths_per_s']:.3f} body lengths/s, turns {v['heading_change_rad']:.2f} rad, drifts "
-            f"{v['lateral_drift_m']:.3f} m ({v['gait']}); from its worst start {v['worst']['speed_body_lengths_per_s']:.3f} "
-            f"body lengths/s")
+            f"{v['lateral_drift_m']:.3f} m; {'walking' if v['walks'] else 'not walking'}: {v['gait']}, no foot down "
+            f"{v['flight_fraction']:.1%} of the time, duty factor {v['duty_factor']:.2f}; from its worst start "
+            f"{v['worst']['speed_body_lengths_per_s']:.3f} body lengths/s")
 
 
 def run(population: Population, out: Path, options: RunOptions = RunOptions(), overwrite: bool = False,
@@ -571,8 +575,8 @@ def validate_run(run_dir: Path, config: validation.ValidationConfig = validation
         raise ValueError("--validate-chains 0 validates nothing.")
     runs.check_writable(run_dir / "validation.json", "--validate (into the run directory)")
     validated = validate_best(population, saved["best_energy"], saved["controls"], config, report)
-    rows = [{"chain": r["chain"], **validated_cells(r), "gait": r["gait"]} for r in validated["chains"]]
-    report(format_table(rows, [Column("chain", "chain", "{:d}"), *VALIDATED_COLUMNS, Column("gait")]))
+    rows = [{"chain": r["chain"], **validated_cells(r)} for r in validated["chains"]]
+    report(format_table(rows, [Column("chain", "chain", "{:d}"), *VALIDATED_COLUMNS]))
     report(validation_sentence(validated))
     runs.atomic_write_json(run_dir / "validation.json", validated)
     report(f"wrote {run_dir / 'validation.json'}")
@@ -581,8 +585,9 @@ def validate_run(run_dir: Path, config: validation.ValidationConfig = validation
 
 def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None,
            rerun: Literal["save", "spawn", "off"] = "save", mp4: VideoRequest | None = None,
-           report: Callable[[str], None] = print) -> dict:
-    """Re-simulate a saved chain of a run directory (default: the best), report its terms; returns them."""
+           footfall: Path | None = None, report: Callable[[str], None] = print) -> dict:
+    """Re-simulate a saved chain of a run directory (default: the best), report its terms; returns them. With
+    ``footfall``, also draw the chain's footfall diagram over the scored window into that PNG."""
     run_dir = Path(run_dir)
     if seconds is not None and not seconds > 0:
         raise ValueError(f"--seconds must be positive, got {seconds:g}.")
@@ -593,6 +598,8 @@ def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None
         raise ValueError(f"--chain must lie in [0, {controls.shape[0] - 1}], got {chain}.")
     if mp4 is not None:
         mp4.check()
+    if footfall is not None:
+        runs.check_writable(footfall, "--footfall")
     if rerun == "save":
         runs.check_writable(run_dir / "replay.rrd", "--rerun save (into the run directory)")
     model = models.load_saved(saved_config, **({} if seconds is None else {"duration_s": seconds}))
@@ -612,4 +619,10 @@ def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None
     if mp4 is not None:
         frames = video.write_mp4(mp4.path, model, controls[chain], None, mp4.width, mp4.height, mp4.fps)
         report(f"wrote {mp4.path} ({frames} frames at {mp4.fps} fps, {mp4.width}x{mp4.height})")
+    if footfall is not None:
+        record = model.trajectory(controls[chain])
+        panel = {"title": f"chain {chain} ({saved_config['chain_labels'][chain]})", "leg_names": model.leg_names,
+                 "contact": record.foot_contact[record.scored], "time_s": record.time_s[record.scored]}
+        runs.atomic_write_bytes(footfall, plots.footfall_png([panel]))
+        report(f"wrote {footfall} (footfall diagram of the {model.config.duration_s:g} s scored)")
     return row

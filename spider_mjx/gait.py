@@ -2,17 +2,25 @@
 
 ``contact`` is a boolean (T, 8) array, one row per control tick, legs in the order of
 ``spider_mjx.models.legs`` (L1..L4, R1..R4). Gaits are
-periodic with the control cycle (``period_ticks``, 100 ticks = 1 s for both spiders).
+periodic with the control cycle (``period_ticks``, 100 ticks = 1 s for both spiders), and a
+gait may take several strides per cycle: its stride is the cycle divided by the lowest harmonic
+(1..``MAX_STRIDES_PER_CYCLE``) in which the feet's contact is at least half as periodic as in the most
+periodic one (:func:`strides_per_cycle`; a contact pattern of k strides per cycle has no lower harmonics,
+one of one stride has weaker higher ones), and periodicity and phases are measured over the stride.
 
 Classification (first rule that matches):
 * ``standing``: every foot down at least 95% of the time;
 * ``hopping``: no foot down for at least 10% of the time (the paper's frog-like jumps);
-* ``irregular``: the feet's contact is not periodic with the cycle (mean first-harmonic
+* ``irregular``: the feet's contact is not periodic with the stride (mean first-harmonic
   strength below 0.25 of what a square wave of the same duty factor would have);
 * ``alternating tetrapod``: the tetrapods {L1, L3, R2, R4} and {L2, L4, R1, R3} are each in phase
   (resultant length > 0.7) and half a cycle apart (0.35..0.65 cycles);
 * ``synchronous``: all eight feet in phase (resultant > 0.8), bounding or pronking;
 * ``wave``: periodic otherwise (metachronal waves and the like).
+
+A gait *walks* (:func:`walks`) when its class is a periodic footfall pattern (alternating tetrapod,
+synchronous or wave), it has no flight phase to speak of (no foot down at most ``WALK_MAX_FLIGHT`` of
+the time) and its feet carry it (mean duty factor at least ``WALK_MIN_DUTY``, the walk/run boundary).
 """
 
 from __future__ import annotations
@@ -20,6 +28,22 @@ from __future__ import annotations
 import numpy as np
 
 from spider_mjx.models.legs import TETRAPOD_A, TETRAPOD_B
+from spider_mjx.objective import WALKING_DUTY
+
+
+WALK_MAX_FLIGHT = 0.02
+"""Largest share of the time with no foot on the ground of a gait that walks."""
+WALK_MIN_DUTY = WALKING_DUTY
+"""Least mean duty factor of a gait that walks: each foot down at least half the cycle (the objective's support
+term counts the shortfall below it)."""
+NOT_WALKING = ("standing", "hopping", "irregular")
+"""Gait classes that are not walking, whatever their flight share and duty factor."""
+
+
+def walks(gait_class: str, flight_fraction: float, duty_factor: float) -> bool:
+    """Whether a gait of this class, flight share and mean duty factor walks (the module docstring)."""
+    return (gait_class not in NOT_WALKING and float(flight_fraction) <= WALK_MAX_FLIGHT
+            and float(duty_factor) >= WALK_MIN_DUTY)
 
 
 def duty_factors(contact) -> np.ndarray:
@@ -27,13 +51,23 @@ def duty_factors(contact) -> np.ndarray:
     return np.mean(np.asarray(contact, bool), axis=0)
 
 
-def _harmonic(contact, period_ticks: int) -> np.ndarray:
+def _harmonic(contact, period_ticks: float) -> np.ndarray:
     c = np.asarray(contact, float)
     t = np.arange(c.shape[0])
     return np.mean(c * np.exp(-2j * np.pi * t / period_ticks)[:, None], axis=0)
 
 
-def phase_offsets(contact, period_ticks: int = 100) -> np.ndarray:
+MAX_STRIDES_PER_CYCLE = 4
+"""The most strides per control cycle a gait is looked for with (100 ticks: strides of 25 ticks and longer)."""
+
+
+def strides_per_cycle(contact, period_ticks: int = 100) -> int:
+    """The number of strides per control cycle (the module docstring says how it is found)."""
+    strengths = np.array([periodicity(contact, period_ticks / k) for k in range(1, MAX_STRIDES_PER_CYCLE + 1)])
+    return int(np.flatnonzero(strengths >= 0.5 * strengths.max())[0]) + 1
+
+
+def phase_offsets(contact, period_ticks: float = 100) -> np.ndarray:
     """Phase of each foot's contact pattern relative to L1, in cycles [0, 1) (NaN: foot never cycles)."""
     h = _harmonic(contact, period_ticks)
     phase = -np.angle(h) / (2 * np.pi)
@@ -41,7 +75,7 @@ def phase_offsets(contact, period_ticks: int = 100) -> np.ndarray:
     return np.where(np.abs(h) > 1e-6, offsets, np.nan)
 
 
-def periodicity(contact, period_ticks: int = 100) -> float:
+def periodicity(contact, period_ticks: float = 100) -> float:
     """Mean first-harmonic strength relative to a square wave of the same duty factor (0..1)."""
     duty = duty_factors(contact)
     square = np.abs(np.sin(np.pi * duty)) / np.pi  # |first harmonic| of a duty-d square wave
@@ -62,9 +96,10 @@ def classify(contact, period_ticks: int = 100) -> str:
         return "standing"
     if np.mean(~np.any(contact, axis=1)) >= 0.1:
         return "hopping"
-    if periodicity(contact, period_ticks) < 0.25:
+    stride_ticks = period_ticks / strides_per_cycle(contact, period_ticks)
+    if periodicity(contact, stride_ticks) < 0.25:
         return "irregular"
-    phases = np.nan_to_num(phase_offsets(contact, period_ticks))
+    phases = np.nan_to_num(phase_offsets(contact, stride_ticks))
     r_a, mean_a = _resultant(phases[list(TETRAPOD_A)])
     r_b, mean_b = _resultant(phases[list(TETRAPOD_B)])
     apart = np.mod(mean_b - mean_a, 1.0)

@@ -1,8 +1,9 @@
-"""The paper's objective (eq. 4) with per-chain weights, and three terms against gaits that do not walk; lower is better.
+"""The paper's objective (eq. 4) with per-chain weights, and terms against gaits that do not walk; lower is better.
 
     E = v1 Em / Em_ref + v2 (-vx) / v_ref + v3 Eu / Eu_ref + v4 |y| / y_ref        (the paper's eq. 4)
       + v5 |dpsi| / psi_ref + v6 fallen + v7 sd(dx) / dx_ref                       (added here)
       + v8 (t_right / duration + 1 - upright_after + short)                        (righting)
+      + v9 flight + v10 max(duty_walk - duty, 0)                                   (walking, not hopping)
 
 * Em: energy spent by the muscles or motors (J) over the scored window;
 * -vx: minus the forward speed (m/s: the body's displacement along its start heading over the
@@ -21,13 +22,19 @@
   ticks from then on at which it still is (0 if never): a spider that starts on its back or side
   is rewarded for righting itself soon and staying upright; ``short`` is how far the most
   upright moment of a body that never rights fell short of upright, (0.5 - up_max) / 1.5 (0 once it
-  rights), so that the chains that do not right themselves are still ranked by how close they came.
+  rights), so that the chains that do not right themselves are still ranked by how close they came;
+* flight: the share of scored ticks with no foot on the ground (the model's ``airborne_fraction``; the rigid
+  spider's body on the ground counts as support): a hop's flight phase;
+* max(duty_walk - duty, 0): how far the mean duty factor (the share of scored ticks the average present foot is on
+  the ground) falls short of ``WALKING_DUTY`` (0.5, the walk/run boundary of legged locomotion: a walk keeps each
+  foot down at least half the time, a hop or a run less). Above it the term is 0, so that the search trades no
+  speed for more support than a walk needs.
 
 Each term is divided by a reference magnitude of its model (``Model.term_scales``: a reference
 power times the scored duration, one body length per second, one unit of roughness per control
-function, one body length, one radian, one, one body length per period), so the weights are
-dimensionless and their ratios mean what the paper's do ("Eu 10x Ev, Ev 10x Em"). All weights
-must be finite and >= 0; v5..v8 are 0 unless a preset or the user sets them.
+function, one body length, one radian, one, one body length per period; the shares are fractions), so the
+weights are dimensionless and their ratios mean what the paper's do ("Eu 10x Ev, Ev 10x Em"). All weights
+must be finite and >= 0; v5..v10 are 0 unless a preset or the user sets them.
 """
 
 from __future__ import annotations
@@ -41,18 +48,22 @@ import numpy as np
 
 from spider_mjx import batching
 
-TERMS = ("energy", "velocity", "smoothness", "lateral", "heading", "upright", "steadiness", "righting")
+TERMS = ("energy", "velocity", "smoothness", "lateral", "heading", "upright", "steadiness", "righting", "flight",
+         "support")
 LABELS = {"energy": "E", "velocity": "V", "smoothness": "S", "lateral": "L", "heading": "H", "upright": "U",
-          "steadiness": "D", "righting": "R"}
-"""The letter of each weight in a setting's label ("E1 V10 S100"; D for the spread of displacement)."""
+          "steadiness": "D", "righting": "R", "flight": "F", "support": "G"}
+"""The letter of each weight in a setting's label ("E1 V10 S100"; D for the spread of displacement, G for ground
+support)."""
+WALKING_DUTY = 0.5
+"""The least mean duty factor of a walk; the support term counts the shortfall below it."""
 UPRIGHT_MIN = 0.5
 """Lowest up-axis component (the cosine of the tilt from vertical, 60 degrees) at which the body counts as upright."""
 
 
 @dataclasses.dataclass(frozen=True)
 class Weights:
-    """v1..v4 of eq. (4) (energy, forward velocity, smoothness Eu, lateral drift) and v5..v8 (heading change,
-    falling, spread of per-period displacement, righting)."""
+    """v1..v4 of eq. (4) (energy, forward velocity, smoothness Eu, lateral drift) and v5..v10 (heading change,
+    falling, spread of per-period displacement, righting, flight share, the duty factor's shortfall below a walk's)."""
 
     energy: float = 0.0
     velocity: float = 1.0
@@ -62,6 +73,8 @@ class Weights:
     upright: float = 0.0
     steadiness: float = 0.0
     righting: float = 0.0
+    flight: float = 0.0
+    support: float = 0.0
 
     def __post_init__(self):
         for name in TERMS:
@@ -106,6 +119,8 @@ def combine(terms: dict, weights, scales: dict):
         terms["steadiness"] / scales["steadiness"],
         terms["righting_time"] / scales["righting_time"] + 1.0 - terms["upright_after"]
         + jnp.maximum(UPRIGHT_MIN - terms["highest_up"], 0.0) / (1.0 + UPRIGHT_MIN),
+        terms["airborne_fraction"],
+        jnp.maximum(WALKING_DUTY - terms["duty_factor"], 0.0),
     )
     # A zero weight must not let a NaN term through (0 * NaN): select instead of multiplying.
     return sum(jnp.where(w[:, i] > 0, w[:, i] * part, 0.0) for i, part in enumerate(parts))

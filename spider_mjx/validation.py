@@ -15,7 +15,9 @@ that classifies the gait run there (an independent check, and no compilation per
   ``objective.UPRIGHT_MIN``) and ``lowest_up`` (the least vertical component of the up axis);
 * ``straight``: upright, heading change within ``straight_rad`` and lateral drift at most a
   quarter of the forward distance (which must be positive);
-* ``cost_of_transport`` and ``gait`` (class of the footfall pattern, ``spider_mjx.gait``);
+* ``cost_of_transport``, ``flight_fraction`` (share of ticks with no foot down; the rigid spider's body on
+  the ground counts as support), ``duty_factor`` (mean share of ticks a present foot is down), ``gait``
+  (class of the footfall pattern, ``spider_mjx.gait``) and ``walks`` (``gait.walks`` of the three);
 * ``worst``: the worst speed, heading change, drift and uprightness over every start.
 
 The best chain of a set (:func:`best_of`) is the fastest straight one, else the fastest upright
@@ -97,7 +99,8 @@ def measures(model: SpiderModel, terms: dict, seconds: float, straight_rad: floa
                 & (np.abs(drift) <= STRAIGHT_DRIFT_PER_DISTANCE * distance))
     return {"speed_body_lengths_per_s": terms["forward_velocity"] / model.body_length_m, "heading_change_rad": heading,
             "lateral_drift_m": drift, "upright": upright, "lowest_up": terms["lowest_up"], "straight": straight,
-            "cost_of_transport": gait.cost_of_transport(terms["energy"], model.total_mass_kg, distance)}
+            "cost_of_transport": gait.cost_of_transport(terms["energy"], model.total_mass_kg, distance),
+            "flight_fraction": terms["airborne_fraction"], "duty_factor": terms["duty_factor"]}
 
 
 def _worst(by_start: list[dict]) -> dict:
@@ -140,6 +143,7 @@ def validate(model: SpiderModel, tables, chains: list[int], labels: list[str], c
             row["scored_speed_body_lengths_per_s"] = float(scored_speed[i])
         row.update({k: _value(v[i]) for k, v in nominal.items()})
         row["gait"] = gait.classify(trajectory.foot_contact[trajectory.scored], long.period_ticks)
+        row["walks"] = gait.walks(row["gait"], row["flight_fraction"], row["duty_factor"])
         row["worst"] = {k: _value(v[i]) for k, v in worst.items()}
         row["starts"] = {name: {k: _value(m[k][i]) for k in MEASURES} for name, m in starts.items()}
         rows.append(row)
@@ -164,7 +168,7 @@ def best_chains(best_energy, groups: list[np.ndarray], count: int) -> list[int]:
 
 
 CSV_KEYS = ("chain", "speed_body_lengths_per_s", "heading_change_rad", "lateral_drift_m", "upright", "straight",
-            "lowest_up", "gait")
+            "lowest_up", "gait", "flight_fraction", "duty_factor", "walks")
 
 
 def csv_columns(rows: list[dict]) -> dict:

@@ -79,8 +79,11 @@ def test_main_job_writes_a_run_directory_and_replays(tmp_path, capsys):
     assert cli.main(args) == 0
     printed = capsys.readouterr().out
     assert "compiling" in printed  # said before the first chunk's wait
-    assert "valid. BL/s" in printed and "validated over 1 s" in printed
+    assert "valid. BL/s" in printed and "validated over 1 s" in printed and "flight" in printed
+    assert "no foot down" in printed and "duty factor" in printed
     summary = json.loads((out / "summary.json").read_text())
+    for key in ("gait", "flight_fraction", "duty_factor", "walks"):
+        assert key in summary["validation"] and key in summary["validation"]["chains"][0]
     for key in ("best_energy", "evaluations", "forward_velocity_m_per_s", "best_terms", "wall_time_s", "device",
                 "versions"):
         assert key in summary
@@ -99,6 +102,13 @@ def test_main_job_writes_a_run_directory_and_replays(tmp_path, capsys):
     printed = capsys.readouterr().out
     vx = float(next(line for line in printed.splitlines() if "forward_velocity_m_per_s" in line).split(":")[1])
     np.testing.assert_allclose(vx, summary["forward_velocity_m_per_s"], rtol=1e-4, atol=1e-6)
+    # The footfall diagram of a replay, into a PNG; a folder that does not exist is one sentence.
+    assert cli.main(["replay", str(out), "--rerun", "off", "--footfall", str(tmp_path / "feet.png")]) == 0
+    assert (tmp_path / "feet.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    capsys.readouterr()
+    assert cli.main(["replay", str(out), "--rerun", "off", "--footfall", str(tmp_path / "no" / "feet.png")]) == 2
+    err = capsys.readouterr().err
+    assert "--footfall" in err and err.count("\n") == 1 and not (tmp_path / "no").exists()
     # The validation of a chain is a replay of it for the validation's seconds.
     validated = summary["validation"]
     assert validated["seconds"] == 1.0 and len(validated["chains"]) == 4

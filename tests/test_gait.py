@@ -41,3 +41,36 @@ def test_classification(contact, expected):
 def test_cost_of_transport():
     assert gait.cost_of_transport(9.8, 1.0, 2.0) == pytest.approx(0.5)
     assert gait.cost_of_transport(1.0, 1.0, 0.0) == np.inf
+
+
+def test_a_gait_walks_with_a_periodic_pattern_no_flight_and_half_its_feet_down():
+    assert gait.walks("alternating tetrapod", 0.0, 0.5) and gait.walks("wave", 0.02, 0.7)
+    assert not gait.walks("wave", 0.021, 0.7)  # a flight phase
+    assert not gait.walks("alternating tetrapod", 0.0, 0.49)  # too little support
+    assert not any(gait.walks(kind, 0.0, 0.9) for kind in ("hopping", "irregular", "standing"))
+    tetrapod = pattern([0, 0.5, 0, 0.5, 0.5, 0, 0.5, 0], duty=0.55)
+    assert gait.walks(gait.classify(tetrapod), np.mean(~tetrapod.any(axis=1)), gait.duty_factors(tetrapod).mean())
+
+
+def test_footfall_diagrams_draw_a_bar_where_a_foot_is_down():
+    import io
+
+    import matplotlib.image
+
+    from spider_mjx.viz import plots
+
+    def ink(duty):
+        panel = {"title": "t", "contact": pattern([0, 0.5] * 4, duty), "time_s": T * 0.01, "leg_names": list("ABCDEFGH")}
+        image = matplotlib.image.imread(io.BytesIO(plots.footfall_png([panel, panel], columns=2)), format="png")
+        return np.mean(image[..., :3].mean(axis=-1) < 0.3)
+
+    assert ink(0.8) > 1.5 * ink(0.4) > 0
+
+
+def test_a_gait_of_several_strides_per_cycle_is_classified_by_its_stride():
+    two = np.stack([((T / 50 + p) % 1.0) < 0.55 for p in [0, 0.5, 0, 0.5, 0.5, 0, 0.5, 0]], axis=1)
+    assert gait.strides_per_cycle(two) == 2 and gait.classify(two) == "alternating tetrapod"
+    for duty in (0.2, 0.3, 0.5, 0.7):  # one stride per cycle, whose higher harmonics are weaker
+        assert gait.strides_per_cycle(pattern([0, 0.5, 0, 0.5, 0.5, 0, 0.5, 0], duty)) == 1
+    four = np.stack([((T / 25 + p) % 1.0) < 0.5 for p in [0, 0.5, 0, 0.5, 0.5, 0, 0.5, 0]], axis=1)
+    assert gait.strides_per_cycle(four) == 4

@@ -13,7 +13,7 @@ SCALES = {"energy": 10.0, "forward_velocity": 0.1, "smoothness": 32.0, "lateral_
 def terms(**kw):
     base = {"energy": 5.0, "forward_velocity": 0.2, "smoothness": 16.0, "lateral_drift": -0.05, "heading_change": -0.4,
             "fallen": 1.0, "steadiness": 0.02, "righting_time": 0.5, "upright_after": 0.75,
-            "highest_up": 1.0}
+            "highest_up": 1.0, "airborne_fraction": 0.125, "duty_factor": 0.3}
     base.update(kw)
     return {k: jnp.asarray([v], jnp.float32) for k, v in base.items()}
 
@@ -28,6 +28,8 @@ def test_each_term_scaled_and_signed():
         Weights(velocity=0.0, upright=10.0): 10.0,  # a fixed penalty for a fall
         Weights(velocity=0.0, steadiness=1.0): 0.2,
         Weights(velocity=0.0, righting=2.0): 1.0,  # 2 (0.5 s / 2 s + 1 - 0.75): sooner and upright for longer
+        Weights(velocity=0.0, flight=4.0): 0.5,  # the share of ticks with no foot down
+        Weights(velocity=0.0, support=2.0): 0.4,  # 2 (0.5 - 0.3): the duty factor 0.2 short of a walk's
     }
     for w, expected in cases.items():
         e = objective.combine(terms(), w.as_array()[None], SCALES)
@@ -64,10 +66,25 @@ def test_old_runs_weights_gain_zero_columns():
     old = [[1.0, 10.0, 100.0, 0.0]]  # config.json of a run made before heading, upright and steadiness
     np.testing.assert_array_equal(objective.padded(old), [[1.0, 10.0, 100.0] + [0.0] * (len(objective.TERMS) - 3)])
     assert Weights(velocity=1.0, heading=3.0, upright=10.0, steadiness=1.0).label() == "V1 H3 U10 D1"
+    assert Weights(velocity=1.0, flight=30.0, support=10.0).label() == "V1 F30 G10"
+    eight = [[1.0, 10.0, 100.0, 10.0, 100.0, 0.0, 10.0, 0.0]]  # a run made before flight and support
+    np.testing.assert_array_equal(objective.padded(eight)[0, -2:], [0.0, 0.0])
+
+
+def test_flight_and_support_rank_a_walk_above_an_equally_fast_hop():
+    w = Weights(velocity=10.0, flight=100.0, support=40.0).as_array()[None]
+    hop = objective.combine(terms(airborne_fraction=0.15, duty_factor=0.25), w, SCALES)
+    walk = objective.combine(terms(airborne_fraction=0.0, duty_factor=0.6), w, SCALES)
+    slower_walk = objective.combine(terms(forward_velocity=0.15, airborne_fraction=0.0, duty_factor=0.6), w, SCALES)
+    assert float(walk[0]) < float(slower_walk[0]) < float(hop[0])
+    # Above a walk's duty factor more support buys nothing: only speed ranks walks.
+    planted = objective.combine(terms(airborne_fraction=0.0, duty_factor=0.9), w, SCALES)
+    assert float(planted[0]) == pytest.approx(float(walk[0]))
 
 
 @pytest.mark.parametrize("kw", [{"energy": -1.0}, {"velocity": float("nan")}, {"lateral": float("inf")},
-                                {"heading": -0.5}, {"steadiness": float("nan")},
+                                {"heading": -0.5}, {"steadiness": float("nan")}, {"flight": -1.0},
+                                {"support": float("inf")},
                                 {"velocity": 0.0}])
 def test_bad_weights_refused(kw):
     with pytest.raises(ValueError):

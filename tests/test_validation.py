@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import table_from_angles, tetrapod_angles
-from spider_mjx import cli, models, objective, runs, validation
+from spider_mjx import cli, gait, models, objective, runs, validation
 from spider_mjx.models import contract, rigid
 from spider_mjx.models.legs import is_left
 
@@ -137,6 +137,12 @@ def test_validation_reports_each_start_and_the_worst(pointmass):
     assert forward["speed_body_lengths_per_s"] > 0.5 and forward["straight"] and forward["upright"]
     assert backward["speed_body_lengths_per_s"] < 0 and not backward["straight"]
     assert validated["best_chain"] == 3 and validated["gait"] == forward["gait"]
+    # Flight and support are those of the chain's own feet over the validation (one simulator here).
+    record = models.variant(pointmass, duration_s=4.0).trajectory(tables[0])
+    contact = record.foot_contact[record.scored]
+    assert forward["flight_fraction"] == pytest.approx(np.mean(~contact.any(axis=1)), abs=1e-6)
+    assert forward["duty_factor"] == pytest.approx(contact.mean(), abs=1e-6)
+    assert forward["walks"] == gait.walks(forward["gait"], forward["flight_fraction"], forward["duty_factor"])
     json.dumps(validated)  # the summary's validation object is plain JSON
 
 

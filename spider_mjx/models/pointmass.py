@@ -660,11 +660,13 @@ PRESETS = {
     "energy-heavy": Weights(energy=10.0, velocity=1.0),
     "velocity-heavy": Weights(energy=1.0, velocity=10.0),
     "paper-best": Weights(energy=1.0, velocity=10.0, smoothness=100.0),
-    "walk": Weights(energy=1.0, velocity=10.0, smoothness=100.0, lateral=10.0, heading=100.0, steadiness=10.0),
+    "walk": Weights(energy=1.0, velocity=10.0, smoothness=100.0, lateral=10.0, heading=100.0, steadiness=10.0,
+                    flight=300.0, support=100.0),
 }
 """The paper's Experiment I settings (section 3.6; "paper-best" is its Eu 10x Ev, Ev 10x Em) and "walk": paper-best
 with penalties on sideways drift, turning and uneven strides, so that the best gaits walk straight for longer than
-they are scored (docs/results.md measures it)."""
+they are scored, and on a flight phase and too little support, so that they keep their feet on the ground
+(docs/results.md measures the weights)."""
 DEFAULT_PRESET = "walk"
 SETTINGS_OF_EARLIER_RUNS: dict = {}
 """Settings a run directory's config.json lacks when it was written before they existed (none of this model's)."""

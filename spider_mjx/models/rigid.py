@@ -466,11 +466,12 @@ PRESETS = {
     "ev-lateral": Weights(velocity=1.0, lateral=1.0),
     "em-ev": Weights(energy=1.0, velocity=1.0),
     "with-eu": Weights(velocity=1.0, lateral=1.0, smoothness=1.0),
-    "walk": Weights(velocity=1.0, lateral=1.0, heading=3.0, upright=10.0, steadiness=1.0),
+    "walk": Weights(velocity=1.0, lateral=1.0, heading=3.0, upright=10.0, steadiness=1.0, flight=10.0, support=10.0),
     "righting": Weights(velocity=0.0, righting=1.0),
 }
 """The paper's Experiment II settings (section 4.5: velocity only, with the lateral penalty, with energy, with Eu),
-"walk": ev-lateral with penalties on turning, falling and uneven strides (docs/results.md measures it), and
+"walk": ev-lateral with penalties on turning, falling, uneven strides, a flight phase and too little support
+(docs/results.md measures it), and
 "righting": the time to right the body and staying upright afterwards (with ``start_pose`` on its back or side)."""
 DEFAULT_PRESET = "walk"
 DEFAULT_CONTROLS = "zero-mean"
