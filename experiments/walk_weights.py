@@ -31,7 +31,7 @@ STRAIGHT = dataclasses.replace(PAPER_BEST, lateral=10.0, heading=100.0, steadine
 """The point-mass walk preset before the flight and support terms: straight, steady, and hopping."""
 GROUNDED = {f"flight-{f:g}-support-{g:g}": dataclasses.replace(STRAIGHT, flight=float(f), support=float(g))
             for f, g in ((100, 0), (100, 40), (300, 100), (1000, 300), (0, 100))}
-"""Candidate weightings of the flight share and of one minus the duty factor on top of ``STRAIGHT``."""
+"""Candidate weightings of the flight share and of the duty factor's shortfall below 0.5 on top of ``STRAIGHT``."""
 RIGID_STRAIGHT = Weights(velocity=1.0, lateral=1.0, heading=3.0, upright=10.0, steadiness=1.0)
 """The rigid walk preset before the flight and support terms."""
 CANDIDATES = {

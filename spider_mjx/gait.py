@@ -20,7 +20,8 @@ Classification (first rule that matches):
 
 A gait *walks* (:func:`walks`) when its class is a periodic footfall pattern (alternating tetrapod,
 synchronous or wave), it has no flight phase to speak of (no foot down at most ``WALK_MAX_FLIGHT`` of
-the time) and its feet carry it (mean duty factor at least ``WALK_MIN_DUTY``, the walk/run boundary).
+the time) and its feet carry it (mean duty factor at least ``objective.WALKING_DUTY``, 0.5, the walk/run
+boundary, below which the objective's support term counts the shortfall).
 """
 
 from __future__ import annotations
@@ -30,12 +31,8 @@ import numpy as np
 from spider_mjx.models.legs import TETRAPOD_A, TETRAPOD_B
 from spider_mjx.objective import WALKING_DUTY
 
-
 WALK_MAX_FLIGHT = 0.02
 """Largest share of the time with no foot on the ground of a gait that walks."""
-WALK_MIN_DUTY = WALKING_DUTY
-"""Least mean duty factor of a gait that walks: each foot down at least half the cycle (the objective's support
-term counts the shortfall below it)."""
 NOT_WALKING = ("standing", "hopping", "irregular")
 """Gait classes that are not walking, whatever their flight share and duty factor."""
 
@@ -43,7 +40,7 @@ NOT_WALKING = ("standing", "hopping", "irregular")
 def walks(gait_class: str, flight_fraction: float, duty_factor: float) -> bool:
     """Whether a gait of this class, flight share and mean duty factor walks (the module docstring)."""
     return (gait_class not in NOT_WALKING and float(flight_fraction) <= WALK_MAX_FLIGHT
-            and float(duty_factor) >= WALK_MIN_DUTY)
+            and float(duty_factor) >= WALKING_DUTY)
 
 
 def duty_factors(contact) -> np.ndarray:

@@ -27,7 +27,8 @@ A sweep config is TOML::
     smoothness = 100.0
 
 A setting's keys are the objective weights (``objective.TERMS``: energy, velocity, smoothness, lateral,
-heading, upright, steadiness, righting, flight, support; a missing one is 0) and the per-chain annealing settings ``cooling_factor`` and ``initial_temperature``.
+heading, upright, steadiness, righting, flight, support; a missing one is 0) and the per-chain
+annealing settings ``cooling_factor`` and ``initial_temperature``.
 Every setting gets ``chains_per_setting`` chains of one population, annealed in one run.
 """
 

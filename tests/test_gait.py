@@ -60,7 +60,8 @@ def test_footfall_diagrams_draw_a_bar_where_a_foot_is_down():
     from spider_mjx.viz import plots
 
     def ink(duty):
-        panel = {"title": "t", "contact": pattern([0, 0.5] * 4, duty), "time_s": T * 0.01, "leg_names": list("ABCDEFGH")}
+        panel = {"title": "t", "contact": pattern([0, 0.5] * 4, duty), "time_s": T * 0.01,
+                 "leg_names": list("ABCDEFGH")}
         image = matplotlib.image.imread(io.BytesIO(plots.footfall_png([panel, panel], columns=2)), format="png")
         return np.mean(image[..., :3].mean(axis=-1) < 0.3)
 
@@ -74,3 +75,19 @@ def test_a_gait_of_several_strides_per_cycle_is_classified_by_its_stride():
         assert gait.strides_per_cycle(pattern([0, 0.5, 0, 0.5, 0.5, 0, 0.5, 0], duty)) == 1
     four = np.stack([((T / 25 + p) % 1.0) < 0.5 for p in [0, 0.5, 0, 0.5, 0.5, 0, 0.5, 0]], axis=1)
     assert gait.strides_per_cycle(four) == 4
+
+
+def test_footfall_panels_fill_the_grid_column_by_column_and_leave_only_the_rest_empty():
+    import io
+
+    import matplotlib.image
+
+    from spider_mjx.viz import plots
+
+    panel = {"title": "t", "contact": pattern([0, 0.5] * 4), "time_s": T * 0.01, "leg_names": list("ABCDEFGH")}
+    image = matplotlib.image.imread(io.BytesIO(plots.footfall_png([panel] * 7, columns=3)), format="png")
+    dark = image[..., :3].mean(axis=-1) < 0.3
+    h, w = dark.shape
+    cell = lambda r, k: dark[r * h // 3:(r + 1) * h // 3, k * w // 3:(k + 1) * w // 3]
+    drawn = {(r, k) for r in range(3) for k in range(3) if cell(r, k).any()}
+    assert drawn == {(r, k) for r in range(3) for k in range(3)} - {(1, 2), (2, 2)}

@@ -36,8 +36,8 @@ def throughput_plot(result: dict, path: Path) -> Path:
 def footfall_png(panels: list[dict | None], columns: int = 1, last_s: float | None = None) -> bytes:
     """A PNG of Hildebrand footfall diagrams side by side: one panel per dict of ``title``, ``contact`` ((T, 8) bool),
     ``time_s`` (T,) and ``leg_names``, laid out in ``columns`` columns (filled column by column) and each cut to
-    its last ``last_s`` seconds (None: whole); a None panel leaves its place empty. Each panel's title gets the gait class, flight share and mean
-    duty factor of what it shows."""
+    its last ``last_s`` seconds (None: whole); a None panel, and every place after the last, is left empty. Each
+    panel's title gets the gait class, flight share and mean duty factor of what it shows."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -45,9 +45,7 @@ def footfall_png(panels: list[dict | None], columns: int = 1, last_s: float | No
 
     rows = -(-len(panels) // columns)
     fig, axes = plt.subplots(rows, columns, figsize=(6.5 * columns, 1.9 * rows), squeeze=False)
-    for ax in axes.ravel()[len(panels):]:
-        ax.set_visible(False)
-    for k, panel in enumerate(panels):
+    for k, panel in enumerate(list(panels) + [None] * (rows * columns - len(panels))):
         ax = axes[k % rows, k // rows]
         if panel is None:
             ax.set_visible(False)
