@@ -43,7 +43,7 @@ def main() -> None:
     import jax
     import numpy as np
 
-    from spider_mjx import bench, runs
+    from spider_mjx import bench, files
     from spider_mjx.models import pointmass
 
     modules = {f"baseline ({args.baseline.name})": load_baseline(args.baseline), "this tree": pointmass}
@@ -61,7 +61,7 @@ def main() -> None:
                 print(json.dumps(row), flush=True)
         terms = [jax.device_get(model.evaluate(tables, validate=False)) for model in models.values()]
         result["max_term_difference"][str(batch)] = {k: float(np.abs(terms[0][k] - terms[1][k]).max()) for k in terms[1]}
-    runs.atomic_write_json(args.out, result)
+    files.atomic_write_json(args.out, result)
     print(f"wrote {args.out}")
 
 

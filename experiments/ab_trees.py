@@ -20,7 +20,7 @@ from pathlib import Path
 
 ROWS = """
 import json
-from spider_mjx import bench
+from spider_mjx import bench, files
 # Trees before the warp backend have rigid_mjx_rows(batches, duration_s, repeats); later ones rigid_rows(model, ...).
 if hasattr(bench, "rigid_mjx_rows"):
     rigid = bench.rigid_mjx_rows([4096, 16384], 1.0, 3)
@@ -60,9 +60,9 @@ def main(argv=None) -> dict:
 
     result["device"] = str(jax.devices()[0].device_kind)
     if args.out is not None:
-        from spider_mjx import runs
+        from spider_mjx import files
 
-        runs.atomic_write_json(args.out, result)
+        files.atomic_write_json(args.out, result)
     return result
 
 

@@ -66,10 +66,10 @@ def main() -> None:
                   f" worst {max(row['relative_difference']):.1%}, largest {row['max_abs_difference_mm_per_s']:.2f} mm/s",
                   flush=True)
     if args.out:
-        from spider_mjx import runs
+        from spider_mjx import files
 
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        runs.atomic_write_json(args.out, rows)
+        files.atomic_write_json(args.out, rows)
 
 
 if __name__ == "__main__":

@@ -178,12 +178,12 @@ def device_name() -> str:
 
 
 def write(out: Path, meta: dict, curves: list[dict], finals: list[dict]) -> None:
-    from spider_mjx import runs
+    from spider_mjx import files
 
     out.mkdir(parents=True, exist_ok=True)
-    runs.atomic_write_csv(out / "curves.csv", curves)
-    runs.atomic_write_csv(out / "final.csv", finals)
-    runs.atomic_write_json(out / "meta.json", meta)
+    files.atomic_write_csv(out / "curves.csv", curves)
+    files.atomic_write_csv(out / "final.csv", finals)
+    files.atomic_write_json(out / "meta.json", meta)
 
 
 def read_rows(path: Path) -> list[dict]:

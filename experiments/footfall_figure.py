@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spider_mjx import models, runs, validation
+from spider_mjx import files, models, validation
 from spider_mjx.viz import plots
 
 
@@ -49,7 +49,7 @@ def main(argv=None) -> None:
     columns = [panels(run_dir) for run_dir in args.runs]
     height = max(len(c) for c in columns)
     padded = [p for c in columns for p in c + [None] * (height - len(c))]
-    runs.atomic_write_bytes(args.out, plots.footfall_png(padded, columns=len(columns), last_s=args.last_s))
+    files.atomic_write_bytes(args.out, plots.footfall_png(padded, columns=len(columns), last_s=args.last_s))
     print(f"wrote {args.out}")
 
 

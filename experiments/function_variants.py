@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spider_mjx import anneal, function_benchmark, functions, runs
+from spider_mjx import anneal, files, function_benchmark, functions
 
 ALONE = {"proposal": "values"}
 """No population moves: Cauchy steps on one coordinate at a time, each chain on its own."""
@@ -67,7 +67,7 @@ def main() -> None:
                              "best": float(values.min()), "seconds": seconds})
                 print(f"{label} | {name} {dim}: median {rows[-1]['median']:.3g}", flush=True)
     if args.out is not None:
-        runs.atomic_write_json(args.out, {"rows": rows})
+        files.atomic_write_json(args.out, {"rows": rows})
 
 
 if __name__ == "__main__":

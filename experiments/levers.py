@@ -121,7 +121,7 @@ def main() -> None:
     import jax
     import jax.numpy as jnp
 
-    from spider_mjx import bench, models, runs
+    from spider_mjx import bench, files, models
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--batch", type=int, default=16384)
@@ -168,7 +168,7 @@ def main() -> None:
         result = {"device": jax.devices()[0].device_kind, "fidelity_only": args.fidelity_only, "xla_flags": os.environ.get("XLA_FLAGS", ""),
                   "matmul_precision": str(jax.config.jax_default_matmul_precision), "rows": rows}
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        runs.atomic_write_json(args.out, result)
+        files.atomic_write_json(args.out, result)
     print(f"wrote {args.out}")
 
 

@@ -103,7 +103,7 @@ def probe_batches(model) -> tuple[int, int]:
 def main() -> None:
     import jax
 
-    from spider_mjx import models, runs
+    from spider_mjx import files, models
     from spider_mjx.batching import evaluation_bytes
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -141,7 +141,7 @@ def main() -> None:
         rows.append(row)
     result = {"device": device.device_kind, "bytes_limit": limit, "rows": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    runs.atomic_write_json(args.out, result)
+    files.atomic_write_json(args.out, result)
     print(f"wrote {args.out}")
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spider_mjx import controls, models, runs
+from spider_mjx import controls, files, models
 
 RANDOM_TABLE_SEED = 0
 
@@ -146,7 +146,7 @@ def main(argv=None) -> str:
              best_gait(args.exp2, "walk")]
     text = markdown(claims, gaits)
     if args.out is not None:
-        runs.atomic_write_bytes(args.out, text.encode())
+        files.atomic_write_bytes(args.out, text.encode())
     print(text)
     return text
 

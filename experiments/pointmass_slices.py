@@ -27,7 +27,7 @@ def main() -> None:
 
     import jax
 
-    from spider_mjx import bench, runs
+    from spider_mjx import bench, files
 
     result = {"device": jax.devices()[0].device_kind, "duration_s": args.duration_s, "rows": []}
     for population in args.populations:
@@ -36,7 +36,7 @@ def main() -> None:
                 row["slice_candidates"] = size
                 result["rows"].append(row)
                 print(json.dumps(row), flush=True)
-    runs.atomic_write_json(args.out, result)
+    files.atomic_write_json(args.out, result)
     print(f"wrote {args.out}")
 
 

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from spider_mjx import models, runs, validation
-from spider_mjx.models.legs import TETRAPOD_B
+from spider_mjx import files, models, validation
+from spider_mjx.legs import TETRAPOD_B
 
 
 def tetrapod_table(model, steps: int, amplitude: float, swing: float) -> np.ndarray:
@@ -68,7 +68,7 @@ def main(argv=None) -> list[dict]:
                   f"{best['speed_body_lengths_per_s']:.2f} BL/s, flight {best['flight_fraction']:.3f}, duty "
                   f"{best['duty_factor']:.2f}, {best['gait']}")
     if args.out is not None:
-        runs.atomic_write_json(args.out, results)
+        files.atomic_write_json(args.out, results)
     return results
 
 

@@ -85,7 +85,7 @@ def main() -> None:
     if args.batch <= 0 or args.duration_s <= 0 or args.top <= 0:
         parser.error("--batch, --duration-s and --top must be positive.")
 
-    from spider_mjx import runs
+    from spider_mjx import files
 
     if args.trace is not None:
         meta = {"trace": args.trace.name, "device": args.device, "model": args.model, "batch": args.batch,
@@ -103,7 +103,7 @@ def main() -> None:
         print(f"{row['total_ms']:9.2f} ms {100 * row['share']:5.1f}% {row['launches']:6d} x {row['mean_us']:8.2f} us "
               f"{per_substep:>14}  {row['kernel']}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    runs.atomic_write_json(args.out, result)
+    files.atomic_write_json(args.out, result)
     print(f"wrote {args.out}")
 
 

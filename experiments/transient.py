@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spider_mjx import models, runs
+from spider_mjx import files, models
 from spider_mjx.models import rigid
 
 
@@ -61,7 +61,7 @@ def main(argv=None) -> dict:
     result = {"periods": args.periods, "period_s": pointmass.period_ticks * pointmass.config.tick_s,
               "settle_s": pointmass.config.settle_s, "displacement_m": {k: v.tolist() for k, v in rows.items()}}
     if args.out is not None:
-        runs.atomic_write_json(args.out, result)
+        files.atomic_write_json(args.out, result)
     return result
 
 

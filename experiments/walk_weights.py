@@ -22,7 +22,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from spider_mjx import experiment, models, population, runs, validation
+from spider_mjx import experiment, files, models, population, validation
 from spider_mjx.models import rigid
 from spider_mjx.objective import Weights
 
@@ -112,7 +112,7 @@ def main(argv=None) -> list[dict]:
                   f"{c['worst']['speed_body_lengths_per_s']:6.2f}, {c['gait']}, flight {c['flight_fraction']:.3f}, "
                   f"duty {c['duty_factor']:.2f}", flush=True)
     if args.out is not None:
-        runs.atomic_write_json(args.out, results)
+        files.atomic_write_json(args.out, results)
     return results
 
 

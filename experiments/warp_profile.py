@@ -21,7 +21,7 @@ from pathlib import Path
 def main() -> None:
     import warp as wp
 
-    from spider_mjx import bench, models, runs
+    from spider_mjx import bench, files, models
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--batch", type=int, default=65536)
@@ -58,7 +58,7 @@ def main() -> None:
     for row in rows[: args.top]:
         print(f"{row['share']:6.1%} {row['total_ms']:9.1f} ms {row['launches_per_step']:5.1f}/step "
               f"{row['mean_us']:8.1f} us  {row['kernel']}")
-    runs.atomic_write_json(args.out, result)
+    files.atomic_write_json(args.out, result)
     print(f"wrote {args.out}")
 
 

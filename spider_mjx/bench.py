@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from spider_mjx import anneal, function_benchmark, models, objective, runs
+from spider_mjx import anneal, files, function_benchmark, models, objective
 from spider_mjx.models.rigid import RigidConfig
 from spider_mjx.tables import format_table
 from spider_mjx.viz.plots import throughput_plot
@@ -198,7 +198,7 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
     rigid_settings = dict(rigid_settings or {})
     RigidConfig(**rigid_settings)  # a bad setting is one sentence before anything is written or compiled
     if out is not None:
-        runs.check_writable(Path(out), "--out", create_folder=True)  # before any row runs
+        files.check_writable(Path(out), "--out", create_folder=True)  # before any row runs
     gpu = any(d.platform == "gpu" for d in jax.devices())
     threads = os.cpu_count() or 1
     if smoke:
@@ -246,7 +246,7 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
               "standard test functions at equal evaluations:", flush=True)
         result["functions"] = function_benchmark.run(**sizes)
     if out is not None:
-        runs.atomic_write_json(Path(out), result)
+        files.atomic_write_json(Path(out), result)
         if rows:
             throughput_plot(result, Path(out).with_suffix(".png"))
         print(f"wrote {out}" + (f" and {Path(out).with_suffix('.png')}" if rows else ""))

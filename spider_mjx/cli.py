@@ -23,7 +23,7 @@ from typing import Annotated, Literal, Union  # noqa: E402
 
 import tyro  # noqa: E402
 
-from spider_mjx import bench, experiment, models, population, runs, sharding, studies, sweep, validation  # noqa: E402
+from spider_mjx import bench, experiment, files, models, population, sharding, studies, sweep, validation  # noqa: E402
 from spider_mjx.anneal import AnnealConfig  # noqa: E402
 from spider_mjx.experiment import RunOptions  # noqa: E402
 from spider_mjx.models.contract import Conditions  # noqa: E402
@@ -484,7 +484,7 @@ def main(argv: list[str] | None = None) -> int:
     except experiment.RunInterrupted as err:
         print(f"spider-mjx: {err}", file=sys.stderr)
         return 130  # the shell's code for a command stopped by Ctrl-C (128 + SIGINT)
-    except runs.WriteFailed as err:
+    except files.WriteFailed as err:
         print(f"spider-mjx: error: {err}; the run stopped with its last good checkpoint and results kept: once the "
               f"disk has room, `spider-mjx anneal --resume {err.path.parent}` continues it (a study: the same command).",
               file=sys.stderr)

@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 
 import spider_mjx
-from spider_mjx import batching, driver, models, objective, optimizers, runs, sharding, sweep, validation
+from spider_mjx import batching, driver, files, models, objective, optimizers, runs, sharding, sweep, validation
 from spider_mjx.models import SpiderModel
 from spider_mjx.models.contract import TERM_NAMES
 from spider_mjx.population import Population
@@ -186,7 +186,7 @@ def write_recording(path: Path, model: SpiderModel, history, logged, labels, tab
         tmp.replace(path)
     except OSError as err:
         tmp.unlink(missing_ok=True)
-        raise runs.WriteFailed(path, err) from None
+        raise files.WriteFailed(path, err) from None
 
 
 class Run:
@@ -210,8 +210,8 @@ class Run:
             sharding.check_divisible(chains, sharding.chain_mesh())  # before anything compiles
         if state is None:
             if warm:
-                runs.atomic_write_npz(self.out / INITIAL_CONTROLS, searched=population.initial)
-            runs.atomic_write_json(self.out / "config.json", population.resolved())
+                files.atomic_write_npz(self.out / INITIAL_CONTROLS, searched=population.initial)
+            files.atomic_write_json(self.out / "config.json", population.resolved())
             report("compiling and evaluating the initial population ...")
             state = self.method.init(self.energy_fn, self.x0, key=self.key, config=population.config,
                                      chain_params=population.chain_weights)
@@ -389,12 +389,12 @@ class Run:
         if validated:
             summary["validation"] = validated
         coefficients = {} if self.space.searches_table else {"coefficients": searched}
-        runs.atomic_write_npz(out / "best_controls.npz", controls=controls_out, best_energy=best_energy,
+        files.atomic_write_npz(out / "best_controls.npz", controls=controls_out, best_energy=best_energy,
                               weights=chain_weights, **coefficients)
-        runs.atomic_write_npz(out / "history.npz", **history)
+        files.atomic_write_npz(out / "history.npz", **history)
         if population.sweep is not None:
             table = sweep.settings_table(population, result, controls_out, validated["chains"] if validated else [])
-            runs.atomic_write_csv(out / "sweep.csv", table)
+            files.atomic_write_csv(out / "sweep.csv", table)
             summary["settings"] = len(table)
             self.report(sweep.format_settings(table))
         # The validated best chain first, then the lowest energies; replayed for the validation's seconds.
@@ -408,7 +408,7 @@ class Run:
         elif self.live is not None:
             recording.log_replays(self.live, model, [controls_out[i] for i in replayed], replayed, seconds)
             self.live.flush()
-        runs.atomic_write_json(out / "summary.json", summary)
+        files.atomic_write_json(out / "summary.json", summary)
         self.report(format_table(rows[: options.top], SUMMARY_COLUMNS + VALIDATED_COLUMNS))
         self.report(f"best chain {best} ({summary['best_label']}): E = {summary['best_energy']:.4g}, forward "
                     f"{summary['forward_velocity_m_per_s']:.4f} m/s ({summary['speed_body_lengths_per_s']:.3f} body "
@@ -474,7 +474,7 @@ class VideoRequest:
             raise ValueError(f"--mp4 must name a .mp4 file, got {mp4}.")
         if not mp4.parent.is_dir():
             raise ValueError(f"the folder of --mp4 does not exist: {mp4.parent}.")
-        runs.check_writable(mp4, "--mp4")
+        files.check_writable(mp4, "--mp4")
         for name, value in (("--width", self.width), ("--height", self.height)):
             if not (16 <= value <= 4096 and value % 2 == 0):
                 raise ValueError(f"{name} must be an even number of pixels in [16, 4096], got {value}.")
@@ -573,12 +573,12 @@ def validate_run(run_dir: Path, config: validation.ValidationConfig = validation
     config.check(population.model, population.chains_per_setting)
     if not config.count(population.chains_per_setting):
         raise ValueError("--validate-chains 0 validates nothing.")
-    runs.check_writable(run_dir / "validation.json", "--validate (into the run directory)")
+    files.check_writable(run_dir / "validation.json", "--validate (into the run directory)")
     validated = validate_best(population, saved["best_energy"], saved["controls"], config, report)
     rows = [{"chain": r["chain"], **validated_cells(r)} for r in validated["chains"]]
     report(format_table(rows, [Column("chain", "chain", "{:d}"), *VALIDATED_COLUMNS]))
     report(validation_sentence(validated))
-    runs.atomic_write_json(run_dir / "validation.json", validated)
+    files.atomic_write_json(run_dir / "validation.json", validated)
     report(f"wrote {run_dir / 'validation.json'}")
     return validated
 
@@ -599,9 +599,9 @@ def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None
     if mp4 is not None:
         mp4.check()
     if footfall is not None:
-        runs.check_writable(footfall, "--footfall")
+        files.check_writable(footfall, "--footfall")
     if rerun == "save":
-        runs.check_writable(run_dir / "replay.rrd", "--rerun save (into the run directory)")
+        files.check_writable(run_dir / "replay.rrd", "--rerun save (into the run directory)")
     model = models.load_saved(saved_config, **({} if seconds is None else {"duration_s": seconds}))
     report(f"chain {chain} of {run_dir} ({saved_config['chain_labels'][chain]}), {model.config.duration_s:g} s scored "
            f"after {model.config.settle_s:g} s settling and {model.config.warmup_s:g} s warm-up:")
@@ -623,6 +623,6 @@ def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None
         record = model.trajectory(controls[chain])
         panel = {"title": f"chain {chain} ({saved_config['chain_labels'][chain]})", "leg_names": model.leg_names,
                  "contact": record.foot_contact[record.scored], "time_s": record.time_s[record.scored]}
-        runs.atomic_write_bytes(footfall, plots.footfall_png([panel]))
+        files.atomic_write_bytes(footfall, plots.footfall_png([panel]))
         report(f"wrote {footfall} (footfall diagram of the {model.config.duration_s:g} s scored)")
     return row

@@ -1,7 +1,7 @@
 """Gait analysis from foot contacts: footfall diagrams, duty factor, phases, a gait class, cost of transport.
 
 ``contact`` is a boolean (T, 8) array, one row per control tick, legs in the order of
-``spider_mjx.models.legs`` (L1..L4, R1..R4). Gaits are
+``spider_mjx.legs`` (L1..L4, R1..R4). Gaits are
 periodic with the control cycle (``period_ticks``, 100 ticks = 1 s for both spiders), and a
 gait may take several strides per cycle: its stride is the cycle divided by the lowest harmonic
 (1..``MAX_STRIDES_PER_CYCLE``) in which the feet's contact is at least half as periodic as in the most
@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from spider_mjx.models.legs import TETRAPOD_A, TETRAPOD_B
+from spider_mjx.legs import TETRAPOD_A, TETRAPOD_B
 from spider_mjx.objective import WALKING_DUTY
 
 WALK_MAX_FLIGHT = 0.02

@@ -17,7 +17,7 @@ Boltzmann distribution inside the box with no correction:
   - groups: one function (``function``, ``bump``, ``shift``); a leg's function and the same
     function of its mirror leg (``mirror-...``: L1 with R1, ...); the same function of the four
     legs of one alternating tetrapod (``tetrapod-...``: L1 L3 R2 R4, or L2 L4 R1 R3). Functions
-    are leg-major, ``functions / 8`` per leg (``models.legs``), as both spiders lay them out.
+    are leg-major, ``functions / 8`` per leg (``spider_mjx.legs``), as both spiders lay them out.
   - moves: ``function``: an independent Gaussian step on each value of the function;
     ``bump``: a smooth periodic bump (a Gaussian of random centre and of a width of 1 tick to a
     quarter cycle, wrapped around the cycle) of Gaussian amplitude, added to the function;
@@ -54,7 +54,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spider_mjx.models.legs import N_LEGS, TETRAPOD_A, TETRAPOD_B
+from spider_mjx.legs import N_LEGS, TETRAPOD_A, TETRAPOD_B
 
 Kernel = Callable[..., jax.Array]
 """``(key, x (D,), scale (), low (D,), high (D,)) -> x' (D,)``; a population kernel takes ``difference`` (D,) after."""

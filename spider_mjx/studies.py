@@ -54,7 +54,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from spider_mjx import experiment, models, objective, population, runs, sweep, validation
+from spider_mjx import experiment, files, models, objective, population, sweep, validation
 from spider_mjx.controls import parse as parse_controls
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.experiment import RunOptions
@@ -230,7 +230,7 @@ class Study:
         self.config, self.out, self.backend, self.progress, self.report = config, Path(out), backend, progress, report
         if self.out.exists() and not self.out.is_dir():
             raise ValueError(f"--out {self.out} is a file, not a study directory.")
-        runs.check_writable(self.out / "study.json", "--out", create_folder=True)
+        files.check_writable(self.out / "study.json", "--out", create_folder=True)
         saved = self.out / "study_config.json"
         if saved.is_file() and json.loads(saved.read_text()) != _jsonable(config) and not overwrite:
             raise ValueError(f"{self.out} holds another study (its study_config.json differs): choose another --out, "
@@ -238,7 +238,7 @@ class Study:
         if overwrite:
             for child in self.out.iterdir():
                 shutil.rmtree(child) if child.is_dir() else child.unlink()
-        runs.atomic_write_json(saved, _jsonable(config))
+        files.atomic_write_json(saved, _jsonable(config))
         self.validation = validation.ValidationConfig(config.validate_chains, config.validate_s, perturbed=False)
 
     def options(self) -> RunOptions:
@@ -285,7 +285,7 @@ class Study:
         result = {"name": name, "case": None if case is None else case.settings, "init_from": None if init_from is None
                   else str(init_from), "summary": {k: summary[k] for k in ("best_energy", "evaluations", "wall_time_s")},
                   "budgets": budgets}
-        runs.atomic_write_json(out / RESULT_FILE, result)
+        files.atomic_write_json(out / RESULT_FILE, result)
         return result
 
     def _snapshot(self, state, elapsed_s: float) -> dict:
@@ -417,8 +417,8 @@ def run_study(config: StudyConfig, out: Path, backend: str = "auto", progress: b
     table = format_table(rows, COLUMNS[config.study])
     record = {"config": _jsonable(config), "versions": experiment.versions(), "device": str(jax.devices()[0]),
               "rows": rows, "runs": results}
-    runs.atomic_write_json(Path(out) / "study.json", record)
-    runs.atomic_write_bytes(Path(out) / "study.md", (table + "\n").encode())
+    files.atomic_write_json(Path(out) / "study.json", record)
+    files.atomic_write_bytes(Path(out) / "study.md", (table + "\n").encode())
     _figure(config, results, rows, Path(out) / "study.png")
     report(table)
     report(f"wrote {Path(out) / 'study.json'}, study.md and study.png")

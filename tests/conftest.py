@@ -24,7 +24,7 @@ from spider_mjx.viz import gl
 gl.use_headless_gl()  # MuJoCo reads MUJOCO_GL once, when first imported (below)
 
 from spider_mjx import models  # noqa: E402
-from spider_mjx.models.legs import TETRAPOD_B  # noqa: E402
+from spider_mjx.legs import TETRAPOD_B  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -35,6 +35,20 @@ def layers() -> tuple[dict, dict]:
     return of, allowed
 
 
+def experiments_may_import() -> set[str]:
+    """The layers the scripts of experiments/ may import (their row of docs/architecture.md's table)."""
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| experiments |"))
+    return {m.strip() for m in row.strip().strip("|").split("|")[2].split(",")}
+
+
+def with_packages(target: str) -> list[str]:
+    """A module and the packages above it (their ``__init__`` runs when it is imported), the root package aside:
+    importing ``spider_mjx.models.contract`` also imports ``spider_mjx.models``."""
+    parts = target.split(".")
+    return [".".join(parts[:i]) for i in range(2, len(parts) + 1)]
+
+
 IMPORTED_WHERE_USED = {"spider_mjx.models.warp_rollout"}
 """Package modules whose import needs an optional extra (NVIDIA Warp), imported where they are first used."""
 
@@ -74,10 +88,28 @@ def test_imports_keep_to_the_layers_and_none_sits_in_a_function():
             where = f"{path.relative_to(ROOT)}:{line} imports {target}"
             if in_function and target not in IMPORTED_WHERE_USED:
                 problems.append(f"{where} inside a function")
-            if target == "spider_mjx" or name == "spider_mjx":
+            if name == "spider_mjx":
                 continue
-            if of[target] not in allowed[of[name]]:
-                problems.append(f"{where}: {of[name]} may not import {of[target]}")
+            for imported in with_packages(target):
+                if of[imported] not in allowed[of[name]]:
+                    problems.append(f"{where}: {of[name]} may not import {of[imported]} ({imported})")
+    assert not problems, "\n".join(problems)
+
+
+def test_a_package_import_counts_its_init():
+    assert with_packages("spider_mjx.models.contract") == ["spider_mjx.models", "spider_mjx.models.contract"]
+    assert with_packages("spider_mjx") == []
+
+
+def test_experiment_scripts_import_only_the_library_layers():
+    of, _ = layers()
+    may = experiments_may_import()
+    problems = []
+    for path in sorted((ROOT / "experiments").glob("*.py")):
+        for target, _, line in package_imports(path):
+            for imported in with_packages(target):
+                if of[imported] not in may:
+                    problems.append(f"{shown(path)}:{line} imports {imported} ({of[imported]})")
     assert not problems, "\n".join(problems)
 
 
@@ -143,6 +175,15 @@ def test_importing_the_command_line_starts_no_jax_backend_and_loads_no_mjx():
     # A multi-process run must call jax.distributed.initialize before JAX's backend starts; MJX takes seconds to
     # import, which --help, a bad flag's sentence and a MuJoCo C run need not wait for.
     code = "import sys, jax._src.xla_bridge as xb, spider_mjx.cli; print(bool(xb._backends), 'mujoco.mjx' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                         env={"JAX_PLATFORMS": "cpu", "PATH": ""})
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False False"
+
+
+def test_the_annealer_imports_without_mujoco():
+    # The annealer's kernels know legs, not models: importing it loads neither spider nor MuJoCo.
+    code = "import sys, spider_mjx.anneal; print('mujoco' in sys.modules, 'spider_mjx.models' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          env={"JAX_PLATFORMS": "cpu", "PATH": ""})
     assert out.returncode == 0, out.stderr

@@ -6,7 +6,7 @@ import pytest
 from conftest import table_from_angles, tetrapod_angles
 from spider_mjx import cli, models, terrain
 from spider_mjx.models import rigid
-from spider_mjx.models.legs import LEG_NAMES
+from spider_mjx.legs import LEG_NAMES
 from spider_mjx.models.rigid import alternating_gait
 
 

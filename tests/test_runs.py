@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from spider_mjx import anneal, cli, driver, experiment, models, population, runs
+from spider_mjx import anneal, cli, driver, experiment, files, models, population, runs
 from spider_mjx.viz import recording
 
 RUN = ["--chains", "4", "--iterations", "12", "--chunk-size", "3", "--duration-s", "0.3", "--warmup-s", "0",
@@ -334,9 +334,9 @@ def test_writability_is_checked_by_writing(tmp_path, monkeypatch):
     def refuse(*args, dir=None, **kwargs):
         raise OSError(30, "Read-only file system")
 
-    monkeypatch.setattr(runs.tempfile, "mkstemp", refuse)  # a filesystem that grants permission but takes no file
+    monkeypatch.setattr(files.tempfile, "mkstemp", refuse)  # a filesystem that grants permission but takes no file
     with pytest.raises(ValueError, match=r"--out .*: no file can be written in .*: read-only file system\.$"):
-        runs.check_writable(tmp_path / "bench.json", "--out")
+        files.check_writable(tmp_path / "bench.json", "--out")
     with pytest.raises(ValueError, match="no file can be written"):
         runs.prepare(tmp_path / "run", overwrite=False)
 
@@ -346,7 +346,7 @@ def test_writability_is_checked_by_writing(tmp_path, monkeypatch):
 def test_a_full_disk_stops_the_run_with_a_sentence_and_it_resumes_exactly(reference, tmp_path, monkeypatch, capsys,
                                                                        name, at_write):
     out = tmp_path / "full"
-    mkstemp = runs.tempfile.mkstemp
+    mkstemp = files.tempfile.mkstemp
     count = {"writes": 0}
 
     def disk_fills(*args, prefix="", **kwargs):  # the temporary file of the at_write-th write of ``name``
@@ -356,13 +356,13 @@ def test_a_full_disk_stops_the_run_with_a_sentence_and_it_resumes_exactly(refere
                 raise OSError(28, "No space left on device")
         return mkstemp(*args, prefix=prefix, **kwargs)
 
-    monkeypatch.setattr(runs.tempfile, "mkstemp", disk_fills)
+    monkeypatch.setattr(files.tempfile, "mkstemp", disk_fills)
     assert cli.main(["anneal", "--out", str(out), *RUN]) == 1
     err = capsys.readouterr().err
     assert f"could not write {out / name}: no space left on device" in err and err.count("\n") == 1
     assert "--resume" in err and not list(out.glob(".*.tmp"))
     state, _, used = runs.load_checkpoint(out)  # the good checkpoint stays, readable
     assert used.name == runs.CHECKPOINT and not (out / "summary.json").exists()
-    monkeypatch.setattr(runs.tempfile, "mkstemp", mkstemp)  # space is back
+    monkeypatch.setattr(files.tempfile, "mkstemp", mkstemp)  # space is back
     assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
     assert_same_run(reference, out)

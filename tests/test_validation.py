@@ -8,7 +8,7 @@ import pytest
 from conftest import table_from_angles, tetrapod_angles
 from spider_mjx import cli, gait, models, objective, runs, validation
 from spider_mjx.models import contract, rigid
-from spider_mjx.models.legs import is_left
+from spider_mjx.legs import is_left
 
 
 def records(forward_per_tick, quat=None, ticks=300):

@@ -15,7 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from spider_mjx import terrain
-from spider_mjx.models.legs import LEG_NAMES
+from spider_mjx.legs import LEG_NAMES
 from spider_mjx.objective import Weights
 
 LEG_LOSSES = ("amputated", "limp")
@@ -116,7 +116,7 @@ class ScoredWindow:
 class Conditions:
     """What the spider has lost, what it stands on and how it lies at the start: the settings both models share.
 
-    ``disabled_legs`` names legs (``models.legs.LEG_NAMES``) that ``leg_loss`` takes away: ``amputated``
+    ``disabled_legs`` names legs (``legs.LEG_NAMES``) that ``leg_loss`` takes away: ``amputated``
     (the leg is gone: no mass, no contact, no muscles or motors; its control rows do nothing) or
     ``limp`` (present, with its mass and contacts, but its muscles or motors give no force).
     ``terrain`` is a ``spider_mjx.terrain`` spec. ``start_pose`` turns the body before the settle phase

@@ -88,7 +88,7 @@ import numpy as np
 from spider_mjx import batching, controls, sharding
 from spider_mjx.models.contract import (Conditions, Drawing, ScoredWindow, Trajectory, check_controls, disabled_look,
                                         in_heading_frame, settings_from_json, yaw_quaternion)
-from spider_mjx.models.legs import LEG_NAMES, N_LEGS
+from spider_mjx.legs import LEG_NAMES, N_LEGS
 from spider_mjx.objective import Weights
 from spider_mjx.terrain import Terrain
 

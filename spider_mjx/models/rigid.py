@@ -70,7 +70,7 @@ from spider_mjx import terrain
 from spider_mjx.models.contract import (TERM_NAMES, Conditions, Drawing, ScoredWindow, Trajectory,
                                         check_controls, disabled_look, in_heading_frame, period_spread,
                                         quaternion_yaw, settings_from_json, up_component, yaw_quaternion)
-from spider_mjx.models.legs import LEG_NAMES, TETRAPOD_B, is_left
+from spider_mjx.legs import LEG_NAMES, TETRAPOD_B, is_left
 from spider_mjx.objective import UPRIGHT_MIN, Weights
 
 XML_PATH = Path(__file__).parent / "xmls" / "spider.xml"

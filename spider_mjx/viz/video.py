@@ -17,7 +17,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from spider_mjx import runs
+from spider_mjx import files
 from spider_mjx.models import SpiderModel
 
 FLOOR_SQUARE_M = 0.1
@@ -143,5 +143,5 @@ def write_mp4(path: Path, model, table, seconds: float | None = None, width: int
             container.mux(stream.encode(av.VideoFrame.from_ndarray(image, format="rgb24")))
             frames += 1
         container.mux(stream.encode())
-    runs.atomic_write_bytes(Path(path), buffer.getvalue())
+    files.atomic_write_bytes(Path(path), buffer.getvalue())
     return frames
