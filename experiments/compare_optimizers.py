@@ -38,7 +38,6 @@ from pathlib import Path
 
 import numpy as np
 
-TITLES = {"pointmass": "point-mass spider", "rigid": "rigid spider"}
 CHUNK = 50
 
 
@@ -102,7 +101,7 @@ def measure(args) -> None:
     from spider_mjx import driver, models, objective, optimizers, validation
     from spider_mjx.population import Population
 
-    overrides = {"backend": args.backend} if args.model == "rigid" else {}
+    overrides = {"backend": args.backend} if models.capabilities(args.model).simulators else {}
     overrides.update({k: v for k, v in (("duration_s", args.duration_s), ("warmup_s", args.warmup_s)) if v is not None})
     model = models.load(args.model, **overrides)
     weights = model.presets[model.default_preset]
@@ -192,11 +191,13 @@ def read_rows(path: Path) -> list[dict]:
 
 
 def report(dirs: list[Path], figure: Path | None) -> str:
+    from spider_mjx import models
+
     lines, panels = [], []
     for d in dirs:
         meta = json.loads((d / "meta.json").read_text())
         finals, curves = read_rows(d / "final.csv"), read_rows(d / "curves.csv")
-        lines.append(f"\n{TITLES[meta['model']]} ({meta['preset']} weights, {meta['replicas']} replicas of "
+        lines.append(f"\n{models.capabilities(meta['model']).noun} ({meta['preset']} weights, {meta['replicas']} replicas of "
                      f"{meta['chains_per_replica']} chains, {meta['device']}; mean over replicas, validated over "
                      f"{meta['validate_s']:g} s):\n")
         lines.append("| method | evaluations per chain | best E | median E | validated BL/s of best | straight | "
@@ -229,9 +230,9 @@ def report(dirs: list[Path], figure: Path | None) -> str:
                 row[0].plot([p["evaluations_per_chain"] for p in pts], best, **style)
                 row[1].plot([p["wall_time_s"] for p in pts], best, **style)
             row[0].set(xlabel="evaluations per chain", ylabel="best E (mean over replicas)", xscale="log",
-                       title=f"{TITLES[meta['model']]}: against evaluations")
+                       title=f"{models.capabilities(meta['model']).noun}: against evaluations")
             row[1].set(xlabel="wall time (s)", ylabel="best E (mean over replicas)", xscale="log",
-                       title=f"{TITLES[meta['model']]}: against wall time")
+                       title=f"{models.capabilities(meta['model']).noun}: against wall time")
             for ax in row:
                 ax.grid(alpha=0.3)
                 ax.legend(fontsize=8)
@@ -244,8 +245,10 @@ def report(dirs: list[Path], figure: Path | None) -> str:
 
 
 def main() -> None:
+    from spider_mjx import models
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--model", choices=("pointmass", "rigid"), default="pointmass")
+    parser.add_argument("--model", choices=models.NAMES, default="pointmass")
     parser.add_argument("--backend", choices=("mjx", "mujoco"), default="mjx", help="simulator of the rigid model")
     parser.add_argument("--methods", nargs="+", default=["sa-paper", "sa", "sep-cmaes", "openes"])
     parser.add_argument("--chains", type=int, default=256, help="chains per replica")

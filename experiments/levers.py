@@ -119,7 +119,6 @@ def c_convergence(steps: int = 700, seed: int = 0) -> dict:
 
 def main() -> None:
     import jax
-    import jax.numpy as jnp
 
     from spider_mjx import bench, files, models
 
@@ -148,7 +147,7 @@ def main() -> None:
         if not args.fidelity_only:
             fast = models.load("rigid", backend=backend, duration_s=args.duration_s, **settings)
             batch = bench.random_tables(fast, args.batch)
-            batch = jnp.asarray(batch) if backend == "mjx" else batch
+            batch = fast.batch_input(batch)
             first, median = bench.timed(lambda t: fast.evaluate(t, validate=False), batch)
             steps = fast.config.simulated_ticks * fast.substeps
             row.update(batch=args.batch, compile_s=first - median, seconds=median,

@@ -116,7 +116,7 @@ def main() -> None:
     limit = device.memory_stats()["bytes_limit"]
     rows = []
     for name in args.models:
-        overrides = {"backend": "mjx"} if name == "rigid" else {}
+        overrides = {}  # the rigid spider runs on MJX, its default on a GPU
         if args.duration_s:
             overrides["duration_s"] = args.duration_s
         model = models.load(name, **overrides)

@@ -53,6 +53,8 @@ CANDIDATES = {
     },
 }
 HAND_WRITTEN = "hand-written"
+HAND_WRITTEN_GAITS = {"rigid": rigid.alternating_gait}
+"""The models with a hand-written gait to validate beside the learned ones."""
 
 
 def main(argv=None) -> list[dict]:
@@ -68,14 +70,14 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--runs", type=Path, default=Path("runs/walk_weights"), help="where the runs go")
     args = parser.parse_args(argv)
-    unknown = set(args.weightings) - set(CANDIDATES[args.model]) - ({HAND_WRITTEN} if args.model == "rigid" else set())
+    unknown = set(args.weightings) - set(CANDIDATES[args.model]) - ({HAND_WRITTEN} if args.model in HAND_WRITTEN_GAITS else set())
     if unknown:
         parser.error(f"unknown weighting {sorted(unknown)[0]}; choose from {', '.join(CANDIDATES[args.model])}")
     results = []
     for name in args.weightings:
         model = population.load_model(args.model, args.backend)
         if name == HAND_WRITTEN:
-            v = validation.validate(model, rigid.alternating_gait()[None], [0], [HAND_WRITTEN],
+            v = validation.validate(model, HAND_WRITTEN_GAITS[args.model]()[None], [0], [HAND_WRITTEN],
                                     validation.ValidationConfig())
             results.append({"model": args.model, "weighting": name, "validation": v})
             print(f"{name}: {v['speed_body_lengths_per_s']:.3f} BL/s, turn {v['heading_change_rad']:.2f} rad, drift "

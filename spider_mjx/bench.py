@@ -64,7 +64,7 @@ def rigid_rows(model, batches, repeats) -> list[dict]:
     rows = []
     for batch in batches:
         tables = random_tables(model, batch)
-        tables = jnp.asarray(tables) if backend == "mjx" else tables  # the warp backend reads host arrays
+        tables = model.batch_input(tables)
         try:
             first, median = timed(lambda t: model.evaluate(t, validate=False), tables, repeats=repeats)
         except Exception as err:  # out of device memory: the largest batch is reached

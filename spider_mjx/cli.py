@@ -308,11 +308,7 @@ def anneal(args: Anneal, typed: Collection[str] = ()) -> dict:
     window = {"duration_s": args.duration_s, "settle_s": args.settle_s, "warmup_s": args.warmup_s}
     settings = {k: v for k, v in window.items() if v is not None}
     settings.update(condition_settings(args))
-    physics = physics_settings(args)
-    if physics and models.check_name(args.model) != "rigid":
-        raise ValueError(f"{flag(next(iter(physics)))} applies to the rigid model only (the point-mass spider has no "
-                         "contact solver).")
-    settings.update(physics)
+    settings.update(physics_settings(args))
     model = population.load_model(args.model, args.run.backend, **settings)
     config = population.optimizer_config(args.optimizer, model, args.chains, annealing_config(args, typed),
                                          args.learning_rate, args.population_size, args.std_init)
@@ -345,9 +341,6 @@ def condition_settings(args: Anneal) -> dict:
     for name in ("leg_loss", "terrain", "start_pose", "start_pose_seed", "whole_legs_collide"):
         if getattr(args, name) != getattr(default, name):
             settings[name] = getattr(args, name)
-    if "whole_legs_collide" in settings and args.model != "rigid":
-        raise ValueError("--whole-legs-collide applies to the rigid model only (the point-mass spider's ground "
-                         "touches every point).")
     return settings
 
 
@@ -373,8 +366,6 @@ def run_bench(args: Bench) -> list[dict]:
 def run_sweep(args: Sweep) -> dict:
     args.run.join_processes()
     config = sweep.load(args.config, smoke=args.smoke)
-    if args.run.backend != "auto" and config.model != "rigid":
-        raise ValueError("--backend applies to the rigid model only.")
     options = args.run.options
     if args.smoke:
         options = dataclasses.replace(options, validate_s=sweep.SMOKE["validate_s"])
@@ -444,7 +435,7 @@ def parse(argv: list[str]) -> Command | str:
 
 
 FLAG_FIELDS = tuple(f.name for f in dataclasses.fields(AnnealConfig)) + tuple(
-    f.name for f in dataclasses.fields(Conditions)) + ("whole_legs_collide",) + PHYSICS_FLAGS
+    f.name for f in dataclasses.fields(Conditions)) + ("whole_legs_collide", "backend") + PHYSICS_FLAGS
 """Settings whose messages start with their field name; the command line says their flag instead."""
 
 
@@ -475,8 +466,6 @@ def main(argv: list[str] | None = None) -> int:
         elif isinstance(command, Sweep):
             run_sweep(command)
         elif isinstance(command, Study):
-            if command.backend != "auto" and studies.load(command.config).model != "rigid":
-                raise ValueError("--backend applies to the rigid model only.")
             config = studies.load(command.config, command.smoke, command.backend, command.chains, command.iterations)
             studies.run_study(config, command.out, command.backend, command.progress, command.overwrite)
         elif isinstance(command, Bench):

@@ -164,10 +164,9 @@ def model_for_controls(model: SpiderModel, controls: str) -> SpiderModel:
 
 
 def load_model(name: str, backend: str = "auto", **settings) -> SpiderModel:
-    """``models.load`` with a simulator choice that only the rigid spider has (``auto``: its default)."""
+    """``models.load`` with a simulator choice (``auto``: the model's default; a model without simulators to choose
+    from refuses any other in one sentence)."""
     if backend != "auto":
-        if models.check_name(name) != "rigid":
-            raise ValueError(f"--backend applies to the rigid model only, not {name}.")
         settings["backend"] = backend
     return models.load(name, **settings)
 
@@ -197,10 +196,10 @@ def optimizer_config(optimizer: str, model: SpiderModel, chains: int, annealing:
     if learning_rate is not None:
         shared["learning_rate"] = learning_rate
     if optimizer == "gradient":
-        if model.name == "rigid":
-            raise ValueError("--optimizer gradient needs gradients through the physics, which only the pointmass "
-                             "model gives: MuJoCo C has none, and MJX's constraint solver blocks reverse mode "
-                             "(a while_loop; with one iteration its line search returns NaN gradients).")
+        if not model.capabilities.differentiable:
+            having = [name for name in models.NAMES if models.capabilities(name).differentiable]
+            raise ValueError(f"--optimizer gradient needs gradients through the physics, which only the "
+                             f"{' and '.join(having)} model gives: {model.capabilities.missing['gradients']}.")
         return GradientConfig(**shared)
     optimizers.module(optimizer)  # an unknown name is refused here
     if chains % population_size:

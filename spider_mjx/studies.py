@@ -142,8 +142,10 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
     model = raw.get("model", "pointmass")
     if model not in models.NAMES:
         raise ValueError(f"study config key 'model' must be one of {', '.join(models.NAMES)}, got {model!r}.")
-    if study == "righting" and model != "rigid":
-        raise ValueError("a righting study needs model = \"rigid\": the point-mass spider's body cannot pitch or roll.")
+    if study == "righting" and set(models.capabilities(model).start_poses) == {"upright"}:
+        can = [name for name in models.NAMES if set(models.capabilities(name).start_poses) != {"upright"}]
+        raise ValueError(f"a righting study needs model = {' or '.join(map(repr, can))}: "
+                         f"{models.capabilities(model).missing['start_pose']}.")
     given = {"chains": chains, "iterations": iterations}
     for flag, value in given.items():
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):

@@ -197,3 +197,38 @@ def test_the_library_imports_without_the_cli_library(module):
                          env={"JAX_PLATFORMS": "cpu", "PATH": ""})
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def name_branches(path: Path, names: set[str]):
+    """Comparisons of a model or simulator (``backend``) with one of ``names``: ``model.name == "rigid"``,
+    ``backend != "mjx"``, ``args.model in ("pointmass", "rigid")``."""
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Compare):
+            continue
+        operands = [node.left, *node.comparators]
+        named = [o for o in operands if isinstance(o, ast.Constant) and o.value in names
+                 or isinstance(o, (ast.Tuple, ast.List, ast.Set)) and any(
+                     isinstance(e, ast.Constant) and e.value in names for e in o.elts)]
+        asked = [o for o in operands if o not in named and re.search(r"model|backend", ast.unparse(o))]
+        if named and asked:
+            yield f"{shown(path)}:{node.lineno}: {ast.unparse(node)}"
+
+
+def test_no_model_or_simulator_name_is_branched_on_outside_the_models():
+    # Who can do what is the model's to say (models.capabilities, the model's methods), not a test of its name.
+    from spider_mjx import models
+    from spider_mjx.models import rigid
+
+    names = set(models.NAMES) | set(models.RENAMED) | set(rigid.BACKENDS)
+    sources = [p for p in PACKAGE.rglob("*.py") if "models" not in p.relative_to(PACKAGE).parts]
+    sources += [*(ROOT / "experiments").glob("*.py"), *(ROOT / "notebooks").glob("*.py")]
+    problems = [p for f in sorted(sources) for p in name_branches(f, names)]
+    assert not problems, "\n".join(problems)
+
+
+def test_a_name_branch_is_found(tmp_path):
+    sample = tmp_path / "sample.py"
+    sample.write_text('if model.name == "rigid": pass\nif backend != "mjx": pass\nif args.model in ("pointmass",): pass\n'
+                      'if "rigid" in groups: pass\nif backend != "auto": pass\n')
+    assert len(list(name_branches(sample, {"rigid", "pointmass", "mjx"}))) == 3

@@ -9,14 +9,15 @@ from __future__ import annotations
 import dataclasses
 
 from spider_mjx.models import pointmass, rigid
-from spider_mjx.models.contract import Drawing, SpiderModel, Trajectory
+from spider_mjx.models.contract import Capabilities, Drawing, SpiderModel, Trajectory
 
 _REGISTRY = {"pointmass": pointmass, "rigid": rigid}
 NAMES = tuple(_REGISTRY)
 RENAMED = {"mjx": "rigid"}
 """Names the models had before, and what they are called now."""
 
-__all__ = ["NAMES", "RENAMED", "Drawing", "SpiderModel", "Trajectory", "check_name", "default_preset", "load", "load_saved", "presets", "variant"]
+__all__ = ["NAMES", "RENAMED", "Capabilities", "Drawing", "SpiderModel", "Trajectory", "capabilities", "check_name",
+           "check_settings", "default_preset", "load", "load_saved", "presets", "variant"]
 SETTINGS_BEFORE_WARMUP = {"warmup_s": 0.0}
 """Settings a run directory's config.json lacks when it was written before they existed: what its run used (each
 model's ``SETTINGS_OF_EARLIER_RUNS`` adds its own)."""
@@ -32,7 +33,27 @@ def check_name(name: str) -> str:
     return name
 
 
+def capabilities(name: str) -> Capabilities:
+    """What the model ``name`` can do: its simulators, settings, start poses, gradients."""
+    return _REGISTRY[check_name(name)].CAPABILITIES
+
+
+def check_settings(name: str, settings) -> None:
+    """One sentence for a setting that only other models take (naming them, and why this one has none)."""
+    mine = capabilities(name)
+    for key in settings:
+        if key in mine.setting_names:
+            continue
+        others = [other for other in NAMES if key in capabilities(other).setting_names]
+        if others:
+            why = mine.missing.get(key)
+            raise ValueError(f"{key} applies to the {' and '.join(others)} model only, not {name}"
+                             f"{f' ({why})' if why else ''}.")
+
+
 def load(name: str, **overrides) -> SpiderModel:
+    """The model ``name`` with settings of its config replaced (one sentence for one it does not take)."""
+    check_settings(name, overrides)
     return _REGISTRY[check_name(name)].load(**overrides)
 
 

@@ -166,6 +166,32 @@ class Conditions:
         return np.array([leg not in self.disabled_legs for leg in LEG_NAMES])
 
 
+@dataclasses.dataclass(frozen=True)
+class Capabilities:
+    """What a model can do, known before one is built (``models.capabilities(name)``): the command line, the
+    population, studies and experiments ask it instead of testing the model's name."""
+
+    noun: str
+    """What the model is called in a sentence ("point-mass spider")."""
+    settings: type
+    """Its config dataclass: every setting it takes (a ``ScoredWindow`` and a ``Conditions``)."""
+    simulators: tuple[str, ...] = ()
+    """The ``backend`` values it can run on besides ``auto`` (none: its own JAX physics alone)."""
+    differentiable: bool = False
+    """Whether gradients flow through its physics (the ``gradient`` optimizer needs them)."""
+    start_poses: tuple[str, ...] = ("upright",)
+    leg_losses: tuple[str, ...] = LEG_LOSSES
+    terrains: tuple[str, ...] = terrain.KINDS
+    posture: bool = False
+    """Whether its tables can start with a set-point angle per motor (``controls = "posture"``)."""
+    missing: dict[str, str] = dataclasses.field(default_factory=dict)
+    """Why it lacks a setting or capability that another model has, by name (one clause)."""
+
+    @property
+    def setting_names(self) -> frozenset[str]:
+        return frozenset(f.name for f in dataclasses.fields(self.settings))
+
+
 def settings_from_json(overrides: dict) -> dict:
     """Model settings read back from JSON, where tuples arrive as lists."""
     return {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
@@ -247,6 +273,7 @@ class SpiderModel(Protocol):
     posture_limit_rad: float | None  # the largest posture angle of a table's first column (None: tables have none)
     drawing: Drawing
 
+    capabilities: Capabilities  # what it can do (its module's CAPABILITIES)
     period_ticks: int  # ticks of one control period (the table's cycle)
     reference_simulator: dict  # settings that re-simulate it in an independent simulator ({} when it has none)
 
@@ -258,6 +285,10 @@ class SpiderModel(Protocol):
 
     def trajectory(self, table, seconds: float | None = None) -> Trajectory:
         """Replay one table (``seconds`` replacing the scored duration)."""
+
+    def batch_input(self, controls_batch):
+        """A batch as its simulator reads it without a copy (a device array for JAX physics, host arrays for
+        simulators outside JAX): what a timing of ``evaluate`` passes."""
 
 
 def check_controls(model, controls, batched: bool = True, unit: str = "") -> np.ndarray:

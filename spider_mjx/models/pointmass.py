@@ -86,7 +86,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from spider_mjx import batching, controls, sharding
-from spider_mjx.models.contract import (Conditions, Drawing, ScoredWindow, Trajectory, check_controls, disabled_look,
+from spider_mjx.models.contract import (Capabilities, Conditions, Drawing, ScoredWindow, Trajectory, check_controls, disabled_look,
                                         in_heading_frame, settings_from_json, yaw_quaternion)
 from spider_mjx.legs import LEG_NAMES, N_LEGS
 from spider_mjx.objective import Weights
@@ -672,6 +672,15 @@ SETTINGS_OF_EARLIER_RUNS: dict = {}
 """Settings a run directory's config.json lacks when it was written before they existed (none of this model's)."""
 DEFAULT_CONTROLS = "fourier:3"
 """What `spider-mjx anneal` searches unless --controls says otherwise: three Fourier harmonics per muscle: the best measured with the default annealer (docs/baselines.md)."""
+NO_CONTACT_SOLVER = "the point-mass spider has no contact solver"
+CAPABILITIES = Capabilities(
+    noun="point-mass spider", settings=PointMassConfig, simulators=(), differentiable=True, posture=False,
+    missing={"backend": "its physics is its own JAX code", "solver_iterations": NO_CONTACT_SOLVER,
+             "line_search_iterations": NO_CONTACT_SOLVER, "cone": NO_CONTACT_SOLVER, "integrator": NO_CONTACT_SOLVER,
+             "foot_tips": "its feet are points", "whole_legs_collide": "the point-mass spider's ground touches every point",
+             "posture": "its muscles hold no set-point angle",
+             "start_pose": "the point-mass spider's body cannot pitch or roll"})
+"""Experiment I: its own JAX physics, differentiable; it starts upright (its body cannot pitch or roll)."""
 FOOT_POINTS = LEG_POINT_CHAINS[:, -1]
 BODY_RGBA = (0.35, 0.25, 0.2, 1.0)
 LEG_RGBA = (0.45, 0.3, 0.2, 1.0)
@@ -700,6 +709,7 @@ class PointMassSpider:
     default_preset = DEFAULT_PRESET
     default_controls = DEFAULT_CONTROLS
     posture_limit_rad = None
+    capabilities = CAPABILITIES
 
     def __init__(self, config: PointMassConfig):
         self.config = config
@@ -756,6 +766,10 @@ class PointMassSpider:
         return Trajectory(time_s=self.config.tick_end_s,
                           body_position_m=positions[:, 0], body_quaternion=yaw_quaternion(extra["heading"]),
                           feet_m=feet, foot_contact=self.on_ground(feet), points_m=positions, extra=extra)
+
+    def batch_input(self, controls_batch):
+        """A batch as the JAX physics reads it: a device array."""
+        return jnp.asarray(controls_batch)
 
     def on_ground(self, feet_m) -> np.ndarray:
         """(..., 8) bool from (..., 8, 3) foot positions: on or below the ground, and not amputated."""

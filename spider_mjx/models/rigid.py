@@ -67,7 +67,7 @@ from mujoco import rollout as mj_rollout
 
 from spider_mjx import controls
 from spider_mjx import terrain
-from spider_mjx.models.contract import (TERM_NAMES, Conditions, Drawing, ScoredWindow, Trajectory,
+from spider_mjx.models.contract import (START_POSES, TERM_NAMES, Capabilities, Conditions, Drawing, ScoredWindow, Trajectory,
                                         check_controls, disabled_look, in_heading_frame, period_spread,
                                         quaternion_yaw, settings_from_json, up_component, yaw_quaternion)
 from spider_mjx.legs import LEG_NAMES, TETRAPOD_B, is_left
@@ -479,6 +479,14 @@ DEFAULT_CONTROLS = "zero-mean"
 every set point returns each period (docs/results.md compares them with the paper's raw tables and with postures)."""
 
 
+CAPABILITIES = Capabilities(
+    noun="rigid spider", settings=RigidConfig, simulators=BACKENDS, differentiable=False, start_poses=START_POSES,
+    posture=True,
+    missing={"gradients": "MuJoCo C has none, and MJX's constraint solver blocks reverse mode (a while_loop; with "
+                          "one iteration its line search returns NaN gradients)"})
+"""Experiment II: MJX, MuJoCo C or MuJoCo Warp; any start pose; no gradients through its contacts."""
+
+
 class RigidSpider:
     """The Experiment II model; see the module docstring."""
 
@@ -486,6 +494,7 @@ class RigidSpider:
     presets = PRESETS
     default_preset = DEFAULT_PRESET
     default_controls = DEFAULT_CONTROLS
+    capabilities = CAPABILITIES
 
     def __init__(self, config: RigidConfig):
         backend = default_backend() if config.backend == "auto" else config.backend
@@ -613,6 +622,10 @@ class RigidSpider:
         if self.backend == "mjx":
             return self._mjx["jit_terms"](jnp.asarray(tables), self._start)
         return self._host_terms(np.asarray(tables))
+
+    def batch_input(self, controls_batch):
+        """A batch as its simulator reads it: a device array for MJX, host arrays for MuJoCo C and Warp."""
+        return jnp.asarray(controls_batch) if self.backend == "mjx" else np.asarray(controls_batch)
 
     def on_ground(self, feet_m) -> np.ndarray:
         """(..., 8) bool from (..., 8, 3) foot tips: within 2 mm of touching the ground under them, and not amputated."""
