@@ -198,7 +198,7 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
     rigid_settings = dict(rigid_settings or {})
     RigidConfig(**rigid_settings)  # a bad setting is one sentence before anything is written or compiled
     if out is not None:
-        files.check_writable(Path(out), "--out", create_folder=True)  # before any row runs
+        files.check_writable(Path(out), "`out`", create_folder=True)  # before any row runs
     gpu = any(d.platform == "gpu" for d in jax.devices())
     threads = os.cpu_count() or 1
     if smoke:

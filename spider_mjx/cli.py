@@ -445,7 +445,9 @@ def flag(name: str) -> str:
 
 
 def as_flags(message: str) -> str:
-    """A sentence that starts with a setting's field name (``step_tails must ...``) names its flag instead."""
+    """A library sentence in the command line's words: a setting's field name in backticks (```micro_batch```), or
+    one that starts the sentence (``step_tails must ...``), becomes its flag."""
+    message = re.sub(r"`([a-z][a-z0-9_]*)`", lambda m: flag(m.group(1)), message)
     for name in FLAG_FIELDS:
         if re.match(rf"{name}\b(?!-)", message):
             return flag(name) + message[len(name):]
@@ -471,7 +473,8 @@ def main(argv: list[str] | None = None) -> int:
         elif isinstance(command, Bench):
             run_bench(command)
     except experiment.RunInterrupted as err:
-        print(f"spider-mjx: {err}", file=sys.stderr)
+        again = "the same command" if isinstance(command, Study) else f"`spider-mjx anneal --resume {err.run_dir}`"
+        print(f"spider-mjx: {as_flags(str(err))}: continue with {again}.", file=sys.stderr)
         return 130  # the shell's code for a command stopped by Ctrl-C (128 + SIGINT)
     except files.WriteFailed as err:
         print(f"spider-mjx: error: {err}; the run stopped with its last good checkpoint and results kept: once the "

@@ -148,19 +148,19 @@ def parse(spec: str, table_shape: tuple[int, int], low: float, high: float,
         return Controls(table_shape, low, high, kind=spec)
     if spec == "posture":
         if posture_limit is None:
-            raise ValueError("--controls posture needs a spider whose motors hold a set-point angle (the rigid "
+            raise ValueError("`controls` posture needs a spider whose motors hold a set-point angle (the rigid "
                              "spider's posture setting).")
         if table_shape[1] < 3:
-            raise ValueError(f"--controls posture needs a posture column and at least 2 values per cycle, "
+            raise ValueError(f"`controls` posture needs a posture column and at least 2 values per cycle, "
                              f"got tables of {table_shape[1]} columns.")
         return Controls(table_shape, low, high, kind="posture", posture_limit=float(posture_limit))
     match = re.fullmatch(r"fourier:(\d+)", spec)
     if not match:
-        raise ValueError(f"--controls must be table, zero-mean, posture or fourier:K (K harmonics per control "
+        raise ValueError(f"`controls` must be table, zero-mean, posture or fourier:K (K harmonics per control "
                          f"function), got {spec!r}.")
     harmonics, values = int(match.group(1)), table_shape[1]
     if not 1 <= harmonics or 2 * harmonics + 1 > values:
-        raise ValueError(f"--controls fourier:{harmonics} needs 1 <= K and 2K + 1 <= {values} (the table's values per "
+        raise ValueError(f"`controls` fourier:{harmonics} needs 1 <= K and 2K + 1 <= {values} (the table's values per "
                          f"cycle), so K <= {(values - 1) // 2}.")
     return Controls(table_shape, low, high, harmonics, kind="fourier")
 

@@ -100,9 +100,9 @@ class RunOptions:
 
     def __post_init__(self):
         if self.checkpoint_every <= 0 or self.replays < 0 or self.rerun_chains < 0 or self.top <= 0:
-            raise ValueError("--checkpoint-every and --top must be positive; --replays and --rerun-chains >= 0.")
+            raise ValueError("`checkpoint_every` and `top` must be positive; `replays` and `rerun_chains` >= 0.")
         if self.micro_batch < 0:
-            raise ValueError("--micro-batch must be >= 0 (0 chooses automatically).")
+            raise ValueError("`micro_batch` must be >= 0 (0 chooses automatically).")
         self.validation  # refuses a bad validation setting
 
     @property
@@ -116,14 +116,18 @@ INITIAL_CONTROLS = "initial_controls.npz"
 
 
 class RunInterrupted(Exception):
-    """Ctrl-C stopped a run; the message says which checkpoint is kept and how to continue."""
+    """Ctrl-C stopped a run; the message says which checkpoint is kept, ``run_dir`` which run resumes from it."""
+
+    def __init__(self, message: str, run_dir: Path):
+        super().__init__(message)
+        self.run_dir = Path(run_dir)
 
 
 def check_micro_batch(micro_batch: int | None, chains: int) -> None:
     share, devices = sharding.device_share(chains), jax.device_count()
     if micro_batch and share % micro_batch:
         each = f" each of the {devices} devices evaluates" if devices > 1 else ""
-        raise ValueError(f"--micro-batch {micro_batch} does not divide the {share} chains{each}.")
+        raise ValueError(f"`micro_batch` {micro_batch} does not divide the {share} chains{each}.")
 
 
 def validated_cells(row: dict) -> dict:
@@ -270,7 +274,7 @@ class Run:
             what = "objective had other terms" if set(state.best_aux) != set(TERM_NAMES) else \
                 f"optimizer state had no {missing[0]}"
             raise ValueError(f"{out} was made by an earlier spider_mjx whose {what}: it can be replayed and validated "
-                             f"(`spider-mjx replay {out} --validate`), not resumed.")
+                             f"(`validate`), not resumed.")
         report(f"resuming {out} from {used.name} at iteration {int(state.iteration)} of {population.config.iterations}")
         return cls(population, out, options, state, history, report)
 
@@ -324,12 +328,11 @@ class Run:
         except KeyboardInterrupt:
             if any(leaf.is_deleted() for leaf in jax.tree.leaves(last["state"]) if isinstance(leaf, jax.Array)):
                 # Stopped inside a chunk, whose input state was donated to it: the checkpoint on disk stays.
-                raise RunInterrupted(f"interrupted inside a chunk; the last periodic checkpoint (--checkpoint-every "
-                                     f"{options.checkpoint_every}) is kept: continue with "
-                                     f"`spider-mjx anneal --resume {out}`.") from None
+                raise RunInterrupted(f"interrupted inside a chunk; the last periodic checkpoint (`checkpoint_every` "
+                                     f"{options.checkpoint_every}) is kept", out) from None
             runs.save_checkpoint(out, last["state"], stacked(self.history), population.optimizer)
-            raise RunInterrupted(f"interrupted at iteration {int(last['state'].iteration)}; the checkpoint is saved: "
-                                 f"continue with `spider-mjx anneal --resume {out}`.") from None
+            raise RunInterrupted(f"interrupted at iteration {int(last['state'].iteration)}; the checkpoint is saved",
+                                 out) from None
         runs.save_checkpoint(out, result.state, stacked(self.history), population.optimizer)
         self.wall_time_s = time.perf_counter() - started
         return result
@@ -471,15 +474,15 @@ class VideoRequest:
         """One sentence for a video that cannot be written, before anything is simulated."""
         mp4 = Path(self.path)
         if mp4.suffix.lower() != ".mp4":
-            raise ValueError(f"--mp4 must name a .mp4 file, got {mp4}.")
+            raise ValueError(f"`mp4` must name a .mp4 file, got {mp4}.")
         if not mp4.parent.is_dir():
-            raise ValueError(f"the folder of --mp4 does not exist: {mp4.parent}.")
-        files.check_writable(mp4, "--mp4")
-        for name, value in (("--width", self.width), ("--height", self.height)):
+            raise ValueError(f"the folder of `mp4` does not exist: {mp4.parent}.")
+        files.check_writable(mp4, "`mp4`")
+        for name, value in (("`width`", self.width), ("`height`", self.height)):
             if not (16 <= value <= 4096 and value % 2 == 0):
                 raise ValueError(f"{name} must be an even number of pixels in [16, 4096], got {value}.")
         if not 1 <= self.fps <= 240:
-            raise ValueError(f"--fps must lie in [1, 240], got {self.fps}.")
+            raise ValueError(f"`fps` must lie in [1, 240], got {self.fps}.")
         try:
             video.check_available(self.width, self.height)
         except video.VideoUnavailable as err:
@@ -492,8 +495,8 @@ def finished_run(run_dir: Path) -> tuple[dict, np.lib.npyio.NpzFile]:
     if not (run_dir / "config.json").is_file():
         raise FileNotFoundError(f"{run_dir / 'config.json'} does not exist; is {run_dir} a run directory?")
     if not (run_dir / "best_controls.npz").is_file():
-        raise FileNotFoundError(f"{run_dir} has no results yet (no best_controls.npz): finish it with "
-                                f"`spider-mjx anneal --resume {run_dir}`, then replay it.")
+        raise FileNotFoundError(f"{run_dir} has no results yet (no best_controls.npz): finish it (`resume` "
+                                f"{run_dir}), then replay it.")
     saved = runs.read_npz(run_dir / "best_controls.npz", run_dir, ("controls", "best_energy"))
     controls, energy = saved["controls"], saved["best_energy"]
     if controls.ndim < 2 or energy.shape != controls.shape[:1] or not np.issubdtype(controls.dtype, np.floating):
@@ -522,7 +525,7 @@ def population_of(run_dir: Path, saved: dict | None = None) -> Population:
     return population
 
 
-def warm_start(population: Population, run_dir: Path, flag: str = "--init-from") -> Population:
+def warm_start(population: Population, run_dir: Path) -> Population:
     """``population`` with every chain starting from the best controls of the finished run in ``run_dir``: of the
     chains of the same objective setting (label) where that run has them, else of its best chain.
 
@@ -532,26 +535,26 @@ def warm_start(population: Population, run_dir: Path, flag: str = "--init-from")
     try:
         saved_config, saved = finished_run(run_dir)
     except FileNotFoundError as err:
-        raise ValueError(f"{flag} {run_dir}: {err}") from None
+        raise ValueError(f"`init_from` {run_dir}: {err}") from None
     model = population.model
     source = models.RENAMED.get(saved_config["model"], saved_config["model"])
     if source != model.name:
-        raise ValueError(f"{flag} {run_dir} is a run of the {source} spider; this run is of the {model.name} spider.")
+        raise ValueError(f"`init_from` {run_dir} is a run of the {source} spider; this run is of the {model.name} spider.")
     controls = saved_config.get("controls", "table")
     if controls != population.controls:
-        raise ValueError(f"{flag} {run_dir} searched --controls {controls}; this run searches --controls "
+        raise ValueError(f"`init_from` {run_dir} searched `controls` {controls}; this run searches `controls` "
                          f"{population.controls}: give the same.")
     if population.search_space.searches_table:
         searched = np.asarray(saved["controls"], np.float32)
         if searched.shape[1:] != model.control_shape:
-            raise ValueError(f"{flag} {run_dir} has control tables of shape {searched.shape[1:]}; this run's are "
+            raise ValueError(f"`init_from` {run_dir} has control tables of shape {searched.shape[1:]}; this run's are "
                              f"{model.control_shape}.")
         searched = searched.reshape(len(searched), -1)
     else:
         searched = np.asarray(saved["coefficients"], np.float32)
     low, high = population.search_space.bounds()
     if searched.shape[1] != len(low) or np.any(searched < low) or np.any(searched > high):
-        raise ValueError(f"{flag} {run_dir}: its controls do not lie in this run's box of {population.controls}.")
+        raise ValueError(f"`init_from` {run_dir}: its controls do not lie in this run's box of {population.controls}.")
     energy, labels = np.asarray(saved["best_energy"]), list(saved_config["chain_labels"])
     overall = int(np.argmin(energy))
 
@@ -572,8 +575,8 @@ def validate_run(run_dir: Path, config: validation.ValidationConfig = validation
     population = Population.from_resolved(saved_config)
     config.check(population.model, population.chains_per_setting)
     if not config.count(population.chains_per_setting):
-        raise ValueError("--validate-chains 0 validates nothing.")
-    files.check_writable(run_dir / "validation.json", "--validate (into the run directory)")
+        raise ValueError("`validate_chains` 0 validates nothing.")
+    files.check_writable(run_dir / "validation.json", "`validate` (into the run directory)")
     validated = validate_best(population, saved["best_energy"], saved["controls"], config, report)
     rows = [{"chain": r["chain"], **validated_cells(r)} for r in validated["chains"]]
     report(format_table(rows, [Column("chain", "chain", "{:d}"), *VALIDATED_COLUMNS]))
@@ -590,18 +593,18 @@ def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None
     ``footfall``, also draw the chain's footfall diagram over the scored window into that PNG."""
     run_dir = Path(run_dir)
     if seconds is not None and not seconds > 0:
-        raise ValueError(f"--seconds must be positive, got {seconds:g}.")
+        raise ValueError(f"`seconds` must be positive, got {seconds:g}.")
     saved_config, saved = finished_run(run_dir)
     controls, best_energy = saved["controls"], saved["best_energy"]
     chain = int(np.argmin(best_energy)) if chain is None else chain
     if not 0 <= chain < controls.shape[0]:
-        raise ValueError(f"--chain must lie in [0, {controls.shape[0] - 1}], got {chain}.")
+        raise ValueError(f"`chain` must lie in [0, {controls.shape[0] - 1}], got {chain}.")
     if mp4 is not None:
         mp4.check()
     if footfall is not None:
-        files.check_writable(footfall, "--footfall")
+        files.check_writable(footfall, "`footfall`")
     if rerun == "save":
-        files.check_writable(run_dir / "replay.rrd", "--rerun save (into the run directory)")
+        files.check_writable(run_dir / "replay.rrd", "`rerun` save (into the run directory)")
     model = models.load_saved(saved_config, **({} if seconds is None else {"duration_s": seconds}))
     report(f"chain {chain} of {run_dir} ({saved_config['chain_labels'][chain]}), {model.config.duration_s:g} s scored "
            f"after {model.config.settle_s:g} s settling and {model.config.warmup_s:g} s warm-up:")

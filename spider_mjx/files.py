@@ -102,11 +102,11 @@ def jsonable(obj):
     raise TypeError(f"cannot write {type(obj).__name__} to JSON")
 
 
-def refuse_below_a_file(path: Path, flag: str) -> None:
-    """One sentence naming ``flag`` if a folder above ``path`` is a file (nothing can be made below it)."""
+def refuse_below_a_file(path: Path, what: str) -> None:
+    """One sentence naming ``what`` (the setting that gave the path) if a folder above ``path`` is a file (nothing can be made below it)."""
     blocking = next((p for p in path.parents if p.exists() and not p.is_dir()), None)
     if blocking is not None:
-        raise ValueError(f"{flag} {path} lies below {blocking}, which is a file.")
+        raise ValueError(f"{what} {path} lies below {blocking}, which is a file.")
 
 
 def probe(folder: Path, what: str) -> None:
@@ -120,18 +120,18 @@ def probe(folder: Path, what: str) -> None:
         raise ValueError(f"{what}: no file can be written in {folder}: {(err.strerror or str(err)).lower()}.") from None
 
 
-def check_writable(path: Path, flag: str, create_folder: bool = False) -> None:
-    """One sentence naming ``flag`` unless a file can be created at ``path``: its folder exists (or, with
+def check_writable(path: Path, what: str, create_folder: bool = False) -> None:
+    """One sentence naming ``what`` (the setting that gave the path) unless a file can be created at ``path``: its folder exists (or, with
     ``create_folder``, can be made) and a probe file can be written in it and removed."""
     parent = Path(path).parent
-    refuse_below_a_file(Path(path), flag)
+    refuse_below_a_file(Path(path), what)
     if create_folder and not parent.exists():
         try:
             parent.mkdir(parents=True)
         except OSError as err:
-            raise ValueError(f"{flag} {path}: the folder {parent} cannot be created: {err.strerror.lower()}.") from None
+            raise ValueError(f"{what} {path}: the folder {parent} cannot be created: {err.strerror.lower()}.") from None
     if not parent.is_dir():
-        raise ValueError(f"{flag} {path}: the folder {parent} does not exist.")
+        raise ValueError(f"{what} {path}: the folder {parent} does not exist.")
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise ValueError(f"{flag} {path}: the folder {parent} is not writable.")
-    probe(parent, f"{flag} {path}")
+        raise ValueError(f"{what} {path}: the folder {parent} is not writable.")
+    probe(parent, f"{what} {path}")

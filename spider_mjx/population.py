@@ -113,7 +113,7 @@ class Population:
         if isinstance(config, AnnealConfig) and not self.search_space.table_kernels:
             moves = [n for n in config.mixture.names if n.endswith(("bump", "shift"))]
             if moves:
-                raise ValueError(f"--proposal kernel {moves[0]} changes the values of a table, but --controls "
+                raise ValueError(f"`proposal` kernel {moves[0]} changes the values of a table, but `controls` "
                                  f"{self.controls} searches other coordinates: use the values or function kernels.")
         if isinstance(config, AnnealConfig):
             for name in ("cooling_factor", "initial_temperature"):
@@ -158,7 +158,7 @@ def model_for_controls(model: SpiderModel, controls: str) -> SpiderModel:
     if not needs_posture(controls) or model.posture_limit_rad is not None:
         return model
     if "posture" not in {f.name for f in dataclasses.fields(model.config)}:
-        raise ValueError(f"--controls posture needs a spider whose motors hold a set-point angle (the rigid spider), "
+        raise ValueError(f"`controls` posture needs a spider whose motors hold a set-point angle (the rigid spider), "
                          f"not {model.name}.")
     return models.variant(model, posture=True)
 
@@ -198,12 +198,12 @@ def optimizer_config(optimizer: str, model: SpiderModel, chains: int, annealing:
     if optimizer == "gradient":
         if not model.capabilities.differentiable:
             having = [name for name in models.NAMES if models.capabilities(name).differentiable]
-            raise ValueError(f"--optimizer gradient needs gradients through the physics, which only the "
+            raise ValueError(f"`optimizer` gradient needs gradients through the physics, which only the "
                              f"{' and '.join(having)} model gives: {model.capabilities.missing['gradients']}.")
         return GradientConfig(**shared)
     optimizers.module(optimizer)  # an unknown name is refused here
     if chains % population_size:
-        raise ValueError(f"--chains {chains} must be a multiple of --population-size {population_size} "
+        raise ValueError(f"`chains` {chains} must be a multiple of `population_size` {population_size} "
                          "(consecutive chains form one strategy).")
     return EvolutionConfig(**shared, algorithm=optimizer, population_size=population_size, std_init=std_init)
 
@@ -215,7 +215,7 @@ def anneal_population(model: SpiderModel, weights: objective.Weights, chains: in
     config from ``optimizer_config``; ``controls`` is what the optimizer searches (``table`` or ``fourier:K``; None:
     the model's ``default_controls``)."""
     if chains <= 0:
-        raise ValueError("--chains must be positive.")
+        raise ValueError("`chains` must be positive.")
     controls = controls if controls is not None else model.default_controls
     config = config if config is not None else optimizer_config(optimizer, model, chains)
     return Population("anneal", model, config, objective.weight_matrix(weights, chains), [weights.label()] * chains,

@@ -33,20 +33,20 @@ def prepare(out: Path, overwrite: bool, report=print) -> Path:
     if not sharding.is_writer():
         return out
     if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out} exists and is not a directory.")
+        raise ValueError(f"`out` {out} exists and is not a directory.")
     existed = out.is_dir()
-    files.refuse_below_a_file(out, "--out")
+    files.refuse_below_a_file(out, "`out`")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise ValueError(f"--out {out} cannot be created: {err.strerror.lower()}.") from None
+        raise ValueError(f"`out` {out} cannot be created: {err.strerror.lower()}.") from None
     if not os.access(out, os.W_OK | os.X_OK):
-        raise ValueError(f"--out {out} is not writable.")
-    files.probe(out, f"--out {out}")
+        raise ValueError(f"`out` {out} is not writable.")
+    files.probe(out, f"`out` {out}")
     lock(out, report)
     if existed and any(p.name != LOCK_FILE for p in out.iterdir()) and not overwrite:
         release(out)
-        raise ValueError(f"run directory {out} already exists and is not empty; pass --overwrite or choose another --out.")
+        raise ValueError(f"run directory {out} already exists and is not empty; pass `overwrite` or choose another `out`.")
     return out
 
 
@@ -120,7 +120,7 @@ def lock(out: Path, report=print) -> None:
     try:
         fd = os.open(out / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
     except OSError as err:
-        raise ValueError(f"--out {out}: its lock file cannot be made: {(err.strerror or str(err)).lower()}.") from None
+        raise ValueError(f"`out` {out}: its lock file cannot be made: {(err.strerror or str(err)).lower()}.") from None
     recorded = os.read(fd, 32).decode(errors="replace").strip()
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -128,7 +128,7 @@ def lock(out: Path, report=print) -> None:
         os.close(fd)
         holder = f" (pid {recorded})" if recorded else ""
         raise ValueError(f"run directory {out} is in use by another spider-mjx process{holder}: wait for it to end "
-                         f"or choose another --out.") from None
+                         f"or choose another `out`.") from None
     if recorded.isdigit() and int(recorded) != os.getpid() and not _alive(int(recorded)):
         report(f"{out}: took over the lock of process {recorded}, which ended without releasing it")
     os.ftruncate(fd, 0)

@@ -231,12 +231,12 @@ class Study:
                  overwrite: bool = False, report: Callable[[str], None] = print):
         self.config, self.out, self.backend, self.progress, self.report = config, Path(out), backend, progress, report
         if self.out.exists() and not self.out.is_dir():
-            raise ValueError(f"--out {self.out} is a file, not a study directory.")
-        files.check_writable(self.out / "study.json", "--out", create_folder=True)
+            raise ValueError(f"`out` {self.out} is a file, not a study directory.")
+        files.check_writable(self.out / "study.json", "`out`", create_folder=True)
         saved = self.out / "study_config.json"
         if saved.is_file() and json.loads(saved.read_text()) != _jsonable(config) and not overwrite:
-            raise ValueError(f"{self.out} holds another study (its study_config.json differs): choose another --out, "
-                             "or give --overwrite to start it again.")
+            raise ValueError(f"{self.out} holds another study (its study_config.json differs): choose another `out`, "
+                             "or give `overwrite` to start it again.")
         if overwrite:
             for child in self.out.iterdir():
                 shutil.rmtree(child) if child.is_dir() else child.unlink()

@@ -187,7 +187,7 @@ def population(sweep: SweepConfig, backend: str = "auto") -> Population:
         space = controls.parse(sweep.controls, model.control_shape, model.control_low, model.control_high,
                                model.posture_limit_rad)
     except ValueError as err:
-        raise ValueError(f"sweep config key 'controls': {str(err).removeprefix('--controls ')}") from None
+        raise ValueError(f"sweep config key 'controls': {str(err).removeprefix('`controls` ')}") from None
     return Population("sweep", model, config, weights, labels, sweep.seed, sweep=blocks, controls=space.spec)
 
 

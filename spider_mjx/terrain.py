@@ -122,7 +122,7 @@ def grid() -> tuple[np.ndarray, np.ndarray]:
     return np.meshgrid(np.linspace(x0, x1, columns), np.linspace(y0, y1, rows))
 
 
-def parse(spec: str, flag: str = "--terrain") -> Terrain:
+def parse(spec: str, setting: str = "terrain") -> Terrain:
     """``flat``, ``slope:DEG``, ``steps:HEIGHT_M`` or ``rough:AMPLITUDE_M,SEED``; one sentence for anything else."""
     text = str(spec).strip()
     number = r"([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)"
@@ -131,16 +131,16 @@ def parse(spec: str, flag: str = "--terrain") -> Terrain:
     if match := re.fullmatch(rf"slope:{number}", text):
         degrees = float(match.group(1))
         if not abs(degrees) < 90:
-            raise ValueError(f"{flag} slope:{match.group(1)}: a slope must lie strictly between -90 and 90 degrees.")
+            raise ValueError(f"{setting} slope:{match.group(1)}: a slope must lie strictly between -90 and 90 degrees.")
         return Terrain("slope", slope_deg=degrees)
     if match := re.fullmatch(rf"steps:{number}", text):
         height = float(match.group(1))
         if not height > 0:
-            raise ValueError(f"{flag} steps:{match.group(1)}: the step height must be a positive number of metres.")
+            raise ValueError(f"{setting} steps:{match.group(1)}: the step height must be a positive number of metres.")
         return Terrain("steps", step_height_m=height)
     if match := re.fullmatch(rf"rough:{number},(\d+)", text):
         amplitude = float(match.group(1))
         if not amplitude > 0:
-            raise ValueError(f"{flag} rough:{match.group(1)},...: the amplitude must be a positive number of metres.")
+            raise ValueError(f"{setting} rough:{match.group(1)},...: the amplitude must be a positive number of metres.")
         return Terrain("rough", amplitude_m=amplitude, seed=int(match.group(2)))
-    raise ValueError(f"{flag} must be flat, slope:DEG, steps:HEIGHT_M or rough:AMPLITUDE_M,SEED, got {text!r}.")
+    raise ValueError(f"{setting} must be flat, slope:DEG, steps:HEIGHT_M or rough:AMPLITUDE_M,SEED, got {text!r}.")

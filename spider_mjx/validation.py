@@ -67,12 +67,12 @@ class ValidationConfig:
     def __post_init__(self):
         if self.chains is not None and (isinstance(self.chains, bool) or not isinstance(self.chains, int)
                                         or self.chains < 0):
-            raise ValueError(f"--validate-chains must be an integer >= 0, got {self.chains!r}.")
+            raise ValueError(f"`validate_chains` must be an integer >= 0, got {self.chains!r}.")
         if not (isinstance(self.seconds, (int, float)) and math.isfinite(self.seconds) and self.seconds > 0):
-            raise ValueError(f"--validate-s must be a positive number of seconds, got {self.seconds!r}.")
+            raise ValueError(f"`validate_s` must be a positive number of seconds, got {self.seconds!r}.")
         if not (isinstance(self.straight_rad, (int, float)) and math.isfinite(self.straight_rad)
                 and self.straight_rad > 0):
-            raise ValueError(f"--straight-rad must be a positive angle in radians, got {self.straight_rad!r}.")
+            raise ValueError(f"`straight_rad` must be a positive angle in radians, got {self.straight_rad!r}.")
 
     def count(self, chains_per_setting: int) -> int:
         """How many chains of each setting are validated."""
@@ -81,11 +81,11 @@ class ValidationConfig:
     def check(self, model: SpiderModel, chains_per_setting: int) -> None:
         """One sentence if this validation does not fit the run (before anything is simulated)."""
         if self.chains is not None and self.chains > chains_per_setting:
-            raise ValueError(f"--validate-chains {self.chains} is more than the {chains_per_setting} chains of each "
+            raise ValueError(f"`validate_chains` {self.chains} is more than the {chains_per_setting} chains of each "
                              "objective setting.")
         lead_s = model.config.lead_ticks * model.config.tick_s
         if self.count(chains_per_setting) and lead_s >= self.seconds:
-            raise ValueError(f"the settle phase and warm-up ({lead_s:g} s) are longer than --validate-s "
+            raise ValueError(f"the settle phase and warm-up ({lead_s:g} s) are longer than `validate_s` "
                              f"{self.seconds:g}: validate for longer than the start takes.")
 
 

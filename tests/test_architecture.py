@@ -232,3 +232,27 @@ def test_a_name_branch_is_found(tmp_path):
     sample.write_text('if model.name == "rigid": pass\nif backend != "mjx": pass\nif args.model in ("pointmass",): pass\n'
                       'if "rigid" in groups: pass\nif backend != "auto": pass\n')
     assert len(list(name_branches(sample, {"rigid", "pointmass", "mjx"}))) == 3
+
+
+def flag_strings(path: Path):
+    """String literals other than docstrings that name a command-line flag or command (``--out``,
+    ``spider-mjx anneal``): the library's sentences name settings by their field names."""
+    tree = ast.parse(path.read_text())
+    docstrings = {id(node.value) for node in ast.walk(tree) if isinstance(node, ast.Expr)}
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings
+                and re.search(r"(?<![\w-])--[a-z]|spider-mjx (anneal|sweep|study|replay|bench)", node.value)):
+            yield f"{shown(path)}:{node.lineno}: {node.value[:80]!r}"
+
+
+def test_the_library_speaks_in_field_names_and_only_the_cli_in_flags():
+    sources = [p for p in sorted(PACKAGE.rglob("*.py")) if p != PACKAGE / "cli.py"]
+    problems = [p for f in sources for p in flag_strings(f)]
+    assert not problems, "\n".join(problems)
+
+
+def test_a_flag_in_a_library_sentence_is_found(tmp_path):
+    sample = tmp_path / "sample.py"
+    sample.write_text('"""Run with --out DIR."""\nraise ValueError(f"--chains {n} must be positive")\n'
+                      'raise ValueError("`chains` must be positive")\nhint = "see `spider-mjx anneal --help`"\n')
+    assert len(list(flag_strings(sample))) == 2

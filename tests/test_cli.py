@@ -224,3 +224,15 @@ def test_the_annealer_presets_and_the_flags_given_beside_them():
     changed = cli.annealing_config(cli.parse(argv), cli.typed_options(argv))
     assert changed.resampling == "boltzmann" and changed.proposal == population.PAPER_ANNEALING.proposal
     assert cli.annealing_config(cli.parse(["anneal"])) == population.DEFAULT_ANNEALING
+
+
+@pytest.mark.parametrize("said, shown", [
+    ("`micro_batch` 3 does not divide the 8 chains.", "--micro-batch 3 does not divide the 8 chains."),
+    ("solver_iterations applies to the rigid model only, not pointmass.",
+     "--solver-iterations applies to the rigid model only, not pointmass."),
+    ("run directory runs/x already exists; pass `overwrite` or choose another `out`.",
+     "run directory runs/x already exists; pass --overwrite or choose another --out."),
+    ("chains form one strategy", "chains form one strategy"),  # a plain word stays a word
+])
+def test_the_command_line_says_a_library_sentence_s_settings_as_flags(said, shown):
+    assert cli.as_flags(said) == shown

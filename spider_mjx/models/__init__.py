@@ -26,8 +26,8 @@ model's ``SETTINGS_OF_EARLIER_RUNS`` adds its own)."""
 def check_name(name: str) -> str:
     """``name`` if it names a model, else ValueError in one sentence (naming the new name of an old one)."""
     if name in RENAMED:
-        raise ValueError(f"the model {name!r} is now called {RENAMED[name]!r}: use --model {RENAMED[name]} "
-                         f"(and --backend mjx|mujoco|warp for its simulator).")
+        raise ValueError(f"the model {name!r} is now called {RENAMED[name]!r}: use `model` {RENAMED[name]} "
+                         f"(and `backend` mjx|mujoco|warp for its simulator).")
     if name not in _REGISTRY:
         raise ValueError(f"unknown model {name!r}; choose one of: {', '.join(NAMES)}.")
     return name
