@@ -14,7 +14,6 @@ first period that is within 10% of that median for most gaits is where the trans
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np

@@ -49,7 +49,7 @@ def with_packages(target: str) -> list[str]:
     return [".".join(parts[:i]) for i in range(2, len(parts) + 1)]
 
 
-IMPORTED_WHERE_USED = {"spider_mjx.models.warp_rollout"}
+IMPORTED_WHERE_USED = {"spider_mjx.models.rigid.warp_rollout"}
 """Package modules whose import needs an optional extra (NVIDIA Warp), imported where they are first used."""
 
 

@@ -1,7 +1,5 @@
 """Physics sanity of the point-mass spider, and the contract every model shares."""
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np

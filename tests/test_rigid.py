@@ -1,5 +1,7 @@
 """The rigid-body spider: its MJCF, physics sanity, and agreement of the MJX and MuJoCo C backends."""
 
+import importlib.util
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -156,7 +158,7 @@ def test_bad_settings_refused(monkeypatch):
         models.load("rigid", backend="ode")
     with pytest.raises(ValueError, match="mjx_impl must be one of jax, warp"):
         models.load("rigid", mjx_impl="cuda")
-    monkeypatch.setattr(rigid.importlib.util, "find_spec", lambda name: None)
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: None)
     with pytest.raises(ValueError, match="warp-lang"):
         models.load("rigid", mjx_impl="warp")
     monkeypatch.undo()

@@ -1,5 +1,7 @@
 """The rigid spider's warp backend (the whole evaluation in MuJoCo Warp) and the model levers it is measured with."""
 
+import importlib.util
+
 import mujoco
 import numpy as np
 import pytest
@@ -29,7 +31,7 @@ def test_kernel_sums_give_the_terms_of_the_recorded_steps(warp_and_c):
     warp, _ = warp_and_c
     tables = fidelity_tables(warp)
     terms = warp.evaluate(tables)
-    # The same physics recorded step by step, scored by the records' definitions (rigid._terms).
+    # The same physics recorded step by step, scored by the records' definitions (rigid.terms).
     qpos, sensors = warp.physics_steps(tables)
     records = rigid.tick_records(sensors.astype(np.float64), warp.substeps, warp.layout, warp.dt, np)
     expected = rigid.terms_from_records(records, tables, warp.layout, warp.config, np)
@@ -118,7 +120,7 @@ def test_bad_warp_settings_are_refused(monkeypatch):
         models.load("rigid", integrator="RK4")
     with pytest.raises(ValueError, match="backend='warp' sizes its contacts for the flat floor only"):
         models.load("rigid", backend="warp", terrain="slope:5")
-    monkeypatch.setattr(rigid.importlib.util, "find_spec", lambda name: None)
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: None)
     with pytest.raises(ValueError, match=r"backend='warp' needs NVIDIA Warp: pip install -e '.\[warp\]'"):
         models.load("rigid", backend="warp")
 

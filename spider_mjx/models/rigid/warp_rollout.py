@@ -1,4 +1,4 @@
-"""The rigid spider's evaluation kept inside MuJoCo Warp: the ``warp`` backend of ``rigid.RigidSpider``.
+"""The rigid spider's evaluation kept inside MuJoCo Warp: the kernels of the ``warp`` simulator (``simulators.Warp``).
 
 MuJoCo Warp (vendored in ``mujoco-mjx``, run by NVIDIA Warp, the ``warp-lang`` package) holds one world per
 candidate. An evaluation of a batch copies its tables in once and the terms out once; everything between stays on
@@ -6,7 +6,7 @@ the Warp device:
 
 * every control tick, a kernel writes each world's commands into ``ctrl`` from its table and the tick number, which
   it reads from a device counter (zero while settling, or with ``posture`` each row's angle over the settle phase;
-  then each table value held ``ticks_per_value`` ticks, as ``rigid._control_steps``);
+  then each table value held ``ticks_per_value`` ticks, as ``rigid.terms.control_steps``);
 * MuJoCo Warp then steps the physics ``substeps`` times, a kernel adding each step's motor work to the energy;
 * a kernel folds the tick's sensor readings into per-candidate running sums (``SUM_COLUMNS`` numbers and the forward
   position at the end of each scored control period), and another advances the counter.
@@ -14,7 +14,7 @@ the Warp device:
 On a CUDA device one tick is captured once per batch size as a CUDA graph (Warp's solver then stops iterating as soon
 as every world has converged, through a conditional node) and launched for every tick; on the CPU the same kernels
 run as they are launched. ``terms`` turns the sums into ``contract.TERM_NAMES`` with the definitions of
-``rigid._terms`` (flat ground only); ``physics_steps`` records qpos and every sensor at every physics step instead, for
+``rigid.terms`` (flat ground only); ``physics_steps`` records qpos and every sensor at every physics step instead, for
 replays and for checking the sums against ``rigid.terms_from_records``.
 """
 
@@ -43,7 +43,7 @@ SUM_COLUMNS = 15
 
 @dataclasses.dataclass(frozen=True)
 class Scoring:
-    """What the kernels need of the spider and its window (``rigid.Layout`` and ``RigidConfig``), as plain numbers."""
+    """What the kernels need of the spider and its window (``rigid.mjcf.Layout`` and ``RigidConfig``), as plain numbers."""
 
     substeps: int
     dt_s: float

@@ -1,0 +1,127 @@
+"""The rigid spider's settings (``RigidConfig``) and the names and limits of its MJCF that every part reads."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import math
+from pathlib import Path
+
+import jax
+import mujoco
+
+from spider_mjx.legs import LEG_NAMES
+from spider_mjx.models.contract import Conditions, ScoredWindow
+
+XML_PATH = Path(__file__).parents[1] / "xmls" / "spider.xml"
+MOTOR_NAMES = tuple(f"{leg}_{axis}" for leg in LEG_NAMES for axis in ("yaw", "pitch"))
+ROOT_BODY = "cephalothorax"
+LEG_SEGMENTS = ("femur", "tibia", "tarsus")
+CONTACT_TOLERANCE_M = 0.002
+BACKENDS = ("mjx", "mujoco", "warp")
+MJX_IMPLS = ("jax", "warp")
+FOOT_TIPS = ("capsule", "sphere")
+CONES = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
+INTEGRATORS = {"Euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
+JOINT_LIMIT_RAD = math.radians(30.0)
+"""Every hip joint's range is +-this (the MJCF's ``hip`` class), and so is its motor's set point."""
+POSTURE_SETTLE_MIN_S = JOINT_LIMIT_RAD / math.pi
+"""The shortest settle phase in which a motor at its top rate (pi rad/s) reaches any posture angle."""
+WINDUP_RANGE_RAD = 30.0
+"""The set point's range as the MJCF was read before ``windup`` existed (its actrange, meant in degrees)."""
+SETTINGS_OF_EARLIER_RUNS = {"windup": True}
+"""Settings a run directory's config.json lacks when it was written before they existed: what its run used."""
+
+
+
+def default_backend() -> str:
+    """``mjx`` when jax sees a GPU, else ``mujoco`` (MJX on a CPU is far slower than MuJoCo C)."""
+    return "mjx" if any(d.platform == "gpu" for d in jax.devices()) else "mujoco"
+
+
+@dataclasses.dataclass(frozen=True)
+class RigidConfig(ScoredWindow, Conditions):
+    """Simulation settings of the rigid spider; the body itself lives in the MJCF (``Conditions`` change it: lost
+    legs, terrain, the start pose)."""
+
+    backend: str = "auto"
+    """'mjx', 'mujoco', 'warp' (the whole evaluation in MuJoCo Warp), or 'auto' (mjx on a GPU, mujoco otherwise)."""
+    seconds_per_value: float = 0.25
+    values_per_cycle: int = 4
+    timestep_s: float | None = None
+    """Physics timestep; None keeps the MJCF's (5 ms). Must divide the tick."""
+    solver_iterations: int | None = None
+    """Newton iterations; None keeps the MJCF's."""
+    line_search_iterations: int | None = None
+    foot_tips: str = "capsule"
+    """What of a tarsus touches the ground: the whole 'capsule' (the MJCF's), or only a 'sphere' at its tip."""
+    cone: str | None = None
+    """Friction cone, 'elliptic' or 'pyramidal'; None keeps the MJCF's (elliptic)."""
+    integrator: str | None = None
+    """'Euler' or 'implicitfast'; None keeps the MJCF's (Euler)."""
+    reference_power_w: float = 2.0
+    """Objective reference: about the motor power of a random table (W)."""
+    threads: int | None = None
+    """Threads of the mujoco backend; None uses every CPU."""
+    scan_unroll: int = 1
+    """Physics steps per iteration of the mjx backend's lax.scan: a speed knob that changes float rounding (on a GPU
+    enough to move chaotic gaits, docs/performance.md)."""
+    mjx_impl: str = "jax"
+    """Physics of the mjx backend: 'jax' (MJX's own) or 'warp' (MuJoCo Warp's kernels, through NVIDIA Warp)."""
+    whole_legs_collide: bool = False
+    """Every leg capsule touches the ground, not only the tarsi and the body (a spider on its back rests on its
+    femurs and tibiae: righting needs it)."""
+    posture: bool = False
+    """The controls start every row with a set-point angle (rad) that the motor reaches while the spider settles,
+    and the cycle starts from: (16, 1 + values_per_cycle) (``--controls posture`` searches it)."""
+    windup: bool = False
+    """Set points held within +-30 rad instead of the joint's +-30 degrees: the MJCF as read before this setting
+    (a set point then winds up past the joint's limit), for the run directories made with it."""
+
+    def __post_init__(self):
+        self.check_conditions()
+        for name in ("whole_legs_collide", "posture", "windup"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}.")
+        if self.backend not in BACKENDS + ("auto",):
+            raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, auto; got {self.backend!r}.")
+        if self.mjx_impl not in MJX_IMPLS:
+            raise ValueError(f"mjx_impl must be one of {', '.join(MJX_IMPLS)}; got {self.mjx_impl!r}.")
+        for name, choices in (("foot_tips", FOOT_TIPS), ("cone", CONES), ("integrator", INTEGRATORS)):
+            value = getattr(self, name)
+            if value is not None and value not in choices:
+                raise ValueError(f"{name} must be one of {', '.join(choices)}; got {value!r}.")
+        on_warp = "backend='warp'" if self.backend == "warp" else "mjx_impl='warp'" if self.mjx_impl == "warp" else None
+        if on_warp and self.terrain != "flat":
+            raise ValueError(f"terrain {self.terrain}: {on_warp} sizes its contacts for the flat floor only; "
+                             "use the mjx backend (mjx_impl='jax') or the mujoco backend on other terrain.")
+        if on_warp and importlib.util.find_spec("warp") is None:
+            raise ValueError(f"{on_warp} needs NVIDIA Warp: pip install -e '.[warp]' (the warp-lang package).")
+        self.check_window()
+        for name in ("seconds_per_value", "reference_power_w"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}.")
+        if self.posture and self.settle_s < POSTURE_SETTLE_MIN_S:
+            raise ValueError(f"posture needs settle_s >= {POSTURE_SETTLE_MIN_S:.3g} s (a motor reaches any angle of "
+                             f"its joint's range at its top rate in that time), got {self.settle_s!r}.")
+        ticks_per_value = self.seconds_per_value / self.tick_s
+        if abs(ticks_per_value - round(ticks_per_value)) > 1e-6 or ticks_per_value < 1:
+            raise ValueError("seconds_per_value must be a whole number of ticks.")
+        if self.timestep_s is not None:
+            sub = self.tick_s / self.timestep_s
+            if not self.timestep_s > 0 or abs(sub - round(sub)) > 1e-6:
+                raise ValueError("timestep_s must divide tick_s into a whole number of sub-steps.")
+        for name in ("solver_iterations", "line_search_iterations", "threads", "values_per_cycle", "scan_unroll"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+                raise ValueError(f"{name} must be a positive integer, got {value!r}.")
+
+    @property
+    def ticks_per_value(self) -> int:
+        return int(round(self.seconds_per_value / self.tick_s))
+
+    @property
+    def period_ticks(self) -> int:
+        return self.ticks_per_value * self.values_per_cycle
+

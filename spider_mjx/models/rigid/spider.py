@@ -1,0 +1,158 @@
+"""The rigid spider itself (``RigidSpider``, the model contract of Experiment II), its presets and capabilities."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from spider_mjx.legs import LEG_NAMES
+from spider_mjx.models.contract import START_POSES, Capabilities, Trajectory, check_controls, settings_from_json
+from spider_mjx.models.rigid.config import BACKENDS, JOINT_LIMIT_RAD, MOTOR_NAMES, ROOT_BODY, RigidConfig, default_backend
+from spider_mjx.models.rigid.drawing import drawing, leg_points
+from spider_mjx.models.rigid.mjx import Mjx
+from spider_mjx.models.rigid.simulators import MujocoC, Physics, Simulator, Warp
+from spider_mjx.models.rigid.terms import feet_down, tick_records
+from spider_mjx.objective import Weights
+
+PRESETS = {
+    "ev-only": Weights(velocity=1.0),
+    "ev-lateral": Weights(velocity=1.0, lateral=1.0),
+    "em-ev": Weights(energy=1.0, velocity=1.0),
+    "with-eu": Weights(velocity=1.0, lateral=1.0, smoothness=1.0),
+    "walk": Weights(velocity=1.0, lateral=1.0, heading=3.0, upright=10.0, steadiness=1.0, flight=10.0, support=10.0),
+    "righting": Weights(velocity=0.0, righting=1.0),
+}
+"""The paper's Experiment II settings (section 4.5: velocity only, with the lateral penalty, with energy, with Eu),
+"walk": ev-lateral with penalties on turning, falling, uneven strides, a flight phase and too little support
+(docs/results.md measures it), and
+"righting": the time to right the body and staying upright afterwards (with ``start_pose`` on its back or side)."""
+DEFAULT_PRESET = "walk"
+DEFAULT_CONTROLS = "zero-mean"
+"""What `spider-mjx anneal` searches unless --controls says otherwise: velocity tables whose rows sum to zero, so that
+every set point returns each period (docs/results.md compares them with the paper's raw tables and with postures)."""
+
+
+CAPABILITIES = Capabilities(
+    noun="rigid spider", settings=RigidConfig, simulators=BACKENDS, differentiable=False, start_poses=START_POSES,
+    posture=True,
+    missing={"gradients": "MuJoCo C has none, and MJX's constraint solver blocks reverse mode (a while_loop; with "
+                          "one iteration its line search returns NaN gradients)"})
+"""Experiment II: MJX, MuJoCo C or MuJoCo Warp; any start pose; no gradients through its contacts."""
+
+
+
+SIMULATORS: dict[str, type] = {"mjx": Mjx, "mujoco": MujocoC, "warp": Warp}
+"""The simulator of each backend (``BACKENDS``)."""
+
+
+class RigidSpider:
+    """The Experiment II model; see the package docstring."""
+
+    name = "rigid"
+    presets = PRESETS
+    default_preset = DEFAULT_PRESET
+    default_controls = DEFAULT_CONTROLS
+    capabilities = CAPABILITIES
+
+    def __init__(self, config: RigidConfig):
+        backend = default_backend() if config.backend == "auto" else config.backend
+        self.config = dataclasses.replace(config, backend=backend)
+        self.backend = backend
+        self.physics = Physics.of(self.config)
+        self.mj_model, self.layout = self.physics.mj_model, self.physics.layout
+        self.dt, self.substeps = self.physics.dt, self.physics.substeps
+        self.control_shape = (len(MOTOR_NAMES), int(config.posture) + config.values_per_cycle)
+        self.posture_limit_rad = JOINT_LIMIT_RAD if config.posture else None
+        """The largest posture angle of a control table's first column (None: the tables have no posture)."""
+        self.period_ticks = config.period_ticks
+        # Gaits found in MJX or MuJoCo Warp are checked against MuJoCo C.
+        self.reference_simulator = {"backend": "mujoco"} if backend != "mujoco" else {}
+        # Every motor shares one symmetric range in the MJCF: the annealer's scalar bounds.
+        self.control_low = float(self.layout.ctrl_low.min())
+        self.control_high = float(self.layout.ctrl_high.max())
+        if not (np.all(self.layout.ctrl_low == self.control_low) and np.all(self.layout.ctrl_high == self.control_high)):
+            raise ValueError("every motor of the MJCF must share one control range.")
+        hips = self.mj_model.jnt_range[self.mj_model.actuator_trnid[:, 0]]
+        if not np.allclose(hips, (-JOINT_LIMIT_RAD, JOINT_LIMIT_RAD)):
+            raise ValueError("every motor's joint in the MJCF must have the range +-30 degrees (JOINT_LIMIT_RAD).")
+        sphere = self.mj_model.geom(ROOT_BODY).size[0]
+        self.body_length_m = float(2 * sphere)
+        self.total_mass_kg = float(self.mj_model.body_subtreemass[self.mj_model.body(ROOT_BODY).id])
+        self.leg_names = LEG_NAMES
+        self.term_scales = {
+            "energy": config.reference_power_w * config.duration_s,
+            "forward_velocity": self.body_length_m,
+            "smoothness": float(self.control_shape[0] * self.control_high),
+            "lateral_drift": self.body_length_m,
+            "heading_change": 1.0,
+            "steadiness": self.body_length_m,
+            "righting_time": config.duration_s,
+        }
+        self.drawing = drawing(self.mj_model, self.config)
+        self.simulator: Simulator = SIMULATORS[backend](self.physics)
+
+    def initial_state(self) -> np.ndarray:
+        """The start (``start_qpos``) as a MuJoCo FULLPHYSICS state vector (what every rollout starts from)."""
+        return self.physics.initial_state()
+
+    def actuator_controls(self, tables: np.ndarray) -> np.ndarray:
+        """(B, 16, 4) tables -> (B, steps, nu) float64 commands per physics step, in actuator order."""
+        return self.physics.actuator_controls(tables)
+
+    def warp_rollout(self):
+        """The warp backend's ``warp_rollout.WarpRollout`` of this spider (made once, at the first call)."""
+        if not isinstance(self.simulator, Warp):
+            raise ValueError(f"a WarpRollout belongs to backend 'warp', not {self.backend!r}.")
+        return self.simulator.rollout()
+
+    def physics_steps(self, tables) -> tuple[np.ndarray, np.ndarray]:
+        """qpos (B, steps, nq) and every sensor (B, steps, nsensor) at every physics step of a batch of tables."""
+        return self.simulator.physics_steps(check_controls(self, tables, unit=" rad/s"))
+
+    # -- the shared contract ----------------------------------------------------------------------
+    def terms(self, controls_batch):
+        """Pure, jittable: (B, 16, 4) commands -> dict of (B,) terms."""
+        return self.simulator.terms(controls_batch)
+
+    def evaluate(self, controls_batch, validate: bool = True) -> dict:
+        """The terms of a batch (MJX's jit, MuJoCo Warp or MuJoCo C); ``validate`` checks shape and bounds first."""
+        tables = check_controls(self, controls_batch, unit=" rad/s") if validate else controls_batch
+        return self.simulator.evaluate(tables)
+
+    def batch_input(self, controls_batch):
+        """A batch as its simulator reads it: a device array for MJX, host arrays for MuJoCo C and Warp."""
+        return self.simulator.batch_input(controls_batch)
+
+    def on_ground(self, feet_m) -> np.ndarray:
+        """(..., 8) bool from (..., 8, 3) foot tips: within 2 mm of touching the ground under them, and not amputated."""
+        clearance = feet_m[..., 2] - self.layout.ground.height(feet_m[..., 0], feet_m[..., 1])
+        return feet_down(clearance, self.layout, np)
+
+    def trajectory(self, table, seconds: float | None = None) -> Trajectory:
+        """Replay one (16, 4) table; ``seconds`` replaces the scored duration (the settle phase is kept before it).
+
+        ``points_m`` are the cephalothorax's centre, then the hips, knees, ankles and foot tips of
+        L1..L4, R1..R4 (the ends of each leg's capsules); ``extra`` holds ``qpos`` (T, nq).
+        """
+        table = check_controls(self, table, batched=False, unit=" rad/s")
+        if seconds is not None and seconds != self.config.duration_s:
+            return RigidSpider(dataclasses.replace(self.config, duration_s=seconds)).trajectory(table)
+        qpos, sensors = self.simulator.replay(table)
+        qpos = np.asarray(qpos)[self.substeps - 1 :: self.substeps]
+        records = tick_records(np.asarray(sensors), self.substeps, self.layout, self.dt, np)
+        points = leg_points(self.mj_model, qpos)
+        return Trajectory(
+            time_s=self.config.tick_end_s,
+            body_position_m=np.asarray(records["body"], np.float64),
+            body_quaternion=np.asarray(records["quat"], np.float64), feet_m=points[:, -len(LEG_NAMES):],
+            foot_contact=self.on_ground(points[:, -len(LEG_NAMES):]),
+            points_m=points, extra={"qpos": qpos})
+
+
+def load(**overrides) -> RigidSpider:
+    """The rigid spider with any RigidConfig field overridden (``backend='mjx'|'mujoco'|'auto'``)."""
+    unknown = set(overrides) - {f.name for f in dataclasses.fields(RigidConfig)}
+    if unknown:
+        raise ValueError(f"unknown rigid-spider setting(s): {', '.join(sorted(unknown))}.")
+    return RigidSpider(RigidConfig(**settings_from_json(overrides)))
