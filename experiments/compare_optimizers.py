@@ -106,7 +106,7 @@ def measure(args) -> None:
     model = models.load(args.model, **overrides)
     weights = model.presets[model.default_preset]
     chains = args.chains * args.replicas
-    check = validation.ValidationConfig(chains=1, seconds=args.validate_s, perturbed=False)
+    check = validation.ValidationConfig(validate_chains=1, validate_s=args.validate_s, validate_perturbed=False)
     meta = {"model": args.model, "chains_per_replica": args.chains, "replicas": args.replicas, "budgets": args.budgets,
             "preset": model.default_preset, "device": device_name(), "validate_s": args.validate_s,
             "window_s": [model.config.settle_s, model.config.warmup_s, model.config.duration_s]}

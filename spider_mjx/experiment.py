@@ -69,15 +69,20 @@ VALIDATED_COLUMNS = (Column("validated_speed", "valid. BL/s", "{:.3f}"),
 """The cells of ``validated_cells`` in the printed tables."""
 
 
+Rerun = Literal["save", "spawn", "off"]
+"""Where a run's Rerun recording goes: saved into the run directory, streamed to a spawned viewer, or nowhere."""
+
+
 @dataclasses.dataclass(frozen=True)
-class RunOptions:
-    """How a run is carried out and reported (none of it changes what the chains compute)."""
+class RunOptions(validation.ValidationConfig):
+    """How a run is carried out, reported and its best gaits validated (none of it changes what the chains compute;
+    the validation settings are ``validation.ValidationConfig``'s)."""
 
     progress: bool = True
     """Show a progress bar."""
     checkpoint_every: int = 4
     """Chunks between checkpoints of the full optimizer state (resume with `spider-mjx anneal --resume DIR`)."""
-    rerun: Literal["save", "spawn", "off"] = "save"
+    rerun: Rerun = "save"
     """Rerun recording: saved into the run directory, streamed to a spawned viewer, or none."""
     replays: int = 3
     """Best chains replayed in 3-D in the recording."""
@@ -88,27 +93,18 @@ class RunOptions:
     micro_batch: int = 0
     """Candidates each device simulates at a time, of the chains it evaluates (0: all of them, split automatically
     if they would not fit)."""
-    validate_chains: int | None = None
-    """Best chains of each objective setting re-simulated at the end for --validate-s seconds (default 8, or all of
-    a setting's when it has fewer; 0: none)."""
-    validate_s: float = 20.0
-    """Simulated seconds of the validation of the best chains (after the settle phase and warm-up)."""
-    straight_rad: float = 0.5
-    """Largest heading change (rad) over the validation of a gait that counts as straight."""
-    validate_perturbed: bool = True
-    """Also validate from perturbed starts (turned, raised, phase-shifted; MJX gaits also in MuJoCo C)."""
 
     def __post_init__(self):
+        super().__post_init__()
         if self.checkpoint_every <= 0 or self.replays < 0 or self.rerun_chains < 0 or self.top <= 0:
             raise ValueError("`checkpoint_every` and `top` must be positive; `replays` and `rerun_chains` >= 0.")
         if self.micro_batch < 0:
             raise ValueError("`micro_batch` must be >= 0 (0 chooses automatically).")
-        self.validation  # refuses a bad validation setting
 
     @property
     def validation(self) -> validation.ValidationConfig:
-        return validation.ValidationConfig(self.validate_chains, self.validate_s, self.straight_rad,
-                                           self.validate_perturbed)
+        return validation.ValidationConfig(**{f.name: getattr(self, f.name)
+                                              for f in dataclasses.fields(validation.ValidationConfig)})
 
 
 INITIAL_CONTROLS = "initial_controls.npz"
@@ -147,9 +143,9 @@ def validate_best(population: Population, best_energy, controls, config: validat
     if not count:
         return None
     chains = validation.best_chains(best_energy, population.setting_chains(), count)
-    where = " and from perturbed starts" if config.perturbed else ""
+    where = " and from perturbed starts" if config.validate_perturbed else ""
     report(f"validating chains {', '.join(map(str, chains))} (the best {count} of each setting) over "
-           f"{config.seconds:g} s{where} ...")
+           f"{config.validate_s:g} s{where} ...")
     scored = None if scored_speed is None else np.asarray(scored_speed)[chains]
     return validation.validate(population.model, controls[chains], chains,
                                [population.chain_labels[c] for c in chains], config, scored)
@@ -587,7 +583,7 @@ def validate_run(run_dir: Path, config: validation.ValidationConfig = validation
 
 
 def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None,
-           rerun: Literal["save", "spawn", "off"] = "save", mp4: VideoRequest | None = None,
+           rerun: Rerun = RunOptions.rerun, mp4: VideoRequest | None = None,
            footfall: Path | None = None, report: Callable[[str], None] = print) -> dict:
     """Re-simulate a saved chain of a run directory (default: the best), report its terms; returns them. With
     ``footfall``, also draw the chain's footfall diagram over the scored window into that PNG."""

@@ -53,6 +53,19 @@ LABELS = {"energy": "E", "velocity": "V", "smoothness": "S", "lateral": "L", "he
           "steadiness": "D", "righting": "R", "flight": "F", "support": "G"}
 """The letter of each weight in a setting's label ("E1 V10 S100"; D for the spread of displacement, G for ground
 support)."""
+MEANINGS = {
+    "energy": "v1: the energy spent, per reference energy",
+    "velocity": "v2: minus the forward speed, per body length per second",
+    "smoothness": "v3: the roughness Eu of the control table",
+    "lateral": "v4: the sideways drift, per body length",
+    "heading": "v5: turning, |heading change| per radian",
+    "upright": "v6: the penalty for a fall, tilting more than 60 degrees",
+    "steadiness": "v7: the spread of the forward displacement per control period, per body length",
+    "righting": "v8: the time to right the body (per scored duration) plus the share of ticks not upright after it",
+    "flight": "v9: the share of scored time with no foot on the ground, a hop's flight phase",
+    "support": "v10: how far the mean duty factor (share of time a foot is down) falls short of a walk's 0.5",
+}
+"""What each weight weighs, in a phrase (the command line's help of its flag)."""
 WALKING_DUTY = 0.5
 """The least mean duty factor of a walk; the support term counts the shortfall below it."""
 UPRIGHT_MIN = 0.5

@@ -181,8 +181,8 @@ def resolve_weights(model_name: str, preset: str | None = None, **overrides: flo
 
 
 def optimizer_config(optimizer: str, model: SpiderModel, chains: int, annealing: AnnealConfig = DEFAULT_ANNEALING,
-                     learning_rate: float | None = None, population_size: int = 16,
-                     std_init: float = 0.25) -> SearchConfig:
+                     learning_rate: float | None = None, population_size: int = EvolutionConfig.population_size,
+                     std_init: float = EvolutionConfig.std_init) -> SearchConfig:
     """The chosen optimizer's config: the budget and chunking of ``annealing`` (its box comes from the population).
 
     ``annealing`` is the annealer's whole config (``sa``) or only its iterations and chunk size (the

@@ -95,7 +95,7 @@ class StudyConfig:
     model_settings: dict
     annealing: dict
     cases: tuple[Case, ...]
-    controls: str = "table"
+    controls: str = population.Population.controls
     """What every run searches (``spider_mjx.controls.parse``)."""
 
     def model_for(self, case: Case | None = None, backend: str = "auto"):
@@ -165,7 +165,7 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
         raise ValueError(f"study config key 'preset': {preset!r} is not a preset of {model}; choose one of: "
                          f"{', '.join(models.presets(model))}.")
     numbers = {}
-    for key, default in (("validate_s", 20.0), ("recovery_fraction", 0.8)):
+    for key, default in (("validate_s", validation.ValidationConfig.validate_s), ("recovery_fraction", 0.8)):
         value = raw.get(key, default)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
             raise ValueError(f"study config key {key!r} must be a positive number, got {value!r}.")
@@ -187,7 +187,7 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
         annealing["chunk_size"] = SMOKE["chunk_size"]
         model_settings.update({k: SMOKE[k] for k in ("duration_s", "settle_s", "warmup_s")})
         numbers["validate_s"] = SMOKE["validate_s"]
-    searched = raw.get("controls", "table")
+    searched = raw.get("controls", StudyConfig.controls)
     if not isinstance(searched, str):
         raise ValueError(f"study config key 'controls' must be a string such as table or zero-mean, got {searched!r}.")
     config = StudyConfig(study, model, chains, iterations, tuple(sorted(set(budgets))), seed, preset,
@@ -208,7 +208,8 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
         except (TypeError, ValueError) as err:
             where = "[model_settings]" if case is None else f"case {case.name!r}"
             raise ValueError(f"study config {where}: {err}") from None
-        validation.ValidationConfig(config.validate_chains, config.validate_s, perturbed=False).check(model_of, chains)
+        check = validation.ValidationConfig(config.validate_chains, config.validate_s, validate_perturbed=False)
+        check.check(model_of, chains)
     return config
 
 
@@ -241,7 +242,8 @@ class Study:
             for child in self.out.iterdir():
                 shutil.rmtree(child) if child.is_dir() else child.unlink()
         files.atomic_write_json(saved, _jsonable(config))
-        self.validation = validation.ValidationConfig(config.validate_chains, config.validate_s, perturbed=False)
+        self.validation = validation.ValidationConfig(config.validate_chains, config.validate_s,
+                                                      validate_perturbed=False)
 
     def options(self) -> RunOptions:
         validate = 0 if self.config.study == "righting" else self.config.validate_chains

@@ -74,7 +74,7 @@ class SweepConfig:
     model_settings: dict
     annealing: dict
     settings: tuple[Setting, ...]
-    controls: str = "table"
+    controls: str = Population.controls
 
 
 def _number(key: str, value, integer=False):
@@ -158,7 +158,7 @@ def parse(text: str, smoke: bool = False) -> SweepConfig:
         chains, iterations = SMOKE["chains_per_setting"], SMOKE["iterations"]
         model_settings.update(duration_s=SMOKE["duration_s"], warmup_s=SMOKE["warmup_s"])
         annealing["chunk_size"] = SMOKE["chunk_size"]
-    controls = raw.get("controls", "table")
+    controls = raw.get("controls", SweepConfig.controls)
     if not isinstance(controls, str):
         raise ValueError(f"sweep config key 'controls' must be a string (table, zero-mean, posture or fourier:K), got {controls!r}.")
     return SweepConfig(raw["model"], chains, iterations, seed, model_settings, annealing, tuple(settings), controls)

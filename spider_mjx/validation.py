@@ -54,39 +54,40 @@ STRAIGHT_DRIFT_PER_DISTANCE = 0.25
 class ValidationConfig:
     """Which chains are validated, for how long, and what counts as straight."""
 
-    chains: int | None = None
-    """Best chains of each objective setting that are validated (None: 8, or all of a setting's when it has fewer;
-    0: no validation)."""
-    seconds: float = 20.0
+    validate_chains: int | None = None
+    """Best chains of each objective setting re-simulated for the validation (default 8, or all of a setting's when
+    it has fewer; 0: none)."""
+    validate_s: float = 20.0
     """Simulated seconds of each validation, after the settle phase and warm-up."""
     straight_rad: float = 0.5
-    """Largest heading change (rad) of a straight gait."""
-    perturbed: bool = True
-    """Also validate from the perturbed starts (and in the reference simulator)."""
+    """Largest heading change (rad) over the validation of a gait that counts as straight."""
+    validate_perturbed: bool = True
+    """Also validate from perturbed starts (turned, raised, phase-shifted; gaits of MJX or MuJoCo Warp also in
+    MuJoCo C, the reference simulator)."""
 
     def __post_init__(self):
-        if self.chains is not None and (isinstance(self.chains, bool) or not isinstance(self.chains, int)
-                                        or self.chains < 0):
-            raise ValueError(f"`validate_chains` must be an integer >= 0, got {self.chains!r}.")
-        if not (isinstance(self.seconds, (int, float)) and math.isfinite(self.seconds) and self.seconds > 0):
-            raise ValueError(f"`validate_s` must be a positive number of seconds, got {self.seconds!r}.")
+        if self.validate_chains is not None and (isinstance(self.validate_chains, bool) or not isinstance(self.validate_chains, int)
+                                        or self.validate_chains < 0):
+            raise ValueError(f"`validate_chains` must be an integer >= 0, got {self.validate_chains!r}.")
+        if not (isinstance(self.validate_s, (int, float)) and math.isfinite(self.validate_s) and self.validate_s > 0):
+            raise ValueError(f"`validate_s` must be a positive number of seconds, got {self.validate_s!r}.")
         if not (isinstance(self.straight_rad, (int, float)) and math.isfinite(self.straight_rad)
                 and self.straight_rad > 0):
             raise ValueError(f"`straight_rad` must be a positive angle in radians, got {self.straight_rad!r}.")
 
     def count(self, chains_per_setting: int) -> int:
         """How many chains of each setting are validated."""
-        return min(DEFAULT_CHAINS, chains_per_setting) if self.chains is None else self.chains
+        return min(DEFAULT_CHAINS, chains_per_setting) if self.validate_chains is None else self.validate_chains
 
     def check(self, model: SpiderModel, chains_per_setting: int) -> None:
         """One sentence if this validation does not fit the run (before anything is simulated)."""
-        if self.chains is not None and self.chains > chains_per_setting:
-            raise ValueError(f"`validate_chains` {self.chains} is more than the {chains_per_setting} chains of each "
+        if self.validate_chains is not None and self.validate_chains > chains_per_setting:
+            raise ValueError(f"`validate_chains` {self.validate_chains} is more than the {chains_per_setting} chains of each "
                              "objective setting.")
         lead_s = model.config.lead_ticks * model.config.tick_s
-        if self.count(chains_per_setting) and lead_s >= self.seconds:
+        if self.count(chains_per_setting) and lead_s >= self.validate_s:
             raise ValueError(f"the settle phase and warm-up ({lead_s:g} s) are longer than `validate_s` "
-                             f"{self.seconds:g}: validate for longer than the start takes.")
+                             f"{self.validate_s:g}: validate for longer than the start takes.")
 
 
 def measures(model: SpiderModel, terms: dict, seconds: float, straight_rad: float) -> dict:
@@ -123,17 +124,17 @@ def validate(model: SpiderModel, tables, chains: list[int], labels: list[str], c
     """Validate ``tables`` (K, *control_shape), the chains ``chains`` of a run (``labels`` their settings); returns
     the ``validation`` object of a run's summary (the module docstring lists its keys)."""
     tables = np.asarray(tables, np.float32)
-    long = models.variant(model, duration_s=config.seconds)
-    nominal = measures(long, long.evaluate(tables), config.seconds, config.straight_rad)
+    long = models.variant(model, duration_s=config.validate_s)
+    nominal = measures(long, long.evaluate(tables), config.validate_s, config.straight_rad)
     starts = {"nominal": nominal}
     reference = models.variant(long, **model.reference_simulator) if model.reference_simulator else long
-    if config.perturbed:
+    if config.validate_perturbed:
         if model.reference_simulator:
-            starts[REFERENCE_START] = measures(reference, reference.evaluate(tables), config.seconds,
+            starts[REFERENCE_START] = measures(reference, reference.evaluate(tables), config.validate_s,
                                                config.straight_rad)
         for name, settings in PERTURBATIONS:
             perturbed = models.variant(reference, **settings)
-            starts[name] = measures(perturbed, perturbed.evaluate(tables), config.seconds, config.straight_rad)
+            starts[name] = measures(perturbed, perturbed.evaluate(tables), config.validate_s, config.straight_rad)
     worst = _worst(list(starts.values()))
     rows = []
     for i, (chain, table) in enumerate(zip(chains, tables)):
@@ -148,7 +149,7 @@ def validate(model: SpiderModel, tables, chains: list[int], labels: list[str], c
         row["starts"] = {name: {k: _value(m[k][i]) for k in MEASURES} for name, m in starts.items()}
         rows.append(row)
     best = best_of(rows)
-    return {"seconds": float(config.seconds), "straight_rad": float(config.straight_rad), "starts": list(starts),
+    return {"seconds": float(config.validate_s), "straight_rad": float(config.straight_rad), "starts": list(starts),
             **{k: v for k, v in best.items() if k != "starts"}, "best_chain": best["chain"], "chains": rows}
 
 

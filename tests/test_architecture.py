@@ -234,6 +234,45 @@ def test_a_name_branch_is_found(tmp_path):
     assert len(list(name_branches(sample, {"rigid", "pointmass", "mjx"}))) == 3
 
 
+SHARED_NAMES = {
+    "seed": "a run's seed and a rough terrain's are different settings",
+    "posture": "a model's capability (Capabilities) and the rigid spider's setting that uses it",
+    "overwrite": "a flag of several commands, each command's own",
+    "smoke": "a flag of several commands, each command's own",
+}
+"""Field names that several classes give the same default without it being one setting written twice."""
+
+
+def literal_defaults(paths) -> dict[tuple[str, str], list[str]]:
+    """(field name, default as written) -> where, for every class field whose default is a literal (not None)."""
+    found = {}
+    for path in paths:
+        for cls in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(cls, ast.ClassDef):
+                continue
+            for node in cls.body:
+                if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                        and isinstance(node.value, ast.Constant) and node.value.value is not None):
+                    key = (node.target.id, repr(node.value.value))
+                    found.setdefault(key, []).append(f"{shown(path)}:{node.lineno} {cls.name}")
+    return found
+
+
+def test_no_setting_default_is_written_twice():
+    # A default lives with its owner; a flag, a TOML reader or another config refers to it (``RunOptions.rerun``).
+    twice = {key: where for key, where in literal_defaults(sorted(PACKAGE.rglob("*.py"))).items()
+             if len(where) > 1 and key[0] not in SHARED_NAMES}
+    assert not twice, "\n".join(f"{name} = {value}: {', '.join(where)}" for (name, value), where in twice.items())
+
+
+def test_a_default_written_twice_is_found(tmp_path):
+    sample = tmp_path / "sample.py"
+    sample.write_text("class A:\n    validate_s: float = 20.0\nclass B:\n    validate_s: float = 20.0\n"
+                      "    rerun: str = A.rerun\n    top: int | None = None\n")
+    assert list(literal_defaults([sample])) == [("validate_s", "20.0")]
+    assert len(literal_defaults([sample])[("validate_s", "20.0")]) == 2
+
+
 def flag_strings(path: Path):
     """String literals other than docstrings that name a command-line flag or command (``--out``,
     ``spider-mjx anneal``): the library's sentences name settings by their field names."""

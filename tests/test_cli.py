@@ -1,5 +1,6 @@
 """The command line as a user meets it: help, bad input, and a tiny main job."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -8,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from spider_mjx import cli, models, optimizers
+from spider_mjx import cli, models, objective
 
 
 def run_cli(*args):
@@ -158,9 +159,22 @@ def test_replay_refuses_a_replay_of_no_seconds(tmp_path, capsys):
     assert "--seconds must be positive" in err and err.count("\n") == 1
 
 
-def test_the_flags_offer_every_model_and_optimizer():
-    assert cli.ModelName.__args__ == models.NAMES
-    assert cli.OptimizerName.__args__ == optimizers.NAMES
+def test_model_flags_are_the_settings_spec_and_pass_only_what_was_given():
+    command = cli.parse(["anneal", "--terrain", "slope:5", "--disabled-legs", "L1, R3", "--solver-iterations", "8",
+                         "--whole-legs-collide", "--duration-s", "0.4", "--flight-weight", "2"])
+    assert command.model_settings.given() == {"terrain": "slope:5", "disabled_legs": ("L1", "R3"), "duration_s": 0.4,
+                                              "solver_iterations": 8, "whole_legs_collide": True}
+    assert command.weights.flight_weight == 2.0 and command.weights.energy_weight is None
+    assert cli.parse(["anneal"]).model_settings.given() == {}  # every default is the model's own
+    assert [f"{term}_weight" for term in objective.TERMS] == [f.name for f in dataclasses.fields(cli.WeightFlags)]
+
+
+@pytest.mark.parametrize("args, message", [(["--duration-s", "0"], "--duration-s must be at least one tick (0.01 s)"),
+                                           (["--settle-s", "-1"], "--settle-s must be a number of seconds >= 0")])
+def test_a_bad_window_is_the_models_sentence_in_flags(tmp_path, capsys, args, message):
+    assert cli.main(["anneal", "--out", str(tmp_path / "run"), *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and not (tmp_path / "run").exists()
 
 
 @pytest.mark.parametrize("args", [["--model", "mjx"], ["--model=mjx", "--backend", "mujoco"]])

@@ -55,7 +55,7 @@ def test_bad_warm_starts_are_one_sentence(source_run, tmp_path):
         experiment.warm_start(population.anneal_population(rigid, objective.Weights(), 2), out)
     model = models.load("pointmass", **TINY)
     fourier = population.anneal_population(model, objective.Weights(), 2, controls="fourier:2")
-    with pytest.raises(ValueError, match="searched --controls table; this run searches --controls fourier:2"):
+    with pytest.raises(ValueError, match="searched `controls` table; this run searches `controls` fourier:2"):
         experiment.warm_start(fourier, out)
     with pytest.raises(ValueError, match="is .* a run directory"):
         experiment.warm_start(population.anneal_population(model, objective.Weights(), 2), tmp_path)

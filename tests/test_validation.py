@@ -126,7 +126,7 @@ def test_the_best_validated_chain_is_the_fastest_straight_one():
 
 def test_validation_reports_each_start_and_the_worst(pointmass):
     tables = np.stack([table_from_angles(pointmass, tetrapod_angles(pointmass, d)) for d in (1.0, -1.0)])
-    config = validation.ValidationConfig(seconds=4.0)
+    config = validation.ValidationConfig(validate_s=4.0)
     validated = validation.validate(pointmass, tables, [3, 7], ["a", "b"], config)
     assert validated["seconds"] == 4.0 and [c["chain"] for c in validated["chains"]] == [3, 7]
     for chain in validated["chains"]:

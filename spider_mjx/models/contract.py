@@ -59,8 +59,13 @@ class ScoredWindow:
             name, value = field.name, getattr(self, field.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"{name} must be a finite number, got {value!r}.")
-        if self.duration_s < self.tick_s or self.settle_s < 0 or self.warmup_s < 0 or self.tick_s <= 0:
-            raise ValueError("duration_s must be at least one tick, settle_s and warmup_s >= 0 and tick_s > 0.")
+        if self.tick_s <= 0:
+            raise ValueError(f"tick_s must be a positive number of seconds, got {self.tick_s:g}.")
+        if self.duration_s < self.tick_s:
+            raise ValueError(f"duration_s must be at least one tick ({self.tick_s:g} s), got {self.duration_s:g}.")
+        for name in ("settle_s", "warmup_s"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be a number of seconds >= 0, got {getattr(self, name):g}.")
         total = self.settle_s + self.warmup_s + self.duration_s
         if total / self.tick_s > MAX_SIMULATED_TICKS:
             raise ValueError(f"settle_s + warmup_s + duration_s must be at most {MAX_SIMULATED_TICKS:,} ticks of "
