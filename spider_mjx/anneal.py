@@ -72,218 +72,24 @@ compiles to the same arithmetic there (see ``spider_mjx.sharding``).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 from collections.abc import Callable
-from typing import Any, Literal, NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from spider_mjx import driver, proposals, search
+from spider_mjx import driver, search
+from spider_mjx.annealing import PAPER, AnnealConfig
+
+__all__ = ["MIN_POPULATION_GROUP", "PAPER", "SERIES", "AnnealConfig", "AnnealState", "Config", "State", "init",
+           "initial_state", "make_chunk", "run", "step"]
 
 Array = jax.Array
 EnergyFn = Callable[..., Any]
 MIN_POPULATION_GROUP = 4
 """Chains a group needs for population moves (two halves of two); a smaller group draws from the other kernels."""
-
-
-@dataclasses.dataclass(frozen=True)
-class AnnealConfig(search.SearchConfig):
-    """Hyper-parameters of the annealer.
-
-    The defaults are the best general-purpose annealer measured on the standard test functions
-    (docs/baselines.md): the paper's cooling and revert, with Cauchy steps on one coordinate at a
-    time (and each other with probability 1%) of a scale drawn log-uniformly from 1e-5 of the box to
-    the whole box, half of them along the differences of the group's chains (``de``). :data:`PAPER`
-    is the paper's annealer.
-    """
-
-    initial_temperature: float | tuple[float, ...] | None = None
-    """T0 in energy units (one, or one per chain); None picks it from sampled uphill moves."""
-    cooling_factor: float | tuple[float, ...] = 0.95
-    """Temperature multiplier per annealing step (paper: 0.95); one, or one per chain."""
-    accepts_per_temperature: int = 10
-    """Accepted solutions per annealing step (paper: 10)."""
-    rejection_ratio: float = 0.998
-    """Revert when a window's rejection ratio exceeds this (paper: 0.998)."""
-    rejection_window: int = 1000
-    """Proposals per tumbling window of the rejection ratio."""
-    step_size: float = 1.0
-    """Largest proposal standard deviation, as a fraction of (high - low)."""
-    min_step_size: float = 1e-5
-    """Smallest proposal standard deviation, as a fraction of (high - low)."""
-    move_fraction: float = 0.01
-    """Probability that a coordinate is perturbed by the ``values`` and ``de`` kernels (one is in any case)."""
-    step_tails: Literal["gaussian", "cauchy"] = "cauchy"
-    """Distribution of the ``values`` kernel's steps: Gaussian, or Cauchy (heavy-tailed, for distant basins)."""
-    proposal: str | tuple = "de:0.5,values:0.5"
-    """The proposal kernels and their probabilities, "name:p,..." (``spider_mjx.proposals.NAMES``), or a tuple of
-    (kernel, probability) pairs of the caller's own symmetric kernels ``(key, x, scale, low, high) -> x'``."""
-    table_shape: tuple[int, int] | None = None
-    """(functions, values per cycle) of a solution seen as a periodic control table (the table kernels need it)."""
-    step_adaptation: Literal["off", "one-fifth"] = "off"
-    """Proposal scales: drawn log-uniformly in [min_step_size, step_size] (off), or adapted per chain and kernel to
-    ``target_acceptance`` (one-fifth)."""
-    target_acceptance: float = 0.2
-    """one-fifth: the acceptance ratio each chain's kernel scales are adapted to."""
-    adaptation_rate: float = 0.2
-    """one-fifth: change of a kernel's log-scale on an accept."""
-    restart: Literal["revert", "population-best"] = "revert"
-    """When a rejection window fires: revert to the previous solution (the paper's), or restart from the best
-    solution of the chain's group."""
-    group_size: int | None = None
-    """Consecutive chains of one objective setting (None: all chains): population moves, restarts from the group's
-    best and resampling stay inside a group."""
-    resampling: Literal["off", "boltzmann"] = "off"
-    """Population annealing: every resample_interval iterations each group's chains are resampled by the Boltzmann
-    weights of the cooling since the last resampling (off: the chains never copy each other's solutions)."""
-    resample_interval: int = 100
-    """boltzmann resampling: iterations between two resamplings."""
-    schedule: Literal["accepts", "acceptance"] = "accepts"
-    """Cooling: the paper's (cooling_factor after accepts_per_temperature accepts), or each chain's temperature steered
-    so that its acceptance follows a path from auto_acceptance down to final_acceptance over the iterations."""
-    final_acceptance: float = 0.01
-    """acceptance schedule: the acceptance ratio the path reaches at the last iteration."""
-    schedule_rate: float = 0.05
-    """acceptance schedule: change of log T per proposal (down on an accept, up on a reject)."""
-    auto_temperature_rounds: int = 8
-    """Proposals per chain used to pick T0 when initial_temperature is None."""
-    auto_acceptance: float = 0.8
-    """Acceptance probability of the mean uphill move at T0 when it is picked automatically."""
-
-    def __post_init__(self):
-        super().__post_init__()
-        floats = {
-            "rejection_ratio": self.rejection_ratio,
-            "step_size": self.step_size,
-            "min_step_size": self.min_step_size,
-            "move_fraction": self.move_fraction,
-            "auto_acceptance": self.auto_acceptance,
-            "target_acceptance": self.target_acceptance,
-            "adaptation_rate": self.adaptation_rate,
-            "final_acceptance": self.final_acceptance,
-            "schedule_rate": self.schedule_rate,
-        }
-        search.check_numbers(floats)
-        search.check_positive_integers(self, ("accepts_per_temperature", "rejection_window", "auto_temperature_rounds",
-                                               "resample_interval"))
-        per_chain = {"cooling_factor": self.cooling_factor}
-        if self.initial_temperature is not None:
-            per_chain["initial_temperature"] = self.initial_temperature
-        for name, value in per_chain.items():
-            values = np.asarray(value, dtype=object).reshape(-1)
-            if values.size == 0 or np.asarray(value).ndim > 1 or any(
-                    isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or math.isnan(v)
-                    for v in values):
-                raise ValueError(f"{name} must be a number or a 1-D list of numbers, got {value!r}.")
-        t0 = np.asarray(self.initial_temperature if self.initial_temperature is not None else 1.0, np.float64)
-        if not np.all((t0 > 0) & (t0 < math.inf)):
-            raise ValueError(f"initial_temperature must be positive and finite (or None), got {self.initial_temperature!r}.")
-        cooling = np.asarray(self.cooling_factor, np.float64)
-        if not np.all((cooling > 0) & (cooling <= 1)):
-            raise ValueError(f"cooling_factor must lie in (0, 1], got {self.cooling_factor!r}.")
-        if not 0 < self.rejection_ratio <= 1:
-            raise ValueError(f"rejection_ratio must lie in (0, 1], got {self.rejection_ratio!r}.")
-        if not 0 < self.step_size < math.inf:
-            raise ValueError(f"step_size must be a positive finite number, got {self.step_size!r}.")
-        if not 0 < self.min_step_size <= self.step_size:
-            raise ValueError(f"min_step_size must lie in (0, step_size], got {self.min_step_size!r}.")
-        if not 0 < self.move_fraction <= 1:
-            raise ValueError(f"move_fraction must lie in (0, 1], got {self.move_fraction!r}.")
-        if not 0 < self.auto_acceptance < 1:
-            raise ValueError(f"auto_acceptance must lie in (0, 1), got {self.auto_acceptance!r}.")
-        if not 0 < self.target_acceptance < 1:
-            raise ValueError(f"target_acceptance must lie in (0, 1), got {self.target_acceptance!r}.")
-        if not 0 < self.adaptation_rate <= 1:
-            raise ValueError(f"adaptation_rate must lie in (0, 1], got {self.adaptation_rate!r}.")
-        if self.step_tails not in ("gaussian", "cauchy"):
-            raise ValueError(f"step_tails must be gaussian or cauchy, got {self.step_tails!r}.")
-        if self.step_adaptation not in ("off", "one-fifth"):
-            raise ValueError(f"step_adaptation must be off or one-fifth, got {self.step_adaptation!r}.")
-        if self.restart not in ("revert", "population-best"):
-            raise ValueError(f"restart must be revert or population-best, got {self.restart!r}.")
-        if self.resampling not in ("off", "boltzmann"):
-            raise ValueError(f"resampling must be off or boltzmann, got {self.resampling!r}.")
-        if self.schedule not in ("accepts", "acceptance"):
-            raise ValueError(f"schedule must be accepts or acceptance, got {self.schedule!r}.")
-        if not 0 < self.final_acceptance < 1:
-            raise ValueError(f"final_acceptance must lie in (0, 1), got {self.final_acceptance!r}.")
-        if not 0 < self.schedule_rate <= 1:
-            raise ValueError(f"schedule_rate must lie in (0, 1], got {self.schedule_rate!r}.")
-        if self.group_size is not None:
-            search.check_positive_integers(self, ("group_size",))
-        if self.table_shape is not None and (len(self.table_shape) != 2 or any(
-                isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0 for n in self.table_shape)):
-            raise ValueError(f"table_shape must be two positive integers (functions, values), got {self.table_shape!r}.")
-        mixture = self.mixture  # refuses a bad proposal
-        if mixture.population.all():
-            raise ValueError(f"proposal {self.proposal!r} has only population kernels ({', '.join(mixture.names)}): "
-                             "the half of a group that gives the differences needs another kernel (values, say).")
-        if self.table_shape is not None:
-            self.check_table_kernels()
-
-    @property
-    def mixture(self) -> proposals.Mixture:
-        """The proposal's kernel names and probabilities (a caller's own kernels are named custom-0, ...)."""
-        if isinstance(self.proposal, str):
-            return proposals.parse_mixture(self.proposal)
-        pairs = tuple(self.proposal)
-        if not pairs or any(not (isinstance(p, tuple) and len(p) == 2 and callable(p[0])) for p in pairs):
-            raise ValueError("proposal must be a string or a tuple of (kernel, probability) pairs.")
-        weights = [float(p[1]) for p in pairs]
-        if not all(0 < w < math.inf for w in weights):
-            raise ValueError("the probabilities of the proposal kernels must be positive numbers.")
-        return proposals.Mixture(tuple(f"custom-{i}" for i in range(len(pairs))),
-                                 tuple(w / sum(weights) for w in weights))
-
-    def kernels(self) -> tuple[proposals.Kernel, ...]:
-        if isinstance(self.proposal, str):
-            return proposals.kernels(self.mixture, self.table_shape, self.move_fraction, self.step_tails)
-        return tuple(kernel for kernel, _ in self.proposal)
-
-    def check_table_kernels(self) -> None:
-        """Refuse (one sentence) a named table kernel that ``table_shape`` cannot take (or that has none)."""
-        if isinstance(self.proposal, str):
-            for name in self.mixture.names:
-                proposals.check_table(name, self.table_shape)
-
-    def check_chains(self, chains: int, dim: int) -> None:
-        """Refuse settings that do not fit ``chains`` solutions of ``dim`` coordinates (one sentence)."""
-        self.per_chain("cooling_factor", chains)
-        if self.initial_temperature is not None:
-            self.per_chain("initial_temperature", chains)
-        self.check_table_kernels()
-        if self.table_shape is not None and int(np.prod(self.table_shape)) != dim:
-            raise ValueError(f"table_shape {tuple(self.table_shape)} does not hold the {dim} coordinates of a solution.")
-        size = self.group_size or chains
-        if chains % size:
-            raise ValueError(f"{chains} chains do not split into groups of {self.group_size}.")
-
-
-    @property
-    def max_window_rejections(self) -> int:
-        """Largest rejection count a closed window may hold without a revert (exact integer test)."""
-        return math.floor(self.rejection_ratio * self.rejection_window + 1e-9)
-
-    def per_chain(self, name: str, chains: int) -> Array:
-        """A per-chain setting broadcast to (chains,) float32, refusing a list of the wrong length."""
-        value = np.asarray(getattr(self, name), np.float32)
-        if value.ndim == 1 and value.shape[0] != chains:
-            raise ValueError(f"{name} has {value.shape[0]} entries but there are {chains} chains.")
-        return jnp.broadcast_to(jnp.asarray(value), (chains,))
-
-    @property
-    def initial_evaluations(self) -> int:
-        """Evaluations per chain spent by ``init``: x0, plus the proposals that pick an automatic T0."""
-        return 1 + (self.auto_temperature_rounds if self.initial_temperature is None else 0)
-
-
-PAPER = AnnealConfig(step_size=0.1, min_step_size=1e-4, move_fraction=1.0, step_tails="gaussian", proposal="values")
-"""The paper's annealer: Gaussian steps of every coordinate of up to 10% of the box (down to 1e-4), 0.95 cooling per
-10 accepts, the revert after a window of 99.8% rejections, every chain on its own."""
 
 
 class AnnealState(NamedTuple):

@@ -22,8 +22,8 @@ from typing import Annotated, Literal, Union  # noqa: E402
 
 import tyro  # noqa: E402
 
-from spider_mjx import (bench, experiment, files, models, objective, optimizers, population, sharding,  # noqa: E402
-                        studies, sweep, validation)
+from spider_mjx import (bench, experiment, files, finished, models, objective, optimizers, population,  # noqa: E402
+                        sharding, studies, sweep, validation)
 from spider_mjx.anneal import AnnealConfig  # noqa: E402
 from spider_mjx.evolution import EvolutionConfig  # noqa: E402
 from spider_mjx.experiment import RunOptions  # noqa: E402
@@ -186,11 +186,11 @@ class Replay:
     mp4: Path | None = None
     """Also render the replay (settle phase included) into this H.264 video.
     Needs PyAV (the `video` extra) and MuJoCo's offscreen renderer (EGL on a Linux machine without a display)."""
-    width: int = experiment.VideoRequest.width
+    width: int = finished.VideoRequest.width
     """Video width in pixels (even)."""
-    height: int = experiment.VideoRequest.height
+    height: int = finished.VideoRequest.height
     """Video height in pixels (even)."""
-    fps: int = experiment.VideoRequest.fps
+    fps: int = finished.VideoRequest.fps
     """Video frames per simulated second (real time when played)."""
     footfall: Path | None = None
     """Also draw the chain's footfall (Hildebrand) diagram over the scored window into this PNG: when each foot is
@@ -255,7 +255,7 @@ def anneal(args: Anneal, typed: list[str] = ()) -> dict:
                                          args.learning_rate, args.population_size, args.std_init)
     chains = population.anneal_population(model, weights, args.chains, args.seed, args.optimizer, config, args.controls)
     if args.init_from is not None:
-        chains = experiment.warm_start(chains, args.init_from)
+        chains = finished.warm_start(chains, args.init_from)
     return experiment.run(chains, args.out, args.run.options, args.overwrite)
 
 
@@ -292,9 +292,9 @@ def run_sweep(args: Sweep) -> dict:
 
 def replay(args: Replay) -> dict:
     if args.validate:
-        return experiment.validate_run(args.run, args.validation)
-    video = None if args.mp4 is None else experiment.VideoRequest(args.mp4, args.width, args.height, args.fps)
-    return experiment.replay(args.run, args.chain, args.seconds, args.rerun, video, args.footfall)
+        return finished.validate_run(args.run, args.validation)
+    video = None if args.mp4 is None else finished.VideoRequest(args.mp4, args.width, args.height, args.fps)
+    return finished.replay(args.run, args.chain, args.seconds, args.rerun, video, args.footfall)
 
 
 def renamed_value(argv: list[str]) -> str | None:

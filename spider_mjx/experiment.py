@@ -1,4 +1,4 @@
-"""One run, from start to finish, into its run directory: the library call behind ``anneal``, ``sweep`` and ``replay``.
+"""One run, from start to finish, into its run directory: the library call behind ``anneal`` and ``sweep``.
 
 A :class:`Run` goes through three stages, each a method:
 
@@ -12,8 +12,8 @@ A :class:`Run` goes through three stages, each a method:
   histories, the sweep table of a sweep, the Rerun recording with the validated replays), then
   ``summary.json``, and the summary as a printed table.
 
-:func:`run` and :func:`resume` do all three; :func:`replay` re-simulates a saved chain. The
-command line, sweeps, experiments and tests all call these.
+:func:`run` and :func:`resume` do all three (``spider_mjx.finished`` replays, validates and warm-starts from a finished
+run). The command line, sweeps, experiments and tests all call these.
 """
 
 from __future__ import annotations
@@ -32,12 +32,12 @@ import mujoco
 import numpy as np
 
 import spider_mjx
-from spider_mjx import batching, driver, files, models, objective, optimizers, runs, sharding, sweep, validation
+from spider_mjx import batching, driver, files, objective, optimizers, runs, sharding, sweep, validation
 from spider_mjx.models import SpiderModel
 from spider_mjx.models.contract import TERM_NAMES
-from spider_mjx.population import Population
+from spider_mjx.population import Population, from_run_dir
 from spider_mjx.tables import Column, format_table
-from spider_mjx.viz import plots, recording, video
+from spider_mjx.viz import recording
 
 # Per-term units, for summaries and tables.
 TERM_UNITS = {
@@ -252,7 +252,7 @@ class Run:
         out = Path(out)
         if not (out / "config.json").is_file():
             raise FileNotFoundError(f"{out / 'config.json'} does not exist; is {out} a run directory?")
-        population = population_of(out)
+        population = from_run_dir(out)
         if population.init_from is not None:
             population.initial = np.load(out / INITIAL_CONTROLS)["searched"]
         options.validation.check(population.model, population.chains_per_setting)
@@ -455,173 +455,3 @@ def resume(out: Path, options: RunOptions = RunOptions(), report: Callable[[str]
         runs.release(out)
         return json.loads((Path(out) / "summary.json").read_text())
     return run.complete()
-
-
-@dataclasses.dataclass(frozen=True)
-class VideoRequest:
-    """An mp4 of a replay: where, and its size and frame rate."""
-
-    path: Path
-    width: int = 640
-    height: int = 480
-    fps: int = 30
-
-    def check(self) -> None:
-        """One sentence for a video that cannot be written, before anything is simulated."""
-        mp4 = Path(self.path)
-        if mp4.suffix.lower() != ".mp4":
-            raise ValueError(f"`mp4` must name a .mp4 file, got {mp4}.")
-        if not mp4.parent.is_dir():
-            raise ValueError(f"the folder of `mp4` does not exist: {mp4.parent}.")
-        files.check_writable(mp4, "`mp4`")
-        for name, value in (("`width`", self.width), ("`height`", self.height)):
-            if not (16 <= value <= 4096 and value % 2 == 0):
-                raise ValueError(f"{name} must be an even number of pixels in [16, 4096], got {value}.")
-        if not 1 <= self.fps <= 240:
-            raise ValueError(f"`fps` must lie in [1, 240], got {self.fps}.")
-        try:
-            video.check_available(self.width, self.height)
-        except video.VideoUnavailable as err:
-            raise ValueError(str(err)) from None
-
-
-def finished_run(run_dir: Path) -> tuple[dict, np.lib.npyio.NpzFile]:
-    """(config.json, best_controls.npz) of a run directory with results, or one sentence why it has none."""
-    run_dir = Path(run_dir)
-    if not (run_dir / "config.json").is_file():
-        raise FileNotFoundError(f"{run_dir / 'config.json'} does not exist; is {run_dir} a run directory?")
-    if not (run_dir / "best_controls.npz").is_file():
-        raise FileNotFoundError(f"{run_dir} has no results yet (no best_controls.npz): finish it (`resume` "
-                                f"{run_dir}), then replay it.")
-    saved = runs.read_npz(run_dir / "best_controls.npz", run_dir, ("controls", "best_energy"))
-    controls, energy = saved["controls"], saved["best_energy"]
-    if controls.ndim < 2 or energy.shape != controls.shape[:1] or not np.issubdtype(controls.dtype, np.floating):
-        raise ValueError(f"{run_dir / 'best_controls.npz'} holds controls of shape {controls.shape} and energies of "
-                         f"shape {energy.shape}: not one table and one energy per chain.")
-    config = runs.read_json_object(run_dir / "config.json", run_dir)
-    population_of(run_dir, config)  # every setting of the run checked, in one sentence
-    return config, saved
-
-
-def population_of(run_dir: Path, saved: dict | None = None) -> Population:
-    """The population a run directory's config.json describes; one sentence when it cannot be one."""
-    path = Path(run_dir) / "config.json"
-    saved = runs.read_json_object(path, run_dir) if saved is None else saved
-    try:
-        population = Population.from_resolved(saved)
-    except KeyError as err:
-        raise ValueError(f"{path} has no {err.args[0]!r}: it is not the config.json of a spider_mjx run.") from None
-    except (TypeError, AttributeError, IndexError, OverflowError, MemoryError) as err:
-        raise ValueError(f"{path} does not describe a run: {err}.".replace("..", ".")) from None
-    weights = population.chain_weights
-    if not np.all(np.isfinite(weights)) or len(population.chain_labels) != population.chains:
-        raise ValueError(f"{path}: its chain weights must be finite numbers, with one label per chain.")
-    if isinstance(population.seed, bool) or not isinstance(population.seed, int):
-        raise ValueError(f"{path}: its seed must be an integer, got {population.seed!r}.")
-    return population
-
-
-def warm_start(population: Population, run_dir: Path) -> Population:
-    """``population`` with every chain starting from the best controls of the finished run in ``run_dir``: of the
-    chains of the same objective setting (label) where that run has them, else of its best chain.
-
-    Refused in one sentence when ``run_dir`` is not a finished run, or was a run of another model or searched
-    other controls (``--controls``) or tables of another shape.
-    """
-    try:
-        saved_config, saved = finished_run(run_dir)
-    except FileNotFoundError as err:
-        raise ValueError(f"`init_from` {run_dir}: {err}") from None
-    model = population.model
-    source = models.RENAMED.get(saved_config["model"], saved_config["model"])
-    if source != model.name:
-        raise ValueError(f"`init_from` {run_dir} is a run of the {source} spider; this run is of the {model.name} spider.")
-    controls = saved_config.get("controls", "table")
-    if controls != population.controls:
-        raise ValueError(f"`init_from` {run_dir} searched `controls` {controls}; this run searches `controls` "
-                         f"{population.controls}: give the same.")
-    if population.search_space.searches_table:
-        searched = np.asarray(saved["controls"], np.float32)
-        if searched.shape[1:] != model.control_shape:
-            raise ValueError(f"`init_from` {run_dir} has control tables of shape {searched.shape[1:]}; this run's are "
-                             f"{model.control_shape}.")
-        searched = searched.reshape(len(searched), -1)
-    else:
-        searched = np.asarray(saved["coefficients"], np.float32)
-    low, high = population.search_space.bounds()
-    if searched.shape[1] != len(low) or np.any(searched < low) or np.any(searched > high):
-        raise ValueError(f"`init_from` {run_dir}: its controls do not lie in this run's box of {population.controls}.")
-    energy, labels = np.asarray(saved["best_energy"]), list(saved_config["chain_labels"])
-    overall = int(np.argmin(energy))
-
-    def best_of(label: str) -> int:
-        mine = [i for i, other in enumerate(labels) if other == label]
-        return mine[int(np.argmin(energy[mine]))] if mine else overall
-
-    starts = {label: best_of(label) for label in dict.fromkeys(population.chain_labels)}
-    initial = searched[[starts[label] for label in population.chain_labels]]
-    return dataclasses.replace(population, initial=initial, init_from=str(run_dir))
-
-
-def validate_run(run_dir: Path, config: validation.ValidationConfig = validation.ValidationConfig(),
-                 report: Callable[[str], None] = print) -> dict:
-    """Validate the best chains of each setting of a finished run into ``run_dir/validation.json``; returns it."""
-    run_dir = Path(run_dir)
-    saved_config, saved = finished_run(run_dir)
-    population = Population.from_resolved(saved_config)
-    config.check(population.model, population.chains_per_setting)
-    if not config.count(population.chains_per_setting):
-        raise ValueError("`validate_chains` 0 validates nothing.")
-    files.check_writable(run_dir / "validation.json", "`validate` (into the run directory)")
-    validated = validate_best(population, saved["best_energy"], saved["controls"], config, report)
-    rows = [{"chain": r["chain"], **validated_cells(r)} for r in validated["chains"]]
-    report(format_table(rows, [Column("chain", "chain", "{:d}"), *VALIDATED_COLUMNS]))
-    report(validation_sentence(validated))
-    files.atomic_write_json(run_dir / "validation.json", validated)
-    report(f"wrote {run_dir / 'validation.json'}")
-    return validated
-
-
-def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None,
-           rerun: Rerun = RunOptions.rerun, mp4: VideoRequest | None = None,
-           footfall: Path | None = None, report: Callable[[str], None] = print) -> dict:
-    """Re-simulate a saved chain of a run directory (default: the best), report its terms; returns them. With
-    ``footfall``, also draw the chain's footfall diagram over the scored window into that PNG."""
-    run_dir = Path(run_dir)
-    if seconds is not None and not seconds > 0:
-        raise ValueError(f"`seconds` must be positive, got {seconds:g}.")
-    saved_config, saved = finished_run(run_dir)
-    controls, best_energy = saved["controls"], saved["best_energy"]
-    chain = int(np.argmin(best_energy)) if chain is None else chain
-    if not 0 <= chain < controls.shape[0]:
-        raise ValueError(f"`chain` must lie in [0, {controls.shape[0] - 1}], got {chain}.")
-    if mp4 is not None:
-        mp4.check()
-    if footfall is not None:
-        files.check_writable(footfall, "`footfall`")
-    if rerun == "save":
-        files.check_writable(run_dir / "replay.rrd", "`rerun` save (into the run directory)")
-    model = models.load_saved(saved_config, **({} if seconds is None else {"duration_s": seconds}))
-    report(f"chain {chain} of {run_dir} ({saved_config['chain_labels'][chain]}), {model.config.duration_s:g} s scored "
-           f"after {model.config.settle_s:g} s settling and {model.config.warmup_s:g} s warm-up:")
-    terms = jax.device_get(model.evaluate(controls[chain][None]))
-    row = term_row(terms, 0, model.body_length_m)
-    for key, value in row.items():
-        report(f"{key:>28}: {value:.6g}")
-    if rerun == "save":
-        write_recording(run_dir / "replay.rrd", model, {}, [], [], [controls[chain]], [chain])
-        report(f"wrote {run_dir / 'replay.rrd'} (open it with `rerun {run_dir / 'replay.rrd'}`)")
-    elif rerun == "spawn":
-        rec = recording.open_recording("spawn", None)
-        recording.log_replays(rec, model, [controls[chain]], [chain])
-        rec.flush()
-    if mp4 is not None:
-        frames = video.write_mp4(mp4.path, model, controls[chain], None, mp4.width, mp4.height, mp4.fps)
-        report(f"wrote {mp4.path} ({frames} frames at {mp4.fps} fps, {mp4.width}x{mp4.height})")
-    if footfall is not None:
-        record = model.trajectory(controls[chain])
-        panel = {"title": f"chain {chain} ({saved_config['chain_labels'][chain]})", "leg_names": model.leg_names,
-                 "contact": record.foot_contact[record.scored], "time_s": record.time_s[record.scored]}
-        files.atomic_write_bytes(footfall, plots.footfall_png([panel]))
-        report(f"wrote {footfall} (footfall diagram of the {model.config.duration_s:g} s scored)")
-    return row

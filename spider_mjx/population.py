@@ -8,10 +8,11 @@ The model, the optimizer and its config, each chain's objective weights and labe
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 
-from spider_mjx import anneal, models, objective, optimizers, search
+from spider_mjx import anneal, models, objective, optimizers, runs, search
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.controls import Controls, needs_posture, parse as parse_controls
 from spider_mjx.evolution import EvolutionConfig
@@ -149,6 +150,24 @@ class Population:
         return cls(saved["command"], model, optimizers.module(saved["optimizer"]).Config(**settings),
                    objective.padded(saved["chain_weights"]), list(saved["chain_labels"]), saved["seed"],
                    saved["optimizer"], blocks, saved.get("controls", "table"), init_from=saved.get("init_from"))
+
+
+def from_run_dir(run_dir: Path, saved: dict | None = None) -> Population:
+    """The population a run directory's config.json describes; one sentence when it cannot be one."""
+    path = Path(run_dir) / "config.json"
+    saved = runs.read_json_object(path, run_dir) if saved is None else saved
+    try:
+        population = Population.from_resolved(saved)
+    except KeyError as err:
+        raise ValueError(f"{path} has no {err.args[0]!r}: it is not the config.json of a spider_mjx run.") from None
+    except (TypeError, AttributeError, IndexError, OverflowError, MemoryError) as err:
+        raise ValueError(f"{path} does not describe a run: {err}.".replace("..", ".")) from None
+    weights = population.chain_weights
+    if not np.all(np.isfinite(weights)) or len(population.chain_labels) != population.chains:
+        raise ValueError(f"{path}: its chain weights must be finite numbers, with one label per chain.")
+    if isinstance(population.seed, bool) or not isinstance(population.seed, int):
+        raise ValueError(f"{path}: its seed must be an integer, got {population.seed!r}.")
+    return population
 
 
 def model_for_controls(model: SpiderModel, controls: str) -> SpiderModel:

@@ -27,7 +27,7 @@ A study config is TOML::
 The studies:
 
 * **damage**: an ``intact`` run, then for every case a run from scratch and one warm-started from
-  the intact run's best tables (``experiment.warm_start``). At every budget the best chains are
+  the intact run's best tables (``finished.warm_start``). At every budget the best chains are
   validated for ``validate_s`` (``spider_mjx.validation``; the fastest straight one counts); the
   table gives, per case, the evaluations (all chains together) and the optimisation's wall time
   until the validated speed first reached ``recovery_fraction`` of the intact run's final one.
@@ -54,7 +54,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from spider_mjx import experiment, files, models, objective, population, sweep, validation
+from spider_mjx import experiment, files, finished, models, objective, population, sweep, validation
 from spider_mjx.controls import parse as parse_controls
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.experiment import RunOptions
@@ -264,7 +264,7 @@ class Study:
         chains = population.anneal_population(model, weights, config.chains, config.seed, "sa", config.annealing_config,
                                               config.controls)
         if init_from is not None:
-            chains = experiment.warm_start(chains, init_from)
+            chains = finished.warm_start(chains, init_from)
         self.report(f"{name}: {config.chains} chains, {config.iterations} iterations"
                     + (f", warm-started from {init_from}" if init_from is not None else ""))
         run = experiment.Run.start(chains, out, self.options(), report=self.report)

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from spider_mjx import cli, experiment, models, objective, population, studies
+from spider_mjx import cli, experiment, finished, models, objective, population, studies
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.experiment import RunOptions
 from spider_mjx.population import Population
@@ -34,7 +34,7 @@ def test_a_warm_start_begins_every_chain_at_the_best_of_its_own_setting(source_r
     chains = population.anneal_population(damaged, objective.Weights(velocity=1.0), 3, seed=1,
                                           config=source.config)
     chains = Population("anneal", damaged, source.config, chains.chain_weights, ["frugal", "frugal", "other"], 1)
-    warm = experiment.warm_start(chains, out)
+    warm = finished.warm_start(chains, out)
     energy = saved["best_energy"]
     frugal, best = 2 + int(np.argmin(energy[2:])), int(np.argmin(energy))
     np.testing.assert_array_equal(warm.initial[0], saved["controls"][frugal].ravel())
@@ -52,13 +52,13 @@ def test_bad_warm_starts_are_one_sentence(source_run, tmp_path):
     out, source = source_run
     rigid = models.load("rigid", backend="mujoco", **TINY)
     with pytest.raises(ValueError, match="is a run of the pointmass spider; this run is of the rigid spider"):
-        experiment.warm_start(population.anneal_population(rigid, objective.Weights(), 2), out)
+        finished.warm_start(population.anneal_population(rigid, objective.Weights(), 2), out)
     model = models.load("pointmass", **TINY)
     fourier = population.anneal_population(model, objective.Weights(), 2, controls="fourier:2")
     with pytest.raises(ValueError, match="searched `controls` table; this run searches `controls` fourier:2"):
-        experiment.warm_start(fourier, out)
+        finished.warm_start(fourier, out)
     with pytest.raises(ValueError, match="is .* a run directory"):
-        experiment.warm_start(population.anneal_population(model, objective.Weights(), 2), tmp_path)
+        finished.warm_start(population.anneal_population(model, objective.Weights(), 2), tmp_path)
 
 
 STUDY = """
