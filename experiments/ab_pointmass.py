@@ -5,7 +5,9 @@ Usage (the device's copy of the tree has no git history, so the baseline travels
     python experiments/ab_pointmass.py --baseline experiments/pointmass_main.py --batches 16384 65536 262144 \
         --out runs/ab_pointmass.json
 
-The baseline module is imported beside the current one (it must run against the current package).
+The baseline module is imported beside the current one (it must run against the current package); it is the
+single-file ``pointmass.py`` of a commit from before ``models/pointmass/`` became a package. For later commits,
+``experiments/ab_trees.py`` compares whole trees.
 Both evaluate the same random tables (``models.load("pointmass", duration_s=...).evaluate(tables, validate=False)``),
 timed by ``spider_mjx.bench.timed`` (first call incl. compile, median of 3), alternating A, B, A, B;
 the terms' largest differences are reported per term.
