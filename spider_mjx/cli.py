@@ -142,8 +142,8 @@ class Sweep:
     overwrite: bool = False
     """Allow writing into an existing, non-empty run directory."""
     smoke: bool = False
-    """Shrink the sweep to seconds (2 chains per setting, 4 iterations, 0.2 s rollouts without warm-up, 1 s
-    validations) for tests."""
+    """Shrink the sweep to seconds for tests (population.SMOKE: 2 chains per setting, 4 iterations, 0.3 s rollouts
+    after 0.1 s settling without warm-up, 0.5 s validations)."""
     run: Annotated[RunFlags, tyro.conf.arg(name="")] = RunFlags()
 
 
@@ -160,8 +160,8 @@ class Study:
     overwrite: bool = False
     """Start the study again in a directory that holds another study (or this one), removing what it holds."""
     smoke: bool = False
-    """Shrink the study to seconds for tests: its first case only, 4 chains, 4 iterations, 0.3 s rollouts, 0.5 s
-    validations."""
+    """Shrink the study to seconds for tests (population.SMOKE): its first case only, 4 chains, 4 iterations, 0.3 s
+    rollouts, 0.5 s validations."""
     simulator: Annotated[SimulatorFlag, tyro.conf.arg(name="")] = SimulatorFlag()
     chains: int | None = None
     """Chains of every run, replacing the config's (a smaller study for a CPU)."""
@@ -286,7 +286,7 @@ def run_sweep(args: Sweep) -> dict:
     config = sweep.load(args.config, smoke=args.smoke)
     options = args.run.options
     if args.smoke:
-        options = dataclasses.replace(options, validate_s=sweep.SMOKE["validate_s"])
+        options = dataclasses.replace(options, validate_s=population.SMOKE.validate_s)
     return experiment.run(sweep.population(config, args.run.simulator.backend), args.out, options, args.overwrite)
 
 

@@ -42,6 +42,30 @@ RENAMED_SETTINGS = {"restart_group_size": "group_size"}
 
 
 @dataclasses.dataclass(frozen=True)
+class Smoke:
+    """A sweep or a study shrunk to seconds for tests (``smoke``): a few chains, a few iterations in small chunks,
+    short rollouts without warm-up, a short validation."""
+
+    chains: int = 4
+    """Chains of a study's runs."""
+    chains_per_setting: int = 2
+    """Chains of each setting of a sweep (it holds many settings)."""
+    iterations: int = 4
+    chunk_size: int = 2
+    duration_s: float = 0.3
+    settle_s: float = 0.1
+    warmup_s: float = 0.0
+    validate_s: float = 0.5
+
+    @property
+    def model_settings(self) -> dict:
+        return {"duration_s": self.duration_s, "settle_s": self.settle_s, "warmup_s": self.warmup_s}
+
+
+SMOKE = Smoke()
+
+
+@dataclasses.dataclass(frozen=True)
 class SweepBlocks:
     """A population made of objective settings, each ``chains_per_setting`` consecutive chains."""
 

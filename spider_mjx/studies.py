@@ -68,8 +68,6 @@ CASE_KEYS = {"damage": {"disabled_legs", "leg_loss"}, "righting": {"start_pose",
 """The model settings that make a study's cases (a case may also give any other model setting)."""
 BASELINE = {"damage": "intact", "terrain": "flat"}
 """The run every case of a study is compared with."""
-SMOKE = {"chains": 4, "iterations": 4, "budgets": (2, 4), "chunk_size": 2, "duration_s": 0.3, "settle_s": 0.1,
-         "warmup_s": 0.0, "validate_s": 0.5}
 RESULT_FILE = "study_run.json"
 """Each finished run's figures, in its run directory (written last: a run without it is unfinished)."""
 
@@ -183,10 +181,11 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
         raise ValueError("study config: two cases share a name.")
     if smoke:
         cases = cases[:1]
-        chains, iterations, budgets = SMOKE["chains"], SMOKE["iterations"], SMOKE["budgets"]
-        annealing["chunk_size"] = SMOKE["chunk_size"]
-        model_settings.update({k: SMOKE[k] for k in ("duration_s", "settle_s", "warmup_s")})
-        numbers["validate_s"] = SMOKE["validate_s"]
+        small = population.SMOKE
+        chains, iterations, budgets = small.chains, small.iterations, (small.chunk_size, small.iterations)
+        annealing["chunk_size"] = small.chunk_size
+        model_settings.update(small.model_settings)
+        numbers["validate_s"] = small.validate_s
     searched = raw.get("controls", StudyConfig.controls)
     if not isinstance(searched, str):
         raise ValueError(f"study config key 'controls' must be a string such as table or zero-mean, got {searched!r}.")

@@ -44,7 +44,7 @@ import numpy as np
 
 from spider_mjx import controls, gait, models, objective, validation
 from spider_mjx.anneal import AnnealConfig
-from spider_mjx.population import DEFAULT_ANNEALING, Population, SweepBlocks, model_for_controls
+from spider_mjx.population import DEFAULT_ANNEALING, SMOKE, Population, SweepBlocks, model_for_controls
 from spider_mjx.tables import Column, format_table
 
 TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "controls", "model_settings", "annealing", "grid",
@@ -54,8 +54,6 @@ DERIVED_ANNEALING = {"low", "high", "iterations", "table_shape", "group_size"}
 the restart groups are the settings, the iterations a top key."""
 PER_CHAIN_ANNEALING = ("cooling_factor", "initial_temperature")
 SETTING_KEYS = set(objective.TERMS) | set(PER_CHAIN_ANNEALING) | {"name"}
-SMOKE = {"chains_per_setting": 2, "iterations": 4, "duration_s": 0.2, "warmup_s": 0.0, "chunk_size": 2,
-         "validate_s": 1.0}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -155,9 +153,9 @@ def parse(text: str, smoke: bool = False) -> SweepConfig:
         raise ValueError("sweep config has an empty grid: give [grid] lists or [[settings]] tables.")
     model_settings = dict(raw.get("model_settings", {}))
     if smoke:
-        chains, iterations = SMOKE["chains_per_setting"], SMOKE["iterations"]
-        model_settings.update(duration_s=SMOKE["duration_s"], warmup_s=SMOKE["warmup_s"])
-        annealing["chunk_size"] = SMOKE["chunk_size"]
+        chains, iterations = SMOKE.chains_per_setting, SMOKE.iterations
+        model_settings.update(SMOKE.model_settings)
+        annealing["chunk_size"] = SMOKE.chunk_size
     controls = raw.get("controls", SweepConfig.controls)
     if not isinstance(controls, str):
         raise ValueError(f"sweep config key 'controls' must be a string (table, zero-mean, posture or fourier:K), got {controls!r}.")

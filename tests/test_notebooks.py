@@ -53,4 +53,4 @@ def test_paper_findings_table(tiny_sweeps, tmp_path):
     assert out.read_text() == text
     assert text.count("| I.") == 4 and text.count("| II.") == 5
     assert "| pointmass | walk |" in text and "| rigid | ev-lateral |" in text
-    assert "validated: speed" in text and "speed over 1 s" in text
+    assert "validated: speed" in text and "speed over 0.5 s" in text
