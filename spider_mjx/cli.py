@@ -12,11 +12,15 @@ from spider_mjx.viz import gl
 
 gl.use_headless_gl()
 
+import ast  # noqa: E402
 import contextlib  # noqa: E402
 import dataclasses  # noqa: E402
+import inspect  # noqa: E402
 import io  # noqa: E402
 import re  # noqa: E402
 import sys  # noqa: E402
+import textwrap  # noqa: E402
+import typing  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Annotated, Literal, Union  # noqa: E402
 
@@ -31,26 +35,48 @@ from spider_mjx.models import rigid  # noqa: E402
 from spider_mjx.models.rigid import RigidConfig  # noqa: E402
 from spider_mjx.models.settings import ModelSettings, RigidLevers  # noqa: E402
 from spider_mjx.population import Population  # noqa: E402
-from spider_mjx.search import SearchConfig  # noqa: E402
 
 ModelName = Literal[models.NAMES]
 OptimizerName = Literal[optimizers.NAMES]
 Backend = Literal[("auto",) + rigid.BACKENDS]
 
 
-@dataclasses.dataclass(frozen=True)
-class AnnealFlags(AnnealConfig):
-    """The annealer's settings as flags; its box comes from the model, so low and high are none."""
+def field_docs(cls) -> dict[str, str]:
+    """The docstring under each field of a dataclass and of its bases (what tyro shows as a flag's help)."""
+    docs = {}
+    for klass in reversed(cls.__mro__[:-1]):
+        body = ast.parse(textwrap.dedent(inspect.getsource(klass))).body[0].body
+        for node, after in zip(body, body[1:]):
+            if (isinstance(node, ast.AnnAssign) and isinstance(after, ast.Expr)
+                    and isinstance(after.value, ast.Constant) and isinstance(after.value.value, str)):
+                docs[node.target.id] = inspect.cleandoc(after.value.value)
+    return docs
 
-    low: Annotated[float | tuple[float, ...], tyro.conf.Suppress] = SearchConfig.low
-    high: Annotated[float | tuple[float, ...], tyro.conf.Suppress] = SearchConfig.high
-    proposal: str = "values"
-    """Proposal kernels and their probabilities, "name:p,...": values (Gaussian steps on --move-fraction of the
-    values), function, bump, shift (one control function: Gaussian steps, a smooth periodic bump, a phase shift),
-    each of those on a leg and its mirror (mirror-bump, ...) or on a tetrapod (tetrapod-bump, ...), and de (a step
-    along the difference of two other chains of the same objective setting)."""
-    table_shape: Annotated[tuple[int, int] | None, tyro.conf.Suppress] = None
-    group_size: Annotated[int | None, tyro.conf.Suppress] = None
+
+ANNEALING_FROM_RUN = ("low", "high", "table_shape", "group_size")
+"""AnnealConfig fields that are no flags: the box and the table shape come from the model and the controls, the
+groups from the population."""
+PROPOSAL_HELP = """Proposal kernels and their probabilities, "name:p,...": values (Gaussian steps on --move-fraction of
+the values), function, bump, shift (one control function: Gaussian steps, a smooth periodic bump, a phase shift), each
+of those on a leg and its mirror (mirror-bump, ...) or on a tetrapod (tetrapod-bump, ...), and de (a step along the
+difference of two other chains of the same objective setting)."""
+
+
+def annealing_flags():
+    """One flag per AnnealConfig field (but ``ANNEALING_FROM_RUN``), None keeping the ``--annealer`` preset's value."""
+    types, docs = typing.get_type_hints(AnnealConfig), field_docs(AnnealConfig)
+    flags = []
+    for field in dataclasses.fields(AnnealConfig):
+        if field.name in ANNEALING_FROM_RUN:
+            continue
+        kind = str if field.name == "proposal" else types[field.name]
+        help_text = PROPOSAL_HELP if field.name == "proposal" else docs.get(field.name, "")
+        flags.append((field.name, Annotated[kind | None, tyro.conf.arg(
+            help=help_text, help_behavior_hint="(default: the --annealer preset's)")], None))
+    return dataclasses.make_dataclass("AnnealFlags", flags, frozen=True)
+
+
+AnnealFlags = annealing_flags()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,8 +153,7 @@ class Anneal:
     resume: Path | None = None
     """Continue the run in this directory from its last checkpoint (all settings come from it)."""
     run: Annotated[RunFlags, tyro.conf.arg(name="")] = RunFlags()
-    annealing: Annotated[AnnealFlags, tyro.conf.arg(name="")] = AnnealFlags(
-        **dataclasses.asdict(population.DEFAULT_ANNEALING))
+    annealing: Annotated[AnnealFlags, tyro.conf.arg(name="")] = AnnealFlags()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -250,21 +275,20 @@ def anneal(args: Anneal, typed: list[str] = ()) -> dict:
     args.run.join_processes()
     weights = population.resolve_weights(args.model, args.preset, **{
         term: getattr(args.weights, f"{term}_weight") for term in objective.TERMS})
+    annealing = annealing_config(args)
     model = population.load_model(args.model, args.run.simulator.backend, **args.model_settings.given())
-    config = population.optimizer_config(args.optimizer, model, args.chains, annealing_config(args, typed),
-                                         args.learning_rate, args.population_size, args.std_init)
+    config = population.optimizer_config(args.optimizer, model, args.chains, annealing, args.learning_rate,
+                                         args.population_size, args.std_init)
     chains = population.anneal_population(model, weights, args.chains, args.seed, args.optimizer, config, args.controls)
     if args.init_from is not None:
         chains = finished.warm_start(chains, args.init_from)
     return experiment.run(chains, args.out, args.run.options, args.overwrite)
 
 
-def annealing_config(args: Anneal, typed: list[str] = ()) -> AnnealConfig:
-    """The annealer of ``--annealer`` with the annealing flags given beside it: those typed (``typed``, the options
-    of the command line, as ``typed_options`` lists them) and those whose value is not the default preset's."""
-    default = Anneal().annealing
-    given = {f.name: getattr(args.annealing, f.name) for f in dataclasses.fields(AnnealConfig)
-             if flag(f.name) in typed or getattr(args.annealing, f.name) != getattr(default, f.name)}
+def annealing_config(args: Anneal) -> AnnealConfig:
+    """The annealer of ``--annealer`` with the annealing flags given beside it."""
+    given = {f.name: getattr(args.annealing, f.name) for f in dataclasses.fields(args.annealing)
+             if getattr(args.annealing, f.name) is not None}
     return dataclasses.replace(population.ANNEALERS[args.annealer], **given)
 
 

@@ -235,7 +235,7 @@ def test_the_annealer_presets_and_the_flags_given_beside_them():
     paper = cli.parse(["anneal", "--annealer", "paper"])
     assert cli.annealing_config(paper) == population.PAPER_ANNEALING
     argv = ["anneal", "--annealer", "paper", "--resampling", "boltzmann"]  # the default's value, typed: kept
-    changed = cli.annealing_config(cli.parse(argv), cli.typed_options(argv))
+    changed = cli.annealing_config(cli.parse(argv))
     assert changed.resampling == "boltzmann" and changed.proposal == population.PAPER_ANNEALING.proposal
     assert cli.annealing_config(cli.parse(["anneal"])) == population.DEFAULT_ANNEALING
 
