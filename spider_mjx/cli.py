@@ -26,18 +26,15 @@ from typing import Annotated, Literal, Union  # noqa: E402
 
 import tyro  # noqa: E402
 
-from spider_mjx import (bench, experiment, files, finished, models, objective, optimizers, population,  # noqa: E402
-                        sharding, studies, sweep, validation)
+from spider_mjx import (bench, experiment, files, finished, models, objective, population, sharding,  # noqa: E402
+                        studies, sweep, validation)
 from spider_mjx.anneal import AnnealConfig  # noqa: E402
-from spider_mjx.evolution import EvolutionConfig  # noqa: E402
 from spider_mjx.experiment import RunOptions  # noqa: E402
 from spider_mjx.models import rigid  # noqa: E402
 from spider_mjx.models.rigid import RigidConfig  # noqa: E402
 from spider_mjx.models.settings import ModelSettings, RigidLevers  # noqa: E402
-from spider_mjx.population import Population  # noqa: E402
+from spider_mjx.population import RunSpec  # noqa: E402
 
-ModelName = Literal[models.NAMES]
-OptimizerName = Literal[optimizers.NAMES]
 Backend = Literal[("auto",) + rigid.BACKENDS]
 
 
@@ -112,41 +109,17 @@ class RunFlags:
 
 
 @dataclasses.dataclass(frozen=True)
-class Anneal:
+class Anneal(RunSpec):
     """Anneal (or optimise) a population of spiders and write a run directory (summary.json, best controls, histories)."""
 
-    model: ModelName = "pointmass"
-    """Which spider: the point-mass Experiment I or the rigid-body Experiment II."""
-    preset: str | None = None
-    """Named objective weights: the paper's settings, and walk (default: straight, upright, steady gaits).
-    pointmass: velocity-only, energy-heavy, velocity-heavy, paper-best, walk (default).
-    rigid: ev-only, ev-lateral, em-ev, with-eu, walk (default)."""
     weights: Annotated[WeightFlags, tyro.conf.arg(name="")] = WeightFlags()
     annealer: Literal[tuple(population.ANNEALERS)] = "default"
     """sa: the annealer's settings, the measured best (population moves and resampling, docs/baselines.md) or the
     paper's (Gaussian steps on 5% of the values, each chain on its own); annealing flags given beside it change them."""
-    optimizer: OptimizerName = Population.optimizer
-    """Search method: sa (the paper's simulated annealing), cmaes, sep-cmaes, openes (evosax), gradient (Adam).
-    gradient differentiates through the physics (pointmass only). Each spends one evaluation per chain and iteration."""
-    population_size: int = EvolutionConfig.population_size
-    """cmaes, sep-cmaes, openes: chains per strategy (consecutive chains form one strategy)."""
-    std_init: float = EvolutionConfig.std_init
-    """cmaes, sep-cmaes, openes: initial search standard deviation, as a fraction of the control range."""
-    learning_rate: float | None = None
-    """gradient, openes: Adam's learning rate as a fraction of the control range (default 0.01 and 0.05)."""
-    chains: int = 32
-    """Independent chains (the population; one batched evaluation of every chain per iteration)."""
-    controls: str | None = None
-    """What the optimizer searches: the control table's values (table), the table with every function's mean
-    removed (zero-mean), a posture angle per motor and a zero-mean table (posture, rigid only), or K Fourier harmonics
-    of every control function (fourier:K); default: the model's (docs/results.md)."""
-    seed: int = 0
-    """PRNG seed of the initial controls and of the annealer."""
     out: Path = Path("runs/anneal")
     """Run directory to write (refused if it exists and is not empty, unless --overwrite)."""
     overwrite: bool = False
     """Allow writing into an existing, non-empty run directory."""
-    model_settings: Annotated[ModelSettings, tyro.conf.arg(name="")] = ModelSettings()
     init_from: Path | None = None
     """Warm start: every chain starts from the best controls of this finished run (of the same model and --controls):
     the best of the chains with its own objective setting where the run has one, else its best chain."""
@@ -202,24 +175,7 @@ class Replay:
 
     run: tyro.conf.Positional[Path]
     """Run directory written by `spider-mjx anneal` or `spider-mjx sweep`."""
-    chain: int | None = None
-    """Chain to replay (default: the best one)."""
-    seconds: float | None = None
-    """Scored seconds to simulate (default: the run's)."""
-    rerun: experiment.Rerun = RunOptions.rerun
-    """Record the replay into DIR/replay.rrd, stream it to a spawned viewer, or neither."""
-    mp4: Path | None = None
-    """Also render the replay (settle phase included) into this H.264 video.
-    Needs PyAV (the `video` extra) and MuJoCo's offscreen renderer (EGL on a Linux machine without a display)."""
-    width: int = finished.VideoRequest.width
-    """Video width in pixels (even)."""
-    height: int = finished.VideoRequest.height
-    """Video height in pixels (even)."""
-    fps: int = finished.VideoRequest.fps
-    """Video frames per simulated second (real time when played)."""
-    footfall: Path | None = None
-    """Also draw the chain's footfall (Hildebrand) diagram over the scored window into this PNG: when each foot is
-    on the ground, with the gait class, flight share and duty factor."""
+    request: Annotated[finished.ReplayRequest, tyro.conf.arg(name="")] = finished.ReplayRequest()
     validate: bool = False
     """Instead of one chain: validate the best chains of each setting (DIR/validation.json)."""
     validation: Annotated[validation.ValidationConfig, tyro.conf.arg(name="")] = validation.ValidationConfig()
@@ -273,13 +229,8 @@ def anneal(args: Anneal, typed: list[str] = ()) -> dict:
         args.run.join_processes()
         return experiment.resume(args.resume, args.run.options)
     args.run.join_processes()
-    weights = population.resolve_weights(args.model, args.preset, **{
-        term: getattr(args.weights, f"{term}_weight") for term in objective.TERMS})
-    annealing = annealing_config(args)
-    model = population.load_model(args.model, args.run.simulator.backend, **args.model_settings.given())
-    config = population.optimizer_config(args.optimizer, model, args.chains, annealing, args.learning_rate,
-                                         args.population_size, args.std_init)
-    chains = population.anneal_population(model, weights, args.chains, args.seed, args.optimizer, config, args.controls)
+    weights = {term: getattr(args.weights, f"{term}_weight") for term in objective.TERMS}
+    chains = args.population(weights, annealing_config(args), args.run.simulator.backend)
     if args.init_from is not None:
         chains = finished.warm_start(chains, args.init_from)
     return experiment.run(chains, args.out, args.run.options, args.overwrite)
@@ -317,8 +268,7 @@ def run_sweep(args: Sweep) -> dict:
 def replay(args: Replay) -> dict:
     if args.validate:
         return finished.validate_run(args.run, args.validation)
-    video = None if args.mp4 is None else finished.VideoRequest(args.mp4, args.width, args.height, args.fps)
-    return finished.replay(args.run, args.chain, args.seconds, args.rerun, video, args.footfall)
+    return finished.replay(args.run, args.request)
 
 
 def renamed_value(argv: list[str]) -> str | None:

@@ -21,16 +21,21 @@ from spider_mjx.viz import plots, recording, video
 
 @dataclasses.dataclass(frozen=True)
 class VideoRequest:
-    """An mp4 of a replay: where, and its size and frame rate."""
+    """An mp4 of a replay: where (None: no video), and its size and frame rate."""
 
-    path: Path
+    mp4: Path | None = None
+    """Also render the replay (settle phase included) into this H.264 video.
+    Needs PyAV (the `video` extra) and MuJoCo's offscreen renderer (EGL on a Linux machine without a display)."""
     width: int = 640
+    """Video width in pixels (even)."""
     height: int = 480
+    """Video height in pixels (even)."""
     fps: int = 30
+    """Video frames per simulated second (real time when played)."""
 
     def check(self) -> None:
         """One sentence for a video that cannot be written, before anything is simulated."""
-        mp4 = Path(self.path)
+        mp4 = Path(self.mp4)
         if mp4.suffix.lower() != ".mp4":
             raise ValueError(f"`mp4` must name a .mp4 file, got {mp4}.")
         if not mp4.parent.is_dir():
@@ -45,6 +50,22 @@ class VideoRequest:
             video.check_available(self.width, self.height)
         except video.VideoUnavailable as err:
             raise ValueError(str(err)) from None
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplayRequest:
+    """What the replay of one chain of a finished run shows and writes."""
+
+    chain: int | None = None
+    """Chain to replay (default: the best one)."""
+    seconds: float | None = None
+    """Scored seconds to simulate (default: the run's)."""
+    rerun: Rerun = RunOptions.rerun
+    """Record the replay into DIR/replay.rrd, stream it to a spawned viewer, or neither."""
+    video: VideoRequest = VideoRequest()
+    footfall: Path | None = None
+    """Also draw the chain's footfall (Hildebrand) diagram over the scored window into this PNG: when each foot is
+    on the ground, with the gait class, flight share and duty factor."""
 
 
 def finished_run(run_dir: Path) -> tuple[dict, np.lib.npyio.NpzFile]:
@@ -126,12 +147,12 @@ def validate_run(run_dir: Path, config: validation.ValidationConfig = validation
     return validated
 
 
-def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None,
-           rerun: Rerun = RunOptions.rerun, mp4: VideoRequest | None = None,
-           footfall: Path | None = None, report: Callable[[str], None] = print) -> dict:
-    """Re-simulate a saved chain of a run directory (default: the best), report its terms; returns them. With
-    ``footfall``, also draw the chain's footfall diagram over the scored window into that PNG."""
+def replay(run_dir: Path, request: ReplayRequest = ReplayRequest(), report: Callable[[str], None] = print) -> dict:
+    """Re-simulate a saved chain of a run directory (default: the best), report its terms; returns them. The request
+    can also record it, render it into a video and draw its footfall diagram over the scored window into a PNG."""
     run_dir = Path(run_dir)
+    chain, seconds, rerun, footfall = request.chain, request.seconds, request.rerun, request.footfall
+    movie = request.video if request.video.mp4 is not None else None
     if seconds is not None and not seconds > 0:
         raise ValueError(f"`seconds` must be positive, got {seconds:g}.")
     saved_config, saved = finished_run(run_dir)
@@ -139,8 +160,8 @@ def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None
     chain = int(np.argmin(best_energy)) if chain is None else chain
     if not 0 <= chain < controls.shape[0]:
         raise ValueError(f"`chain` must lie in [0, {controls.shape[0] - 1}], got {chain}.")
-    if mp4 is not None:
-        mp4.check()
+    if movie is not None:
+        movie.check()
     if footfall is not None:
         files.check_writable(footfall, "`footfall`")
     if rerun == "save":
@@ -159,9 +180,9 @@ def replay(run_dir: Path, chain: int | None = None, seconds: float | None = None
         rec = recording.open_recording("spawn", None)
         recording.log_replays(rec, model, [controls[chain]], [chain])
         rec.flush()
-    if mp4 is not None:
-        frames = video.write_mp4(mp4.path, model, controls[chain], None, mp4.width, mp4.height, mp4.fps)
-        report(f"wrote {mp4.path} ({frames} frames at {mp4.fps} fps, {mp4.width}x{mp4.height})")
+    if movie is not None:
+        frames = video.write_mp4(movie.mp4, model, controls[chain], None, movie.width, movie.height, movie.fps)
+        report(f"wrote {movie.mp4} ({frames} frames at {movie.fps} fps, {movie.width}x{movie.height})")
     if footfall is not None:
         record = model.trajectory(controls[chain])
         panel = {"title": f"chain {chain} ({saved_config['chain_labels'][chain]})", "leg_names": model.leg_names,

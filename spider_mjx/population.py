@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -18,6 +19,7 @@ from spider_mjx.controls import Controls, needs_posture, parse as parse_controls
 from spider_mjx.evolution import EvolutionConfig
 from spider_mjx.gradient import GradientConfig
 from spider_mjx.models import SpiderModel
+from spider_mjx.models.settings import ModelSettings
 from spider_mjx.search import SearchConfig
 
 TABLE_PROPOSAL = "bump:0.21,mirror-bump:0.14,tetrapod-bump:0.14,shift:0.07,values:0.14,de:0.3"
@@ -262,3 +264,57 @@ def anneal_population(model: SpiderModel, weights: objective.Weights, chains: in
     config = config if config is not None else optimizer_config(optimizer, model, chains)
     return Population("anneal", model, config, objective.weight_matrix(weights, chains), [weights.label()] * chains,
                       seed, optimizer, controls=controls)
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimizerChoice:
+    """Which optimizer searches, and the settings of the evolution strategies and of Adam (the annealer's are an
+    ``AnnealConfig``)."""
+
+    optimizer: Literal[optimizers.NAMES] = Population.optimizer
+    """Search method: sa (the paper's simulated annealing), cmaes, sep-cmaes, openes (evosax), gradient (Adam).
+    gradient differentiates through the physics (pointmass only). Each spends one evaluation per chain and iteration."""
+    population_size: int = EvolutionConfig.population_size
+    """cmaes, sep-cmaes, openes: chains per strategy (consecutive chains form one strategy)."""
+    std_init: float = EvolutionConfig.std_init
+    """cmaes, sep-cmaes, openes: initial search standard deviation, as a fraction of the control range."""
+    learning_rate: float | None = None
+    """gradient, openes: Adam's learning rate as a fraction of the control range (default 0.01 and 0.05)."""
+
+    def config(self, model: SpiderModel, chains: int, annealing: AnnealConfig = DEFAULT_ANNEALING) -> SearchConfig:
+        """This optimizer's config for ``chains`` chains of ``model`` (``optimizer_config``)."""
+        return optimizer_config(self.optimizer, model, chains, annealing, self.learning_rate, self.population_size,
+                                self.std_init)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """What one objective setting's run computes, but for its weights and its annealer's settings: the spider and
+    its settings, the optimizer, the chains, what they search and the seed (the ``anneal`` command's flags)."""
+
+    model: Literal[models.NAMES] = "pointmass"
+    """Which spider: the point-mass Experiment I or the rigid-body Experiment II."""
+    preset: str | None = None
+    """Named objective weights: the paper's settings, and walk (default: straight, upright, steady gaits).
+    pointmass: velocity-only, energy-heavy, velocity-heavy, paper-best, walk (default).
+    rigid: ev-only, ev-lateral, em-ev, with-eu, walk (default)."""
+    optimizer: OptimizerChoice = OptimizerChoice()
+    chains: int = 32
+    """Independent chains (the population; one batched evaluation of every chain per iteration)."""
+    controls: str | None = None
+    """What the optimizer searches: the control table's values (table), the table with every function's mean
+    removed (zero-mean), a posture angle per motor and a zero-mean table (posture, rigid only), or K Fourier harmonics
+    of every control function (fourier:K); default: the model's (docs/results.md)."""
+    seed: int = 0
+    """PRNG seed of the initial controls and of the optimizer."""
+    model_settings: ModelSettings = ModelSettings()
+
+    def population(self, weights: dict[str, float | None], annealing: AnnealConfig = DEFAULT_ANNEALING,
+                   backend: str = "auto") -> Population:
+        """The population this describes, with the preset's weights replaced where ``weights`` gives one (None keeps
+        it) and ``annealing`` as the annealer's config; one sentence for a setting that cannot be run."""
+        resolved = resolve_weights(self.model, self.preset, **weights)
+        model = load_model(self.model, backend, **self.model_settings.given())
+        config = self.optimizer.config(model, self.chains, annealing)
+        return anneal_population(model, resolved, self.chains, self.seed, self.optimizer.optimizer, config,
+                                 self.controls)
