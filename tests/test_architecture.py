@@ -285,7 +285,7 @@ def flag_strings(path: Path):
 
 
 def test_the_library_speaks_in_field_names_and_only_the_cli_in_flags():
-    sources = [p for p in sorted(PACKAGE.rglob("*.py")) if p != PACKAGE / "cli.py"]
+    sources = [p for p in sorted(PACKAGE.rglob("*.py")) if p.relative_to(PACKAGE).parts[0] != "cli"]
     problems = [p for f in sources for p in flag_strings(f)]
     assert not problems, "\n".join(problems)
 

@@ -1,0 +1,105 @@
+"""``spider-mjx``: anneal spiders, sweep objective weights, run studies, replay gaits, benchmark evaluators.
+
+A thin layer: it parses flags (``cli.flags``, the library's specs as tyro reads them) and calls
+:mod:`spider_mjx.experiment` (``anneal``, ``sweep``), :mod:`spider_mjx.finished` (``replay``), :mod:`spider_mjx.studies`
+(``study``) or :mod:`spider_mjx.bench`. A problem with what was asked for is one sentence on stderr (``cli.sentences``
+says the library's field names as flags) and exit status 2.
+"""
+
+from __future__ import annotations
+
+# MuJoCo fixes its OpenGL backend when first imported, which the modules below do.
+from spider_mjx.viz import gl
+
+gl.use_headless_gl()
+
+import dataclasses  # noqa: E402
+import sys  # noqa: E402
+
+from spider_mjx import bench, experiment, files, finished, objective, population, studies, sweep  # noqa: E402
+from spider_mjx.annealing import AnnealConfig  # noqa: E402
+from spider_mjx.cli.flags import SUBCOMMANDS, Anneal, Bench, Replay, Study, Sweep, WeightFlags  # noqa: E402
+from spider_mjx.cli.sentences import (as_flags, flag, parse, renamed_value, settings_given,  # noqa: E402
+                                      typed_options)
+
+__all__ = ["SUBCOMMANDS", "WeightFlags", "annealing_config", "as_flags", "main", "parse", "typed_options"]
+
+
+def anneal(args: Anneal, typed: list[str] = ()) -> dict:
+    if args.resume is not None:
+        given = settings_given(typed)
+        if given:
+            raise ValueError(f"{', '.join(given)} cannot be given with --resume: a resumed run keeps the settings of "
+                             f"{args.resume / 'config.json'} (only reporting, checkpoint and process flags may change).")
+        args.run.join_processes()
+        return experiment.resume(args.resume, args.run.options)
+    args.run.join_processes()
+    weights = {term: getattr(args.weights, f"{term}_weight") for term in objective.TERMS}
+    chains = args.population(weights, annealing_config(args), args.run.simulator.backend)
+    if args.init_from is not None:
+        chains = finished.warm_start(chains, args.init_from)
+    return experiment.run(chains, args.out, args.run.options, args.overwrite)
+
+
+def run_bench(args: Bench) -> list[dict]:
+    settings = args.levers.given()
+    if settings and not {"rigid", "warp"} & set(args.groups):
+        raise ValueError(f"{flag(next(iter(settings)))} applies to the rigid and warp groups only; --groups is "
+                         f"{' '.join(args.groups)}.")
+    return bench.run(args.smoke, args.out, args.groups, settings)
+
+
+def run_sweep(args: Sweep) -> dict:
+    args.run.join_processes()
+    config = sweep.load(args.config, smoke=args.smoke)
+    options = args.run.options
+    if args.smoke:
+        options = dataclasses.replace(options, validate_s=population.SMOKE.validate_s)
+    return experiment.run(sweep.population(config, args.run.simulator.backend), args.out, options, args.overwrite)
+
+
+def replay(args: Replay) -> dict:
+    if args.validate:
+        return finished.validate_run(args.run, args.validation)
+    return finished.replay(args.run, args.request)
+
+
+def annealing_config(args: Anneal) -> AnnealConfig:
+    """The annealer of ``--annealer`` with the annealing flags given beside it."""
+    given = {f.name: getattr(args.annealing, f.name) for f in dataclasses.fields(args.annealing)
+             if getattr(args.annealing, f.name) is not None}
+    return dataclasses.replace(population.ANNEALERS[args.annealer], **given)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = renamed_value(argv) or parse(argv)
+    if isinstance(command, str):
+        print(f"spider-mjx: error: {as_flags(command)}", file=sys.stderr)
+        return 2
+    try:
+        if isinstance(command, Anneal):
+            anneal(command, typed_options(argv))
+        elif isinstance(command, Replay):
+            replay(command)
+        elif isinstance(command, Sweep):
+            run_sweep(command)
+        elif isinstance(command, Study):
+            backend = command.simulator.backend
+            config = studies.load(command.config, command.smoke, backend, command.chains, command.iterations)
+            studies.run_study(config, command.out, backend, command.progress, command.overwrite)
+        elif isinstance(command, Bench):
+            run_bench(command)
+    except experiment.RunInterrupted as err:
+        again = "the same command" if isinstance(command, Study) else f"`spider-mjx anneal --resume {err.run_dir}`"
+        print(f"spider-mjx: {as_flags(str(err))}: continue with {again}.", file=sys.stderr)
+        return 130  # the shell's code for a command stopped by Ctrl-C (128 + SIGINT)
+    except files.WriteFailed as err:
+        print(f"spider-mjx: error: {err}; the run stopped with its last good checkpoint and results kept: once the "
+              f"disk has room, `spider-mjx anneal --resume {err.path.parent}` continues it (a study: the same command).",
+              file=sys.stderr)
+        return 1
+    except (ValueError, FileNotFoundError) as err:
+        print(f"spider-mjx: error: {as_flags(str(err))}", file=sys.stderr)
+        return 2
+    return 0
