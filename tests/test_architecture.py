@@ -96,6 +96,19 @@ def test_imports_keep_to_the_layers_and_none_sits_in_a_function():
     assert not problems, "\n".join(problems)
 
 
+MOST_LINES = 500
+"""The most lines of one module: a longer one holds more than one concept."""
+MOST_CLI_LINES = 300
+"""The most lines of one module of the command line, a thin layer over the library."""
+
+
+def test_no_module_is_long():
+    lines = {name: len(path.read_text().splitlines()) for name, path in MODULES.items()}
+    long = {name: n for name, n in lines.items()
+            if n > (MOST_CLI_LINES if name.startswith("spider_mjx.cli") else MOST_LINES)}
+    assert not long, f"modules over {MOST_LINES} lines (the command line's over {MOST_CLI_LINES}): {long}"
+
+
 def test_a_package_import_counts_its_init():
     assert with_packages("spider_mjx.models.contract") == ["spider_mjx.models", "spider_mjx.models.contract"]
     assert with_packages("spider_mjx") == []
