@@ -24,19 +24,11 @@ A study config is TOML::
     name = "L1 amputated"          # start_pose_seed); terrain: terrain; any other model setting too
     disabled_legs = ["L1"]
 
-The studies:
-
-* **damage**: an ``intact`` run, then for every case a run from scratch and one warm-started from
-  the intact run's best tables (``finished.warm_start``). At every budget the best chains are
-  validated for ``validate_s`` (``spider_mjx.validation``; the fastest straight one counts); the
-  table gives, per case, the evaluations (all chains together) and the optimisation's wall time
-  until the validated speed first reached ``recovery_fraction`` of the intact run's final one.
-* **righting** (rigid): one run per start pose with the ``righting`` objective; per run the share
-  of chains whose best table rights the body within the scored window, their median time to right,
-  the share that stays upright afterwards, and the same of every chain's best table over
-  ``validate_s``.
-* **terrain**: a ``flat`` run, then one run on every case's terrain; per terrain the validated speed
-  of the gait learned on flat ground and of the one learned on that terrain.
+The studies, one class each (``DamageStudy``, ``RightingStudy``, ``TerrainStudy``, whose docstrings say what they
+run and measure; their figures are drawn by ``viz.plots``): **damage** (recovery from lost legs, from scratch and
+warm-started from the intact gait, ``finished.warm_start``), **righting** (rigid: from every start pose) and
+**terrain** (the flat gait and each terrain's own). At every budget a run's best chains are validated for
+``validate_s`` (``spider_mjx.validation``; the fastest straight one counts).
 
 Finished runs are kept: running the same study into the same directory again skips them (an
 unfinished run is started again from the beginning).
@@ -54,20 +46,15 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from spider_mjx import experiment, files, finished, models, objective, population, sweep, validation
+from spider_mjx import experiment, files, finished, models, population, sweep, validation
 from spider_mjx.controls import parse as parse_controls
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.experiment import RunOptions
-from spider_mjx.tables import Column, format_table
+from spider_mjx.study_kinds import KINDS, RESERVED_NAMES, STUDIES
+from spider_mjx.tables import format_table
 
-STUDIES = ("damage", "righting", "terrain")
 TOP_KEYS = {"study", "model", "chains", "iterations", "budgets", "seed", "preset", "validate_s", "validate_chains",
             "recovery_fraction", "controls", "model_settings", "annealing", "cases"}
-CASE_KEYS = {"damage": {"disabled_legs", "leg_loss"}, "righting": {"start_pose", "start_pose_seed"},
-             "terrain": {"terrain"}}
-"""The model settings that make a study's cases (a case may also give any other model setting)."""
-BASELINE = {"damage": "intact", "terrain": "flat"}
-"""The run every case of a study is compared with."""
 RESULT_FILE = "study_run.json"
 """Each finished run's figures, in its run directory (written last: a run without it is unfinished)."""
 
@@ -113,18 +100,18 @@ def _integer(key: str, value, least: int = 1) -> int:
     return value
 
 
-def _case(raw, i: int, study: str) -> Case:
+def _case(raw, i: int, kind) -> Case:
     where = f"cases[{i}]"
     if not isinstance(raw, dict):
         raise ValueError(f"{where} must be a table.")
     settings = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items() if k != "name"}
-    if not set(settings) & CASE_KEYS[study]:
-        raise ValueError(f"{where} gives none of {', '.join(sorted(CASE_KEYS[study]))}: a {study} case needs one.")
+    if not set(settings) & kind.case_keys:
+        raise ValueError(f"{where} gives none of {', '.join(sorted(kind.case_keys))}: a {kind.name} case needs one.")
     shown = lambda v: ",".join(map(str, v)) if isinstance(v, tuple) else v
     name = raw.get("name", " ".join(f"{k}={shown(v)}" for k, v in settings.items()))
-    if not isinstance(name, str) or not name or "/" in name or name in BASELINE.values():
+    if not isinstance(name, str) or not name or "/" in name or name in RESERVED_NAMES:
         raise ValueError(f"{where}.name must be a non-empty string without '/', other than "
-                         f"{' or '.join(BASELINE.values())}, got {name!r}.")
+                         f"{' or '.join(sorted(RESERVED_NAMES))}, got {name!r}.")
     return Case(name, settings)
 
 
@@ -140,14 +127,15 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
     model = raw.get("model", "pointmass")
     if model not in models.NAMES:
         raise ValueError(f"study config key 'model' must be one of {', '.join(models.NAMES)}, got {model!r}.")
-    if study == "righting" and set(models.capabilities(model).start_poses) == {"upright"}:
+    kind = KINDS[study]
+    if kind.needs_start_poses and set(models.capabilities(model).start_poses) == {"upright"}:
         can = [name for name in models.NAMES if set(models.capabilities(name).start_poses) != {"upright"}]
         raise ValueError(f"a righting study needs model = {' or '.join(map(repr, can))}: "
                          f"{models.capabilities(model).missing['start_pose']}.")
     given = {"chains": chains, "iterations": iterations}
     for flag, value in given.items():
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-            raise ValueError(f"--{flag} must be a positive integer, got {value!r}.")
+            raise ValueError(f"`{flag}` must be a positive integer, got {value!r}.")
     chains = chains or _integer("chains", raw.get("chains", 64))
     iterations = iterations or _integer("iterations", raw.get("iterations", 300))
     seed = _integer("seed", raw.get("seed", 0), least=0)
@@ -158,7 +146,7 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
     budgets = tuple(_integer("budgets", b) for b in budgets)
     if given["iterations"] is not None:
         budgets = tuple(b for b in budgets if b < iterations) + (iterations,)
-    preset = raw.get("preset", "righting" if study == "righting" else models.default_preset(model))
+    preset = raw.get("preset", kind.default_preset or models.default_preset(model))
     if preset not in models.presets(model):
         raise ValueError(f"study config key 'preset': {preset!r} is not a preset of {model}; choose one of: "
                          f"{', '.join(models.presets(model))}.")
@@ -176,7 +164,7 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
     listed = raw.get("cases", [])
     if not isinstance(listed, list) or not listed:
         raise ValueError("study config key 'cases' must be a non-empty array of tables ([[cases]]).")
-    cases = tuple(_case(entry, i, study) for i, entry in enumerate(listed))
+    cases = tuple(_case(entry, i, kind) for i, entry in enumerate(listed))
     if len({c.name for c in cases}) != len(cases):
         raise ValueError("study config: two cases share a name.")
     if smoke:
@@ -230,6 +218,7 @@ class Study:
     def __init__(self, config: StudyConfig, out: Path, backend: str = "auto", progress: bool = True,
                  overwrite: bool = False, report: Callable[[str], None] = print):
         self.config, self.out, self.backend, self.progress, self.report = config, Path(out), backend, progress, report
+        self.kind = KINDS[config.study]
         if self.out.exists() and not self.out.is_dir():
             raise ValueError(f"`out` {self.out} is a file, not a study directory.")
         files.check_writable(self.out / "study.json", "`out`", create_folder=True)
@@ -245,7 +234,7 @@ class Study:
                                                       validate_perturbed=False)
 
     def options(self) -> RunOptions:
-        validate = 0 if self.config.study == "righting" else self.config.validate_chains
+        validate = self.config.validate_chains if self.kind.validates_budgets else 0
         return RunOptions(progress=self.progress, rerun="off", validate_chains=validate,
                           validate_s=self.config.validate_s, validate_perturbed=False)
 
@@ -278,7 +267,7 @@ class Study:
         budgets = []
         for snap in snapshots:
             best_x = snap.pop("best_x")
-            if config.study == "righting":  # righting is judged from the run's best tables (``righting``)
+            if not self.kind.validates_budgets:  # righting is judged from the run's best tables (``righting``)
                 budgets.append(snap)
             elif snap["iteration"] == config.iterations:  # the run's own validation: the same chains and settings
                 budgets.append({**snap, **_walking(summary["validation"])})
@@ -339,138 +328,17 @@ def _walking(validated: dict) -> dict:
             "straight": validated["straight"], "upright": validated["upright"]}
 
 
-COLUMNS = {
-    "damage": [Column("case"), Column("intact_speed_body_lengths_per_s", "intact BL/s", "{:.2f}"),
-               Column("target_speed_body_lengths_per_s", "target BL/s", "{:.2f}"),
-               Column("damaged_start_speed_body_lengths_per_s", "intact gait damaged", "{:.2f}"),
-               Column("scratch_final_speed_body_lengths_per_s", "scratch final", "{:.2f}"),
-               Column("scratch_evaluations_to_target", "scratch evals to target", "{:d}"),
-               Column("scratch_wall_time_to_target_s", "scratch s", "{:.1f}"),
-               Column("warm_final_speed_body_lengths_per_s", "warm final", "{:.2f}"),
-               Column("warm_evaluations_to_target", "warm evals to target", "{:d}"),
-               Column("warm_wall_time_to_target_s", "warm s", "{:.1f}")],
-    "righting": [Column("case"), Column("chains", "chains", "{:d}"), Column("righted_fraction", "righted", "{:.2f}"),
-                 Column("median_time_to_right_s", "median s to right", "{:.2f}"),
-                 Column("stays_upright_fraction", "stays upright", "{:.2f}"),
-                 Column("most_upright", "most upright", "{:.2f}"),
-                 Column("validated_righted_fraction", "righted (validated)", "{:.2f}"),
-                 Column("validated_stays_upright_fraction", "stays upright (validated)", "{:.2f}"),
-                 Column("wall_time_s", "wall s", "{:.0f}")],
-    "terrain": [Column("terrain"), Column("case"), Column("flat_gait_speed_body_lengths_per_s", "flat gait BL/s", "{:.2f}"),
-                Column("flat_gait_straight", "straight"),
-                Column("own_gait_speed_body_lengths_per_s", "own gait BL/s", "{:.2f}"),
-                Column("own_gait_straight", "straight")],
-}
-"""The printed table of each study (study.md)."""
-
-
-def reached(budgets: list[dict], target: float) -> dict | None:
-    """The first validated budget at or above ``target`` BL/s (None if none)."""
-    return next((b for b in budgets if b["validated_speed_body_lengths_per_s"] >= target), None)
-
-
 def run_study(config: StudyConfig, out: Path, backend: str = "auto", progress: bool = True, overwrite: bool = False,
               report: Callable[[str], None] = print) -> dict:
     """Every run of the study, then ``study.json``, ``study.md`` and ``study.png`` in ``out``; returns study.json."""
     study = Study(config, out, backend, progress, overwrite, report)
-    results, rows = [], []
-    if config.study == "damage":
-        intact = study.run("intact", None)
-        results.append(intact)
-        target = config.recovery_fraction * intact["budgets"][-1]["validated_speed_body_lengths_per_s"]
-        for i, case in enumerate(config.cases):
-            scratch = study.run(f"case{i}-scratch", case)
-            warm = study.run(f"case{i}-warm", case, init_from=Path(out) / "intact")
-            results += [scratch, warm]
-            row = {"case": case.name, "intact_speed_body_lengths_per_s": intact["budgets"][-1][
-                "validated_speed_body_lengths_per_s"], "target_speed_body_lengths_per_s": target,
-                "damaged_start_speed_body_lengths_per_s": warm["budgets"][0]["validated_speed_body_lengths_per_s"]}
-            for kind, result in (("scratch", scratch), ("warm", warm)):
-                hit = reached(result["budgets"], target)
-                row[f"{kind}_final_speed_body_lengths_per_s"] = result["budgets"][-1]["validated_speed_body_lengths_per_s"]
-                row[f"{kind}_evaluations_to_target"] = None if hit is None else hit["evaluations"]
-                row[f"{kind}_wall_time_to_target_s"] = None if hit is None else hit["wall_time_s"]
-            rows.append(row)
-    elif config.study == "righting":
-        for i, case in enumerate(config.cases):
-            result = study.run(f"case{i}", case)
-            results.append(result)
-            r = result["righting"] = study.righting(result, case)
-            rows.append({"case": case.name, "chains": config.chains,
-                         **{f"{k}": v for k, v in r["scored"].items()},
-                         **{f"validated_{k}": v for k, v in r["validated"].items()},
-                         "wall_time_s": result["summary"]["wall_time_s"]})
-    else:
-        flat = study.run("flat", None)
-        results.append(flat)
-        for i, case in enumerate(config.cases):
-            own = study.run(f"case{i}", case)
-            results.append(own)
-            elsewhere = study.validated_elsewhere(flat, config.model_for(case, backend))
-            rows.append({"terrain": case.settings.get("terrain", "flat"), "case": case.name,
-                         "flat_gait_speed_body_lengths_per_s": elsewhere["validated_speed_body_lengths_per_s"],
-                         "flat_gait_straight": elsewhere["straight"],
-                         "own_gait_speed_body_lengths_per_s": own["budgets"][-1]["validated_speed_body_lengths_per_s"],
-                         "own_gait_straight": own["budgets"][-1]["straight"]})
-        rows.insert(0, {"terrain": "flat", "case": "flat",
-                        "flat_gait_speed_body_lengths_per_s": flat["budgets"][-1]["validated_speed_body_lengths_per_s"],
-                        "flat_gait_straight": flat["budgets"][-1]["straight"],
-                        "own_gait_speed_body_lengths_per_s": flat["budgets"][-1]["validated_speed_body_lengths_per_s"],
-                        "own_gait_straight": flat["budgets"][-1]["straight"]})
-    table = format_table(rows, COLUMNS[config.study])
+    results, rows = study.kind.runs(study)
+    table = format_table(rows, study.kind.columns)
     record = {"config": _jsonable(config), "versions": experiment.versions(), "device": str(jax.devices()[0]),
               "rows": rows, "runs": results}
     files.atomic_write_json(Path(out) / "study.json", record)
     files.atomic_write_bytes(Path(out) / "study.md", (table + "\n").encode())
-    _figure(config, results, rows, Path(out) / "study.png")
+    files.atomic_write_bytes(Path(out) / "study.png", study.kind.figure(config, results, rows))
     report(table)
     report(f"wrote {Path(out) / 'study.json'}, study.md and study.png")
     return record
-
-
-def _figure(config: StudyConfig, results: list[dict], rows: list[dict], path: Path) -> None:
-    """Validated speed against evaluations for every run of a damage study (a colour per case, dashed from
-    scratch, solid warm-started, the target dotted), the flat and own gaits' validated speed per terrain, or every
-    chain's most upright moment per start pose (righting)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    if config.study == "righting":
-        for i, r in enumerate(results):
-            up = np.asarray(r["righting"]["highest_up"])
-            jitter = np.random.default_rng(i).uniform(-0.25, 0.25, len(up))
-            ax.plot(i + jitter, up, ".", alpha=0.5, label="each chain's best table" if i == 0 else None)
-        ax.axhline(objective.UPRIGHT_MIN, color="k", ls="--", lw=1, label="upright (righted above)")
-        ax.set_xticks(np.arange(len(results)), [c.name for c in config.cases])
-        ax.set_ylabel("most upright moment: up-axis component")
-        ax.set_ylim(-1.05, 1.05)
-    elif config.study == "damage":
-        curve = lambda r: ([b["evaluations"] for b in r["budgets"]],
-                           [b["validated_speed_body_lengths_per_s"] for b in r["budgets"]])
-        ax.plot(*curve(results[0]), "o-", color="k", label="intact")
-        for i, case in enumerate(config.cases):
-            colour = f"C{i}"
-            ax.plot(*curve(results[1 + 2 * i]), "o--", color=colour, label=f"{case.name}, from scratch")
-            ax.plot(*curve(results[2 + 2 * i]), "o-", color=colour, label=f"{case.name}, warm start")
-        ax.axhline(rows[0]["target_speed_body_lengths_per_s"], color="k", ls=":", lw=1,
-                   label=f"target: {config.recovery_fraction:.0%} of intact")
-        ax.set_xlabel("evaluations (all chains)")
-        ax.set_ylabel(f"validated speed over {config.validate_s:g} s (BL/s)")
-    else:
-        where = np.arange(len(rows))
-        ax.bar(where - 0.2, [r["flat_gait_speed_body_lengths_per_s"] for r in rows], 0.4, label="gait learned on flat")
-        ax.bar(where + 0.2, [r["own_gait_speed_body_lengths_per_s"] for r in rows], 0.4,
-               label="gait learned on that terrain")
-        ax.set_xticks(where, [r["case"] for r in rows], fontsize=8)
-        ax.set_ylabel(f"validated speed over {config.validate_s:g} s (BL/s)")
-    ax.set_title(f"{config.study} study, {config.model} spider, {config.chains} chains")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
-

@@ -60,7 +60,72 @@ def footfall_png(panels: list[dict | None], columns: int = 1, last_s: float | No
                      f"{gait.duty_factors(contact).mean():.2f}", fontsize=8)
         ax.tick_params(labelsize=7)
     fig.tight_layout()
+    return png_bytes(fig)
+
+
+def png_bytes(fig) -> bytes:
+    """A matplotlib figure as PNG bytes (to be written whole by ``files``); the figure is closed."""
+    import matplotlib.pyplot as plt
+
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     return buffer.getvalue()
+
+
+def study_axes(title: str):
+    """A study's figure and its axes, titled."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    ax.set_title(title)
+    return fig, ax
+
+
+def finish_study(fig, ax) -> bytes:
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return png_bytes(fig)
+
+
+def recovery_png(title: str, curves: list[dict], target: float, target_label: str, ylabel: str) -> bytes:
+    """Validated speed against evaluations: one line per dict of ``evaluations``, ``speed``, ``label``, ``colour``
+    and ``dashed``, and the target speed dotted (a damage study)."""
+    fig, ax = study_axes(title)
+    for curve in curves:
+        ax.plot(curve["evaluations"], curve["speed"], "o--" if curve["dashed"] else "o-", color=curve["colour"],
+                label=curve["label"])
+    ax.axhline(target, color="k", ls=":", lw=1, label=target_label)
+    ax.set_xlabel("evaluations (all chains)")
+    ax.set_ylabel(ylabel)
+    return finish_study(fig, ax)
+
+
+def righting_png(title: str, cases: list[str], highest_up: list, upright_min: float) -> bytes:
+    """Every chain's most upright moment (up-axis component) per start pose, the upright threshold dashed (a righting
+    study)."""
+    fig, ax = study_axes(title)
+    for i, up in enumerate(highest_up):
+        up = np.asarray(up)
+        jitter = np.random.default_rng(i).uniform(-0.25, 0.25, len(up))
+        ax.plot(i + jitter, up, ".", alpha=0.5, label="each chain's best table" if i == 0 else None)
+    ax.axhline(upright_min, color="k", ls="--", lw=1, label="upright (righted above)")
+    ax.set_xticks(np.arange(len(cases)), cases)
+    ax.set_ylabel("most upright moment: up-axis component")
+    ax.set_ylim(-1.05, 1.05)
+    return finish_study(fig, ax)
+
+
+def paired_bars_png(title: str, cases: list[str], first: list[float], second: list[float], labels: tuple[str, str],
+                    ylabel: str) -> bytes:
+    """Two bars per case (a terrain study: the gait learned on flat ground and the one learned on that terrain)."""
+    fig, ax = study_axes(title)
+    where = np.arange(len(cases))
+    ax.bar(where - 0.2, first, 0.4, label=labels[0])
+    ax.bar(where + 0.2, second, 0.4, label=labels[1])
+    ax.set_xticks(where, cases, fontsize=8)
+    ax.set_ylabel(ylabel)
+    return finish_study(fig, ax)

@@ -1,0 +1,168 @@
+"""The kinds of study, one class each: which runs a study makes (``runs``, through a ``studies.Study``), what its
+table shows (``columns``) and its figure (``figure``, drawn by ``viz.plots``), what makes its cases (``case_keys``)
+and which run they are compared with (``baseline``)."""
+
+from __future__ import annotations
+
+from spider_mjx import objective
+from spider_mjx.tables import Column
+from spider_mjx.viz import plots
+
+
+def reached(budgets: list[dict], target: float) -> dict | None:
+    """The first validated budget at or above ``target`` BL/s (None if none)."""
+    return next((b for b in budgets if b["validated_speed_body_lengths_per_s"] >= target), None)
+
+
+def speed(budget: dict) -> float:
+    return budget["validated_speed_body_lengths_per_s"]
+
+
+class DamageStudy:
+    """An ``intact`` run, then for every case a run from scratch and one warm-started from the intact run's best
+    tables; per case the evaluations and wall time until the validated speed regained ``recovery_fraction`` of the
+    intact one."""
+
+    name = "damage"
+    case_keys = frozenset({"disabled_legs", "leg_loss"})
+    """The model settings that make its cases (a case may also give any other model setting)."""
+    baseline = "intact"
+    """The run every case is compared with."""
+    default_preset = None
+    """The objective preset unless the config gives one (None: the model's)."""
+    needs_start_poses = False
+    validates_budgets = True
+    """Whether the best chains are validated at every budget (righting is judged from the run's best tables)."""
+    columns = [Column("case"), Column("intact_speed_body_lengths_per_s", "intact BL/s", "{:.2f}"),
+               Column("target_speed_body_lengths_per_s", "target BL/s", "{:.2f}"),
+               Column("damaged_start_speed_body_lengths_per_s", "intact gait damaged", "{:.2f}"),
+               Column("scratch_final_speed_body_lengths_per_s", "scratch final", "{:.2f}"),
+               Column("scratch_evaluations_to_target", "scratch evals to target", "{:d}"),
+               Column("scratch_wall_time_to_target_s", "scratch s", "{:.1f}"),
+               Column("warm_final_speed_body_lengths_per_s", "warm final", "{:.2f}"),
+               Column("warm_evaluations_to_target", "warm evals to target", "{:d}"),
+               Column("warm_wall_time_to_target_s", "warm s", "{:.1f}")]
+
+    def runs(self, study) -> tuple[list[dict], list[dict]]:
+        config = study.config
+        intact = study.run(self.baseline, None)
+        results, rows = [intact], []
+        target = config.recovery_fraction * speed(intact["budgets"][-1])
+        for i, case in enumerate(config.cases):
+            scratch = study.run(f"case{i}-scratch", case)
+            warm = study.run(f"case{i}-warm", case, init_from=study.out / self.baseline)
+            results += [scratch, warm]
+            row = {"case": case.name, "intact_speed_body_lengths_per_s": speed(intact["budgets"][-1]),
+                   "target_speed_body_lengths_per_s": target,
+                   "damaged_start_speed_body_lengths_per_s": speed(warm["budgets"][0])}
+            for kind, result in (("scratch", scratch), ("warm", warm)):
+                hit = reached(result["budgets"], target)
+                row[f"{kind}_final_speed_body_lengths_per_s"] = speed(result["budgets"][-1])
+                row[f"{kind}_evaluations_to_target"] = None if hit is None else hit["evaluations"]
+                row[f"{kind}_wall_time_to_target_s"] = None if hit is None else hit["wall_time_s"]
+            rows.append(row)
+        return results, rows
+
+    def figure(self, config, results: list[dict], rows: list[dict]) -> bytes:
+        def curve(result, label, colour, dashed):
+            return {"evaluations": [b["evaluations"] for b in result["budgets"]],
+                    "speed": [speed(b) for b in result["budgets"]], "label": label, "colour": colour, "dashed": dashed}
+
+        curves = [curve(results[0], self.baseline, "k", False)]
+        for i, case in enumerate(config.cases):
+            curves += [curve(results[1 + 2 * i], f"{case.name}, from scratch", f"C{i}", True),
+                       curve(results[2 + 2 * i], f"{case.name}, warm start", f"C{i}", False)]
+        return plots.recovery_png(title(config), curves, rows[0]["target_speed_body_lengths_per_s"],
+                                  f"target: {config.recovery_fraction:.0%} of intact", speed_label(config))
+
+
+class RightingStudy:
+    """One run per start pose with the ``righting`` objective; per run the share of chains whose best table rights
+    the body within the scored window, their median time to right, the share that stays upright afterwards, and the
+    same over ``validate_s``."""
+
+    name = "righting"
+    case_keys = frozenset({"start_pose", "start_pose_seed"})
+    baseline = None
+    default_preset = "righting"
+    needs_start_poses = True
+    validates_budgets = False
+    columns = [Column("case"), Column("chains", "chains", "{:d}"), Column("righted_fraction", "righted", "{:.2f}"),
+               Column("median_time_to_right_s", "median s to right", "{:.2f}"),
+               Column("stays_upright_fraction", "stays upright", "{:.2f}"),
+               Column("most_upright", "most upright", "{:.2f}"),
+               Column("validated_righted_fraction", "righted (validated)", "{:.2f}"),
+               Column("validated_stays_upright_fraction", "stays upright (validated)", "{:.2f}"),
+               Column("wall_time_s", "wall s", "{:.0f}")]
+
+    def runs(self, study) -> tuple[list[dict], list[dict]]:
+        results, rows = [], []
+        for i, case in enumerate(study.config.cases):
+            result = study.run(f"case{i}", case)
+            results.append(result)
+            r = result["righting"] = study.righting(result, case)
+            rows.append({"case": case.name, "chains": study.config.chains, **r["scored"],
+                         **{f"validated_{k}": v for k, v in r["validated"].items()},
+                         "wall_time_s": result["summary"]["wall_time_s"]})
+        return results, rows
+
+    def figure(self, config, results: list[dict], rows: list[dict]) -> bytes:
+        return plots.righting_png(title(config), [c.name for c in config.cases],
+                                  [r["righting"]["highest_up"] for r in results], objective.UPRIGHT_MIN)
+
+
+class TerrainStudy:
+    """A ``flat`` run, then one run on every case's terrain; per terrain the validated speed of the gait learned on
+    flat ground and of the one learned on that terrain."""
+
+    name = "terrain"
+    case_keys = frozenset({"terrain"})
+    baseline = "flat"
+    default_preset = None
+    needs_start_poses = False
+    validates_budgets = True
+    columns = [Column("terrain"), Column("case"),
+               Column("flat_gait_speed_body_lengths_per_s", "flat gait BL/s", "{:.2f}"),
+               Column("flat_gait_straight", "straight"),
+               Column("own_gait_speed_body_lengths_per_s", "own gait BL/s", "{:.2f}"),
+               Column("own_gait_straight", "straight")]
+
+    def runs(self, study) -> tuple[list[dict], list[dict]]:
+        config = study.config
+        flat = study.run(self.baseline, None)
+        last = flat["budgets"][-1]
+        results = [flat]
+        rows = [{"terrain": self.baseline, "case": self.baseline, "flat_gait_speed_body_lengths_per_s": speed(last),
+                 "flat_gait_straight": last["straight"], "own_gait_speed_body_lengths_per_s": speed(last),
+                 "own_gait_straight": last["straight"]}]
+        for i, case in enumerate(config.cases):
+            own = study.run(f"case{i}", case)
+            results.append(own)
+            elsewhere = study.validated_elsewhere(flat, config.model_for(case, study.backend))
+            rows.append({"terrain": case.settings.get("terrain", self.baseline), "case": case.name,
+                         "flat_gait_speed_body_lengths_per_s": speed(elsewhere),
+                         "flat_gait_straight": elsewhere["straight"],
+                         "own_gait_speed_body_lengths_per_s": speed(own["budgets"][-1]),
+                         "own_gait_straight": own["budgets"][-1]["straight"]})
+        return results, rows
+
+    def figure(self, config, results: list[dict], rows: list[dict]) -> bytes:
+        return plots.paired_bars_png(title(config), [r["case"] for r in rows],
+                                     [r["flat_gait_speed_body_lengths_per_s"] for r in rows],
+                                     [r["own_gait_speed_body_lengths_per_s"] for r in rows],
+                                     ("gait learned on flat", "gait learned on that terrain"), speed_label(config))
+
+
+KINDS = {kind.name: kind for kind in (DamageStudy(), RightingStudy(), TerrainStudy())}
+"""Every kind of study by its name (a config's ``study``)."""
+STUDIES = tuple(KINDS)
+RESERVED_NAMES = {kind.baseline for kind in KINDS.values() if kind.baseline}
+"""Names of the baseline runs, which no case may take."""
+
+
+def title(config) -> str:
+    return f"{config.study} study, {config.model} spider, {config.chains} chains"
+
+
+def speed_label(config) -> str:
+    return f"validated speed over {config.validate_s:g} s (BL/s)"
