@@ -184,32 +184,30 @@ def test_private_use_is_found(tmp_path):
     assert len(list(private_uses(sample))) == 2
 
 
+def fresh_python(code: str) -> str:
+    """What ``code`` prints in a new interpreter on the CPU (it must exit 0)."""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                         env={"JAX_PLATFORMS": "cpu", "PATH": ""})
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
 def test_importing_the_command_line_starts_no_jax_backend_and_loads_no_mjx():
     # A multi-process run must call jax.distributed.initialize before JAX's backend starts; MJX takes seconds to
     # import, which --help, a bad flag's sentence and a MuJoCo C run need not wait for.
     code = "import sys, jax._src.xla_bridge as xb, spider_mjx.cli; print(bool(xb._backends), 'mujoco.mjx' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                         env={"JAX_PLATFORMS": "cpu", "PATH": ""})
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "False False"
+    assert fresh_python(code) == "False False"
 
 
 def test_the_annealer_imports_without_mujoco():
     # The annealer's kernels know legs, not models: importing it loads neither spider nor MuJoCo.
     code = "import sys, spider_mjx.anneal; print('mujoco' in sys.modules, 'spider_mjx.models' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                         env={"JAX_PLATFORMS": "cpu", "PATH": ""})
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "False False"
+    assert fresh_python(code) == "False False"
 
 
 @pytest.mark.parametrize("module", ["spider_mjx.anneal", "spider_mjx.models", "spider_mjx.experiment"])
 def test_the_library_imports_without_the_cli_library(module):
-    code = f"import sys, {module}; print('tyro' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                         env={"JAX_PLATFORMS": "cpu", "PATH": ""})
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "False"
+    assert fresh_python(f"import sys, {module}; print('tyro' in sys.modules)") == "False"
 
 
 def name_branches(path: Path, names: set[str]):
