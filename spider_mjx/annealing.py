@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Literal
+from typing import ClassVar, Literal
 
 import jax
 import jax.numpy as jnp
@@ -24,6 +24,9 @@ class AnnealConfig(search.SearchConfig):
     the whole box, half of them along the differences of the group's chains (``de``). :data:`PAPER`
     is the paper's annealer.
     """
+
+    PER_CHAIN: ClassVar[tuple[str, ...]] = ("cooling_factor", "initial_temperature")
+    """The settings that take one value for every chain, or one per chain (a sweep's settings give them)."""
 
     initial_temperature: float | tuple[float, ...] | None = None
     """T0 in energy units (one, or one per chain); None picks it from sampled uphill moves."""
@@ -94,9 +97,7 @@ class AnnealConfig(search.SearchConfig):
         search.check_numbers(floats)
         search.check_positive_integers(self, ("accepts_per_temperature", "rejection_window", "auto_temperature_rounds",
                                                "resample_interval"))
-        per_chain = {"cooling_factor": self.cooling_factor}
-        if self.initial_temperature is not None:
-            per_chain["initial_temperature"] = self.initial_temperature
+        per_chain = {name: getattr(self, name) for name in self.PER_CHAIN if getattr(self, name) is not None}
         for name, value in per_chain.items():
             values = np.asarray(value, dtype=object).reshape(-1)
             if values.size == 0 or np.asarray(value).ndim > 1 or any(
@@ -176,9 +177,7 @@ class AnnealConfig(search.SearchConfig):
 
     def check_chains(self, chains: int, dim: int) -> None:
         """Refuse settings that do not fit ``chains`` solutions of ``dim`` coordinates (one sentence)."""
-        self.per_chain("cooling_factor", chains)
-        if self.initial_temperature is not None:
-            self.per_chain("initial_temperature", chains)
+        self.check_per_chain(chains)
         self.check_table_kernels()
         if self.table_shape is not None and int(np.prod(self.table_shape)) != dim:
             raise ValueError(f"table_shape {tuple(self.table_shape)} does not hold the {dim} coordinates of a solution.")
@@ -192,12 +191,18 @@ class AnnealConfig(search.SearchConfig):
         """Largest rejection count a closed window may hold without a revert (exact integer test)."""
         return math.floor(self.rejection_ratio * self.rejection_window + 1e-9)
 
+    def check_per_chain(self, chains: int) -> None:
+        """Refuse (one sentence) a per-chain setting (``PER_CHAIN``) whose list is not one value per chain."""
+        for name in self.PER_CHAIN:
+            value = getattr(self, name)
+            if value is not None and np.ndim(value) == 1 and len(value) != chains:
+                raise ValueError(f"{name} gives {len(value)} values for {chains} chains: give one value, or one per "
+                                 "chain.")
+
     def per_chain(self, name: str, chains: int) -> jax.Array:
         """A per-chain setting broadcast to (chains,) float32, refusing a list of the wrong length."""
-        value = np.asarray(getattr(self, name), np.float32)
-        if value.ndim == 1 and value.shape[0] != chains:
-            raise ValueError(f"{name} has {value.shape[0]} entries but there are {chains} chains.")
-        return jnp.broadcast_to(jnp.asarray(value), (chains,))
+        self.check_per_chain(chains)
+        return jnp.broadcast_to(jnp.asarray(np.asarray(getattr(self, name), np.float32)), (chains,))
 
     @property
     def initial_evaluations(self) -> int:

@@ -142,11 +142,7 @@ class Population:
                 raise ValueError(f"`proposal` kernel {moves[0]} changes the values of a table, but `controls` "
                                  f"{self.controls} searches other coordinates: use the values or function kernels.")
         if isinstance(config, AnnealConfig):
-            for name in ("cooling_factor", "initial_temperature"):
-                values = np.asarray(getattr(config, name) if getattr(config, name) is not None else 1.0)
-                if values.ndim == 1 and values.shape[0] != chains:
-                    raise ValueError(f"--{name.replace('_', '-')} gives {values.shape[0]} values for {chains} chains: "
-                                     "give one value, or one per chain.")
+            config.check_per_chain(chains)
         if isinstance(config, EvolutionConfig):
             search.check_groups(chains, config.population_size, self.chain_weights, "strategies (population_size)")
 

@@ -44,7 +44,7 @@ import numpy as np
 
 from spider_mjx import controls, gait, models, objective, validation
 from spider_mjx.anneal import AnnealConfig
-from spider_mjx.population import DEFAULT_ANNEALING, SMOKE, Population, SweepBlocks, model_for_controls
+from spider_mjx.population import DEFAULT_ANNEALING, SMOKE, Population, SweepBlocks, load_model, model_for_controls
 from spider_mjx.tables import Column, format_table
 
 TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "controls", "model_settings", "annealing", "grid",
@@ -52,8 +52,7 @@ TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "controls", "mo
 DERIVED_ANNEALING = {"low", "high", "iterations", "table_shape", "group_size"}
 """AnnealConfig fields a sweep config does not give: the box and table shape come from the model and the controls,
 the restart groups are the settings, the iterations a top key."""
-PER_CHAIN_ANNEALING = ("cooling_factor", "initial_temperature")
-SETTING_KEYS = set(objective.TERMS) | set(PER_CHAIN_ANNEALING) | {"name"}
+SETTING_KEYS = set(objective.TERMS) | set(AnnealConfig.PER_CHAIN) | {"name"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,7 +90,7 @@ def _setting(raw: dict, where: str) -> Setting:
         w = objective.Weights(**weights)
     except ValueError as err:
         raise ValueError(f"{where}: {err}") from None
-    annealing = {k: float(_number(f"{where}.{k}", raw[k])) for k in PER_CHAIN_ANNEALING if k in raw}
+    annealing = {k: float(_number(f"{where}.{k}", raw[k])) for k in AnnealConfig.PER_CHAIN if k in raw}
     name = raw.get("name")
     if name is not None and not isinstance(name, str):
         raise ValueError(f"{where}.name must be a string, got {name!r}.")
@@ -164,13 +163,10 @@ def parse(text: str, smoke: bool = False) -> SweepConfig:
 
 def population(sweep: SweepConfig, backend: str = "auto") -> Population:
     """The one population holding every setting, as blocks of chains_per_setting chains."""
-    overrides = dict(sweep.model_settings)
-    if backend != "auto":
-        overrides["backend"] = backend
-    model = models.load(sweep.model, **overrides)
+    model = load_model(sweep.model, backend, **sweep.model_settings)
     n = sweep.chains_per_setting
     per_chain = {}
-    for key in PER_CHAIN_ANNEALING:
+    for key in AnnealConfig.PER_CHAIN:
         if any(key in s.annealing for s in sweep.settings):
             default = sweep.annealing.get(key, getattr(DEFAULT_ANNEALING, key))
             if default is None:
@@ -222,7 +218,7 @@ def settings_table(population: Population, result, controls, validated: list[dic
             "duty_factor": float(gait.duty_factors(contact).mean()),
             "gait": gait.classify(contact),
         }
-        for key in PER_CHAIN_ANNEALING:
+        for key in AnnealConfig.PER_CHAIN:
             value = getattr(population.config, key)
             if isinstance(value, tuple):
                 row[key] = value[best]

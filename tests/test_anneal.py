@@ -63,7 +63,7 @@ def test_per_chain_cooling_and_initial_temperature():
                        iterations=40, chunk_size=40)
     result = anneal.run(constant(0.0), jnp.full((3, 2), 0.5), key=0, config=cfg)
     np.testing.assert_allclose(np.asarray(result.state.temperature), [0.9**4, 2 * 0.95**4, 4.0], rtol=1e-6)
-    with pytest.raises(ValueError, match="3 entries but there are 4 chains"):
+    with pytest.raises(ValueError, match="cooling_factor gives 3 values for 4 chains"):
         anneal.init(constant(0.0), jnp.zeros((4, 2)), key=jax.random.key(0), config=cfg)
 
 
