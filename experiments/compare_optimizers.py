@@ -245,7 +245,7 @@ def report(dirs: list[Path], figure: Path | None) -> str:
 
 
 def main() -> None:
-    from spider_mjx import models
+    from spider_mjx import models, validation
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--model", choices=models.NAMES, default="pointmass")
@@ -257,7 +257,7 @@ def main() -> None:
                         help="evaluations per chain at which to score (increasing)")
     parser.add_argument("--population-size", type=int, default=16, help="chains per evolution strategy")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--validate-s", type=float, default=20.0)
+    parser.add_argument("--validate-s", type=float, default=validation.ValidationConfig.validate_s)
     parser.add_argument("--duration-s", type=float, default=None, help="scored seconds (default: the model's)")
     parser.add_argument("--warmup-s", type=float, default=None, help="unscored warm-up (default: the model's)")
     parser.add_argument("--time-limit-s", type=float, default=float("inf"), help="no new budget of a method after this")

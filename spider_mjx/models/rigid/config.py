@@ -92,7 +92,7 @@ class RigidConfig(ScoredWindow, Conditions):
             if value is not None and value not in choices:
                 raise ValueError(f"{name} must be one of {', '.join(choices)}; got {value!r}.")
         on_warp = "backend='warp'" if self.backend == "warp" else "mjx_impl='warp'" if self.mjx_impl == "warp" else None
-        if on_warp and self.terrain != "flat":
+        if on_warp and not self.ground.flat:
             raise ValueError(f"terrain {self.terrain}: {on_warp} sizes its contacts for the flat floor only; "
                              "use the mjx backend (mjx_impl='jax') or the mujoco backend on other terrain.")
         if on_warp and importlib.util.find_spec("warp") is None:

@@ -85,7 +85,8 @@ def changed_spec(config: RigidConfig) -> mujoco.MjSpec:
 
 
 def load_mj_model(config: RigidConfig) -> mujoco.MjModel:
-    changed = config.disabled_legs or config.whole_legs_collide or config.terrain != "flat" or config.foot_tips != "capsule"
+    changed = (config.disabled_legs or config.whole_legs_collide or not config.ground.flat
+               or config.foot_tips != RigidConfig.foot_tips)
     model = changed_spec(config).compile() if changed else mujoco.MjModel.from_xml_path(str(XML_PATH))
     if config.cone is not None:
         model.opt.cone = CONES[config.cone]
