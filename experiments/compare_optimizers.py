@@ -20,11 +20,15 @@ evaluations per chain, and ``--replicas`` independent replicas of ``--chains`` c
 (their own random starts and streams), packed into one population: on a GPU a population of a
 few thousand candidates costs what one of a few hundred does.
 
-At every budget (evaluations per chain, the automatic T0's included) the best chain of each
-replica (lowest E) and its median chain are validated (``spider_mjx.validation``: 20 s from the
-nominal start, without perturbed starts). Writes ``curves.csv`` (per chunk: evaluations, wall
-time, best E per replica), ``final.csv`` (per method, budget and replica: best and median E,
-validated speed of both chains, wall time) and ``meta.json``; ``--report`` prints the tables.
+Each method is one run (``spider_mjx.experiment.Run``) in ``OUT/runs/METHOD``, its replicas the
+settings of one population; ``Run.optimise(until=...)`` stops it at every budget (evaluations per
+chain, the automatic T0's included), where the best chain of each replica (lowest E) and its median
+chain are validated (``spider_mjx.validation``: 20 s from the nominal start, without perturbed
+starts). A call cut off resumes each run from its last checkpoint. Writes ``curves.csv`` (per
+chunk: evaluations, wall time, best E per replica), ``final.csv`` (per method, budget and replica:
+best and median E, validated speed of both chains, wall time) and ``meta.json``; ``--report``
+prints the tables. (The figures in docs/baselines.md were measured before the runs went through
+``experiment.Run``, whose seeds give the chains other random starts and streams.)
 """
 
 from __future__ import annotations
@@ -33,7 +37,6 @@ import argparse
 import csv
 import dataclasses
 import json
-import time
 from pathlib import Path
 
 import numpy as np
@@ -98,72 +101,87 @@ def method_config(method: str, model, chains: int, population_size: int):
 def measure(args) -> None:
     import jax
 
-    from spider_mjx import driver, models, objective, optimizers, validation
-    from spider_mjx.population import Population
+    from spider_mjx import experiment, models, objective, runs, validation
+    from spider_mjx.population import Population, SweepBlocks
 
     overrides = {"backend": args.backend} if models.capabilities(args.model).simulators else {}
     overrides.update({k: v for k, v in (("duration_s", args.duration_s), ("warmup_s", args.warmup_s)) if v is not None})
     model = models.load(args.model, **overrides)
     weights = model.presets[model.default_preset]
     chains = args.chains * args.replicas
+    replicas = tuple(f"replica {r}" for r in range(args.replicas))
     check = validation.ValidationConfig(validate_chains=1, validate_s=args.validate_s, validate_perturbed=False)
+    options = experiment.RunOptions(progress=False, rerun="off", validate_chains=0, checkpoint_every=1)
     meta = {"model": args.model, "chains_per_replica": args.chains, "replicas": args.replicas, "budgets": args.budgets,
             "preset": model.default_preset, "device": device_name(), "validate_s": args.validate_s,
             "window_s": [model.config.settle_s, model.config.warmup_s, model.config.duration_s]}
     out = Path(args.out)
     curves, finals = [], []
-    if (out / "final.csv").exists():  # a call cut off earlier: keep what it measured, add the other methods
+    if (out / "final.csv").exists():  # a call cut off earlier: keep what it measured, go on with the rest
         curves, finals = read_rows(out / "curves.csv"), read_rows(out / "final.csv")
     for method in args.methods:
-        if any(r["method"] == method for r in finals):
+        done = {r["budget"] for r in finals if r["method"] == method}
+        run_dir = out / "runs" / method.replace("/", "_")
+        if set(args.budgets) <= done and (run_dir / "summary.json").is_file():
             print(f"{method}: already measured in {out}", flush=True)
             continue
         optimizer, config, controls = method_config(method, model, chains, args.population_size)
-        population = Population("anneal", model, config, objective.weight_matrix(weights, chains),
-                                [weights.label()] * chains, args.seed, optimizer, controls=controls)
-        population.check()
-        space, config = population.search_space, population.config
-        if optimizer == "sa":
-            config = dataclasses.replace(config, group_size=args.chains)  # one group per replica
-        energy = objective.energy_function(model, None, space)
-        x0 = space.initial(jax.random.key(args.seed), chains)
-        module = optimizers.module(optimizer)
-        started = time.perf_counter()
-        state, spent = None, config.initial_evaluations
+        config = dataclasses.replace(config, iterations=max(args.budgets) - config.initial_evaluations)
+        if (run_dir / "config.json").is_file():  # its run, interrupted: resumed from its last checkpoint
+            run = experiment.Run.resume(run_dir, options)
+        else:
+            # The replicas are the settings of one population: each its own group of chains (population moves,
+            # resampling and evolution strategies stay within a replica), all evaluated as one batch.
+            population = Population("sweep", model, config, objective.weight_matrix(weights, chains),
+                                    [label for label in replicas for _ in range(args.chains)], args.seed, optimizer,
+                                    SweepBlocks(replicas, args.chains), controls)
+            run = experiment.Run.start(population, run_dir, options, overwrite=True)
+        space = run.population.search_space
 
-        def record(state, summary):
+        def record(state, elapsed_s):
             best = np.asarray(state.best_energy).reshape(args.replicas, args.chains)
             curves.append({"method": method, "evaluations_per_chain": int(np.asarray(state.evaluations)[0]),
-                           "wall_time_s": time.perf_counter() - started,
+                           "wall_time_s": elapsed_s,
                            **{f"best_E_{r}": float(best[r].min()) for r in range(args.replicas)}})
 
-        for budget in args.budgets:
-            if time.perf_counter() - started > args.time_limit_s:
-                print(f"{method}: stopped before {budget} evaluations (--time-limit-s)", flush=True)
-                break
-            result = driver.run(module, energy, x0, key=jax.random.key(args.seed + 1), config=dataclasses.replace(
-                config, iterations=budget - spent), chain_params=population.chain_weights, state=state,
-                callback=record)
-            state = jax.device_get(result.state)
-            wall = time.perf_counter() - started
-            best_energy = np.asarray(state.best_energy).reshape(args.replicas, args.chains)
-            tables = np.asarray(space.render(np.asarray(state.best_x), np)).reshape((chains,) + model.control_shape)
-            picked = []
-            for r in range(args.replicas):
-                order = np.argsort(best_energy[r])
-                picked += [r * args.chains + order[0], r * args.chains + order[len(order) // 2]]
-            validated = validation.validate(model, tables[picked], picked, ["" for _ in picked], check)["chains"]
-            for r in range(args.replicas):
-                best, median = validated[2 * r], validated[2 * r + 1]
-                finals.append({"method": method, "budget": budget, "replica": r, "wall_time_s": wall,
-                               "best_E": float(best_energy[r].min()), "median_E": float(np.median(best_energy[r])),
-                               "best_validated_speed": best["speed_body_lengths_per_s"],
-                               "best_straight": int(best["straight"]), "best_upright": int(best["upright"]),
-                               "best_turn_rad": best["heading_change_rad"],
-                               "median_validated_speed": median["speed_body_lengths_per_s"],
-                               "best_smoothness": float(np.asarray(state.best_aux["smoothness"])[picked[2 * r]])})
-            print(json.dumps(finals[-1]), flush=True)
-            write(out, meta, curves, finals)
+        try:
+            for budget in args.budgets:
+                if budget in done:
+                    continue
+                if run.elapsed_before_s + run.wall_time_s > args.time_limit_s:
+                    print(f"{method}: stopped before {budget} evaluations (--time-limit-s)", flush=True)
+                    break
+                # Every method stops at the same evaluations per chain, its own initial ones (an automatic T0's)
+                # included.
+                until = budget - config.initial_evaluations
+                if int(run.state.iteration) > until:  # cut off after this budget's chunks, before its figures
+                    print(f"{method}: its run is past {budget} evaluations; that budget stays unmeasured", flush=True)
+                    continue
+                result = run.optimise(record, until=until)
+                state = jax.device_get(result.state)
+                wall = run.elapsed_before_s + run.wall_time_s
+                best_energy = np.asarray(state.best_energy).reshape(args.replicas, args.chains)
+                tables = np.asarray(space.render(np.asarray(state.best_x), np)).reshape((chains,) + model.control_shape)
+                picked = []
+                for r in range(args.replicas):
+                    order = np.argsort(best_energy[r])
+                    picked += [r * args.chains + order[0], r * args.chains + order[len(order) // 2]]
+                validated = validation.validate(model, tables[picked], picked, ["" for _ in picked], check)["chains"]
+                for r in range(args.replicas):
+                    best, median = validated[2 * r], validated[2 * r + 1]
+                    finals.append({"method": method, "budget": budget, "replica": r, "wall_time_s": wall,
+                                   "best_E": float(best_energy[r].min()), "median_E": float(np.median(best_energy[r])),
+                                   "best_validated_speed": best["speed_body_lengths_per_s"],
+                                   "best_straight": int(best["straight"]), "best_upright": int(best["upright"]),
+                                   "best_turn_rad": best["heading_change_rad"],
+                                   "median_validated_speed": median["speed_body_lengths_per_s"],
+                                   "best_smoothness": float(np.asarray(state.best_aux["smoothness"])[picked[2 * r]])})
+                print(json.dumps(finals[-1]), flush=True)
+                write(out, meta, curves, finals)
+            else:
+                run.finish(run.optimise())  # the run directory's results: replay and validate it as any run
+        finally:
+            runs.release(run.out)
     print(f"wrote {out}")
 
 

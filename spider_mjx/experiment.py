@@ -221,6 +221,8 @@ class Run:
         # Seconds of optimisation in earlier sessions, up to the checkpoint resumed from.
         self.elapsed_before_s = float(np.asarray(self.history["elapsed_s"][-1])[0]) if "elapsed_s" in history else 0.0
         self.live = None  # a spawned Rerun viewer, while optimise streams to it
+        self.wall_time_s = 0.0  # seconds of optimisation in this session
+        self.evaluations_before = None  # evaluations of the state this session started from
 
     @classmethod
     def start(cls, population: Population, out: Path, options: RunOptions = RunOptions(), overwrite: bool = False,
@@ -280,20 +282,22 @@ class Run:
         done = int(self.state.iteration) >= self.population.config.iterations
         return done and (self.out / "summary.json").is_file()
 
-    def optimise(self, on_chunk: Callable[[object, float], None] | None = None) -> driver.Result:
-        """Every remaining iteration, checkpointing as it goes; Ctrl-C raises RunInterrupted after saving.
+    def optimise(self, on_chunk: Callable[[object, float], None] | None = None,
+                 until: int | None = None) -> driver.Result:
+        """Every remaining iteration (or those up to iteration ``until``; a later call goes on from there),
+        checkpointing as it goes; Ctrl-C raises RunInterrupted after saving.
 
         ``on_chunk(state, elapsed_s)`` runs after every chunk with the optimizer's state (read what is needed at
         once: the next chunk takes its buffers) and the seconds of optimisation so far.
         """
         population, options, out = self.population, self.options, self.out
+        iterations = population.config.iterations if until is None else min(until, population.config.iterations)
         model, chains, series = population.model, population.chains, self.method.SERIES
         where = f"{model.backend} backend" if hasattr(model, "backend") else jax.devices()[0].platform
         split = (f", {self.micro_batch} candidates at a time" + (" per device" if jax.device_count() > 1 else "")
                  if self.micro_batch and self.micro_batch < sharding.device_share(chains) else "")
         verb = "annealing" if population.optimizer == "sa" else f"optimising ({population.optimizer})"
-        self.report(f"{verb} {chains} chains of the {model.name} spider for {population.config.iterations} "
-                    f"iterations on {where}{split}")
+        self.report(f"{verb} {chains} chains of the {model.name} spider for {iterations} iterations on {where}{split}")
         live = self.live = recording.open_recording("spawn", None, series) if options.rerun == "spawn" else None
         if live is not None:
             recording.label_chains(live, self.logged, self.logged_labels, series)
@@ -302,7 +306,7 @@ class Run:
         def after_chunk(new_state, summary):
             for name, value in summary.items():
                 self.history.setdefault(name, []).append(np.asarray(value))
-            elapsed = self.elapsed_before_s + time.perf_counter() - started
+            elapsed = self.elapsed_before_s + self.wall_time_s + time.perf_counter() - started
             self.history.setdefault("elapsed_s", []).append(np.full(chains, elapsed, np.float64))
             last["state"], last["chunks"] = new_state, last["chunks"] + 1
             if on_chunk is not None:
@@ -313,12 +317,14 @@ class Run:
                 recording.log_chain_history(live, {k: np.asarray(v)[None] for k, v in summary.items()}, self.logged,
                                             series)
 
-        self.evaluations_before = int(np.sum(np.asarray(self.state.evaluations)))  # the run donates the state
-        if int(self.state.iteration) < population.config.iterations:
+        if self.evaluations_before is None:  # the run donates the state
+            self.evaluations_before = int(np.sum(np.asarray(self.state.evaluations)))
+        if int(self.state.iteration) < iterations:
             self.report("compiling the optimizer's chunk (the first one waits for it) ...")
         started = time.perf_counter()
+        config = dataclasses.replace(population.config, iterations=iterations)
         try:
-            result = driver.run(self.method, self.energy_fn, self.x0, key=self.key, config=population.config,
+            result = driver.run(self.method, self.energy_fn, self.x0, key=self.key, config=config,
                                 chain_params=population.chain_weights, state=self.state, callback=after_chunk,
                                 progress=options.progress and jax.process_index() == 0)
         except KeyboardInterrupt:
@@ -330,7 +336,8 @@ class Run:
             raise RunInterrupted(f"interrupted at iteration {int(last['state'].iteration)}; the checkpoint is saved",
                                  out) from None
         runs.save_checkpoint(out, result.state, stacked(self.history), population.optimizer)
-        self.wall_time_s = time.perf_counter() - started
+        self.wall_time_s += time.perf_counter() - started
+        self.state = result.state
         return result
 
     @property

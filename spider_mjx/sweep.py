@@ -219,7 +219,7 @@ def settings_table(population: Population, result, controls, validated: list[dic
             "gait": gait.classify(contact),
         }
         for key in AnnealConfig.PER_CHAIN:
-            value = getattr(population.config, key)
+            value = getattr(population.config, key, None)  # the annealer's only
             if isinstance(value, tuple):
                 row[key] = value[best]
         mine = [r for r in validated if r["chain"] in block]

@@ -64,6 +64,28 @@ def reference(tmp_path_factory):
     return out
 
 
+def test_a_run_optimised_in_stages_is_the_run_in_one(reference, tmp_path):
+    # optimise(until=...) stops at an iteration (the comparison of optimizers scores every method at equal budgets);
+    # the next call goes on from there, and the run is bitwise the one optimised in one go.
+    model = models.load("pointmass", duration_s=0.3, warmup_s=0.0)
+    annealing = dataclasses.replace(population.DEFAULT_ANNEALING, iterations=12, chunk_size=3)
+    chains = population.anneal_population(model, population.resolve_weights("pointmass"), 4, seed=3,
+                                          config=population.optimizer_config("sa", model, 4, annealing))
+    run = experiment.Run.start(chains, tmp_path / "staged", experiment.RunOptions(
+        progress=False, validate_chains=0, checkpoint_every=1), report=lambda _: None)
+    try:
+        assert int(run.optimise(until=5).state.iteration) == 5 and int(run.state.iteration) == 5
+        summary = run.finish(run.optimise())
+    finally:
+        runs.release(run.out)
+    assert summary["evaluations"] == 4 * (1 + 8 + 12)
+    assert_same_run(reference, tmp_path / "staged", series=())  # the chunks fall elsewhere: the states are the same
+    (_, whole), (_, staged) = final_state(reference), final_state(tmp_path / "staged")
+    assert len(staged["energy"]) == len(whole["energy"]) + 1  # chunks of 3, 2 | 3, 3, 1 against four of 3
+    for name in ("energy", "best_energy", "temperature"):
+        np.testing.assert_array_equal(staged[name][-1], whole[name][-1])
+
+
 def test_a_run_writes_every_file(reference):
     for name in ("config.json", "summary.json", "best_controls.npz", "history.npz", "recording.rrd", runs.CHECKPOINT):
         assert (reference / name).is_file(), name
