@@ -291,9 +291,7 @@ class RunSpec:
     model: Literal[models.NAMES] = "pointmass"
     """Which spider: the point-mass Experiment I or the rigid-body Experiment II."""
     preset: str | None = None
-    """Named objective weights: the paper's settings, and walk (default: straight, upright, steady gaits).
-    pointmass: velocity-only, energy-heavy, velocity-heavy, paper-best, walk (default).
-    rigid: ev-only, ev-lateral, em-ev, with-eu, walk (default)."""
+    """The model's named objective weights (``models.presets``; None: its default preset)."""
     optimizer: OptimizerChoice = OptimizerChoice()
     chains: int = 32
     """Independent chains (the population; one batched evaluation of every chain per iteration)."""

@@ -15,7 +15,7 @@ from typing import Annotated, Literal, Union
 
 import tyro
 
-from spider_mjx import bench, finished, objective, population, sharding, validation
+from spider_mjx import bench, finished, models, objective, population, sharding, validation
 from spider_mjx.annealing import AnnealConfig
 from spider_mjx.experiment import RunOptions
 from spider_mjx.models import rigid
@@ -96,10 +96,15 @@ class RunFlags:
         sharding.initialize(self.coordinator_address, self.num_processes, self.process_id)
 
 
+PRESET_HELP = "Named objective weights: the paper's settings, and walk (straight, upright, steady gaits). " + "; ".join(
+    f"{name}: {', '.join(models.presets(name))} (default {models.default_preset(name)})" for name in models.NAMES) + "."
+
+
 @dataclasses.dataclass(frozen=True)
 class Anneal(RunSpec):
     """Anneal (or optimise) a population of spiders and write a run directory (summary.json, best controls, histories)."""
 
+    preset: Annotated[str | None, tyro.conf.arg(help=PRESET_HELP)] = None
     weights: Annotated[WeightFlags, tyro.conf.arg(name="")] = WeightFlags()
     annealer: Literal[tuple(population.ANNEALERS)] = "default"
     """sa: the annealer's settings, the measured best (population moves and resampling, docs/baselines.md) or the
