@@ -204,8 +204,13 @@ def write(out: Path, meta: dict, curves: list[dict], finals: list[dict]) -> None
 
 
 def read_rows(path: Path) -> list[dict]:
+    """The rows of a CSV this script wrote: whole numbers as int (budgets, replicas, counts), others as float."""
+    def number(text: str):
+        value = float(text)
+        return int(value) if value.is_integer() and "." not in text and "e" not in text.lower() else value
+
     with open(path) as f:
-        return [{k: (v if k == "method" else float(v)) for k, v in row.items() if v != ""} for row in csv.DictReader(f)]
+        return [{k: (v if k == "method" else number(v)) for k, v in row.items() if v != ""} for row in csv.DictReader(f)]
 
 
 def report(dirs: list[Path], figure: Path | None) -> str:
