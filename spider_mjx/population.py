@@ -171,7 +171,7 @@ class Population:
         blocks = SweepBlocks(tuple(sweep["settings"]), sweep["chains_per_setting"]) if sweep else None
         return cls(saved["command"], model, optimizers.module(saved["optimizer"]).Config(**settings),
                    objective.padded(saved["chain_weights"]), list(saved["chain_labels"]), saved["seed"],
-                   saved["optimizer"], blocks, saved.get("controls", "table"), init_from=saved.get("init_from"))
+                   saved["optimizer"], blocks, saved.get("controls", cls.controls), init_from=saved.get("init_from"))
 
 
 def from_run_dir(run_dir: Path, saved: dict | None = None) -> Population:

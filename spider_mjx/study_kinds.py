@@ -11,28 +11,38 @@ from spider_mjx.viz import plots
 
 def reached(budgets: list[dict], target: float) -> dict | None:
     """The first validated budget at or above ``target`` BL/s (None if none)."""
-    return next((b for b in budgets if b["validated_speed_body_lengths_per_s"] >= target), None)
+    return next((b for b in budgets if speed(b) >= target), None)
 
 
 def speed(budget: dict) -> float:
     return budget["validated_speed_body_lengths_per_s"]
 
 
-class DamageStudy:
+class StudyKind:
+    """What every kind of study says of itself; a kind overrides what differs and gives ``columns``, ``runs`` and
+    ``figure``."""
+
+    name: str
+    case_keys: frozenset
+    """The model settings that make its cases (a case may also give any other model setting)."""
+    baseline: str | None = None
+    """The run every case is compared with (None: none)."""
+    default_preset: str | None = None
+    """The objective preset unless the config gives one (None: the model's)."""
+    needs_start_poses = False
+    """Whether its model must start in other poses than upright."""
+    validates_budgets = True
+    """Whether the best chains are validated at every budget (righting is judged from the run's best tables)."""
+
+
+class DamageStudy(StudyKind):
     """An ``intact`` run, then for every case a run from scratch and one warm-started from the intact run's best
     tables; per case the evaluations and wall time until the validated speed regained ``recovery_fraction`` of the
     intact one."""
 
     name = "damage"
     case_keys = frozenset({"disabled_legs", "leg_loss"})
-    """The model settings that make its cases (a case may also give any other model setting)."""
     baseline = "intact"
-    """The run every case is compared with."""
-    default_preset = None
-    """The objective preset unless the config gives one (None: the model's)."""
-    needs_start_poses = False
-    validates_budgets = True
-    """Whether the best chains are validated at every budget (righting is judged from the run's best tables)."""
     columns = [Column("case"), Column("intact_speed_body_lengths_per_s", "intact BL/s", "{:.2f}"),
                Column("target_speed_body_lengths_per_s", "target BL/s", "{:.2f}"),
                Column("damaged_start_speed_body_lengths_per_s", "intact gait damaged", "{:.2f}"),
@@ -76,14 +86,13 @@ class DamageStudy:
                                   f"target: {config.recovery_fraction:.0%} of intact", speed_label(config))
 
 
-class RightingStudy:
+class RightingStudy(StudyKind):
     """One run per start pose with the ``righting`` objective; per run the share of chains whose best table rights
     the body within the scored window, their median time to right, the share that stays upright afterwards, and the
     same over ``validate_s``."""
 
     name = "righting"
     case_keys = frozenset({"start_pose", "start_pose_seed"})
-    baseline = None
     default_preset = "righting"
     needs_start_poses = True
     validates_budgets = False
@@ -111,16 +120,13 @@ class RightingStudy:
                                   [r["righting"]["highest_up"] for r in results], objective.UPRIGHT_MIN)
 
 
-class TerrainStudy:
+class TerrainStudy(StudyKind):
     """A ``flat`` run, then one run on every case's terrain; per terrain the validated speed of the gait learned on
     flat ground and of the one learned on that terrain."""
 
     name = "terrain"
     case_keys = frozenset({"terrain"})
     baseline = "flat"
-    default_preset = None
-    needs_start_poses = False
-    validates_budgets = True
     columns = [Column("terrain"), Column("case"),
                Column("flat_gait_speed_body_lengths_per_s", "flat gait BL/s", "{:.2f}"),
                Column("flat_gait_straight", "straight"),

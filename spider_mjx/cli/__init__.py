@@ -21,6 +21,7 @@ from spider_mjx.annealing import AnnealConfig  # noqa: E402
 from spider_mjx.cli.flags import SUBCOMMANDS, Anneal, Bench, Replay, Study, Sweep, WeightFlags  # noqa: E402
 from spider_mjx.cli.sentences import (as_flags, flag, parse, renamed_value, settings_given,  # noqa: E402
                                       typed_options)
+from spider_mjx.models import settings  # noqa: E402
 
 __all__ = ["SUBCOMMANDS", "WeightFlags", "annealing_config", "as_flags", "main", "parse", "typed_options"]
 
@@ -42,11 +43,11 @@ def anneal(args: Anneal, typed: list[str] = ()) -> dict:
 
 
 def run_bench(args: Bench) -> list[dict]:
-    settings = args.levers.given()
-    if settings and not {"rigid", "warp"} & set(args.groups):
-        raise ValueError(f"{flag(next(iter(settings)))} applies to the rigid and warp groups only; --groups is "
+    levers = args.levers.given()
+    if levers and not {"rigid", "warp"} & set(args.groups):
+        raise ValueError(f"{flag(next(iter(levers)))} applies to the rigid and warp groups only; --groups is "
                          f"{' '.join(args.groups)}.")
-    return bench.run(args.smoke, args.out, args.groups, settings)
+    return bench.run(args.smoke, args.out, args.groups, levers)
 
 
 def run_sweep(args: Sweep) -> dict:
@@ -66,9 +67,7 @@ def replay(args: Replay) -> dict:
 
 def annealing_config(args: Anneal) -> AnnealConfig:
     """The annealer of ``--annealer`` with the annealing flags given beside it."""
-    given = {f.name: getattr(args.annealing, f.name) for f in dataclasses.fields(args.annealing)
-             if getattr(args.annealing, f.name) is not None}
-    return dataclasses.replace(population.ANNEALERS[args.annealer], **given)
+    return dataclasses.replace(population.ANNEALERS[args.annealer], **settings.given(args.annealing))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -192,12 +192,7 @@ class Bench:
     """The rigid spider's physics in the rigid and warp rows and their peers (default: the MJCF's)."""
 
 
-Command = Union[
-    Annotated[Anneal, tyro.conf.subcommand("anneal")],
-    Annotated[Sweep, tyro.conf.subcommand("sweep")],
-    Annotated[Study, tyro.conf.subcommand("study")],
-    Annotated[Replay, tyro.conf.subcommand("replay")],
-    Annotated[Bench, tyro.conf.subcommand("bench")],
-]
-
-SUBCOMMANDS = ("anneal", "sweep", "study", "replay", "bench")
+COMMANDS = {"anneal": Anneal, "sweep": Sweep, "study": Study, "replay": Replay, "bench": Bench}
+"""Every subcommand and its flags."""
+SUBCOMMANDS = tuple(COMMANDS)
+Command = Union[tuple(Annotated[flags, tyro.conf.subcommand(name)] for name, flags in COMMANDS.items())]

@@ -17,6 +17,7 @@ from spider_mjx.cli.flags import SUBCOMMANDS, Command, SimulatorFlag
 from spider_mjx.experiment import RunOptions
 from spider_mjx.models.settings import ModelSettings, RigidLevers
 
+
 def renamed_value(argv: list[str]) -> str | None:
     """The sentence for a ``--model`` value that names a model by its former name, if one does."""
     for i, arg in enumerate(argv):
