@@ -27,6 +27,9 @@ class AnnealConfig(search.SearchConfig):
 
     PER_CHAIN: ClassVar[tuple[str, ...]] = ("cooling_factor", "initial_temperature")
     """The settings that take one value for every chain, or one per chain (a sweep's settings give them)."""
+    FROM_RUN: ClassVar[tuple[str, ...]] = ("low", "high", "table_shape", "group_size")
+    """The settings a run gives the annealer itself, never a flag or a config's key: the box and the table's shape
+    come from the model and the controls, the groups from the population's settings."""
 
     initial_temperature: float | tuple[float, ...] | None = None
     """T0 in energy units (one, or one per chain); None picks it from sampled uphill moves."""

@@ -13,7 +13,7 @@ from typing import Literal
 
 import numpy as np
 
-from spider_mjx import anneal, models, objective, optimizers, runs, search
+from spider_mjx import anneal, models, objective, optimizers, reading, runs, search
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.controls import Controls, needs_posture, parse as parse_controls
 from spider_mjx.evolution import EvolutionConfig
@@ -162,16 +162,22 @@ class Population:
         return saved
 
     @classmethod
-    def from_resolved(cls, saved: dict) -> "Population":
-        """The population of a ``config.json`` (run directories of renamed models and settings included)."""
+    def from_resolved(cls, saved: dict, where: str = "config.json") -> "Population":
+        """The population of a ``config.json`` (run directories of renamed models and settings included); its
+        optimizer's config is read by ``reading.read`` like a TOML's ``[annealing]`` table."""
         model = models.load_saved(saved)
-        settings = {RENAMED_SETTINGS.get(k, k): tuple(v) if isinstance(v, list) else v
-                    for k, v in saved["optimizer_config"].items()}
+        table = saved["optimizer_config"]
+        if not isinstance(table, dict):
+            raise ValueError(f"{where} key 'optimizer_config' must be a table, got {table!r}.")
+        config_class = optimizers.module(saved["optimizer"]).Config
+        config = reading.read(config_class, {RENAMED_SETTINGS.get(k, k): v for k, v in table.items()},
+                              f"{where} optimizer_config", base=config_class())
         sweep = saved.get("sweep")
-        blocks = SweepBlocks(tuple(sweep["settings"]), sweep["chains_per_setting"]) if sweep else None
-        return cls(saved["command"], model, optimizers.module(saved["optimizer"]).Config(**settings),
-                   objective.padded(saved["chain_weights"]), list(saved["chain_labels"]), saved["seed"],
-                   saved["optimizer"], blocks, saved.get("controls", cls.controls), init_from=saved.get("init_from"))
+        blocks = reading.read(SweepBlocks, sweep, f"{where} sweep") if sweep else None
+        seed = reading.convert(int, saved["seed"], f"{where} key 'seed'")
+        return cls(saved["command"], model, config, objective.padded(saved["chain_weights"]),
+                   list(saved["chain_labels"]), seed, saved["optimizer"], blocks, saved.get("controls", cls.controls),
+                   init_from=saved.get("init_from"))
 
 
 def from_run_dir(run_dir: Path, saved: dict | None = None) -> Population:
@@ -179,7 +185,7 @@ def from_run_dir(run_dir: Path, saved: dict | None = None) -> Population:
     path = Path(run_dir) / "config.json"
     saved = runs.read_json_object(path, run_dir) if saved is None else saved
     try:
-        population = Population.from_resolved(saved)
+        population = Population.from_resolved(saved, str(path))
     except KeyError as err:
         raise ValueError(f"{path} has no {err.args[0]!r}: it is not the config.json of a spider_mjx run.") from None
     except (TypeError, AttributeError, IndexError, OverflowError, MemoryError) as err:
@@ -187,8 +193,6 @@ def from_run_dir(run_dir: Path, saved: dict | None = None) -> Population:
     weights = population.chain_weights
     if not np.all(np.isfinite(weights)) or len(population.chain_labels) != population.chains:
         raise ValueError(f"{path}: its chain weights must be finite numbers, with one label per chain.")
-    if isinstance(population.seed, bool) or not isinstance(population.seed, int):
-        raise ValueError(f"{path}: its seed must be an integer, got {population.seed!r}.")
     return population
 
 
@@ -254,8 +258,6 @@ def anneal_population(model: SpiderModel, weights: objective.Weights, chains: in
     """One objective setting for every chain (the ``anneal`` command); ``config`` defaults to the optimizer's
     config from ``optimizer_config``; ``controls`` is what the optimizer searches (``table`` or ``fourier:K``; None:
     the model's ``default_controls``)."""
-    if chains <= 0:
-        raise ValueError("`chains` must be positive.")
     controls = controls if controls is not None else model.default_controls
     config = config if config is not None else optimizer_config(optimizer, model, chains)
     return Population("anneal", model, config, objective.weight_matrix(weights, chains), [weights.label()] * chains,
@@ -303,6 +305,10 @@ class RunSpec:
     """PRNG seed of the initial controls and of the optimizer."""
     model_settings: ModelSettings = ModelSettings()
 
+    def __post_init__(self):
+        if self.chains <= 0:
+            raise ValueError("`chains` must be positive.")
+
     def population(self, weights: dict[str, float | None], annealing: AnnealConfig = DEFAULT_ANNEALING,
                    backend: str = "auto") -> Population:
         """The population this describes, with the preset's weights replaced where ``weights`` gives one (None keeps
@@ -312,3 +318,23 @@ class RunSpec:
         config = self.optimizer.config(model, self.chains, annealing)
         return anneal_population(model, resolved, self.chains, self.seed, self.optimizer.optimizer, config,
                                  self.controls)
+
+
+def annealing_from_table(raw: dict, where: str) -> AnnealConfig:
+    """The annealer of a sweep or study config (``raw``, its top-level table): the spiders' default annealer
+    (``DEFAULT_ANNEALING``) with the config's ``iterations`` and its ``[annealing]`` table's fields, read by
+    ``reading.read`` (all but those a run derives itself, ``AnnealConfig.FROM_RUN``)."""
+    keys = [f.name for f in dataclasses.fields(AnnealConfig) if f.name not in AnnealConfig.FROM_RUN + ("iterations",)]
+    config = reading.read(AnnealConfig, raw.get("annealing", {}), f"{where} [annealing]", DEFAULT_ANNEALING,
+                          dict(zip(keys, keys)))
+    if "iterations" not in raw:
+        return config
+    return reading.read(AnnealConfig, {"iterations": raw["iterations"]}, where, config, {"iterations": "iterations"})
+
+
+def run_spec_from_table(raw: dict, where: str, base: RunSpec, keys: dict[str, str]) -> RunSpec:
+    """The ``RunSpec`` of a sweep or study config's top keys (``keys``: the config's names of its fields) over
+    ``base``, read by ``reading.read``; a model under a former name is one sentence naming its present one."""
+    if raw.get("model") in models.RENAMED:
+        raise ValueError(f"{where} key 'model': {raw['model']!r} is now called {models.RENAMED[raw['model']]!r}.")
+    return reading.read(RunSpec, {k: raw[k] for k in keys if k in raw}, where, base, keys)

@@ -30,6 +30,10 @@ warm-started from the intact gait, ``finished.warm_start``), **righting** (rigid
 **terrain** (the flat gait and each terrain's own). At every budget a run's best chains are validated for
 ``validate_s`` (``spider_mjx.validation``; the fastest straight one counts).
 
+The top keys model, chains, seed, preset and controls are a ``population.RunSpec`` (``STUDY_RUN`` gives what is
+left out), ``iterations`` and ``[annealing]`` an ``AnnealConfig``, ``validate_s`` and ``validate_chains`` a
+``validation.ValidationConfig`` (``STUDY_VALIDATION``), each read by ``spider_mjx.reading``.
+
 Finished runs are kept: running the same study into the same directory again skips them (an
 unfinished run is started again from the beginning).
 """
@@ -38,7 +42,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -46,7 +49,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from spider_mjx import experiment, files, finished, models, population, sweep, validation
+from spider_mjx import experiment, files, finished, models, population, reading, validation
 from spider_mjx.controls import parse as parse_controls
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.experiment import RunOptions
@@ -55,6 +58,14 @@ from spider_mjx.tables import format_table
 
 TOP_KEYS = {"study", "model", "chains", "iterations", "budgets", "seed", "preset", "validate_s", "validate_chains",
             "recovery_fraction", "controls", "model_settings", "annealing", "cases"}
+RUN_KEYS = {key: key for key in ("model", "chains", "seed", "preset", "controls")}
+"""The top keys that are ``population.RunSpec`` fields."""
+STUDY_RUN = population.RunSpec(chains=64, controls=population.Population.controls)
+"""What a study's run keys keep unless given: 64 chains searching the control tables; the rest RunSpec's."""
+VALIDATION_KEYS = {key: key for key in ("validate_s", "validate_chains")}
+STUDY_VALIDATION = validation.ValidationConfig(validate_chains=4, validate_perturbed=False)
+"""How a study validates each budget's best chains unless its config says otherwise: the 4 of lowest energy, from the
+one start."""
 RESULT_FILE = "study_run.json"
 """Each finished run's figures, in its run directory (written last: a run without it is unfinished)."""
 
@@ -68,30 +79,24 @@ class Case:
 @dataclasses.dataclass(frozen=True)
 class StudyConfig:
     study: str
-    model: str
-    chains: int
-    iterations: int
+    run: population.RunSpec
+    """The model, the chains of every run, the seed, the objective preset and the controls (the top keys)."""
+    annealing: AnnealConfig
+    """Every run's annealer (``iterations`` and ``[annealing]``)."""
+    validation: validation.ValidationConfig
+    """How the best chains of every budget are validated (``validate_s``, ``validate_chains``)."""
     budgets: tuple[int, ...]
-    seed: int
-    preset: str
-    validate_s: float
-    validate_chains: int
     recovery_fraction: float
     model_settings: dict
-    annealing: dict
+    """``[model_settings]``: fields of the model's config shared by every run (read by ``models.load``)."""
     cases: tuple[Case, ...]
-    controls: str = population.Population.controls
-    """What every run searches (``spider_mjx.controls.parse``)."""
 
     def model_for(self, case: Case | None = None, backend: str = "auto"):
         """The model of a case (None: the baseline), its settings over the study's (and a posture column where the
         controls search one)."""
         settings = {**self.model_settings, **({} if case is None else case.settings)}
-        return population.model_for_controls(population.load_model(self.model, backend, **settings), self.controls)
-
-    @property
-    def annealing_config(self) -> AnnealConfig:
-        return dataclasses.replace(population.DEFAULT_ANNEALING, **{**self.annealing, "iterations": self.iterations})
+        model = population.load_model(self.run.model, backend, **settings)
+        return population.model_for_controls(model, self.run.controls)
 
 
 def _integer(key: str, value, least: int = 1) -> int:
@@ -120,47 +125,47 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
     """Validate a TOML study config (building every case's model, so a bad setting is refused here, before anything
     compiles); any problem is one sentence naming the key. ``chains`` and ``iterations`` replace the config's (a
     smaller study on a CPU): budgets beyond the iterations are dropped, and the last iteration is always one."""
-    raw = sweep.read_toml(text, TOP_KEYS, "study config")
+    raw = reading.read_toml(text, "study config")
+    reading.check_keys(raw, TOP_KEYS, "study config")
     study = raw.get("study")
     if study not in STUDIES:
         raise ValueError(f"study config key 'study' must be one of {', '.join(STUDIES)}, got {study!r}.")
-    model = raw.get("model", "pointmass")
-    if model not in models.NAMES:
-        raise ValueError(f"study config key 'model' must be one of {', '.join(models.NAMES)}, got {model!r}.")
     kind = KINDS[study]
-    if kind.needs_start_poses and set(models.capabilities(model).start_poses) == {"upright"}:
+    run = population.run_spec_from_table(raw, "study config", dataclasses.replace(STUDY_RUN, preset=kind.default_preset),
+                                         RUN_KEYS)
+    if kind.needs_start_poses and set(models.capabilities(run.model).start_poses) == {"upright"}:
         can = [name for name in models.NAMES if set(models.capabilities(name).start_poses) != {"upright"}]
         raise ValueError(f"a righting study needs model = {' or '.join(map(repr, can))}: "
-                         f"{models.capabilities(model).missing['start_pose']}.")
+                         f"{models.capabilities(run.model).missing['start_pose']}.")
     given = {"chains": chains, "iterations": iterations}
     for flag, value in given.items():
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
             raise ValueError(f"`{flag}` must be a positive integer, got {value!r}.")
-    chains = chains or _integer("chains", raw.get("chains", 64))
-    iterations = iterations or _integer("iterations", raw.get("iterations", 300))
-    seed = _integer("seed", raw.get("seed", 0), least=0)
-    validate_chains = _integer("validate_chains", raw.get("validate_chains", 4))
-    budgets = raw.get("budgets", [iterations])
+    annealing = population.annealing_from_table(raw, "study config")
+    if chains is not None:
+        run = dataclasses.replace(run, chains=chains)
+    if iterations is not None:
+        annealing = dataclasses.replace(annealing, iterations=iterations)
+    budgets = raw.get("budgets", [annealing.iterations])
     if not isinstance(budgets, list) or not budgets:
         raise ValueError("study config key 'budgets' must be a non-empty list of iterations.")
     budgets = tuple(_integer("budgets", b) for b in budgets)
-    if given["iterations"] is not None:
+    if iterations is not None:
         budgets = tuple(b for b in budgets if b < iterations) + (iterations,)
-    preset = raw.get("preset", kind.default_preset or models.default_preset(model))
-    if preset not in models.presets(model):
-        raise ValueError(f"study config key 'preset': {preset!r} is not a preset of {model}; choose one of: "
-                         f"{', '.join(models.presets(model))}.")
-    numbers = {}
-    for key, default in (("validate_s", validation.ValidationConfig.validate_s), ("recovery_fraction", 0.8)):
-        value = raw.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+    run = dataclasses.replace(run, preset=run.preset or models.default_preset(run.model))
+    try:
+        population.resolve_weights(run.model, run.preset)
+    except ValueError as err:
+        raise ValueError(f"study config key 'preset': {err}") from None
+    checked = reading.read(validation.ValidationConfig, {k: raw[k] for k in VALIDATION_KEYS if k in raw},
+                           "study config", STUDY_VALIDATION, VALIDATION_KEYS)
+    recovery_fraction = reading.convert(float, raw.get("recovery_fraction", 0.8), "study config key 'recovery_fraction'")
+    for key, value in (("validate_s", checked.validate_s), ("recovery_fraction", recovery_fraction)):
+        if value <= 0:
             raise ValueError(f"study config key {key!r} must be a positive number, got {value!r}.")
-        numbers[key] = float(value)
     for table in ("model_settings", "annealing"):
-        if not isinstance(raw.get(table, {}), dict):
-            raise ValueError(f"study config key {table!r} must be a table.")
+        reading.convert(dict, raw.get(table, {}), f"study config key {table!r}")
     model_settings = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.get("model_settings", {}).items()}
-    annealing = dict(raw.get("annealing", {}))
     listed = raw.get("cases", [])
     if not isinstance(listed, list) or not listed:
         raise ValueError("study config key 'cases' must be a non-empty array of tables ([[cases]]).")
@@ -170,33 +175,28 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
     if smoke:
         cases = cases[:1]
         small = population.SMOKE
-        chains, iterations, budgets = small.chains, small.iterations, (small.chunk_size, small.iterations)
-        annealing["chunk_size"] = small.chunk_size
+        run = dataclasses.replace(run, chains=small.chains)
+        annealing = dataclasses.replace(annealing, iterations=small.iterations, chunk_size=small.chunk_size)
+        budgets = (small.chunk_size, small.iterations)
         model_settings.update(small.model_settings)
-        numbers["validate_s"] = small.validate_s
-    searched = raw.get("controls", StudyConfig.controls)
-    if not isinstance(searched, str):
-        raise ValueError(f"study config key 'controls' must be a string such as table or zero-mean, got {searched!r}.")
-    config = StudyConfig(study, model, chains, iterations, tuple(sorted(set(budgets))), seed, preset,
-                         numbers["validate_s"], min(validate_chains, chains), numbers["recovery_fraction"],
-                         model_settings, annealing, cases, searched)
-    try:
-        annealing_config = config.annealing_config
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"study config [annealing]: {err}") from None
-    if config.budgets[-1] > iterations or any(b % annealing_config.chunk_size for b in config.budgets):
+        checked = dataclasses.replace(checked, validate_s=small.validate_s)
+    checked = dataclasses.replace(checked, validate_chains=min(checked.count(run.chains), run.chains))
+    if checked.validate_chains < 1:
+        raise ValueError(f"study config key 'validate_chains' must be an integer >= 1, got {checked.validate_chains}.")
+    config = StudyConfig(study, run, annealing, checked, tuple(sorted(set(budgets))), recovery_fraction,
+                         model_settings, cases)
+    if config.budgets[-1] > annealing.iterations or any(b % annealing.chunk_size for b in config.budgets):
         raise ValueError(f"study config key 'budgets' must be multiples of the chunk size "
-                         f"({annealing_config.chunk_size}) up to the iterations ({iterations}), got {list(budgets)}.")
+                         f"({annealing.chunk_size}) up to the iterations ({annealing.iterations}), got {list(budgets)}.")
     for case in (None, *cases):
         try:
             model_of = config.model_for(case, backend)
-            parse_controls(config.controls, model_of.control_shape, model_of.control_low, model_of.control_high,
+            parse_controls(run.controls, model_of.control_shape, model_of.control_low, model_of.control_high,
                            model_of.posture_limit_rad)
         except (TypeError, ValueError) as err:
             where = "[model_settings]" if case is None else f"case {case.name!r}"
             raise ValueError(f"study config {where}: {err}") from None
-        check = validation.ValidationConfig(config.validate_chains, config.validate_s, validate_perturbed=False)
-        check.check(model_of, chains)
+        checked.check(model_of, run.chains)
     return config
 
 
@@ -230,13 +230,12 @@ class Study:
             for child in self.out.iterdir():
                 shutil.rmtree(child) if child.is_dir() else child.unlink()
         files.atomic_write_json(saved, _jsonable(config))
-        self.validation = validation.ValidationConfig(config.validate_chains, config.validate_s,
-                                                      validate_perturbed=False)
+        self.validation = config.validation
 
     def options(self) -> RunOptions:
-        validate = self.config.validate_chains if self.kind.validates_budgets else 0
+        validate = self.validation.validate_chains if self.kind.validates_budgets else 0
         return RunOptions(progress=self.progress, rerun="off", validate_chains=validate,
-                          validate_s=self.config.validate_s, validate_perturbed=False)
+                          validate_s=self.validation.validate_s, validate_perturbed=self.validation.validate_perturbed)
 
     def run(self, name: str, case: Case | None, init_from: Path | None = None) -> dict:
         """One run of the study (kept if already finished): its summary, wall time and validated budgets."""
@@ -248,12 +247,12 @@ class Study:
             shutil.rmtree(out)
         config = self.config
         model = config.model_for(case, self.backend)
-        weights = population.resolve_weights(config.model, config.preset)
-        chains = population.anneal_population(model, weights, config.chains, config.seed, "sa", config.annealing_config,
-                                              config.controls)
+        run = config.run
+        weights = population.resolve_weights(run.model, run.preset)
+        chains = population.anneal_population(model, weights, run.chains, run.seed, "sa", config.annealing, run.controls)
         if init_from is not None:
             chains = finished.warm_start(chains, init_from)
-        self.report(f"{name}: {config.chains} chains, {config.iterations} iterations"
+        self.report(f"{name}: {run.chains} chains, {config.annealing.iterations} iterations"
                     + (f", warm-started from {init_from}" if init_from is not None else ""))
         run = experiment.Run.start(chains, out, self.options(), report=self.report)
         snapshots = [self._snapshot(run.state, 0.0)]
@@ -269,7 +268,7 @@ class Study:
             best_x = snap.pop("best_x")
             if not self.kind.validates_budgets:  # righting is judged from the run's best tables (``righting``)
                 budgets.append(snap)
-            elif snap["iteration"] == config.iterations:  # the run's own validation: the same chains and settings
+            elif snap["iteration"] == config.annealing.iterations:  # the run's own validation: the same chains and settings
                 budgets.append({**snap, **_walking(summary["validation"])})
             else:
                 tables = np.asarray(space.render(best_x, np)).reshape((-1,) + model.control_shape)
@@ -283,7 +282,7 @@ class Study:
     def _snapshot(self, state, elapsed_s: float) -> dict:
         """The lowest-energy chains' solutions at this point of a run, with its iteration, evaluations and time."""
         energy = np.asarray(state.best_energy)
-        best = validation.best_chains(energy, [np.arange(len(energy))], self.config.validate_chains)
+        best = validation.best_chains(energy, [np.arange(len(energy))], self.validation.validate_chains)
         return {"iteration": int(state.iteration), "evaluations": int(np.sum(np.asarray(state.evaluations))),
                 "wall_time_s": float(elapsed_s), "best_x": np.asarray(state.best_x)[best]}
 
@@ -298,7 +297,7 @@ class Study:
         model = self.config.model_for(case, self.backend)
         tables = np.load(self.out / result["name"] / "best_controls.npz")["controls"]
         scored = {k: np.asarray(v) for k, v in model.evaluate(tables).items()}
-        long = models.variant(model, duration_s=self.config.validate_s)
+        long = models.variant(model, duration_s=self.validation.validate_s)
         validated = {k: np.asarray(v) for k, v in long.evaluate(tables).items()}
 
         def figures(terms, seconds):
@@ -310,7 +309,7 @@ class Study:
                     "most_upright": float(terms["highest_up"].max())}
 
         return {"scored": figures(scored, model.config.duration_s),
-                "validated": figures(validated, self.config.validate_s),
+                "validated": figures(validated, self.validation.validate_s),
                 "highest_up": scored["highest_up"].tolist()}
 
     def validated_elsewhere(self, source: dict, model) -> dict:
@@ -318,7 +317,7 @@ class Study:
         out = self.out / source["name"]
         saved = np.load(out / "best_controls.npz")
         energy = saved["best_energy"]
-        best = validation.best_chains(energy, [np.arange(len(energy))], self.config.validate_chains)
+        best = validation.best_chains(energy, [np.arange(len(energy))], self.validation.validate_chains)
         return self._validated(model, saved["controls"][best])
 
 

@@ -110,7 +110,7 @@ class RightingStudy(StudyKind):
             result = study.run(f"case{i}", case)
             results.append(result)
             r = result["righting"] = study.righting(result, case)
-            rows.append({"case": case.name, "chains": study.config.chains, **r["scored"],
+            rows.append({"case": case.name, "chains": study.config.run.chains, **r["scored"],
                          **{f"validated_{k}": v for k, v in r["validated"].items()},
                          "wall_time_s": result["summary"]["wall_time_s"]})
         return results, rows
@@ -167,8 +167,8 @@ RESERVED_NAMES = {kind.baseline for kind in KINDS.values() if kind.baseline}
 
 
 def title(config) -> str:
-    return f"{config.study} study, {config.model} spider, {config.chains} chains"
+    return f"{config.study} study, {config.run.model} spider, {config.run.chains} chains"
 
 
 def speed_label(config) -> str:
-    return f"validated speed over {config.validate_s:g} s (BL/s)"
+    return f"validated speed over {config.validation.validate_s:g} s (BL/s)"

@@ -30,28 +30,31 @@ A setting's keys are the objective weights (``objective.TERMS``: energy, velocit
 heading, upright, steadiness, righting, flight, support; a missing one is 0) and the per-chain
 annealing settings ``cooling_factor`` and ``initial_temperature``.
 Every setting gets ``chains_per_setting`` chains of one population, annealed in one run.
+The top keys model, chains_per_setting, seed and controls are a ``population.RunSpec`` (``SWEEP_RUN`` gives what is
+left out), ``iterations`` and ``[annealing]`` an ``AnnealConfig`` (over ``population.DEFAULT_ANNEALING``), read by
+``spider_mjx.reading`` as every settings file is.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import itertools
-import math
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
-from spider_mjx import controls, gait, models, objective, validation
+from spider_mjx import controls, gait, objective, reading, validation
 from spider_mjx.anneal import AnnealConfig
-from spider_mjx.population import DEFAULT_ANNEALING, SMOKE, Population, SweepBlocks, load_model, model_for_controls
+from spider_mjx.population import (SMOKE, Population, RunSpec, SweepBlocks, annealing_from_table, load_model,
+                                   model_for_controls, run_spec_from_table)
 from spider_mjx.tables import Column, format_table
 
 TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "controls", "model_settings", "annealing", "grid",
             "settings"}
-DERIVED_ANNEALING = {"low", "high", "iterations", "table_shape", "group_size"}
-"""AnnealConfig fields a sweep config does not give: the box and table shape come from the model and the controls,
-the restart groups are the settings, the iterations a top key."""
+RUN_KEYS = {"model": "model", "chains_per_setting": "chains", "seed": "seed", "controls": "controls"}
+"""The top keys that are ``population.RunSpec`` fields (a setting's chains are a run's chains)."""
+SWEEP_RUN = RunSpec(chains=8, controls=Population.controls)
+"""What a sweep's run keys keep unless given: 8 chains per setting searching the control tables; the rest RunSpec's."""
 SETTING_KEYS = set(objective.TERMS) | set(AnnealConfig.PER_CHAIN) | {"name"}
 
 
@@ -64,79 +67,43 @@ class Setting:
 
 @dataclasses.dataclass(frozen=True)
 class SweepConfig:
-    model: str
-    chains_per_setting: int
-    iterations: int
-    seed: int
+    run: RunSpec
+    """The model, the chains of each setting, the seed and the controls (the top keys)."""
+    annealing: AnnealConfig
+    """The annealer every chain shares (``iterations`` and ``[annealing]``), but for the settings' per-chain keys."""
     model_settings: dict
-    annealing: dict
+    """``[model_settings]``: fields of the model's config (read by ``models.load``)."""
     settings: tuple[Setting, ...]
-    controls: str = Population.controls
-
-
-def _number(key: str, value, integer=False):
-    ok = isinstance(value, int) if integer else isinstance(value, (int, float))
-    if isinstance(value, bool) or not ok or (not integer and not math.isfinite(value)):
-        raise ValueError(f"sweep config key {key!r} must be {'an integer' if integer else 'a finite number'}, got {value!r}.")
-    return value
 
 
 def _setting(raw: dict, where: str) -> Setting:
-    unknown = set(raw) - SETTING_KEYS
-    if unknown:
-        raise ValueError(f"unknown key {sorted(unknown)[0]!r} in {where}; allowed: {', '.join(sorted(SETTING_KEYS))}.")
-    weights = {k: float(_number(f"{where}.{k}", raw.get(k, 0.0))) for k in objective.TERMS}
+    reading.check_keys(raw, SETTING_KEYS, where)
+    weights = {k: reading.convert(float, raw.get(k, 0.0), f"{where} key {k!r}") for k in objective.TERMS}
     try:
         w = objective.Weights(**weights)
     except ValueError as err:
         raise ValueError(f"{where}: {err}") from None
-    annealing = {k: float(_number(f"{where}.{k}", raw[k])) for k in AnnealConfig.PER_CHAIN if k in raw}
-    name = raw.get("name")
-    if name is not None and not isinstance(name, str):
-        raise ValueError(f"{where}.name must be a string, got {name!r}.")
+    annealing = {k: reading.convert(float, raw[k], f"{where} key {k!r}") for k in AnnealConfig.PER_CHAIN if k in raw}
+    name = reading.convert(str | None, raw.get("name"), f"{where} key 'name'")
     label = name or " ".join([w.label()] + [f"{k}={v:g}" for k, v in annealing.items()])
     return Setting(label, w, annealing)
 
 
-def read_toml(text: str, allowed: set[str], what: str) -> dict:
-    """The top-level table of a TOML config, or one sentence (``what`` names the config) for bad TOML or a key
-    not in ``allowed``."""
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"{what} is not valid TOML: {err}.") from None
-    unknown = set(raw) - allowed
-    if unknown:
-        raise ValueError(f"unknown key {sorted(unknown)[0]!r} in {what}; allowed: {', '.join(sorted(allowed))}.")
-    return raw
-
-
 def parse(text: str, smoke: bool = False) -> SweepConfig:
     """Validate a TOML sweep config; any problem is a ValueError naming the key."""
-    raw = read_toml(text, TOP_KEYS, "sweep config")
-    if raw.get("model") in models.RENAMED:
-        raise ValueError(f"sweep config key 'model': {raw['model']!r} is now called {models.RENAMED[raw['model']]!r}.")
-    if raw.get("model") not in models.NAMES:
-        raise ValueError(f"sweep config key 'model' must be one of {', '.join(models.NAMES)}, got {raw.get('model')!r}.")
-    chains = _number("chains_per_setting", raw.get("chains_per_setting", 8), integer=True)
-    iterations = _number("iterations", raw.get("iterations", DEFAULT_ANNEALING.iterations), integer=True)
-    seed = _number("seed", raw.get("seed", 0), integer=True)
-    if chains <= 0 or iterations <= 0:
-        raise ValueError("sweep config keys 'chains_per_setting' and 'iterations' must be positive.")
-    for table in ("model_settings", "annealing", "grid"):
-        if not isinstance(raw.get(table, {}), dict):
-            raise ValueError(f"sweep config key {table!r} must be a table.")
-    annealing = dict(raw.get("annealing", {}))
-    allowed_annealing = {f.name for f in dataclasses.fields(AnnealConfig)} - DERIVED_ANNEALING
-    bad = set(annealing) - allowed_annealing
-    if bad:
-        raise ValueError(f"unknown key {sorted(bad)[0]!r} in [annealing].")
+    raw = reading.read_toml(text, "sweep config")
+    reading.check_keys(raw, TOP_KEYS, "sweep config")
+    if "model" not in raw:
+        raise ValueError("sweep config has no 'model': give model = \"pointmass\" or another spider.")
+    run = run_spec_from_table(raw, "sweep config", SWEEP_RUN, RUN_KEYS)
+    annealing = annealing_from_table(raw, "sweep config")
+    for table in ("model_settings", "grid"):
+        reading.convert(dict, raw.get(table, {}), f"sweep config key {table!r}")
     settings = []
     grid = raw.get("grid", {})
     if grid:
+        reading.check_keys(grid, SETTING_KEYS - {"name"}, "[grid]")
         for key, values in grid.items():
-            if key not in SETTING_KEYS - {"name"}:
-                raise ValueError(f"unknown key {key!r} in [grid]; allowed: {', '.join(sorted(SETTING_KEYS - {'name'}))}.")
             if not isinstance(values, list) or not values:
                 raise ValueError(f"[grid].{key} must be a non-empty list.")
         for combo in itertools.product(*grid.values()):
@@ -152,37 +119,34 @@ def parse(text: str, smoke: bool = False) -> SweepConfig:
         raise ValueError("sweep config has an empty grid: give [grid] lists or [[settings]] tables.")
     model_settings = dict(raw.get("model_settings", {}))
     if smoke:
-        chains, iterations = SMOKE.chains_per_setting, SMOKE.iterations
+        run = dataclasses.replace(run, chains=SMOKE.chains_per_setting)
+        annealing = dataclasses.replace(annealing, iterations=SMOKE.iterations, chunk_size=SMOKE.chunk_size)
         model_settings.update(SMOKE.model_settings)
-        annealing["chunk_size"] = SMOKE.chunk_size
-    controls = raw.get("controls", SweepConfig.controls)
-    if not isinstance(controls, str):
-        raise ValueError(f"sweep config key 'controls' must be a string (table, zero-mean, posture or fourier:K), got {controls!r}.")
-    return SweepConfig(raw["model"], chains, iterations, seed, model_settings, annealing, tuple(settings), controls)
+    return SweepConfig(run, annealing, model_settings, tuple(settings))
 
 
 def population(sweep: SweepConfig, backend: str = "auto") -> Population:
     """The one population holding every setting, as blocks of chains_per_setting chains."""
-    model = load_model(sweep.model, backend, **sweep.model_settings)
-    n = sweep.chains_per_setting
+    model = load_model(sweep.run.model, backend, **sweep.model_settings)
+    n = sweep.run.chains
     per_chain = {}
     for key in AnnealConfig.PER_CHAIN:
         if any(key in s.annealing for s in sweep.settings):
-            default = sweep.annealing.get(key, getattr(DEFAULT_ANNEALING, key))
+            default = getattr(sweep.annealing, key)
             if default is None:
                 raise ValueError(f"settings give {key} for some chains: give [annealing].{key} for the others.")
             per_chain[key] = tuple(float(s.annealing.get(key, default)) for s in sweep.settings for _ in range(n))
-    config = dataclasses.replace(DEFAULT_ANNEALING, **{**sweep.annealing, **per_chain, "iterations": sweep.iterations})
+    config = dataclasses.replace(sweep.annealing, **per_chain)
     weights = objective.weight_matrix([s.weights for s in sweep.settings], n * len(sweep.settings))
     labels = [s.name for s in sweep.settings for _ in range(n)]
     blocks = SweepBlocks(tuple(s.name for s in sweep.settings), n)
     try:
-        model = model_for_controls(model, sweep.controls)
-        space = controls.parse(sweep.controls, model.control_shape, model.control_low, model.control_high,
+        model = model_for_controls(model, sweep.run.controls)
+        space = controls.parse(sweep.run.controls, model.control_shape, model.control_low, model.control_high,
                                model.posture_limit_rad)
     except ValueError as err:
         raise ValueError(f"sweep config key 'controls': {str(err).removeprefix('`controls` ')}") from None
-    return Population("sweep", model, config, weights, labels, sweep.seed, sweep=blocks, controls=space.spec)
+    return Population("sweep", model, config, weights, labels, sweep.run.seed, sweep=blocks, controls=space.spec)
 
 
 def settings_table(population: Population, result, controls, validated: list[dict] = ()) -> list[dict]:

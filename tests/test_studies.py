@@ -91,8 +91,8 @@ def test_bad_study_configs_are_one_sentence(study, model, case, says):
 def test_a_study_searches_the_controls_it_names():
     rigid = STUDY.format(study="damage", model="rigid", case='disabled_legs = ["L1"]').replace("chains = 4", "chains = 4\ncontrols = \"posture\"")
     config = studies.parse(rigid, backend="mujoco")
-    assert config.controls == "posture" and config.model_for(config.cases[0], "mujoco").control_shape == (16, 5)
-    assert studies.load("experiments/study_damage_rigid.toml").controls == "zero-mean"
+    assert config.run.controls == "posture" and config.model_for(config.cases[0], "mujoco").control_shape == (16, 5)
+    assert studies.load("experiments/study_damage_rigid.toml").run.controls == "zero-mean"
     with pytest.raises(ValueError, match="set-point angle .* not pointmass"):
         studies.parse(rigid.replace('model = "rigid"', 'model = "pointmass"'))
     with pytest.raises(ValueError, match="'controls' must be a string"):

@@ -114,7 +114,7 @@ def test_smoke_shrinks_the_paper_sweeps():
     for path in ("experiments/exp1_pointmass.toml", "experiments/exp2_rigid.toml", "experiments/exp2_rigid_cpu.toml",
                  "experiments/exp2_rigid_paper.toml"):
         config = sweep.load(path, smoke=True)
-        assert config.chains_per_setting == 2 and config.iterations == 4
+        assert config.run.chains == 2 and config.annealing.iterations == 4
         assert len(config.settings) == 5  # the paper's four and walk
 
 

@@ -38,9 +38,6 @@ def field_docs(cls) -> dict[str, str]:
     return docs
 
 
-ANNEALING_FROM_RUN = ("low", "high", "table_shape", "group_size")
-"""AnnealConfig fields that are no flags: the box and the table shape come from the model and the controls, the
-groups from the population."""
 PROPOSAL_HELP = """Proposal kernels and their probabilities, "name:p,...": values (Gaussian steps on --move-fraction of
 the values), function, bump, shift (one control function: Gaussian steps, a smooth periodic bump, a phase shift), each
 of those on a leg and its mirror (mirror-bump, ...) or on a tetrapod (tetrapod-bump, ...), and de (a step along the
@@ -48,11 +45,11 @@ difference of two other chains of the same objective setting)."""
 
 
 def annealing_flags():
-    """One flag per AnnealConfig field (but ``ANNEALING_FROM_RUN``), None keeping the ``--annealer`` preset's value."""
+    """One flag per AnnealConfig field (but ``AnnealConfig.FROM_RUN``), None keeping the ``--annealer`` preset's value."""
     types, docs = typing.get_type_hints(AnnealConfig), field_docs(AnnealConfig)
     flags = []
     for field in dataclasses.fields(AnnealConfig):
-        if field.name in ANNEALING_FROM_RUN:
+        if field.name in AnnealConfig.FROM_RUN:
             continue
         kind = str if field.name == "proposal" else types[field.name]
         help_text = PROPOSAL_HELP if field.name == "proposal" else docs.get(field.name, "")
