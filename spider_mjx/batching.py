@@ -44,8 +44,12 @@ def evaluation_bytes(terms_fn: Callable, control_shape: tuple[int, ...], batch: 
     return analysis.temp_size_in_bytes + analysis.output_size_in_bytes + analysis.argument_size_in_bytes
 
 
-def in_slices(terms_fn, tables, largest: int) -> dict:
+def in_slices(terms_fn, tables, largest: int, loop_always: bool = False) -> dict:
     """``terms_fn`` over a batch of tables, at most ``largest`` candidates at a time (``lax.map``).
+
+    A batch of at most ``largest`` is one call of ``terms_fn``, unless ``loop_always``: then it too runs in the loop
+    (of one slice), so that every batch, whatever its size, is simulated by the same program of ``largest``
+    candidates (MJX's last bits depend on that program: docs/devices.md).
 
     The batch is split into the fewest equal slices of at most ``largest``; where it does not
     divide, the last slice is filled up with copies of the last table, whose results are dropped.
@@ -56,7 +60,7 @@ def in_slices(terms_fn, tables, largest: int) -> dict:
     """
     batch = tables.shape[0]
     n = -(-batch // largest)
-    if n == 1:
+    if n == 1 and not loop_always:
         return terms_fn(tables)
     size = -(-batch // n)
     if n * size == batch:

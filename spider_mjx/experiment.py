@@ -92,7 +92,7 @@ class RunOptions(validation.ValidationConfig):
     """Chains listed in the printed table."""
     micro_batch: int = 0
     """Candidates each device simulates at a time, of the chains it evaluates (0: all of them, split automatically
-    if they would not fit)."""
+    if they would not fit). Given, a rigid MJX run has the same bits on any device count whose share it divides."""
 
     def __post_init__(self):
         super().__post_init__()
@@ -203,9 +203,7 @@ class Run:
         self.x0 = jax.numpy.asarray(population.initial) if warm else self.space.initial(key_controls, chains)
         self.micro_batch = options.micro_batch or batching.auto_micro_batch(model.terms, model.control_shape, chains)
         check_micro_batch(self.micro_batch, chains)
-        self.energy_fn = objective.energy_function(
-            model, self.micro_batch if self.micro_batch and self.micro_batch < sharding.device_share(chains) else None,
-            self.space)
+        self.energy_fn = objective.energy_function(model, self.micro_batch or None, self.space)
         if len(jax.devices()) > 1:
             sharding.check_divisible(chains, sharding.chain_mesh())  # before anything compiles
         if state is None:

@@ -143,16 +143,18 @@ def energy_function(model, micro_batch: int | None = None, controls=None):
 
     ``controls`` (a ``spider_mjx.controls.Controls``) renders the vectors into tables (None: they are the flat
     tables). With ``micro_batch`` the population is simulated ``micro_batch`` candidates at a time (a
-    ``lax.map`` over equal slices), so populations larger than device memory still run in one call.
+    ``lax.map`` over equal slices, one slice too where it is the whole batch), so populations larger than device
+    memory still run in one call, and every device of a run simulates its share by the same program whatever the
+    device count (the same bits: docs/devices.md).
     """
 
     def simulate(tables):
         batch = tables.shape[0]
-        if micro_batch is None or micro_batch >= batch:
+        if micro_batch is None or micro_batch > batch:
             return model.terms(tables)
         if batch % micro_batch:
             raise ValueError(f"a population of {batch} does not split into micro-batches of {micro_batch}.")
-        return batching.in_slices(model.terms, tables, micro_batch)
+        return batching.in_slices(model.terms, tables, micro_batch, loop_always=True)
 
     def fn(x, weights):
         tables = x.reshape((x.shape[0],) + model.control_shape) if controls is None else controls.render(x)

@@ -12,8 +12,10 @@ the bits those of one device:
   reciprocal, constants folded ahead) differently in a one-device program and in one compiled for
   several; a model passes the constants of its physics through :func:`runtime_values`, which hides
   them from those rewrites. The point-mass spider's physics does, and gives the same bits on any number
-  of devices; MJX's physics (the rigid spider) has constants of its own inside MuJoCo's code and may
-  differ in its last bits, so an acceptance that hangs on them can go the other way (docs/devices.md).
+  of devices. MJX's physics (the rigid spider) rounds by the program that simulates a device's candidates:
+  its bits depend on how many it simulates at once and whether in a loop, not on the device count. Given a
+  micro-batch (``objective.energy_function``), every device simulates its share by the same loop over that many
+  at a time, and the bits are those of one device (docs/devices.md).
 
 A chain count that does not divide over the devices is refused with the numbers to use instead.
 """

@@ -83,6 +83,28 @@ def test_two_and_four_devices_give_the_bits_of_one(tmp_path):
         assert f"5 chains do not divide over {devices} devices" in str(other["message"])
 
 
+MJX_RUN = ["--model", "rigid", "--backend", "mjx", "--chains", "8", "--iterations", "4", "--chunk-size", "2",
+           "--duration-s", "0.3", "--warmup-s", "0", "--settle-s", "0.2", "--seed", "5", "--validate-chains", "0",
+           "--micro-batch", "2", "--rerun", "off", "--no-progress"]
+
+
+@pytest.mark.slow
+def test_mjx_gives_the_bits_of_one_device_where_every_device_simulates_batches_of_one_size(tmp_path):
+    # MJX's bits depend on how many candidates one program simulates at once, not on the device count: with
+    # --micro-batch 2 one device simulates its 8 candidates 2 at a time, each of 2 (4) devices its 4 (2) the same way.
+    best = []
+    for devices in (1, 2, 4):
+        env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}"}
+        out = tmp_path / f"mjx{devices}"
+        done = subprocess.run([sys.executable, "-m", "spider_mjx.cli", "anneal", *MJX_RUN, "--out", str(out)], env=env,
+                              capture_output=True, text=True, timeout=900)
+        assert done.returncode == 0, done.stderr[-2000:]
+        best.append(np.load(out / "best_controls.npz"))
+    for devices, other in zip((2, 4), best[1:]):
+        for name in ("controls", "best_energy"):
+            np.testing.assert_array_equal(other[name], best[0][name], err_msg=f"{name} on {devices} devices")
+
+
 def free_port():
     import socket
 
