@@ -3,6 +3,11 @@
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# Most of the suite's time is XLA compiling many small programs, each run briefly: without LLVM's optimisations they
+# compile faster than the time they lose (docs/performance.md, "The test suite"). Every program of a test run is compiled the same way, so the
+# comparisons between them (backends, devices, resumes) hold as at full optimisation; a subprocess given its own
+# XLA_FLAGS compiles with those.
+os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 
 import contextlib  # noqa: E402
 import tempfile  # noqa: E402
@@ -10,11 +15,12 @@ import tempfile  # noqa: E402
 import jax  # noqa: E402
 
 # Tests build the same computations many times (every run compiles its chunk afresh): a compilation cache lets an
-# identical one load instead of compiling again. Each test process (pytest-xdist's workers run the test files in
-# parallel, see pyproject.toml) has its own, which lives and dies with it: JAX's cache writes are not safe to share.
+# identical one load instead of compiling again, however short its compile. Each test process (pytest-xdist's workers
+# run the test files in parallel, see pyproject.toml) has its own, which lives and dies with it: a shared one has to
+# lock its files and is slower (docs/performance.md).
 _CACHE = tempfile.TemporaryDirectory(prefix="spider_mjx_jax_cache_")
 jax.config.update("jax_compilation_cache_dir", _CACHE.name)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 import numpy as np
 import pytest

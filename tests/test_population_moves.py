@@ -22,8 +22,10 @@ def fixed_temperature(**settings):
 @pytest.mark.parametrize("proposal", ["de:0.9,values:0.1", "de:0.5,values:0.5"])
 def test_population_moves_keep_the_uniform_distribution_of_the_box(proposal):
     """On a flat energy every proposal is accepted; a move clipped into the box, or reflected coordinate by coordinate
-    instead of along its line, would pile values onto the bounds or off them."""
-    x0 = jax.random.uniform(jax.random.key(0), (1024, 16))
+    instead of along its line, would pile values onto the bounds or off them. 65,536 values (chains move along each
+    other's differences, so they are not independent draws): a bin's 5% tolerance is over 4 of its binomial standard
+    deviations."""
+    x0 = jax.random.uniform(jax.random.key(0), (4096, 16))
     cfg = fixed_temperature(low=0.0, high=1.0, proposal=proposal, move_fraction=0.5, step_tails="gaussian",
                             step_size=0.05, iterations=300, chunk_size=300, group_size=256)
     x = np.asarray(anneal.run(constant(0.0), x0, key=3, config=cfg).x)
