@@ -160,11 +160,9 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
     checked = reading.read(validation.ValidationConfig, {k: raw[k] for k in VALIDATION_KEYS if k in raw},
                            "study config", STUDY_VALIDATION, VALIDATION_KEYS)
     recovery_fraction = reading.convert(float, raw.get("recovery_fraction", 0.8), "study config key 'recovery_fraction'")
-    for key, value in (("validate_s", checked.validate_s), ("recovery_fraction", recovery_fraction)):
-        if value <= 0:
-            raise ValueError(f"study config key {key!r} must be a positive number, got {value!r}.")
-    for table in ("model_settings", "annealing"):
-        reading.convert(dict, raw.get(table, {}), f"study config key {table!r}")
+    if recovery_fraction <= 0:
+        raise ValueError(f"study config key 'recovery_fraction' must be a positive number, got {recovery_fraction!r}.")
+    reading.convert(dict, raw.get("model_settings", {}), "study config key 'model_settings'")
     model_settings = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.get("model_settings", {}).items()}
     listed = raw.get("cases", [])
     if not isinstance(listed, list) or not listed:
