@@ -40,8 +40,8 @@ def main(argv=None) -> dict:
     config = dataclasses.replace(population.DEFAULT_ANNEALING, iterations=args.iterations)
     chains = population.anneal_population(model, weights, args.chains, args.seed, "sa", config, controls="table")
     starts = np.stack([tetrapod_table(model, *DESIGNS[i % len(DESIGNS)]) for i in range(args.chains)])
-    chains.initial = starts.reshape(args.chains, -1)
-    chains.init_from = "designed alternating tetrapods: " + ", ".join(f"{s}/s {a} {w}" for s, a, w in DESIGNS)
+    chains = dataclasses.replace(chains, initial=starts.reshape(args.chains, -1), init_from="designed alternating "
+                                 "tetrapods: " + ", ".join(f"{s}/s {a} {w}" for s, a, w in DESIGNS))
     return experiment.run(chains, args.out, experiment.RunOptions(rerun="off"), args.overwrite)
 
 

@@ -166,9 +166,7 @@ class Population:
         """The population of a ``config.json`` (run directories of renamed models and settings included); its
         optimizer's config is read by ``reading.read`` like a TOML's ``[annealing]`` table."""
         model = models.load_saved(saved)
-        table = saved["optimizer_config"]
-        if not isinstance(table, dict):
-            raise ValueError(f"{where} key 'optimizer_config' must be a table, got {table!r}.")
+        table = reading.convert(dict, saved["optimizer_config"], f"{where} key 'optimizer_config'")
         config_class = optimizers.module(saved["optimizer"]).Config
         config = reading.read(config_class, {RENAMED_SETTINGS.get(k, k): v for k, v in table.items()},
                               f"{where} optimizer_config", base=config_class())

@@ -162,8 +162,8 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
     recovery_fraction = reading.convert(float, raw.get("recovery_fraction", 0.8), "study config key 'recovery_fraction'")
     if recovery_fraction <= 0:
         raise ValueError(f"study config key 'recovery_fraction' must be a positive number, got {recovery_fraction!r}.")
-    reading.convert(dict, raw.get("model_settings", {}), "study config key 'model_settings'")
-    model_settings = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.get("model_settings", {}).items()}
+    model_settings = {k: tuple(v) if isinstance(v, list) else v for k, v in
+                      reading.convert(dict, raw.get("model_settings", {}), "study config key 'model_settings'").items()}
     listed = raw.get("cases", [])
     if not isinstance(listed, list) or not listed:
         raise ValueError("study config key 'cases' must be a non-empty array of tables ([[cases]]).")

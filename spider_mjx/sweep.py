@@ -97,10 +97,9 @@ def parse(text: str, smoke: bool = False) -> SweepConfig:
         raise ValueError("sweep config has no 'model': give model = \"pointmass\" or another spider.")
     run = run_spec_from_table(raw, "sweep config", SWEEP_RUN, RUN_KEYS)
     annealing = annealing_from_table(raw, "sweep config")
-    for table in ("model_settings", "grid"):
-        reading.convert(dict, raw.get(table, {}), f"sweep config key {table!r}")
+    model_settings = reading.convert(dict, raw.get("model_settings", {}), "sweep config key 'model_settings'")
     settings = []
-    grid = raw.get("grid", {})
+    grid = reading.convert(dict, raw.get("grid", {}), "sweep config key 'grid'")
     if grid:
         reading.check_keys(grid, SETTING_KEYS - {"name"}, "[grid]")
         for key, values in grid.items():
@@ -117,7 +116,6 @@ def parse(text: str, smoke: bool = False) -> SweepConfig:
         settings.append(_setting(entry, f"settings[{i}]"))
     if not settings:
         raise ValueError("sweep config has an empty grid: give [grid] lists or [[settings]] tables.")
-    model_settings = dict(raw.get("model_settings", {}))
     if smoke:
         run = dataclasses.replace(run, chains=SMOKE.chains_per_setting)
         annealing = dataclasses.replace(annealing, iterations=SMOKE.iterations, chunk_size=SMOKE.chunk_size)
