@@ -20,25 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from spider_mjx import files, models, validation
-from spider_mjx.legs import TETRAPOD_B
+from spider_mjx.models.pointmass import stepping
 
 
 def tetrapod_table(model, steps: int, amplitude: float, swing: float) -> np.ndarray:
     """(32, 100) commands of an alternating tetrapod: each foot lifted and swung forward over ``swing`` of each of
     ``steps`` strides per table, then lowered and swept back over the rest (the other tetrapod half a stride later)."""
-    lim = np.asarray(model.geometry.limit)  # (8, 4) joint limits (rad)
-    values = model.control_shape[1]
-    group = np.isin(np.arange(8), TETRAPOD_B).astype(float)
-    phase = np.mod(steps * np.arange(values)[None] / values + 0.5 * group[:, None], 1.0)  # (8, V) of the stride
-    in_swing = phase < swing
-    # Horizontal hip: forward over the swing, back over the stance, linearly (a triangle wave from -1 to 1).
-    sweep = np.where(in_swing, -1 + 2 * phase / swing, 1 - 2 * (phase - swing) / (1 - swing))
-    lift = np.where(in_swing, np.sin(np.pi * phase / swing), 0.0)
-    theta = np.zeros((8, 4, values), np.float32)
-    theta[:, 0] = amplitude * lim[:, 0:1] * lift
-    theta[:, 1] = amplitude * lim[:, 1:2] * sweep
-    commands = np.asarray(model.command_for_angle(np.moveaxis(theta, -1, 0)))  # (V, 8, 4)
-    return np.moveaxis(commands, 0, -1).reshape(model.control_shape).astype(np.float32)
+    return stepping.stepping_tables(model, steps, amplitude, swing, stepping.tetrapod_phases())
 
 
 def main(argv=None) -> list[dict]:

@@ -132,6 +132,20 @@ class Controls:
             return centred(searched, self.low, self.high, xp)
         return xp.concatenate([searched[..., :1], centred(searched[..., 1:], self.low, self.high, xp)], axis=-1)
 
+    def encode(self, tables) -> np.ndarray:
+        """(B, functions, values) tables in the bounds -> (B, dim) searched vectors whose ``render`` is nearest to
+        them: the table itself (``table``, ``zero-mean``, whose render then centres each function) or each function's
+        least-squares harmonics, clipped into their box (``fourier``); ``posture`` has no table to start from."""
+        tables = np.asarray(tables, np.float32)
+        if self.kind == "posture":
+            raise ValueError("`controls` posture searches a posture angle that no control table gives.")
+        if self.kind == "fourier":
+            basis = self.basis()
+            coefficients = np.linalg.lstsq(basis.T, tables.reshape(-1, basis.shape[1]).T, rcond=None)[0].T
+            low, high = self.bounds()
+            return np.clip(coefficients.reshape(len(tables), -1), low, high).astype(np.float32)
+        return tables.reshape(len(tables), -1)
+
     def initial(self, key, chains: int) -> jax.Array:
         """Uniformly random vectors in the box: (chains, dim) (random tables for ``table``, as in the paper)."""
         low, high = self.bounds()

@@ -200,7 +200,7 @@ class Run:
         key_controls, self.key = jax.random.split(jax.random.key(population.seed))
         self.space = population.search_space
         warm = population.initial is not None
-        self.x0 = jax.numpy.asarray(population.initial) if warm else self.space.initial(key_controls, chains)
+        self.x0 = jax.numpy.asarray(population.first_vectors(key_controls))
         self.micro_batch = options.micro_batch or batching.auto_micro_batch(model.terms, model.control_shape, chains)
         check_micro_batch(self.micro_batch, chains)
         self.energy_fn = objective.energy_function(model, self.micro_batch or None, self.space)

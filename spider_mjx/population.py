@@ -91,15 +91,19 @@ class Population:
     """What the optimizer searches (``spider_mjx.controls.parse``): the tables, zero-mean tables, a posture and a
     zero-mean table, or fourier:K harmonics per control function."""
     initial: np.ndarray | None = None
-    """(chains, dim) searched vectors every chain starts from (a warm start); None: uniformly random ones."""
+    """(chains, dim) searched vectors every chain starts from (a warm start); None: drawn as ``start`` says."""
     init_from: str | None = None
     """The run directory a warm start's ``initial`` vectors come from."""
+    start: str = "uniform"
+    """Where the chains start without ``initial`` (``STARTS``): uniformly random vectors in the box (the paper's), or
+    the searched vectors nearest to random stepping gaits of the model (``stepping_gaits``)."""
 
     def __post_init__(self):
         """The optimizer's box is that of the searched vectors; the annealer's table kernels learn the table's shape
         here, and its groups (population moves, restarts, resampling) the chains of one setting. Controls with a
         posture column give the model one (its ``posture`` setting)."""
         self.model = model_for_controls(self.model, self.controls)
+        check_start(self.model, self.start, self.controls)
         space = self.search_space
         low, high = space.bounds()
         uniform = bool(np.all(low == low[0]) and np.all(high == high[0]))
@@ -122,6 +126,16 @@ class Population:
     @property
     def chains(self) -> int:
         return self.chain_weights.shape[0]
+
+    def first_vectors(self, key) -> np.ndarray:
+        """(chains, dim) searched vectors the chains start from: ``initial`` where given, else drawn with ``key`` as
+        ``start`` says."""
+        if self.initial is not None:
+            return np.asarray(self.initial, np.float32)
+        space = self.search_space
+        if self.start == "stepping":
+            return space.encode(self.model.stepping_gaits(key, self.chains))
+        return np.asarray(space.initial(key, self.chains))
 
     @property
     def chains_per_setting(self) -> int:
@@ -152,6 +166,7 @@ class Population:
             "command": self.command, "model": self.model.name, "model_config": dataclasses.asdict(self.model.config),
             "seed": self.seed, "chains": self.chains, "chain_weights": self.chain_weights.tolist(),
             "chain_labels": self.chain_labels, "optimizer": self.optimizer, "controls": self.controls,
+            "start": self.start,
             "optimizer_config": {k: (np.asarray(v).tolist() if isinstance(v, (tuple, np.ndarray)) else v)
                                  for k, v in dataclasses.asdict(self.config).items()},
         }
@@ -175,7 +190,7 @@ class Population:
         seed = reading.convert(int, saved["seed"], f"{where} key 'seed'")
         return cls(saved["command"], model, config, objective.padded(saved["chain_weights"]),
                    list(saved["chain_labels"]), seed, saved["optimizer"], blocks, saved.get("controls", cls.controls),
-                   init_from=saved.get("init_from"))
+                   init_from=saved.get("init_from"), start=saved.get("start", cls.start))
 
 
 def from_run_dir(run_dir: Path, saved: dict | None = None) -> Population:
@@ -192,6 +207,21 @@ def from_run_dir(run_dir: Path, saved: dict | None = None) -> Population:
     if not np.all(np.isfinite(weights)) or len(population.chain_labels) != population.chains:
         raise ValueError(f"{path}: its chain weights must be finite numbers, with one label per chain.")
     return population
+
+
+STARTS = ("uniform", "stepping")
+"""Where chains can start (``Population.start``)."""
+
+
+def check_start(model: SpiderModel, start: str, controls: str) -> None:
+    """One sentence where ``model`` cannot start its chains from ``start`` while searching ``controls``."""
+    if start not in STARTS:
+        raise ValueError(f"`start` must be one of {', '.join(STARTS)}, got {start!r}.")
+    if start == "stepping" and not model.capabilities.stepping:
+        raise ValueError(f"`start` stepping needs a model that draws stepping gaits; the "
+                         f"{model.capabilities.noun} cannot: {model.capabilities.missing['stepping']}.")
+    if start == "stepping" and needs_posture(controls):
+        raise ValueError("`start` stepping gives control tables, not the posture angle `controls` posture searches.")
 
 
 def model_for_controls(model: SpiderModel, controls: str) -> SpiderModel:
@@ -252,14 +282,15 @@ def optimizer_config(optimizer: str, model: SpiderModel, chains: int, annealing:
 
 def anneal_population(model: SpiderModel, weights: objective.Weights, chains: int, seed: int = 0,
                       optimizer: str = "sa", config: SearchConfig | None = None,
-                      controls: str | None = None) -> Population:
+                      controls: str | None = None, start: str | None = None) -> Population:
     """One objective setting for every chain (the ``anneal`` command); ``config`` defaults to the optimizer's
     config from ``optimizer_config``; ``controls`` is what the optimizer searches (``table`` or ``fourier:K``; None:
-    the model's ``default_controls``)."""
+    the model's ``default_controls``), ``start`` where the chains start (None: the model's ``default_start``)."""
     controls = controls if controls is not None else model.default_controls
+    start = start if start is not None else model.default_start
     config = config if config is not None else optimizer_config(optimizer, model, chains)
     return Population("anneal", model, config, objective.weight_matrix(weights, chains), [weights.label()] * chains,
-                      seed, optimizer, controls=controls)
+                      seed, optimizer, controls=controls, start=start)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -299,6 +330,9 @@ class RunSpec:
     """What the optimizer searches: the control table's values (table), the table with every function's mean
     removed (zero-mean), a posture angle per motor and a zero-mean table (posture, rigid only), or K Fourier harmonics
     of every control function (fourier:K); default: the model's (docs/results.md)."""
+    start: Literal[STARTS] | None = None
+    """Where the chains start: uniformly random controls (uniform, the paper's) or random stepping gaits, every leg
+    stepping with its own phase (stepping, pointmass only); default: the model's (docs/results.md)."""
     seed: int = 0
     """PRNG seed of the initial controls and of the optimizer."""
     model_settings: ModelSettings = ModelSettings()
@@ -315,7 +349,7 @@ class RunSpec:
         model = load_model(self.model, backend, **self.model_settings.given())
         config = self.optimizer.config(model, self.chains, annealing)
         return anneal_population(model, resolved, self.chains, self.seed, self.optimizer.optimizer, config,
-                                 self.controls)
+                                 self.controls, self.start)
 
 
 def annealing_from_table(raw: dict, where: str) -> AnnealConfig:

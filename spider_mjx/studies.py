@@ -30,7 +30,7 @@ warm-started from the intact gait, ``finished.warm_start``), **righting** (rigid
 **terrain** (the flat gait and each terrain's own). At every budget a run's best chains are validated for
 ``validate_s`` (``spider_mjx.validation``; the fastest straight one counts).
 
-The top keys model, chains, seed, preset and controls are a ``population.RunSpec`` (``STUDY_RUN`` gives what is
+The top keys model, chains, seed, preset, controls and start are a ``population.RunSpec`` (``STUDY_RUN`` gives what is
 left out), ``iterations`` and ``[annealing]`` an ``AnnealConfig``, ``validate_s`` and ``validate_chains`` a
 ``validation.ValidationConfig`` (``STUDY_VALIDATION``), each read by ``spider_mjx.reading``.
 
@@ -57,8 +57,8 @@ from spider_mjx.study_kinds import KINDS, RESERVED_NAMES, STUDIES
 from spider_mjx.tables import format_table
 
 TOP_KEYS = {"study", "model", "chains", "iterations", "budgets", "seed", "preset", "validate_s", "validate_chains",
-            "recovery_fraction", "controls", "model_settings", "annealing", "cases"}
-RUN_KEYS = {key: key for key in ("model", "chains", "seed", "preset", "controls")}
+            "recovery_fraction", "controls", "start", "model_settings", "annealing", "cases"}
+RUN_KEYS = {key: key for key in ("model", "chains", "seed", "preset", "controls", "start")}
 """The top keys that are ``population.RunSpec`` fields."""
 STUDY_RUN = population.RunSpec(chains=64, controls=population.Population.controls)
 """What a study's run keys keep unless given: 64 chains searching the control tables; the rest RunSpec's."""
@@ -247,7 +247,8 @@ class Study:
         model = config.model_for(case, self.backend)
         run = config.run
         weights = population.resolve_weights(run.model, run.preset)
-        chains = population.anneal_population(model, weights, run.chains, run.seed, "sa", config.annealing, run.controls)
+        chains = population.anneal_population(model, weights, run.chains, run.seed, "sa", config.annealing, run.controls,
+                                              run.start)
         if init_from is not None:
             chains = finished.warm_start(chains, init_from)
         self.report(f"{name}: {run.chains} chains, {config.annealing.iterations} iterations"

@@ -30,7 +30,7 @@ A setting's keys are the objective weights (``objective.TERMS``: energy, velocit
 heading, upright, steadiness, righting, flight, support; a missing one is 0) and the per-chain
 annealing settings ``cooling_factor`` and ``initial_temperature``.
 Every setting gets ``chains_per_setting`` chains of one population, annealed in one run.
-The top keys model, chains_per_setting, seed and controls are a ``population.RunSpec`` (``SWEEP_RUN`` gives what is
+The top keys model, chains_per_setting, seed, controls and start are a ``population.RunSpec`` (``SWEEP_RUN`` gives what is
 left out), ``iterations`` and ``[annealing]`` an ``AnnealConfig`` (over ``population.DEFAULT_ANNEALING``), read by
 ``spider_mjx.reading`` as every settings file is.
 """
@@ -45,13 +45,13 @@ import numpy as np
 
 from spider_mjx import controls, gait, objective, reading, validation
 from spider_mjx.anneal import AnnealConfig
-from spider_mjx.population import (SMOKE, Population, RunSpec, SweepBlocks, annealing_from_table, load_model,
-                                   model_for_controls, run_spec_from_table)
+from spider_mjx.population import (SMOKE, Population, RunSpec, SweepBlocks, annealing_from_table, check_start,
+                                   load_model, model_for_controls, run_spec_from_table)
 from spider_mjx.tables import Column, format_table
 
-TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "controls", "model_settings", "annealing", "grid",
-            "settings"}
-RUN_KEYS = {"model": "model", "chains_per_setting": "chains", "seed": "seed", "controls": "controls"}
+TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "controls", "start", "model_settings", "annealing",
+            "grid", "settings"}
+RUN_KEYS = {"model": "model", "chains_per_setting": "chains", "seed": "seed", "controls": "controls", "start": "start"}
 """The top keys that are ``population.RunSpec`` fields (a setting's chains are a run's chains)."""
 SWEEP_RUN = RunSpec(chains=8, controls=Population.controls)
 """What a sweep's run keys keep unless given: 8 chains per setting searching the control tables; the rest RunSpec's."""
@@ -144,7 +144,13 @@ def population(sweep: SweepConfig, backend: str = "auto") -> Population:
                                model.posture_limit_rad)
     except ValueError as err:
         raise ValueError(f"sweep config key 'controls': {str(err).removeprefix('`controls` ')}") from None
-    return Population("sweep", model, config, weights, labels, sweep.run.seed, sweep=blocks, controls=space.spec)
+    start = sweep.run.start if sweep.run.start is not None else model.default_start
+    try:
+        check_start(model, start, space.spec)
+    except ValueError as err:
+        raise ValueError(f"sweep config key 'start': {str(err).removeprefix('`start` ')}") from None
+    return Population("sweep", model, config, weights, labels, sweep.run.seed, sweep=blocks, controls=space.spec,
+                      start=start)
 
 
 def settings_table(population: Population, result, controls, validated: list[dict] = ()) -> list[dict]:

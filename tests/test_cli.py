@@ -43,6 +43,10 @@ def test_bad_flag_exits_2_without_traceback():
         (["--proposal", "bump", "--controls", "fourier:3"], "--proposal kernel bump changes the values of a table"),
         (["--controls", "fourier:60"], "--controls fourier:60 needs"),
         (["--controls", "sines"], "--controls must be table, zero-mean, posture or fourier:K"),
+        (["--start", "grid"], "invalid choice 'grid' for argument '--start'"),
+        (["--model", "rigid", "--start", "stepping"], "--start stepping needs a model that draws stepping gaits"),
+        (["--start", "stepping", "--controls", "posture"], "--controls posture needs a spider whose motors hold"),
+        (["--start", "uniform", "--init-from", "runs/none"], "--start and --init-from both say where the chains start"),
         (["--step-tails", "laplace"], "invalid choice 'laplace' for argument '--step-tails'"),
         (["--target-acceptance", "1.5"], "--target-acceptance must lie in (0, 1)"),
         (["--adaptation-rate", "0"], "--adaptation-rate must lie in (0, 1]"),
@@ -62,7 +66,7 @@ def test_bad_flag_exits_2_without_traceback():
         (["--final-acceptance", "1"], "--final-acceptance must lie in (0, 1)"),
         (["--annealer", "fast"], "invalid choice 'fast' for argument '--annealer'"),
         (["--proposal", "de"], "--proposal 'de' has only population kernels"),
-        (["--proposal", "bump:0.5,values:0.5"], "--controls fourier:3 searches other coordinates"),
+        (["--proposal", "bump:0.5,values:0.5", "--controls", "fourier:3"], "--controls fourier:3 searches other coordinates"),
     ],
 )
 def test_bad_values_refused_before_anything_is_written(tmp_path, capsys, args, message):

@@ -34,6 +34,8 @@ def anneal(args: Anneal, typed: list[str] = ()) -> dict:
                              f"{args.resume / 'config.json'} (only reporting, checkpoint and process flags may change).")
         args.run.join_processes()
         return experiment.resume(args.resume, args.run.options)
+    if args.init_from is not None and args.start is not None:
+        raise ValueError("--start and --init-from both say where the chains start: give one of them.")
     args.run.join_processes()
     weights = {term: getattr(args.weights, f"{term}_weight") for term in objective.TERMS}
     chains = args.population(weights, annealing_config(args), args.run.simulator.backend)

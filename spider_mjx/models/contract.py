@@ -189,6 +189,9 @@ class Capabilities:
     terrains: tuple[str, ...] = terrain.KINDS
     posture: bool = False
     """Whether its tables can start with a set-point angle per motor (``controls = "posture"``)."""
+    stepping: bool = False
+    """Whether it draws random stepping gaits (``stepping_gaits(key, count)``: tables in which every leg steps), the
+    chains' ``stepping`` start."""
     missing: dict[str, str] = dataclasses.field(default_factory=dict)
     """Why it lacks a setting or capability that another model has, by name (one clause)."""
 
@@ -275,6 +278,7 @@ class SpiderModel(Protocol):
     presets: dict[str, Weights]  # named objective weights (the paper's settings)
     default_preset: str
     default_controls: str  # what the optimizer searches unless told (``spider_mjx.controls.parse``)
+    default_start: str  # where the chains start unless told (``population.STARTS``)
     posture_limit_rad: float | None  # the largest posture angle of a table's first column (None: tables have none)
     drawing: Drawing
 

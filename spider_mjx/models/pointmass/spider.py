@@ -16,6 +16,7 @@ from spider_mjx.models.pointmass.config import LEG_POINT_CHAINS, N_MUSCLES_PER_L
 from spider_mjx.models.pointmass.geometry import muscle_length, stacked_positions
 from spider_mjx.models.pointmass.physics import start_of, without_start
 from spider_mjx.models.pointmass.rollout import compiled
+from spider_mjx.models.pointmass.stepping import random_stepping
 from spider_mjx.objective import Weights
 
 
@@ -34,11 +35,16 @@ they are scored, and on a flight phase and too little support, so that they keep
 DEFAULT_PRESET = "walk"
 SETTINGS_OF_EARLIER_RUNS: dict = {}
 """Settings a run directory's config.json lacks when it was written before they existed (none of this model's)."""
-DEFAULT_CONTROLS = "fourier:3"
-"""What `spider-mjx anneal` searches unless --controls says otherwise: three Fourier harmonics per muscle: the best measured with the default annealer (docs/baselines.md)."""
+DEFAULT_CONTROLS = "table"
+"""What `spider-mjx anneal` searches unless --controls says otherwise: the table's values, which from stepping starts
+measure best with the default annealer (docs/results.md; from uniform starts three Fourier harmonics do,
+docs/baselines.md)."""
+DEFAULT_START = "stepping"
+"""Where the chains start unless --start says otherwise: random stepping gaits, from which the search keeps walking
+gaits (docs/results.md); ``uniform`` is the paper's start."""
 NO_CONTACT_SOLVER = "the point-mass spider has no contact solver"
 CAPABILITIES = Capabilities(
-    noun="point-mass spider", settings=PointMassConfig, simulators=(), differentiable=True, posture=False,
+    noun="point-mass spider", settings=PointMassConfig, simulators=(), differentiable=True, posture=False, stepping=True,
     missing={"backend": "its physics is its own JAX code", "solver_iterations": NO_CONTACT_SOLVER,
              "line_search_iterations": NO_CONTACT_SOLVER, "cone": NO_CONTACT_SOLVER, "integrator": NO_CONTACT_SOLVER,
              "foot_tips": "its feet are points", "whole_legs_collide": "the point-mass spider's ground touches every point",
@@ -73,6 +79,7 @@ class PointMassSpider:
     presets = PRESETS
     default_preset = DEFAULT_PRESET
     default_controls = DEFAULT_CONTROLS
+    default_start = DEFAULT_START
     posture_limit_rad = None
     capabilities = CAPABILITIES
 
@@ -103,6 +110,10 @@ class PointMassSpider:
         length = muscle_length(jnp.asarray(theta, jnp.float32), self.geometry.radius, self.geometry.gap)
         g = self.geometry
         return jnp.clip((length - g.length_min) / (g.length_max - g.length_min), 0.0, 1.0)
+
+    def stepping_gaits(self, key, count: int) -> np.ndarray:
+        """(count, 32, V) tables of random stepping gaits (``stepping.random_stepping``) drawn with ``key``."""
+        return random_stepping(self, key, count)
 
     def terms(self, controls_batch):
         """Pure, jittable: (B, 32, V) commands -> dict of (B,) terms (the package docstring names them)."""

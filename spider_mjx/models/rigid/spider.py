@@ -31,13 +31,16 @@ DEFAULT_PRESET = "walk"
 DEFAULT_CONTROLS = "zero-mean"
 """What `spider-mjx anneal` searches unless --controls says otherwise: velocity tables whose rows sum to zero, so that
 every set point returns each period (docs/results.md compares them with the paper's raw tables and with postures)."""
+DEFAULT_START = "uniform"
+"""Where the chains start unless --start says otherwise: uniformly random tables (it draws no stepping gaits)."""
 
 
 CAPABILITIES = Capabilities(
     noun="rigid spider", settings=RigidConfig, simulators=BACKENDS, differentiable=False, start_poses=START_POSES,
     posture=True,
     missing={"gradients": "MuJoCo C has none, and MJX's constraint solver blocks reverse mode (a while_loop; with "
-                          "one iteration its line search returns NaN gradients)"})
+                          "one iteration its line search returns NaN gradients)",
+             "stepping": "its stepping gaits are not written yet (its reference gait is models.rigid.gaits')"})
 """Experiment II: MJX, MuJoCo C or MuJoCo Warp; any start pose; no gradients through its contacts."""
 
 
@@ -53,6 +56,7 @@ class RigidSpider:
     presets = PRESETS
     default_preset = DEFAULT_PRESET
     default_controls = DEFAULT_CONTROLS
+    default_start = DEFAULT_START
     capabilities = CAPABILITIES
 
     def __init__(self, config: RigidConfig):
