@@ -134,11 +134,10 @@ class Controls:
 
     def encode(self, tables) -> np.ndarray:
         """(B, functions, values) tables in the bounds -> (B, dim) searched vectors whose ``render`` is nearest to
-        them: the table itself (``table``, ``zero-mean``, whose render then centres each function) or each function's
-        least-squares harmonics, clipped into their box (``fourier``); ``posture`` has no table to start from."""
+        them: the table itself (``table``; ``zero-mean`` and ``posture``, whose render then centres each function's
+        values, after the posture angle of its first column) or each function's least-squares harmonics, clipped into
+        their box (``fourier``)."""
         tables = np.asarray(tables, np.float32)
-        if self.kind == "posture":
-            raise ValueError("`controls` posture searches a posture angle that no control table gives.")
         if self.kind == "fourier":
             basis = self.basis()
             coefficients = np.linalg.lstsq(basis.T, tables.reshape(-1, basis.shape[1]).T, rcond=None)[0].T

@@ -75,6 +75,10 @@ class SweepBlocks:
     chains_per_setting: int
 
 
+STARTS = ("uniform", "stepping")
+"""Where chains can start (``Population.start``)."""
+
+
 @dataclasses.dataclass
 class Population:
     """Everything that defines a run: the model, the optimizer and its config, each chain's objective weights."""
@@ -103,7 +107,8 @@ class Population:
         here, and its groups (population moves, restarts, resampling) the chains of one setting. Controls with a
         posture column give the model one (its ``posture`` setting)."""
         self.model = model_for_controls(self.model, self.controls)
-        check_start(self.model, self.start, self.controls)
+        if self.start not in STARTS:
+            raise ValueError(f"`start` must be one of {', '.join(STARTS)}, got {self.start!r}.")
         space = self.search_space
         low, high = space.bounds()
         uniform = bool(np.all(low == low[0]) and np.all(high == high[0]))
@@ -209,19 +214,6 @@ def from_run_dir(run_dir: Path, saved: dict | None = None) -> Population:
     return population
 
 
-STARTS = ("uniform", "stepping")
-"""Where chains can start (``Population.start``)."""
-
-
-def check_start(model: SpiderModel, start: str, controls: str) -> None:
-    """One sentence where ``model`` cannot start its chains from ``start`` while searching ``controls``."""
-    if start not in STARTS:
-        raise ValueError(f"`start` must be one of {', '.join(STARTS)}, got {start!r}.")
-    if start == "stepping" and not model.capabilities.stepping:
-        raise ValueError(f"`start` stepping needs a model that draws stepping gaits; the "
-                         f"{model.capabilities.noun} cannot: {model.capabilities.missing['stepping']}.")
-    if start == "stepping" and needs_posture(controls):
-        raise ValueError("`start` stepping gives control tables, not the posture angle `controls` posture searches.")
 
 
 def model_for_controls(model: SpiderModel, controls: str) -> SpiderModel:
@@ -332,7 +324,7 @@ class RunSpec:
     of every control function (fourier:K); default: the model's (docs/results.md)."""
     start: Literal[STARTS] | None = None
     """Where the chains start: uniformly random controls (uniform, the paper's) or random stepping gaits, every leg
-    stepping with its own phase (stepping, pointmass only); default: the model's (docs/results.md)."""
+    stepping with its own phase (stepping); default: the model's (docs/results.md)."""
     seed: int = 0
     """PRNG seed of the initial controls and of the optimizer."""
     model_settings: ModelSettings = ModelSettings()

@@ -45,8 +45,8 @@ import numpy as np
 
 from spider_mjx import controls, gait, objective, reading, validation
 from spider_mjx.anneal import AnnealConfig
-from spider_mjx.population import (SMOKE, Population, RunSpec, SweepBlocks, annealing_from_table, check_start,
-                                   load_model, model_for_controls, run_spec_from_table)
+from spider_mjx.population import (SMOKE, Population, RunSpec, SweepBlocks, annealing_from_table, load_model,
+                                   model_for_controls, run_spec_from_table)
 from spider_mjx.tables import Column, format_table
 
 TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "controls", "start", "model_settings", "annealing",
@@ -145,10 +145,6 @@ def population(sweep: SweepConfig, backend: str = "auto") -> Population:
     except ValueError as err:
         raise ValueError(f"sweep config key 'controls': {str(err).removeprefix('`controls` ')}") from None
     start = sweep.run.start if sweep.run.start is not None else model.default_start
-    try:
-        check_start(model, start, space.spec)
-    except ValueError as err:
-        raise ValueError(f"sweep config key 'start': {str(err).removeprefix('`start` ')}") from None
     return Population("sweep", model, config, weights, labels, sweep.run.seed, sweep=blocks, controls=space.spec,
                       start=start)
 

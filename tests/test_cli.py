@@ -44,7 +44,6 @@ def test_bad_flag_exits_2_without_traceback():
         (["--controls", "fourier:60"], "--controls fourier:60 needs"),
         (["--controls", "sines"], "--controls must be table, zero-mean, posture or fourier:K"),
         (["--start", "grid"], "invalid choice 'grid' for argument '--start'"),
-        (["--model", "rigid", "--start", "stepping"], "--start stepping needs a model that draws stepping gaits"),
         (["--start", "stepping", "--controls", "posture"], "--controls posture needs a spider whose motors hold"),
         (["--start", "uniform", "--init-from", "runs/none"], "--start and --init-from both say where the chains start"),
         (["--step-tails", "laplace"], "invalid choice 'laplace' for argument '--step-tails'"),

@@ -12,6 +12,7 @@ import pytest
 from spider_mjx import controls, gait, population
 from spider_mjx.legs import TETRAPOD_A, TETRAPOD_B
 from spider_mjx.models.pointmass import stepping
+from spider_mjx.models.rigid import gaits
 
 
 def test_random_stepping_gaits_lie_in_the_bounds_and_follow_their_key(pointmass):
@@ -56,8 +57,6 @@ def test_the_nearest_searched_vectors_render_to_the_tables(pointmass):
     np.testing.assert_allclose(fourier.encode(smooth), harmonics.reshape(3, -1), atol=2e-6)
     rendered = np.asarray(fourier.render(fourier.encode(tables), np))  # three harmonics cannot hold a stride's corners
     assert 0.0 < np.abs(rendered - tables).mean() < np.abs(tables - tables.mean(-1, keepdims=True)).mean()
-    with pytest.raises(ValueError, match="posture searches a posture angle"):
-        controls.parse("posture", shape, low, high, posture_limit=1.0).encode(tables)
 
 
 def test_a_population_starts_from_stepping_gaits_and_keeps_its_start_in_config_json(pointmass):
@@ -76,3 +75,26 @@ def test_a_population_starts_from_stepping_gaits_and_keeps_its_start_in_config_j
     assert population.Population.from_resolved(saved).start == "uniform"
     with pytest.raises(ValueError, match="`start` must be one of uniform, stepping, got 'grid'"):
         dataclasses.replace(stepping_start, start="grid")
+
+
+def test_rigid_stepping_gaits_step_every_leg_at_its_own_quarter_and_return_every_set_point(rigid_c):
+    tables = rigid_c.stepping_gaits(jax.random.key(0), 16)
+    assert tables.shape == (16,) + rigid_c.control_shape
+    assert tables.min() >= rigid_c.control_low and tables.max() <= rigid_c.control_high
+    np.testing.assert_allclose(tables.sum(axis=-1), 0.0, atol=1e-6)  # zero-mean rows: set points return each cycle
+    phases = set()
+    for table in tables:
+        for leg in range(8):
+            yaw, pitch = table[2 * leg: 2 * leg + 2]
+            quarter = next(q for q in range(4) if np.allclose(np.roll(np.sign(pitch), -q), [1, -1, 0, 0]))
+            reference = gaits.leg_rates(leg, abs(yaw[0]), abs(pitch).max())
+            np.testing.assert_allclose(np.roll(table[2 * leg: 2 * leg + 2], -quarter, axis=-1), reference, rtol=1e-6)
+            phases.add(quarter)
+    assert phases == {0, 1, 2, 3}
+    posture = population.model_for_controls(rigid_c, "posture")  # a posture column: the rest pose, 0 rad
+    with_posture = posture.stepping_gaits(jax.random.key(0), 16)
+    np.testing.assert_array_equal(with_posture[..., 0], 0.0)
+    np.testing.assert_array_equal(with_posture[..., 1:], tables)
+    space = controls.parse("posture", posture.control_shape, posture.control_low, posture.control_high,
+                           posture.posture_limit_rad)
+    np.testing.assert_allclose(np.asarray(space.render(space.encode(with_posture), np)), with_posture, atol=1e-6)

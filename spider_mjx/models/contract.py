@@ -189,9 +189,6 @@ class Capabilities:
     terrains: tuple[str, ...] = terrain.KINDS
     posture: bool = False
     """Whether its tables can start with a set-point angle per motor (``controls = "posture"``)."""
-    stepping: bool = False
-    """Whether it draws random stepping gaits (``stepping_gaits(key, count)``: tables in which every leg steps), the
-    chains' ``stepping`` start."""
     missing: dict[str, str] = dataclasses.field(default_factory=dict)
     """Why it lacks a setting or capability that another model has, by name (one clause)."""
 
@@ -294,6 +291,10 @@ class SpiderModel(Protocol):
 
     def trajectory(self, table, seconds: float | None = None) -> Trajectory:
         """Replay one table (``seconds`` replacing the scored duration)."""
+
+    def stepping_gaits(self, key, count: int) -> np.ndarray:
+        """(count, *control_shape) tables of random stepping gaits drawn with ``key``: every leg lifts and swings
+        forward, then sweeps back foot down, each leg at its own phase (the chains' ``stepping`` start)."""
 
     def batch_input(self, controls_batch):
         """A batch as its simulator reads it without a copy (a device array for JAX physics, host arrays for

@@ -44,7 +44,7 @@ DEFAULT_START = "stepping"
 gaits (docs/results.md); ``uniform`` is the paper's start."""
 NO_CONTACT_SOLVER = "the point-mass spider has no contact solver"
 CAPABILITIES = Capabilities(
-    noun="point-mass spider", settings=PointMassConfig, simulators=(), differentiable=True, posture=False, stepping=True,
+    noun="point-mass spider", settings=PointMassConfig, simulators=(), differentiable=True, posture=False,
     missing={"backend": "its physics is its own JAX code", "solver_iterations": NO_CONTACT_SOLVER,
              "line_search_iterations": NO_CONTACT_SOLVER, "cone": NO_CONTACT_SOLVER, "integrator": NO_CONTACT_SOLVER,
              "foot_tips": "its feet are points", "whole_legs_collide": "the point-mass spider's ground touches every point",

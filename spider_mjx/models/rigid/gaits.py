@@ -1,23 +1,50 @@
-"""Hand-written reference gaits of the rigid spider: the walking gait of the tests and of the speed levers, and the
-tables on which simulators are compared."""
+"""Hand-written reference gaits of the rigid spider: the walking gait of the tests and of the speed levers, the
+tables on which simulators are compared, and random stepping gaits (the chains' ``stepping`` start)."""
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 
 from spider_mjx.legs import LEG_NAMES, TETRAPOD_B, is_left
+
+YAW_RATE = (1.5, 3.0)
+"""The range of the swing's hip yaw rate (rad/s) ``random_stepping`` draws per gait."""
+PITCH_RATE = (1.0, 3.0)
+"""The range of the lift's hip pitch rate (rad/s) ``random_stepping`` draws per gait."""
+
+
+def leg_rates(leg: int, yaw_rate: float, pitch_rate: float, direction: float = 1.0, values: int = 4) -> np.ndarray:
+    """(2, values) hip rates (rad/s) of one stepping leg over a cycle, yaw then pitch: swung forward over the first
+    half while lifted (pitch up over the first quarter, down over the second) and pushed back over the second half,
+    foot down; each row sums to zero where ``values`` is a multiple of 4."""
+    forward = -1.0 if is_left(leg) else 1.0  # left hips swing forward clockwise, right ones anticlockwise
+    t = np.arange(values) / values
+    yaw = direction * forward * yaw_rate * np.where(t < 0.5, 1.0, -1.0)
+    pitch = pitch_rate * np.where(t < 0.25, 1.0, np.where(t < 0.5, -1.0, 0.0))
+    return np.stack([yaw, pitch])
+
+
+def random_stepping(key, count: int, low: float, high: float, values: int = 4) -> np.ndarray:
+    """(count, 16, values) float32 hip-rate tables of random stepping gaits: every leg steps as ``leg_rates`` says,
+    with its own phase (its pattern started at a random value of the cycle), at a yaw and a pitch rate drawn per gait
+    from ``YAW_RATE`` and ``PITCH_RATE``; clipped to [low, high]. Nothing coordinates the legs."""
+    k_yaw, k_pitch, k_phase = jax.random.split(key, 3)
+    yaw = np.asarray(jax.random.uniform(k_yaw, (count,), minval=YAW_RATE[0], maxval=YAW_RATE[1]))
+    pitch = np.asarray(jax.random.uniform(k_pitch, (count,), minval=PITCH_RATE[0], maxval=PITCH_RATE[1]))
+    shifts = np.asarray(jax.random.randint(k_phase, (count, len(LEG_NAMES)), 0, values))
+    tables = np.stack([np.concatenate([np.roll(leg_rates(leg, yaw[i], pitch[i], values=values), shifts[i, leg], axis=-1)
+                                       for leg in range(len(LEG_NAMES))]) for i in range(count)])
+    return np.clip(tables, low, high).astype(np.float32)
+
 
 def alternating_gait(direction=1.0, yaw_rate=3.0, pitch_rate=2.0):
     """A hand-written gait: (16, 4) hip rates (rad/s) of an alternating tetrapod, swinging forward lifted and pushing
     back down (``direction=-1`` walks backwards). The reference walking gait of the tests and of the speed levers."""
     table = np.zeros((16, 4), np.float32)
     for leg in range(len(LEG_NAMES)):
-        forward = -1.0 if is_left(leg) else 1.0  # left hips swing forward clockwise, right ones anticlockwise
-        yaw = direction * forward * yaw_rate * np.array([1, 1, -1, -1.0])
-        pitch = pitch_rate * np.array([1, -1, 0, 0.0])
-        if leg in TETRAPOD_B:  # half a cycle later
-            yaw, pitch = np.roll(yaw, 2), np.roll(pitch, 2)
-        table[2 * leg], table[2 * leg + 1] = yaw, pitch
+        rates = leg_rates(leg, yaw_rate, pitch_rate, direction)  # the paper's 4 values per cycle
+        table[2 * leg: 2 * leg + 2] = np.roll(rates, 2, axis=-1) if leg in TETRAPOD_B else rates  # half a cycle later
     return table
 
 

@@ -10,6 +10,7 @@ from spider_mjx.legs import LEG_NAMES
 from spider_mjx.models.contract import START_POSES, Capabilities, Trajectory, check_controls, settings_from_json
 from spider_mjx.models.rigid.config import BACKENDS, JOINT_LIMIT_RAD, MOTOR_NAMES, ROOT_BODY, RigidConfig, default_backend
 from spider_mjx.models.rigid.drawing import drawing, leg_points
+from spider_mjx.models.rigid.gaits import random_stepping
 from spider_mjx.models.rigid.mjx import Mjx
 from spider_mjx.models.rigid.simulators import MujocoC, Physics, Simulator, Warp
 from spider_mjx.models.rigid.terms import feet_down, tick_records
@@ -31,16 +32,16 @@ DEFAULT_PRESET = "walk"
 DEFAULT_CONTROLS = "zero-mean"
 """What `spider-mjx anneal` searches unless --controls says otherwise: velocity tables whose rows sum to zero, so that
 every set point returns each period (docs/results.md compares them with the paper's raw tables and with postures)."""
-DEFAULT_START = "uniform"
-"""Where the chains start unless --start says otherwise: uniformly random tables (it draws no stepping gaits)."""
+DEFAULT_START = "stepping"
+"""Where the chains start unless --start says otherwise: random stepping gaits, from which the search finds faster
+gaits than from random tables, and on one GPU a walk (docs/results.md); ``uniform`` is the paper's start."""
 
 
 CAPABILITIES = Capabilities(
     noun="rigid spider", settings=RigidConfig, simulators=BACKENDS, differentiable=False, start_poses=START_POSES,
     posture=True,
     missing={"gradients": "MuJoCo C has none, and MJX's constraint solver blocks reverse mode (a while_loop; with "
-                          "one iteration its line search returns NaN gradients)",
-             "stepping": "its stepping gaits are not written yet (its reference gait is models.rigid.gaits')"})
+                          "one iteration its line search returns NaN gradients)"})
 """Experiment II: MJX, MuJoCo C or MuJoCo Warp; any start pose; no gradients through its contacts."""
 
 
@@ -95,6 +96,14 @@ class RigidSpider:
         }
         self.drawing = drawing(self.mj_model, self.config)
         self.simulator: Simulator = SIMULATORS[backend](self.physics)
+
+    def stepping_gaits(self, key, count: int) -> np.ndarray:
+        """(count, 16, V) hip-rate tables of random stepping gaits (``gaits.random_stepping``) drawn with ``key``,
+        after a posture column of zeros (the rest pose) where the tables have one."""
+        tables = random_stepping(key, count, self.control_low, self.control_high, self.config.values_per_cycle)
+        if self.posture_limit_rad is None:
+            return tables
+        return np.concatenate([np.zeros(tables.shape[:-1] + (1,), np.float32), tables], axis=-1)
 
     def initial_state(self) -> np.ndarray:
         """The start (``start_qpos``) as a MuJoCo FULLPHYSICS state vector (what every rollout starts from)."""
