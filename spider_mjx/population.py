@@ -214,8 +214,6 @@ def from_run_dir(run_dir: Path, saved: dict | None = None) -> Population:
     return population
 
 
-
-
 def model_for_controls(model: SpiderModel, controls: str) -> SpiderModel:
     """``model``, given a posture column (its ``posture`` setting) where ``controls`` searches one; one sentence for a
     model that has none."""

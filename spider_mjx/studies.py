@@ -247,8 +247,8 @@ class Study:
         model = config.model_for(case, self.backend)
         run = config.run
         weights = population.resolve_weights(run.model, run.preset)
-        chains = population.anneal_population(model, weights, run.chains, run.seed, "sa", config.annealing, run.controls,
-                                              run.start)
+        chains = population.anneal_population(model, weights, run.chains, run.seed, "sa", config.annealing,
+                                              run.controls, run.start)
         if init_from is not None:
             chains = finished.warm_start(chains, init_from)
         self.report(f"{name}: {run.chains} chains, {config.annealing.iterations} iterations"

@@ -30,9 +30,9 @@ A setting's keys are the objective weights (``objective.TERMS``: energy, velocit
 heading, upright, steadiness, righting, flight, support; a missing one is 0) and the per-chain
 annealing settings ``cooling_factor`` and ``initial_temperature``.
 Every setting gets ``chains_per_setting`` chains of one population, annealed in one run.
-The top keys model, chains_per_setting, seed, controls and start are a ``population.RunSpec`` (``SWEEP_RUN`` gives what is
-left out), ``iterations`` and ``[annealing]`` an ``AnnealConfig`` (over ``population.DEFAULT_ANNEALING``), read by
-``spider_mjx.reading`` as every settings file is.
+The top keys model, chains_per_setting, seed, controls and start are a ``population.RunSpec`` (``SWEEP_RUN`` gives
+what is left out), ``iterations`` and ``[annealing]`` an ``AnnealConfig`` (over ``population.DEFAULT_ANNEALING``),
+read by ``spider_mjx.reading`` as every settings file is.
 """
 
 from __future__ import annotations

@@ -65,7 +65,8 @@ def test_bad_flag_exits_2_without_traceback():
         (["--final-acceptance", "1"], "--final-acceptance must lie in (0, 1)"),
         (["--annealer", "fast"], "invalid choice 'fast' for argument '--annealer'"),
         (["--proposal", "de"], "--proposal 'de' has only population kernels"),
-        (["--proposal", "bump:0.5,values:0.5", "--controls", "fourier:3"], "--controls fourier:3 searches other coordinates"),
+        (["--proposal", "bump:0.5,values:0.5", "--controls", "fourier:3"],
+         "--controls fourier:3 searches other coordinates"),
     ],
 )
 def test_bad_values_refused_before_anything_is_written(tmp_path, capsys, args, message):

@@ -1,4 +1,4 @@
-"""The stepping start: random stepping gaits of the point-mass spider, the searched vectors nearest to them, and the
+"""The stepping start: random stepping gaits of both spiders, the searched vectors nearest to them, and the
 population that starts from them."""
 
 from __future__ import annotations

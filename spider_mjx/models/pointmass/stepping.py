@@ -7,8 +7,8 @@ each stride, then lowers it and sweeps it back over the rest, linearly (the stan
 the alternating tetrapod is phases 0 and 1/2 (``legs.TETRAPOD_A``, ``TETRAPOD_B``), a wave any other pattern.
 
 ``random_stepping`` draws the stride count, amplitude, swing share and every leg's phase at random: gaits that keep
-feet on the ground (none has a flight phase over 20 s) but mostly turn, drift or stall, since nothing coordinates
-their legs. They are the chains' start (``start = "stepping"``) where the search should stay among walks; the
+feet on the ground (none of 32 drawn had a moment with no foot down over 20 s, docs/results.md) but turn, drift or
+stall, since nothing coordinates their legs. They are the chains' start (``start = "stepping"``) where the search should stay among walks; the
 search is free to leave them.
 """
 

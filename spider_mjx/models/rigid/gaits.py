@@ -33,8 +33,10 @@ def random_stepping(key, count: int, low: float, high: float, values: int = 4) -
     yaw = np.asarray(jax.random.uniform(k_yaw, (count,), minval=YAW_RATE[0], maxval=YAW_RATE[1]))
     pitch = np.asarray(jax.random.uniform(k_pitch, (count,), minval=PITCH_RATE[0], maxval=PITCH_RATE[1]))
     shifts = np.asarray(jax.random.randint(k_phase, (count, len(LEG_NAMES)), 0, values))
-    tables = np.stack([np.concatenate([np.roll(leg_rates(leg, yaw[i], pitch[i], values=values), shifts[i, leg], axis=-1)
-                                       for leg in range(len(LEG_NAMES))]) for i in range(count)])
+    unit = np.stack([leg_rates(leg, 1.0, 1.0, values=values) for leg in range(len(LEG_NAMES))])  # (8, 2, values)
+    rates = unit[None] * np.stack([yaw, pitch], axis=-1)[:, None, :, None]  # (count, 8, 2, values)
+    rolled = (np.arange(values) - shifts[..., None]) % values  # np.roll of each leg's pattern by its shift
+    tables = np.take_along_axis(rates, rolled[:, :, None, :], axis=-1).reshape(count, 2 * len(LEG_NAMES), values)
     return np.clip(tables, low, high).astype(np.float32)
 
 
