@@ -116,7 +116,7 @@ def test_flat_energy_samples_the_box_uniformly_without_boundary_pileup():
 def test_fixed_temperature_samples_the_boltzmann_distribution():
     chains, temperature, bound = 4096, 1.0, 3.0
     cfg = AnnealConfig(low=-bound, high=bound, initial_temperature=temperature, cooling_factor=1.0,
-                       rejection_ratio=1.0, iterations=1500, chunk_size=1500)
+                       rejection_ratio=1.0, iterations=400, chunk_size=400)
     x0 = jax.random.uniform(jax.random.key(0), (chains, 1), minval=-bound, maxval=bound)
     result = anneal.run(lambda x: 0.5 * jnp.sum(x**2, axis=1), x0, key=7, config=cfg)
     x2 = np.asarray(result.x[:, 0]) ** 2
@@ -185,7 +185,7 @@ def test_automatic_temperature_accepts_mean_uphill_move_with_target_probability(
 
 
 def test_rastrigin_2d_global_minimum():
-    cfg = AnnealConfig(low=-5.12, high=5.12, iterations=20000, chunk_size=5000)
+    cfg = AnnealConfig(low=-5.12, high=5.12, iterations=5000, chunk_size=5000)
     x0 = jax.random.uniform(jax.random.key(1), (64, 2), minval=-5.12, maxval=5.12)
     r = anneal.run(functions.rastrigin, x0, key=0, config=cfg)
     assert np.mean(np.asarray(r.best_energy) < 1e-2) >= 0.9

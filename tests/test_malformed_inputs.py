@@ -15,7 +15,7 @@ from spider_mjx import cli, runs
 def finished(tmp_path_factory):
     """A finished run of 4 point-mass chains (what every case below spoils a copy of)."""
     out = tmp_path_factory.mktemp("malformed") / "run"
-    library_run(out, duration_s=0.2, iterations=4, chunk_size=2, seed=0)
+    library_run(out, duration_s=0.2, iterations=4, chunk_size=2, seed=0, rerun="off")
     return out
 
 

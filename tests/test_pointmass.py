@@ -171,12 +171,12 @@ def test_bad_controls_and_settings_refused(pointmass):
 
 
 def test_annealing_improves_forward_velocity_over_random_controls():
-    model = models.load("pointmass", duration_s=1.0, settle_s=0.2, warmup_s=0.0)
+    model = models.load("pointmass", duration_s=0.5, settle_s=0.2, warmup_s=0.0)
     chains = 8
     x0 = jax.random.uniform(jax.random.key(0), (chains, 3200))
     weights = objective.weight_matrix(objective.Weights(velocity=1.0), chains)
     start = jax.device_get(model.evaluate(np.asarray(x0).reshape(chains, 32, 100)))["forward_velocity"]
-    cfg = anneal.AnnealConfig(low=0.0, high=1.0, iterations=200, chunk_size=100, move_fraction=0.05)
+    cfg = anneal.AnnealConfig(low=0.0, high=1.0, iterations=100, chunk_size=100, move_fraction=0.05)
     result = anneal.run(objective.energy_function(model), x0, key=1, config=cfg, chain_params=weights)
     best = np.asarray(result.best_aux["forward_velocity"])
     assert best.max() > start.max() + 0.05

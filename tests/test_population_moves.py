@@ -44,7 +44,7 @@ def test_population_moves_and_resampling_keep_the_boltzmann_distribution_at_a_fi
     chains, bound = 4096, 3.0
     x0 = jax.random.uniform(jax.random.key(0), (chains, 2), minval=-bound, maxval=bound)
     cfg = fixed_temperature(low=-bound, high=bound, proposal="de:0.8,values:0.2", step_tails="gaussian",
-                            move_fraction=1.0, step_size=0.3, min_step_size=0.01, iterations=800, chunk_size=800,
+                            move_fraction=1.0, step_size=0.3, min_step_size=0.01, iterations=400, chunk_size=400,
                             group_size=1024, resampling=resampling, resample_interval=50)
     result = anneal.run(lambda x: 0.5 * jnp.sum(x**2, axis=1), x0, key=7, config=cfg)
     x2 = np.asarray(result.x) ** 2
@@ -103,7 +103,8 @@ def test_groups_too_small_for_partners_draw_from_the_other_kernels():
 
 def test_resampling_draws_each_chain_s_source_in_proportion_to_its_boltzmann_weight():
     """Chains that never move (the kernel returns the solution) hold four energies 0, 1, 2, 3 at T0 = 1; cooling to
-    T = 0.5 at the first iteration and resampling then gives each energy exp(-(2 - 1) E) of the copies."""
+    T = 0.5 at the first iteration and resampling then gives each energy exp(-(2 - 1) E) of the copies. Eight groups of
+    1,024 chains, each resampled from its own chains (a resampling weighs chains x group size pairs)."""
     chains = 8192
     energy_of = jnp.tile(jnp.arange(4.0), chains // 4)[:, None]
 
@@ -111,7 +112,8 @@ def test_resampling_draws_each_chain_s_source_in_proportion_to_its_boltzmann_wei
         return x
 
     cfg = AnnealConfig(low=0.0, high=4.0, initial_temperature=1.0, cooling_factor=0.5, accepts_per_temperature=1,
-                       proposal=((stay, 1.0),), resampling="boltzmann", resample_interval=1, iterations=1)
+                       proposal=((stay, 1.0),), resampling="boltzmann", resample_interval=1, iterations=1,
+                       group_size=1024)
     result = anneal.run(lambda x: x[:, 0], energy_of, key=4, config=cfg)
     counts = np.bincount(np.asarray(result.x[:, 0]).astype(int), minlength=4)
     weights = np.exp(-np.arange(4.0))

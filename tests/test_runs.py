@@ -18,7 +18,9 @@ from spider_mjx import anneal, cli, driver, experiment, files, models, populatio
 from spider_mjx.viz import recording
 
 RUN = ["--chains", "4", "--iterations", "12", "--chunk-size", "3", "--duration-s", "0.3", "--warmup-s", "0",
-       "--no-progress", "--checkpoint-every", "1", "--seed", "3", "--validate-chains", "0"]
+       "--no-progress", "--checkpoint-every", "1", "--seed", "3", "--validate-chains", "0", "--rerun", "off"]
+QUIET = ["--no-progress", "--validate-chains", "0", "--rerun", "off"]
+"""A resume's reporting flags where a test compares only the optimisation (a resume validates and records anew)."""
 
 
 def entity_rows(path):
@@ -72,7 +74,7 @@ def test_a_run_optimised_in_stages_is_the_run_in_one(reference, tmp_path):
     chains = population.anneal_population(model, population.resolve_weights("pointmass"), 4, seed=3,
                                           config=population.optimizer_config("sa", model, 4, annealing))
     run = experiment.Run.start(chains, tmp_path / "staged", experiment.RunOptions(
-        progress=False, validate_chains=0, checkpoint_every=1), report=lambda _: None)
+        progress=False, validate_chains=0, checkpoint_every=1, rerun="off"), report=lambda _: None)
     try:
         assert int(run.optimise(until=5).state.iteration) == 5 and int(run.state.iteration) == 5
         summary = run.finish(run.optimise())
@@ -142,7 +144,7 @@ def test_resume_after_interrupt_at_a_chunk_boundary_is_exact(reference, tmp_path
     assert int(state.iteration) == 6
     assert not (out / "summary.json").exists()
     first_session_s = float(history["elapsed_s"][-1, 0])
-    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert cli.main(["anneal", "--resume", str(out), *QUIET]) == 0
     assert_same_run(reference, out)
     # The summary's wall time counts both sessions.
     summary = json.loads((out / "summary.json").read_text())
@@ -161,7 +163,7 @@ def test_a_second_ctrl_c_stops_at_once_and_keeps_the_last_checkpoint(reference, 
     # The chunk ending at 9 was in flight: its input state (iteration 6) was donated to it, so the
     # checkpoint written after iteration 6 is what remains, and resuming from it is exact.
     assert int(runs.load_checkpoint(out)[0].iteration) == 6
-    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert cli.main(["anneal", "--resume", str(out), *QUIET]) == 0
     assert_same_run(reference, out)
 
 
@@ -184,7 +186,7 @@ def test_resume_after_a_kill_inside_a_chunk_is_exact(reference, tmp_path):
     proc.wait()
     done = int(runs.load_checkpoint(out)[0].iteration)
     assert done < 12, "the run finished before it could be killed"
-    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert cli.main(["anneal", "--resume", str(out), *QUIET]) == 0
     assert_same_run(reference, out)
 
 
@@ -202,7 +204,7 @@ def test_torn_checkpoint_falls_back_to_the_previous_one(reference, tmp_path, mon
     assert said == [f"{runs.CHECKPOINT} is not a readable checkpoint file: kept aside as {runs.CORRUPT_CHECKPOINT}; "
                     f"using {runs.PREVIOUS_CHECKPOINT} instead."]
     assert (out / runs.CORRUPT_CHECKPOINT).read_bytes() == torn and not latest.exists()
-    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert cli.main(["anneal", "--resume", str(out), *QUIET]) == 0
     assert_same_run(reference, out)
     assert (out / runs.CORRUPT_CHECKPOINT).read_bytes() == torn
 
@@ -218,7 +220,7 @@ def test_a_kill_during_a_checkpoint_write_resumes_exactly(reference, tmp_path, m
     os.replace(latest, out / runs.PREVIOUS_CHECKPOINT)
     (out / f".{runs.CHECKPOINT}.k1ll3d.tmp").write_bytes(half)
     capsys.readouterr()
-    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert cli.main(["anneal", "--resume", str(out), *QUIET]) == 0
     assert "removed 1 unfinished write(s)" in capsys.readouterr().out
     assert_same_run(reference, out)
     assert not list(out.glob(".*.tmp"))
@@ -243,7 +245,7 @@ def test_a_run_stopped_before_its_first_checkpoint_resumes_from_the_beginning(re
         (out / name).unlink(missing_ok=True)
     assert sorted(p.name for p in out.iterdir() if p.name != runs.LOCK_FILE) == ["config.json"]
     assert (out / runs.LOCK_FILE).read_text() == ""  # the interrupted run gave its lock up
-    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert cli.main(["anneal", "--resume", str(out), *QUIET]) == 0
     assert_same_run(reference, out)
 
 
@@ -385,5 +387,5 @@ def test_a_full_disk_stops_the_run_with_a_sentence_and_it_resumes_exactly(refere
     state, _, used = runs.load_checkpoint(out)  # the good checkpoint stays, readable
     assert used.name == runs.CHECKPOINT and not (out / "summary.json").exists()
     monkeypatch.setattr(files.tempfile, "mkstemp", mkstemp)  # space is back
-    assert cli.main(["anneal", "--resume", str(out), "--no-progress"]) == 0
+    assert cli.main(["anneal", "--resume", str(out), *QUIET]) == 0
     assert_same_run(reference, out)
