@@ -11,6 +11,7 @@ import dataclasses
 from pathlib import Path
 from typing import Literal
 
+import jax
 import numpy as np
 
 from spider_mjx import anneal, models, objective, optimizers, reading, runs, search
@@ -132,15 +133,16 @@ class Population:
     def chains(self) -> int:
         return self.chain_weights.shape[0]
 
-    def first_vectors(self, key) -> np.ndarray:
+    def first_vectors(self, key) -> np.ndarray | jax.Array:
         """(chains, dim) searched vectors the chains start from: ``initial`` where given, else drawn with ``key`` as
-        ``start`` says."""
+        ``start`` says (uniform ones on the device, where they are drawn: a large population's never cross to the
+        host)."""
         if self.initial is not None:
             return np.asarray(self.initial, np.float32)
         space = self.search_space
         if self.start == "stepping":
             return space.encode(self.model.stepping_gaits(key, self.chains))
-        return np.asarray(space.initial(key, self.chains))
+        return space.initial(key, self.chains)
 
     @property
     def chains_per_setting(self) -> int:
