@@ -164,15 +164,17 @@ def scan_chunk(step: Callable, energy_fn: Callable, config, summarise: Callable)
     rows = min(config.chunk_size, config.iterations)
 
     def chunk(state, chain_params, length):
-        def one(s):
-            return step(s, energy_fn, config, chain_params)
+        # The step is traced once (its trace is cached by jit): for the rows' shapes below and for the loop's body;
+        # inlined, it compiles into the same program as the step written in the body.
+        one = jax.jit(lambda s, p: step(s, energy_fn, config, p), inline=True)
 
         def body(carry):
             i, s, stacked = carry
-            s, per_step = one(s)
+            s, per_step = one(s, chain_params)
             return i + 1, s, jax.tree.map(lambda rows_of, row: rows_of.at[i].set(row), stacked, per_step)
 
-        empty = jax.tree.map(lambda row: jnp.zeros((rows, *row.shape), row.dtype), jax.eval_shape(one, state)[1])
+        empty = jax.tree.map(lambda row: jnp.zeros((rows, *row.shape), row.dtype),
+                             jax.eval_shape(one, state, chain_params)[1])
         _, state, per_step = jax.lax.while_loop(lambda carry: carry[0] < length, body, (0, state, empty))
         return state, {"iteration": jnp.broadcast_to(state.iteration, state.energy.shape), "energy": state.energy,
                        "best_energy": state.best_energy, **summarise(state, per_step, length),

@@ -1,16 +1,27 @@
-"""Shared, session-scoped models so each compiled evaluator is built once per test run."""
+"""How the tests compile (fast, or as in production for `production_compiler` tests) and shared, session-scoped models
+so each compiled evaluator is built once per test run."""
 
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# Most of the suite's time is XLA compiling many small programs, each run briefly: without LLVM's optimisations they
-# compile faster than the time they lose (docs/performance.md, "The test suite"). Every program of a test run is compiled the same way, so the
-# comparisons between them (backends, devices, resumes) hold as at full optimisation; a subprocess given its own
-# XLA_FLAGS compiles with those.
-os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+# Most of the suite's time is XLA compiling many small programs, each run briefly: without LLVM's optimisations, and
+# with XLA's CPU code generation from before its fusion emitters, they compile in about half the time
+# (docs/performance.md, "The test suite"). Every program of a test run is compiled the same way, so comparisons
+# between runs of one program (resumes, chunks of one size) hold as in production. The bits of two differently laid
+# out programs (a batch and its micro-batches, a group alone and among others, MuJoCo C and MJX) do depend on the code
+# generation: tests of those are marked `production_compiler` and run in a child process compiled by XLA's default
+# one (PRODUCTION_COMPILER, below). A subprocess given its own XLA_FLAGS compiles with those.
+PRODUCTION_COMPILER = os.environ.get("SPIDER_MJX_TEST_COMPILER") == "production"
+_FAST_COMPILE = "--xla_backend_optimization_level=0" + ("" if PRODUCTION_COMPILER else
+                                                        " --xla_cpu_use_fusion_emitters=false")
+os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _FAST_COMPILE).strip()
 
 import contextlib  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import tempfile  # noqa: E402
+import xml.etree.ElementTree as ElementTree  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import jax  # noqa: E402
 
@@ -88,3 +99,55 @@ def compiles_during():
         yield compiles
     finally:
         jax.monitoring.unregister_event_duration_listener(listen)
+
+
+_CHILD_OUTCOMES: dict[str, tuple[str, str]] = {}
+"""nodeid -> (outcome, message) of the `production_compiler` tests a child process has run."""
+
+
+def _run_in_production_compiler(item) -> tuple[str, str]:
+    """Run the `production_compiler` tests of ``item``'s module selected in this session in one child pytest,
+    compiled by XLA's default CPU code generation; ``item``'s (outcome, message)."""
+    if item.nodeid not in _CHILD_OUTCOMES:
+        module = [i for i in item.session.items if i.path == item.path and i.get_closest_marker("production_compiler")]
+        with tempfile.TemporaryDirectory(prefix="spider_mjx_production_compiler_") as where:
+            report = Path(where) / "report.xml"
+            env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
+            user_flags = [f for f in os.environ["XLA_FLAGS"].split() if f not in _FAST_COMPILE.split()]
+            env.update(SPIDER_MJX_TEST_COMPILER="production", XLA_FLAGS=" ".join(user_flags))
+            done = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:xdist", "-p", "no:cacheprovider", "-o",
+                                   "addopts=", "-q", "--junitxml", str(report), *(i.nodeid for i in module)],
+                                  cwd=item.config.rootpath, env=env, capture_output=True, text=True, timeout=1800)
+            cases = ElementTree.parse(report).getroot().iter("testcase") if report.exists() else []
+            for case in cases:
+                outcome, message = "passed", ""
+                for tag in ("failure", "error", "skipped"):
+                    found = case.find(tag)
+                    if found is not None:
+                        outcome, message = tag, f"{found.get('message', '')}\n{found.text or ''}"
+                        break
+                # The child's xfail marks judged its outcome; the parent's judge the raw one again.
+                if outcome == "skipped" and found.get("type") == "pytest.xfail":
+                    outcome = "failure"
+                elif outcome == "failure" and message.startswith("[XPASS(strict)]"):
+                    outcome = "passed"
+                nodeid = next((i.nodeid for i in module if i.name == case.get("name")), None)
+                if nodeid is not None:
+                    _CHILD_OUTCOMES[nodeid] = (outcome, message)
+        for i in module:
+            _CHILD_OUTCOMES.setdefault(i.nodeid, ("error", f"the child pytest (exit {done.returncode}) did not report "
+                                                           f"it:\n{done.stdout[-3000:]}{done.stderr[-3000:]}"))
+    return _CHILD_OUTCOMES[item.nodeid]
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_pyfunc_call(pyfuncitem):
+    """A `production_compiler` test runs in a child process compiled as in production (see the top of this file)."""
+    if PRODUCTION_COMPILER or pyfuncitem.get_closest_marker("production_compiler") is None:
+        return None
+    outcome, message = _run_in_production_compiler(pyfuncitem)
+    if outcome == "skipped":
+        pytest.skip(message)
+    if outcome != "passed":
+        pytest.fail(f"in a child process compiled by XLA's default CPU code generation:\n{message}", pytrace=False)
+    return True

@@ -152,6 +152,7 @@ ROUGH_DISAGREES = pytest.mark.xfail(strict=True, reason=(
     "within 0.2 s, forward velocities of full evaluations by a median 14% (docs/studies.md)"))
 
 
+@pytest.mark.production_compiler
 @pytest.mark.slow
 @pytest.mark.parametrize("spec", ["slope:10", "steps:0.01", pytest.param("rough:0.01,0", marks=ROUGH_DISAGREES)])
 def test_backends_agree_on_qpos_over_the_first_fifth_of_a_second_on_terrain(spec):

@@ -91,6 +91,7 @@ def test_bad_weights_refused(kw):
         Weights(**kw)
 
 
+@pytest.mark.production_compiler
 def test_micro_batches_give_the_whole_population_s_energies():
     model = models.load("pointmass", duration_s=0.2, warmup_s=0.0)
     x = jax.random.uniform(jax.random.key(0), (8, 3200))

@@ -98,6 +98,7 @@ def test_random_and_extreme_candidates_never_give_nan(pointmass_long):
     assert np.all(np.asarray(terms["height_mean"]) > 0)
 
 
+@pytest.mark.production_compiler
 def test_batch_equals_one_by_one(pointmass):
     tables = np.random.default_rng(2).uniform(size=(4, 32, 100)).astype(np.float32)
     batch = jax.device_get(pointmass.evaluate(tables))
@@ -107,6 +108,7 @@ def test_batch_equals_one_by_one(pointmass):
             np.testing.assert_allclose(batch[name][i], single[name][0], rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.production_compiler
 def test_slices_give_the_whole_batch_s_terms():
     tables = np.random.default_rng(3).uniform(size=(5, 32, 100)).astype(np.float32)
     whole = jax.device_get(models.load("pointmass", duration_s=0.2, warmup_s=0.0).evaluate(tables))
@@ -115,6 +117,7 @@ def test_slices_give_the_whole_batch_s_terms():
         np.testing.assert_allclose(sliced[name], whole[name], rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.production_compiler
 def test_trajectory_matches_evaluate(pointmass):
     table = table_from_angles(pointmass, tetrapod_angles(pointmass))
     record = pointmass.trajectory(table)

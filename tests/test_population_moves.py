@@ -123,6 +123,7 @@ def test_resampling_draws_each_chain_s_source_in_proportion_to_its_boltzmann_wei
     np.testing.assert_allclose(np.asarray(result.state.resampled_beta), 2.0)
 
 
+@pytest.mark.production_compiler
 def test_resampling_and_population_moves_do_not_depend_on_chunks_or_interruption():
     def config(**settings):
         return AnnealConfig(**{"low": -5.12, "high": 5.12, "iterations": 120, "chunk_size": 40, "group_size": 8,

@@ -145,6 +145,7 @@ def test_population_restart_moves_a_stuck_chain_to_its_group_s_best():
     assert np.all(np.asarray(state.restarts) == np.asarray(before.restarts) + fired)
 
 
+@pytest.mark.production_compiler
 def test_population_restarts_do_not_depend_on_chunks_other_groups_or_interruption():
     x0 = jax.random.uniform(jax.random.key(4), (8, 3), minval=-5, maxval=5)
     a = anneal.run(functions.rastrigin, x0, key=11, config=restart_config())

@@ -54,6 +54,7 @@ def test_alternating_gait_walks_forward_and_its_mirror_backward(rigid_c):
     assert np.all(terms["energy"] > 0)
 
 
+@pytest.mark.production_compiler
 def test_backends_agree_on_qpos_over_the_first_fifth_of_a_second():
     kw = dict(settle_s=0.0, warmup_s=0.0, duration_s=0.2)
     c, x = models.load("rigid", backend="mujoco", **kw), models.load("rigid", backend="mjx", **kw)
@@ -64,6 +65,7 @@ def test_backends_agree_on_qpos_over_the_first_fifth_of_a_second():
         np.testing.assert_allclose(qx, qc, atol=1e-4, rtol=0)
 
 
+@pytest.mark.production_compiler
 def test_backends_agree_on_forward_velocity_of_full_evaluations():
     # The paper's window, 3.5 s simulated. Over it MJX's float32 rounding, which contacts amplify, moves single gaits
     # by up to 2.6 mm/s when only XLA's optimization level changes (11.6% of a slow one), their median by up to 2.54%
@@ -80,6 +82,7 @@ def test_backends_agree_on_forward_velocity_of_full_evaluations():
     assert np.all(difference < np.maximum(0.05 * c.body_length_m, 0.05 * np.abs(vc))), difference
 
 
+@pytest.mark.production_compiler
 @pytest.mark.slow
 def test_mjx_terms_reduced_in_the_loop_equal_terms_from_every_physics_step(rigid_mjx):
     from spider_mjx.models import rigid
