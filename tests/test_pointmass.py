@@ -109,11 +109,11 @@ def test_batch_equals_one_by_one(pointmass):
 
 
 @pytest.mark.production_compiler
-def test_slices_give_the_whole_batch_s_terms():
-    tables = np.random.default_rng(3).uniform(size=(5, 32, 100)).astype(np.float32)
-    whole = jax.device_get(models.load("pointmass", duration_s=0.2, warmup_s=0.0).evaluate(tables))
-    sliced = jax.device_get(models.load("pointmass", duration_s=0.2, warmup_s=0.0, slice_candidates=2).evaluate(tables))
-    for name in whole:  # three slices of 2 (one padding table); float32 rounding of the batch width only
+def test_slices_give_the_whole_batch_s_terms(pointmass):
+    tables = np.random.default_rng(3).uniform(size=(4, 32, 100)).astype(np.float32)
+    whole = jax.device_get(pointmass.evaluate(tables))  # the program of test_batch_equals_one_by_one's batch
+    sliced = jax.device_get(models.variant(pointmass, slice_candidates=3).evaluate(tables))
+    for name in whole:  # two slices of 3 (two padding tables); float32 rounding of the batch width only
         np.testing.assert_allclose(sliced[name], whole[name], rtol=1e-4, atol=1e-6)
 
 
