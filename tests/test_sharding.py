@@ -130,6 +130,7 @@ def two_processes(*args):
         assert p.returncode == 0, out[-3000:]
 
 
+@pytest.mark.production_compiler
 @pytest.mark.slow
 def test_two_processes_match_one_and_resume(tmp_path, monkeypatch):
     from test_runs import interrupted_run
