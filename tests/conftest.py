@@ -5,9 +5,9 @@ import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # Most of the suite's time is XLA compiling many small programs, each run briefly: without LLVM's optimisations, and
-# with XLA's CPU code generation from before its fusion emitters, they compile in about half the time
+# with XLA's CPU code generation from before its fusion emitters, they compile in about 60% of the time
 # (docs/performance.md, "The test suite"). Every program of a test run is compiled the same way, so comparisons
-# between runs of one program (resumes, chunks of one size) hold as in production. The bits of two differently laid
+# between runs of one program (resumes, interrupted runs) hold as in production. The bits of two differently laid
 # out programs (a batch and its micro-batches, a group alone and among others, MuJoCo C and MJX) do depend on the code
 # generation: tests of those are marked `production_compiler` and run in a child process compiled by XLA's default
 # one (PRODUCTION_COMPILER, below). A subprocess given its own XLA_FLAGS compiles with those.
@@ -115,9 +115,14 @@ def _run_in_production_compiler(item) -> tuple[str, str]:
             env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")}
             user_flags = [f for f in os.environ["XLA_FLAGS"].split() if f not in _FAST_COMPILE.split()]
             env.update(SPIDER_MJX_TEST_COMPILER="production", XLA_FLAGS=" ".join(user_flags))
-            done = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:xdist", "-p", "no:cacheprovider", "-o",
-                                   "addopts=", "-q", "--junitxml", str(report), *(i.nodeid for i in module)],
-                                  cwd=item.config.rootpath, env=env, capture_output=True, text=True, timeout=1800)
+            try:
+                done = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:xdist", "-p", "no:cacheprovider",
+                                       "-o", "addopts=", "-q", "--junitxml", str(report), *(i.nodeid for i in module)],
+                                      cwd=item.config.rootpath, env=env, capture_output=True, text=True, timeout=1800)
+                said = (f"the child pytest (exit {done.returncode}) did not report it:\n"
+                        f"{done.stdout[-3000:]}{done.stderr[-3000:]}")
+            except subprocess.TimeoutExpired:
+                said = "the child pytest ran past 30 minutes"
             cases = ElementTree.parse(report).getroot().iter("testcase") if report.exists() else []
             for case in cases:
                 outcome, message = "passed", ""
@@ -135,8 +140,7 @@ def _run_in_production_compiler(item) -> tuple[str, str]:
                 if nodeid is not None:
                     _CHILD_OUTCOMES[nodeid] = (outcome, message)
         for i in module:
-            _CHILD_OUTCOMES.setdefault(i.nodeid, ("error", f"the child pytest (exit {done.returncode}) did not report "
-                                                           f"it:\n{done.stdout[-3000:]}{done.stderr[-3000:]}"))
+            _CHILD_OUTCOMES.setdefault(i.nodeid, ("error", said))
     return _CHILD_OUTCOMES[item.nodeid]
 
 
