@@ -105,6 +105,26 @@ _CHILD_OUTCOMES: dict[str, tuple[str, str]] = {}
 """nodeid -> (outcome, message) of the `production_compiler` tests a child process has run."""
 
 
+def _junit_outcomes(report: Path) -> dict[str, tuple[str, str]]:
+    """Test name -> (raw outcome, message) of a pytest JUnit XML report: passed, failure, error or skipped.
+
+    Raw: the child's xfail marks judged its outcomes, the parent's judge them again, so an expected failure reads as
+    the failure it was and a strict unexpected pass as the pass it was."""
+    outcomes = {}
+    for case in ElementTree.parse(report).getroot().iter("testcase"):
+        found = next((f for f in (case.find(tag) for tag in ("failure", "error", "skipped")) if f is not None), None)
+        if found is None:
+            outcomes[case.get("name")] = ("passed", "")
+            continue
+        outcome, message = found.tag, f"{found.get('message', '')}\n{found.text or ''}"
+        if outcome == "skipped" and found.get("type") == "pytest.xfail":
+            outcome = "failure"
+        elif outcome == "failure" and message.startswith("[XPASS(strict)]"):
+            outcome = "passed"
+        outcomes[case.get("name")] = (outcome, message)
+    return outcomes
+
+
 def _run_in_production_compiler(item) -> tuple[str, str]:
     """Run the `production_compiler` tests of ``item``'s module selected in this session in one child pytest,
     compiled by XLA's default CPU code generation; ``item``'s (outcome, message)."""
@@ -123,22 +143,8 @@ def _run_in_production_compiler(item) -> tuple[str, str]:
                         f"{done.stdout[-3000:]}{done.stderr[-3000:]}")
             except subprocess.TimeoutExpired:
                 said = "the child pytest ran past 30 minutes"
-            cases = ElementTree.parse(report).getroot().iter("testcase") if report.exists() else []
-            for case in cases:
-                outcome, message = "passed", ""
-                for tag in ("failure", "error", "skipped"):
-                    found = case.find(tag)
-                    if found is not None:
-                        outcome, message = tag, f"{found.get('message', '')}\n{found.text or ''}"
-                        break
-                # The child's xfail marks judged its outcome; the parent's judge the raw one again.
-                if outcome == "skipped" and found.get("type") == "pytest.xfail":
-                    outcome = "failure"
-                elif outcome == "failure" and message.startswith("[XPASS(strict)]"):
-                    outcome = "passed"
-                nodeid = next((i.nodeid for i in module if i.name == case.get("name")), None)
-                if nodeid is not None:
-                    _CHILD_OUTCOMES[nodeid] = (outcome, message)
+            by_name = _junit_outcomes(report) if report.exists() else {}
+            _CHILD_OUTCOMES.update((i.nodeid, by_name[i.name]) for i in module if i.name in by_name)
         for i in module:
             _CHILD_OUTCOMES.setdefault(i.nodeid, ("error", said))
     return _CHILD_OUTCOMES[item.nodeid]
