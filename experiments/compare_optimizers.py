@@ -5,20 +5,24 @@ Usage (one GPU; a few minutes per method at 5,000 evaluations per chain):
         --methods sa-paper sa sep-cmaes openes --out data/optimizers/pointmass
     python experiments/compare_optimizers.py --report data/optimizers/pointmass --figure docs/figures/optimizers.png
 
-A method is ``NAME[@CONTROLS]``: ``sa-paper`` (the paper's annealer: Gaussian steps on 5% of the
-values, revert), ``sa`` (the project's default annealer, ``population.DEFAULT_ANNEALING``: its
-mixture of table kernels with population moves, and Boltzmann resampling), ``sa-alone`` (the
+A method is ``NAME[@CONTROLS]``: ``sa-paper`` (the paper's annealer on control tables,
+``population.PAPER_ANNEALING``: Gaussian steps on 5% of the values, revert; rows measured before
+this label was mended were the Cauchy-stepping annealer with ``de``), ``sa`` (the project's
+default annealer, ``population.DEFAULT_ANNEALING``), ``sa-per-chain`` (the spiders' annealer
+before it learned the covariance, ``population.PER_CHAIN_ANNEALING``), ``sa-alone`` (the
 same table kernels without population moves or resampling, each chain on its own: the default
 before them), ``sa-restart`` and ``sa-adaptive`` (the default with restarts from the
 population's best, or with steps adapted to 20% acceptance), ``sa-cauchy`` (the paper's with
 heavy-tailed steps), each with ``+MODIFIER``s of ``SA_MODIFIERS`` (``sa+de+pa``: population moves
-and resampling),
+and resampling; ``sa+pop``: population annealing proper),
 ``cmaes``, ``sep-cmaes``, ``openes`` (evosax) and ``gradient`` (Adam through the physics,
 point-mass only); ``@fourier:K`` searches K Fourier harmonics per control function instead of
 the table. Every method gets the same objective (the model's default weights), the same
 evaluations per chain, and ``--replicas`` independent replicas of ``--chains`` chains each
 (their own random starts and streams), packed into one population: on a GPU a population of a
-few thousand candidates costs what one of a few hundred does.
+few thousand candidates costs what one of a few hundred does. Every method starts from the
+same random stepping gaits of ``--seed`` (``--start``, default the model's, as ``spider-mjx
+anneal`` does).
 
 Each method is one run (``spider_mjx.experiment.Run``) in ``OUT/runs/METHOD``, its replicas the
 settings of one population; ``Run.optimise(until=...)`` stops it at every budget (evaluations per
@@ -54,36 +58,43 @@ SA_MODIFIERS = {
     "acc": {"schedule": "acceptance"},
     "rb": {"restart": "population-best"},
     "one5": {"step_adaptation": "one-fifth"},
+    "cov": {"learned_share": 0.2},
+    "pop": {"schedule": "population", "resampling": "off", "sweeps_per_temperature": 25, "covariance_interval": 25,
+            "target_ess": 0.9},
+    "nors": {"resampling": "off"},
 }
-"""``sa+MOD+MOD...``: settings on top of an annealer (de: a 30% share of the de kernel in the mixture, de50: 50%)."""
+"""``sa+MOD+MOD...``: settings on top of an annealer (de: a 30% share of the de kernel in the mixture, de50: 50%;
+cov: a 20% share of the learned covariance; pop: population annealing, 25 iterations per temperature at an effective
+sample size of 90%; nors: no resampling)."""
 
 
-def with_population_share(config, share: float, controls: str):
-    """The annealer with the de kernel taking ``share`` of its proposals, the others scaled down."""
+def with_share(config, kernel: str, share: float, controls: str):
+    """The annealer with ``kernel`` taking ``share`` of its proposals, the others scaled down."""
     from spider_mjx import population, proposals
 
     base = population.COEFFICIENT_PROPOSAL if controls.startswith("fourier") else config.proposal
     mixture = proposals.parse_mixture(base)
-    others = {n: p for n, p in zip(mixture.names, mixture.probabilities) if n != "de"}
+    others = {n: p for n, p in zip(mixture.names, mixture.probabilities) if n != kernel}
     parts = [f"{n}:{p / sum(others.values()) * (1 - share):.4g}" for n, p in others.items()]
-    return dataclasses.replace(config, proposal=",".join(parts + [f"de:{share:g}"]))
+    return dataclasses.replace(config, proposal=",".join(parts + [f"{kernel}:{share:g}"]))
 
 
 def method_config(method: str, model, chains: int, population_size: int):
     """(optimizer name, its config, controls spec) of a method name."""
-    from spider_mjx import anneal, population
+    from spider_mjx import population
 
     name, _, controls = method.partition("@")
     controls = controls or "table"
     base, *modifiers = name.split("+")
     optimizer = "sa" if base.startswith("sa") else base
     annealing = {
-        "sa-paper": anneal.AnnealConfig(move_fraction=0.05),
+        "sa-paper": population.PAPER_ANNEALING,
         "sa": population.DEFAULT_ANNEALING,
+        "sa-per-chain": population.PER_CHAIN_ANNEALING,
         "sa-alone": dataclasses.replace(population.PAPER_ANNEALING, proposal=FORMER_TABLE_PROPOSAL),
         "sa-restart": dataclasses.replace(population.DEFAULT_ANNEALING, restart="population-best"),
         "sa-adaptive": dataclasses.replace(population.DEFAULT_ANNEALING, step_adaptation="one-fifth"),
-        "sa-cauchy": anneal.AnnealConfig(move_fraction=0.05, step_tails="cauchy"),
+        "sa-cauchy": dataclasses.replace(population.PAPER_ANNEALING, step_tails="cauchy"),
     }
     if (optimizer == "sa" and base not in annealing) or (modifiers and optimizer != "sa") or any(
             m not in SA_MODIFIERS for m in modifiers):
@@ -92,7 +103,9 @@ def method_config(method: str, model, chains: int, population_size: int):
     for modifier in modifiers:
         changes = dict(SA_MODIFIERS[modifier])
         if "population_share" in changes:
-            settings = with_population_share(settings, changes.pop("population_share"), controls)
+            settings = with_share(settings, "de", changes.pop("population_share"), controls)
+        if "learned_share" in changes:
+            settings = with_share(settings, "covariance", changes.pop("learned_share"), controls)
         settings = dataclasses.replace(settings, **changes)
     config = population.optimizer_config(optimizer, model, chains, settings, population_size=population_size)
     return optimizer, dataclasses.replace(config, chunk_size=CHUNK), controls
@@ -134,7 +147,7 @@ def measure(args) -> None:
             # resampling and evolution strategies stay within a replica), all evaluated as one batch.
             population = Population("sweep", model, config, objective.weight_matrix(weights, chains),
                                     [label for label in replicas for _ in range(args.chains)], args.seed, optimizer,
-                                    SweepBlocks(replicas, args.chains), controls)
+                                    SweepBlocks(replicas, args.chains), controls, start=args.start or model.default_start)
             run = experiment.Run.start(population, run_dir, options, overwrite=True)
         space = run.population.search_space
 
@@ -280,6 +293,8 @@ def main() -> None:
                         help="evaluations per chain at which to score (increasing)")
     parser.add_argument("--population-size", type=int, default=16, help="chains per evolution strategy")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--start", choices=("uniform", "stepping"), default=None,
+                        help="where every method's chains start (default: the model's, as spider-mjx anneal)")
     parser.add_argument("--validate-s", type=float, default=validation.ValidationConfig.validate_s)
     parser.add_argument("--duration-s", type=float, default=None, help="scored seconds (default: the model's)")
     parser.add_argument("--warmup-s", type=float, default=None, help="unscored warm-up (default: the model's)")

@@ -34,13 +34,21 @@ The rules, per chain:
   samples the Boltzmann distribution only approximately: a tool for optimisation, not for sampling.
 * **Groups**: the chains of one objective setting are a group of ``group_size`` consecutive chains
   (a sweep's block; None: all chains). Whatever the chains share stays inside a group.
-* **Population moves** (the ``de`` kernel, ter Braak's differential-evolution Monte Carlo): a chain
-  steps along the difference of two other chains of its group. Each group is split into two
-  halves; at even iterations the first half may draw ``de`` and takes its two partners from the
+* **Population moves** (the ``de`` and ``de-whole`` kernels, ter Braak's differential-evolution Monte
+  Carlo): a chain steps along the difference of two other chains of its group. Each group is split into two
+  halves; at even iterations the first half may draw them and takes its two partners from the
   second half, at odd iterations the other way round, and the half that gives the differences
   draws from the mixture's other kernels. A chain's move is then symmetric given chains that do
   not move with the population in the same iteration, so every chain's Metropolis rule keeps the
   product of the chains' Boltzmann distributions (a move of both halves at once would not).
+* **Learned covariance** (the ``covariance`` kernel, adaptive Metropolis): every ``covariance_interval``
+  iterations each group's covariance is estimated from its chains' solutions (``F F^T`` of its centred
+  solutions where it has no more chains than coordinates, a Cholesky factor of the full covariance
+  otherwise, and a diagonal floor; ``proposals.learn_covariance``), together with the group's
+  mean temperature; in between it is held fixed, so a step drawn from it (``2.38 / sqrt(D)`` long,
+  times the square root of the chain's temperature over that mean) is symmetric for every chain at every
+  iteration. A group of fewer than ``MIN_POPULATION_GROUP`` chains learns nothing and draws the other
+  kernels.
 * **Restart** (``restart``): ``"revert"`` is the paper's revert above; ``"population-best"``
   instead moves a chain whose window fired to the best solution found so far in its group,
   with that solution's energy, so the chains of a setting search as one population.
@@ -49,13 +57,25 @@ The rules, per chain:
   its energy, aux and previous solution) of a chain of its group drawn in proportion to
   ``exp(-(beta - beta_last) * E)``, ``beta`` the group's mean inverse temperature now and
   ``beta_last`` at the last resampling: the Boltzmann weight by which the cooling since then
-  reweights the group. A chain keeps its own temperature, counters and best.
+  reweights the group. A chain keeps its own temperature, counters and best, so this approximates
+  population annealing; the ``population`` schedule is its exact form.
 * **Schedule** (``schedule``): ``"accepts"`` is the paper's cooling above; ``"acceptance"``
   steers every chain's temperature after each proposal so that its acceptance follows a path
   that falls geometrically from ``auto_acceptance`` at the first iteration to
   ``final_acceptance`` at the last (``iterations``): ``log T`` shrinks by ``schedule_rate * (1 -
   target)`` on an accept and grows by ``schedule_rate * target`` on a reject, which settles the
-  acceptance at the target.
+  acceptance at the target. ``"population"`` is population annealing proper (Hukushima & Iba 2003;
+  Machta 2010; adaptive steps as in Barash, Weigel et al. 2017): a group shares one temperature (its
+  chains' mean T0 at the start); after every ``sweeps_per_temperature`` iterations of Metropolis
+  proposals at it, the group's next inverse temperature is the largest whose reweighting
+  ``exp(-(beta' - beta) E)`` keeps an effective sample size of ``target_ess`` of the group (bisection,
+  ``spider_mjx.resampling``; T at most halved, never below ``MIN_TEMPERATURE``), and the group is resampled to it systematically
+  (each chain copied floor or ceil of its expected number of times). There are no reverts;
+  ``annealing_steps`` counts the temperature steps.
+* **Families**: every chain carries the index of the start its solution descends from; resampling
+  copies it. Each chunk's summary holds each group's surviving ``families`` and ``family_rho``
+  (``size * sum n_i^2`` over the shares ``n_i`` of the group descending from each start; Wang, Machta &
+  Katzgraber 2015).
 * **Automatic initial temperature** (``initial_temperature=None``): each chain makes
   ``auto_temperature_rounds`` proposals from ``x0``; ``T0`` is set so
   that the mean uphill move would be accepted with probability ``auto_acceptance`` (Kirkpatrick
@@ -67,7 +87,9 @@ drives them (through :func:`spider_mjx.driver.run`) in ``lax.scan`` chunks of ``
 Randomness is per chain (``fold_in(chain_key, iteration)``), so results are bitwise independent of
 the chunk size, and every chain draws the same numbers however the chains are laid out over
 devices; the energies themselves are bitwise the same over devices only where the energy function
-compiles to the same arithmetic there (see ``spider_mjx.sharding``).
+compiles to the same arithmetic there (see ``spider_mjx.sharding``). The learned covariance is
+computed for every group in one batched product, whose rounding depends on the number of groups: a
+group that learns one ends otherwise alone than among others.
 """
 
 from __future__ import annotations
@@ -80,16 +102,16 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from spider_mjx import driver, search
-from spider_mjx.annealing import PAPER, AnnealConfig
+from spider_mjx import driver, proposals, resampling, search
+from spider_mjx.annealing import MIN_POPULATION_GROUP, PAPER, PER_CHAIN, AnnealConfig
 
-__all__ = ["MIN_POPULATION_GROUP", "PAPER", "SERIES", "AnnealConfig", "AnnealState", "Config", "State", "init",
-           "initial_state", "make_chunk", "run", "step"]
+__all__ = ["MIN_POPULATION_GROUP", "MIN_TEMPERATURE", "PAPER", "PER_CHAIN", "SERIES", "AnnealConfig", "AnnealState",
+           "Config", "State", "init", "initial_state", "make_chunk", "run", "step"]
 
 Array = jax.Array
 EnergyFn = Callable[..., Any]
-MIN_POPULATION_GROUP = 4
-"""Chains a group needs for population moves (two halves of two); a smaller group draws from the other kernels."""
+MIN_TEMPERATURE = 1e-30
+"""The population schedule never cools below this (float32's 1/T stays finite)."""
 
 
 class AnnealState(NamedTuple):
@@ -118,27 +140,48 @@ class AnnealState(NamedTuple):
     nonfinite: Array  # (chains,) proposals whose energy was NaN or inf
     step_scale: Array  # (chains, kernels) each kernel's adapted scale (its start, step_size, when not adapted)
     resampled_beta: Array  # (chains,) the group's mean 1/T at its last resampling (at the start: 1/T0)
+    family: Array  # (chains,) int32: the chain whose start this chain's solution descends from (resampling copies it)
+    learned_factor: Array  # (groups, D, k) the learned covariance's factor F (F F^T; k = 0 without the kernel)
+    learned_diagonal: Array  # (groups, D) its diagonal floor's standard deviations ((groups, 0) without the kernel)
+    learned_temperature: Array  # (groups,) the group's mean temperature when its covariance was learned
 
 
-def _propose(keys: Array, x: Array, step_scale: Array, config: AnnealConfig,
-             iteration: Array) -> tuple[Array, Array]:
-    """(candidates, kernel index of each chain's proposal)."""
+def _propose(keys: Array, x: Array, step_scale: Array, config: AnnealConfig, iteration: Array,
+             learned: tuple[Array, Array, Array]) -> tuple[Array, Array]:
+    """(candidates, kernel index of each chain's proposal); ``learned`` is the group's learned covariance (factor,
+    diagonal) and each chain's temperature over the group's at the estimate."""
     low, high = config.bounds(x.shape[1])
     mixture = config.mixture
     log_p = jnp.log(jnp.asarray(mixture.probabilities, jnp.float32))
     log_range = math.log(config.min_step_size / config.step_size)
-    population = mixture.population
-    with_population = population.any() and _groups(x.shape[0], config)[1] >= MIN_POPULATION_GROUP
-    if with_population:
+    population, learned_kernels = mixture.population, mixture.learned
+    big_enough = _groups(x.shape[0], config)[1] >= MIN_POPULATION_GROUP
+    if population.any() and big_enough:
         moves_with_group, difference = _partner_differences(keys, x, config, iteration)
     else:  # no population kernel, or too few chains to draw two partners from the other half: the others only
         moves_with_group, difference = jnp.zeros(x.shape[0], bool), jnp.zeros_like(x)
+    if learned_kernels.any() and big_enough:
+        factor, diagonal, ratio = learned
+        direction = proposals.covariance_steps(keys, factor, diagonal, 2.38 / math.sqrt(x.shape[1]) * jnp.sqrt(ratio))
+    else:
+        direction = jnp.zeros_like(x)
     # The half that gives the differences (and a group too small to give them) draws from the other kernels only.
-    log_p_alone = jnp.where(jnp.asarray(population), -jnp.inf, log_p)
-    kernels = tuple(k if is_population else (lambda key, xi, scale, lo, hi, d, k=k: k(key, xi, scale, lo, hi))
-                    for k, is_population in zip(config.kernels(), population))
+    log_p_alone = jnp.where(jnp.asarray(population | (learned_kernels & (not big_enough))), -jnp.inf, log_p)
+    if not big_enough:
+        log_p = log_p_alone
+    adapted = config.step_adaptation != "off"
 
-    def one(key, xi, scales, with_group, di):
+    def with_direction(kernel):
+        # A learned kernel's step has its own length; an adapted scale stretches it from its start (step_size).
+        return lambda key, xi, scale, lo, hi, d, dl: kernel(
+            key, xi, scale, lo, hi, dl * (scale / config.step_size if adapted else 1.0))
+
+    kernels = tuple((lambda key, xi, scale, lo, hi, d, dl, k=k: k(key, xi, scale, lo, hi, d)) if is_population
+                    else with_direction(k) if is_learned
+                    else (lambda key, xi, scale, lo, hi, d, dl, k=k: k(key, xi, scale, lo, hi))
+                    for k, is_population, is_learned in zip(config.kernels(), population, learned_kernels))
+
+    def one(key, xi, scales, with_group, di, dli):
         k_kernel, k_scale, k_move = jax.random.split(key, 3)
         if len(kernels) == 1:
             which = jnp.zeros((), jnp.int32)
@@ -151,10 +194,27 @@ def _propose(keys: Array, x: Array, step_scale: Array, config: AnnealConfig,
         else:
             scale = scales[which]
         if len(kernels) == 1:
-            return kernels[0](k_move, xi, scale, low, high, di), which
-        return jax.lax.switch(which, kernels, k_move, xi, scale, low, high, di), which
+            return kernels[0](k_move, xi, scale, low, high, di, dli), which
+        return jax.lax.switch(which, kernels, k_move, xi, scale, low, high, di, dli), which
 
-    return jax.vmap(one)(keys, x, step_scale, moves_with_group, difference)
+    return jax.vmap(one)(keys, x, step_scale, moves_with_group, difference, direction)
+
+
+def _learn_covariance(x: Array, temperature: Array, config: AnnealConfig) -> tuple[Array, Array, Array]:
+    """The groups' learned covariance (``proposals.learn_covariance``; empty without the kernel) and their mean
+    temperature."""
+    groups, size = _groups(x.shape[0], config)
+    mean_temperature = jnp.mean(temperature.reshape(groups, size), axis=1)
+    if not config.mixture.learned.any():
+        return jnp.zeros((groups, x.shape[1], 0), x.dtype), jnp.zeros((groups, 0), x.dtype), mean_temperature
+    return (*proposals.learn_covariance(x, groups), mean_temperature)
+
+
+def _learned(state: "AnnealState", config: AnnealConfig) -> tuple[Array, Array, Array]:
+    """The learned covariance of ``state`` and each chain's temperature over its group's at the estimate."""
+    size = _groups(state.x.shape[0], config)[1]
+    ratio = state.temperature / jnp.repeat(state.learned_temperature, size)
+    return state.learned_factor, state.learned_diagonal, jnp.where(jnp.isfinite(ratio) & (ratio > 0), ratio, 1.0)
 
 
 def _partner_differences(keys: Array, x: Array, config: AnnealConfig, iteration: Array) -> tuple[Array, Array]:
@@ -206,8 +266,11 @@ def initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
     else:
         energy, aux = search.evaluate(energy_fn, x0, chain_params)
         t0 = config.per_chain("initial_temperature", chains)
+    if config.schedule == "population":  # a group shares one temperature
+        t0 = _group_mean(t0, config)
     evaluations = jnp.full((chains,), config.initial_evaluations, jnp.int32)
     zeros = jnp.zeros((chains,), jnp.int32)
+    factor, diagonal, learned_temperature = _learn_covariance(x0, t0, config)
     return AnnealState(
         key=chain_keys, iteration=jnp.zeros((), jnp.int32),
         x=x0, energy=energy, aux=aux,
@@ -216,7 +279,8 @@ def initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
         initial_temperature=t0, temperature=t0, annealing_steps=zeros, accepts_at_temperature=zeros,
         window_proposals=zeros, window_rejections=zeros, evaluations=evaluations,
         accepted=zeros, restarts=zeros, nonfinite=zeros, step_scale=step_scale,
-        resampled_beta=_group_mean(1.0 / t0, config),
+        resampled_beta=_group_mean(1.0 / t0, config), family=jnp.arange(chains, dtype=jnp.int32),
+        learned_factor=factor, learned_diagonal=diagonal, learned_temperature=learned_temperature,
     )
 
 
@@ -225,11 +289,14 @@ def _evaluate_with_auto_temperature(energy_fn, x0, chain_keys, step_scale, confi
 
     x0 is round 0 of the same loop as the proposals, so the energy function (the physics) is compiled once.
     """
+    factor, diagonal, _ = _learn_covariance(x0, jnp.ones(x0.shape[0], x0.dtype), config)
+    learned = (factor, diagonal, jnp.ones(x0.shape[0], x0.dtype))
+
     def evaluate_round(r):
         # Round r >= 1 proposes with iteration index -r: negative indices keep these streams apart from the
         # annealing iterations. Round 0's proposal is discarded (x0 is evaluated instead).
         keys, _ = _iteration_keys(chain_keys, -r)
-        x = jnp.where(r == 0, x0, _propose(keys, x0, step_scale, config, -r)[0])
+        x = jnp.where(r == 0, x0, _propose(keys, x0, step_scale, config, -r, learned)[0])
         return search.evaluate(energy_fn, x, chain_params)
 
     energies, auxes = jax.lax.map(evaluate_round, jnp.arange(1 + config.auto_temperature_rounds, dtype=jnp.int32))
@@ -275,25 +342,11 @@ def _group_best(best: dict, config: AnnealConfig) -> dict:
     return {name: jax.tree.map(lambda leaf: leaf[source], best[f"best_{name}"]) for name in ("x", "energy", "aux")}
 
 
-def _resample_sources(keys: Array, energy: Array, beta_change: Array, config: AnnealConfig) -> Array:
-    """(chains,) the chain whose solution each chain takes: one of its group, drawn by its own key in proportion to
-    ``exp(-beta_change * E)`` (a chain of non-finite energy never; in a group of none finite, every chain alike).
-
-    Every chain draws from its group's (size,) log-weights: a resampling holds (chains, group size) of them, 1 GiB
-    for one group of 16,384 chains.
-    """
-    groups, size = _groups(energy.shape[0], config)
-    grouped = energy.reshape(groups, size)
-    lowest = jnp.min(jnp.where(jnp.isfinite(grouped), grouped, jnp.inf), axis=1, keepdims=True)
-    log_w = jnp.where(jnp.isfinite(grouped), -beta_change.reshape(groups, size)[:, :1] * (grouped - lowest), -jnp.inf)
-    log_w = jnp.where(jnp.isfinite(lowest), log_w, 0.0)  # a group of no finite energy: every chain alike
-    log_w = jnp.repeat(log_w, size, axis=0)  # (chains, size): each chain's weights over its group
-    local = jax.vmap(lambda k, w: jax.random.categorical(jax.random.fold_in(k, 2), w))(keys, log_w)
-    return local + (jnp.arange(energy.shape[0]) // size) * size
-
-
 def _temperature(state: AnnealState, accept: Array, annealing_steps: Array, config: AnnealConfig) -> Array:
-    """Every chain's temperature after a proposal, by the config's schedule."""
+    """Every chain's temperature after a proposal, by the config's schedule (the population schedule's changes only
+    at its temperature steps)."""
+    if config.schedule == "population":
+        return state.temperature
     if config.schedule == "accepts":
         cooling = config.per_chain("cooling_factor", state.energy.shape[0])
         return state.initial_temperature * cooling ** annealing_steps.astype(jnp.float32)
@@ -306,7 +359,7 @@ def _temperature(state: AnnealState, accept: Array, annealing_steps: Array, conf
 def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_params=None) -> tuple[AnnealState, dict]:
     """One proposal round for every chain. Returns the new state and per-chain metrics."""
     k_prop, k_acc = _iteration_keys(state.key, state.iteration)
-    candidate, which = _propose(k_prop, state.x, state.step_scale, config, state.iteration)
+    candidate, which = _propose(k_prop, state.x, state.step_scale, config, state.iteration, _learned(state, config))
     cand_energy, cand_aux = search.evaluate(energy_fn, candidate, chain_params)
 
     finite = jnp.isfinite(cand_energy)
@@ -333,7 +386,7 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     window_proposals = state.window_proposals + 1
     window_rejections = state.window_rejections + (~accept)
     window_closed = window_proposals >= config.rejection_window
-    revert = window_closed & (window_rejections > config.max_window_rejections)
+    revert = window_closed & (window_rejections > config.max_window_rejections) & (config.schedule != "population")
     window_proposals = jnp.where(window_closed, 0, window_proposals)
     window_rejections = jnp.where(window_closed, 0, window_rejections)
     if config.restart == "population-best":
@@ -344,17 +397,36 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     energy = pick(revert, restart_from["energy"], energy)
     aux = pick(revert, restart_from["aux"], aux)
 
-    resampled_beta = state.resampled_beta
-    if config.resampling == "boltzmann":
-        def resample(carried):
+    resampled_beta, family = state.resampled_beta, state.family
+    carried = (x, energy, aux, previous_x, previous_energy, previous_aux, family)
+    if config.schedule == "population":
+        def temperature_step(carried_and_temperature):
+            carried, temperature = carried_and_temperature
+            groups, size = _groups(temperature.shape[0], config)
+            beta = 1.0 / temperature.reshape(groups, size)[:, 0]
+            new_beta = jnp.minimum(resampling.next_beta(carried[1].reshape(groups, size), beta, config.target_ess),
+                                   1.0 / MIN_TEMPERATURE)
+            source = resampling.systematic_sources(k_acc, carried[1], new_beta - beta, size)
+            return jax.tree.map(lambda leaf: leaf[source], carried), jnp.repeat(1.0 / new_beta, size)
+
+        due = (state.iteration + 1) % config.sweeps_per_temperature == 0
+        carried, temperature = jax.lax.cond(due, temperature_step, lambda c: c, (carried, temperature))
+        annealing_steps = state.annealing_steps + due
+    elif config.resampling == "boltzmann":
+        def resample(carried_and_beta):
+            carried, _ = carried_and_beta
             beta = _group_mean(1.0 / temperature, config)
-            source = _resample_sources(k_acc, carried[1], jnp.maximum(beta - state.resampled_beta, 0.0), config)
-            return jax.tree.map(lambda leaf: leaf[source], carried[:-1]) + (beta,)
+            source = resampling.boltzmann_sources(k_acc, carried[1], jnp.maximum(beta - state.resampled_beta, 0.0),
+                                                  _groups(beta.shape[0], config)[1])
+            return jax.tree.map(lambda leaf: leaf[source], carried), beta
 
         due = (state.iteration + 1) % config.resample_interval == 0
-        carried = (x, energy, aux, previous_x, previous_energy, previous_aux, resampled_beta)
-        x, energy, aux, previous_x, previous_energy, previous_aux, resampled_beta = jax.lax.cond(
-            due, resample, lambda c: c, carried)
+        carried, resampled_beta = jax.lax.cond(due, resample, lambda c: c, (carried, resampled_beta))
+    x, energy, aux, previous_x, previous_energy, previous_aux, family = carried
+    learned = (state.learned_factor, state.learned_diagonal, state.learned_temperature)
+    if config.mixture.learned.any():
+        learned = jax.lax.cond((state.iteration + 1) % config.covariance_interval == 0,
+                               lambda: _learn_covariance(x, temperature, config), lambda: learned)
 
     new_state = AnnealState(
         key=state.key, iteration=state.iteration + 1,
@@ -366,7 +438,8 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
         window_proposals=window_proposals, window_rejections=window_rejections,
         evaluations=state.evaluations + 1, accepted=state.accepted + accept,
         restarts=state.restarts + revert, nonfinite=state.nonfinite + (~finite),
-        step_scale=_adapted_scales(state, which, accept, config), resampled_beta=resampled_beta,
+        step_scale=_adapted_scales(state, which, accept, config), resampled_beta=resampled_beta, family=family,
+        learned_factor=learned[0], learned_diagonal=learned[1], learned_temperature=learned[2],
     )
     metrics = {"accepted": accept, "reverted": revert, "nonfinite": ~finite, "candidate_energy": cand_energy}
     return new_state, metrics
@@ -380,7 +453,8 @@ def make_chunk(energy_fn: EnergyFn, config: AnnealConfig) -> Callable:
         return {"temperature": state.temperature, "acceptance_ratio": accepted, "rejection_ratio": 1.0 - accepted,
                 "restarts": state.restarts, "reverts_in_chunk": jnp.sum(metrics["reverted"], axis=0),
                 "nonfinite": state.nonfinite, "annealing_steps": state.annealing_steps,
-                "step_scale": jnp.exp(jnp.mean(jnp.log(state.step_scale), axis=1))}
+                "step_scale": jnp.exp(jnp.mean(jnp.log(state.step_scale), axis=1)),
+                **resampling.family_statistics(state.family, _groups(state.family.shape[0], config)[1])}
 
     return search.scan_chunk(step, energy_fn, config, summarise)
 
@@ -392,4 +466,5 @@ def run(energy_fn: EnergyFn, x0: Array, **kwargs) -> driver.Result:
 
 State = AnnealState
 Config = AnnealConfig
-SERIES = ("energy", "best_energy", "temperature", "acceptance_ratio", "rejection_ratio", "restarts", "step_scale")
+SERIES = ("energy", "best_energy", "temperature", "acceptance_ratio", "rejection_ratio", "restarts", "step_scale",
+          "families")

@@ -13,16 +13,23 @@ import numpy as np
 
 from spider_mjx import proposals, search
 
+MIN_POPULATION_GROUP = 4
+"""Chains a group needs for population moves (two halves of two) and a learned covariance; a smaller group draws from
+the other kernels."""
+
 
 @dataclasses.dataclass(frozen=True)
 class AnnealConfig(search.SearchConfig):
     """Hyper-parameters of the annealer.
 
-    The defaults are the best general-purpose annealer measured on the standard test functions
-    (docs/baselines.md): the paper's cooling and revert, with Cauchy steps on one coordinate at a
-    time (and each other with probability 1%) of a scale drawn log-uniformly from 1e-5 of the box to
-    the whole box, half of them along the differences of the group's chains (``de``). :data:`PAPER`
-    is the paper's annealer.
+    The defaults are the best general-purpose annealer measured on the standard and the rotated test
+    functions (docs/baselines.md): population annealing (one temperature per group, lowered every 100
+    iterations as far as an effective sample size of 80% allows, then resampled), with 40% of the
+    proposals stepping with the group's learned covariance, 30% along the differences of its chains
+    (``de``) and 30% Cauchy steps on one coordinate at a time (and each other with probability 1%), of a
+    scale drawn log-uniformly from 1e-5 of the box to the whole box. :data:`PER_CHAIN` is the general
+    annealer before it learned from its population (each chain on the paper's cooling and revert);
+    :data:`PAPER` is the paper's annealer.
     """
 
     PER_CHAIN: ClassVar[tuple[str, ...]] = ("cooling_factor", "initial_temperature")
@@ -49,7 +56,7 @@ class AnnealConfig(search.SearchConfig):
     """Probability that a coordinate is perturbed by the ``values`` and ``de`` kernels (one is in any case)."""
     step_tails: Literal["gaussian", "cauchy"] = "cauchy"
     """Distribution of the ``values`` kernel's steps: Gaussian, or Cauchy (heavy-tailed, for distant basins)."""
-    proposal: str | tuple = "de:0.5,values:0.5"
+    proposal: str | tuple = "covariance:0.4,de:0.3,values:0.3"
     """The proposal kernels and their probabilities, "name:p,..." (``spider_mjx.proposals.NAMES``), or a tuple of
     (kernel, probability) pairs of the caller's own symmetric kernels ``(key, x, scale, low, high) -> x'``."""
     table_shape: tuple[int, int] | None = None
@@ -72,9 +79,19 @@ class AnnealConfig(search.SearchConfig):
     weights of the cooling since the last resampling (off: the chains never copy each other's solutions)."""
     resample_interval: int = 100
     """boltzmann resampling: iterations between two resamplings."""
-    schedule: Literal["accepts", "acceptance"] = "accepts"
-    """Cooling: the paper's (cooling_factor after accepts_per_temperature accepts), or each chain's temperature steered
-    so that its acceptance follows a path from auto_acceptance down to final_acceptance over the iterations."""
+    schedule: Literal["accepts", "acceptance", "population"] = "population"
+    """Cooling: the paper's (cooling_factor after accepts_per_temperature accepts, each chain its own), each chain's
+    temperature steered so that its acceptance follows a path from auto_acceptance down to final_acceptance over the
+    iterations (acceptance), or population annealing (population): a group shares one temperature, lowered every
+    sweeps_per_temperature iterations as far as its reweighting keeps target_ess, then resampled (no reverts)."""
+    sweeps_per_temperature: int = 100
+    """population schedule: Metropolis proposals of every chain at each temperature."""
+    target_ess: float = 0.8
+    """population schedule: the effective sample size, as a share of the group, that each temperature step's
+    reweighting keeps."""
+    covariance_interval: int = 100
+    """covariance kernel: iterations between two estimates of each group's covariance (held fixed in between, so the
+    kernel is symmetric)."""
     final_acceptance: float = 0.01
     """acceptance schedule: the acceptance ratio the path reaches at the last iteration."""
     schedule_rate: float = 0.05
@@ -96,10 +113,11 @@ class AnnealConfig(search.SearchConfig):
             "adaptation_rate": self.adaptation_rate,
             "final_acceptance": self.final_acceptance,
             "schedule_rate": self.schedule_rate,
+            "target_ess": self.target_ess,
         }
         search.check_numbers(floats)
         search.check_positive_integers(self, ("accepts_per_temperature", "rejection_window", "auto_temperature_rounds",
-                                               "resample_interval"))
+                                               "resample_interval", "sweeps_per_temperature", "covariance_interval"))
         per_chain = {name: getattr(self, name) for name in self.PER_CHAIN if getattr(self, name) is not None}
         for name, value in per_chain.items():
             values = np.asarray(value, dtype=object).reshape(-1)
@@ -135,8 +153,12 @@ class AnnealConfig(search.SearchConfig):
             raise ValueError(f"restart must be revert or population-best, got {self.restart!r}.")
         if self.resampling not in ("off", "boltzmann"):
             raise ValueError(f"resampling must be off or boltzmann, got {self.resampling!r}.")
-        if self.schedule not in ("accepts", "acceptance"):
-            raise ValueError(f"schedule must be accepts or acceptance, got {self.schedule!r}.")
+        if self.schedule not in ("accepts", "acceptance", "population"):
+            raise ValueError(f"schedule must be accepts, acceptance or population, got {self.schedule!r}.")
+        if not 0 < self.target_ess < 1:
+            raise ValueError(f"target_ess must lie in (0, 1), got {self.target_ess!r}.")
+        if self.schedule == "population" and self.resampling != "off":
+            raise ValueError("`schedule` population resamples at every temperature step: `resampling` must be off.")
         if not 0 < self.final_acceptance < 1:
             raise ValueError(f"final_acceptance must lie in (0, 1), got {self.final_acceptance!r}.")
         if not 0 < self.schedule_rate <= 1:
@@ -187,6 +209,10 @@ class AnnealConfig(search.SearchConfig):
         size = self.group_size or chains
         if chains % size:
             raise ValueError(f"{chains} chains do not split into groups of {self.group_size}.")
+        mixture = self.mixture
+        if size < MIN_POPULATION_GROUP and (mixture.population | mixture.learned).all():
+            raise ValueError(f"proposal {self.proposal!r} learns from the chains of a group, which needs at least "
+                             f"{MIN_POPULATION_GROUP} chains, not {size}: add a kernel of its own (values, say).")
 
 
     @property
@@ -213,6 +239,10 @@ class AnnealConfig(search.SearchConfig):
         return 1 + (self.auto_temperature_rounds if self.initial_temperature is None else 0)
 
 
-PAPER = AnnealConfig(step_size=0.1, min_step_size=1e-4, move_fraction=1.0, step_tails="gaussian", proposal="values")
+PAPER = AnnealConfig(step_size=0.1, min_step_size=1e-4, move_fraction=1.0, step_tails="gaussian", proposal="values",
+                     schedule="accepts")
 """The paper's annealer: Gaussian steps of every coordinate of up to 10% of the box (down to 1e-4), 0.95 cooling per
 10 accepts, the revert after a window of 99.8% rejections, every chain on its own."""
+PER_CHAIN = AnnealConfig(proposal="de:0.5,values:0.5", schedule="accepts")
+"""The general annealer before it learned from its population: the paper's cooling and revert per chain, half of the
+proposals along the differences of the group's chains, half Cauchy steps on one coordinate at a time."""

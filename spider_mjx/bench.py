@@ -27,7 +27,8 @@ from spider_mjx.viz.plots import throughput_plot
 GROUPS = ("rigid", "warp", "pointmass", "annealer", "functions")
 """The rows a bench can run: the rigid spider's on MJX, on MuJoCo Warp (where NVIDIA Warp is installed; with MuJoCo
 Warp's own step as the ceiling), either with its peers (mujoco.rollout and our mujoco backend), the point-mass spider's, the annealer's
-throughput, and the annealer's results on standard test functions against dual_annealing and evosax's SA."""
+throughput, and the annealer's results on standard test functions against dual_annealing, evosax's SA, CMA-ES and
+sep-CMA-ES."""
 DEFAULT_GROUPS = GROUPS[:4]
 """What ``spider-mjx bench`` runs unless told: the throughput rows."""
 
@@ -241,9 +242,10 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
     if rows:
         print(format_rows(result))
     if "functions" in groups:
-        sizes = {"dims": (2,), "evaluations": 200, "chains": 4, "seeds": 2, "names": ("ackley",)} if smoke else {}
-        print(f"device: {result['device']}; the annealer against dual_annealing (no local search) and evosax's SA on "
-              "standard test functions at equal evaluations:", flush=True)
+        sizes = ({"dims": (2,), "evaluations": 200, "chains": 2 * function_benchmark.STRATEGY_SIZE, "seeds": 2,
+                  "names": ("ackley", "rotated-ellipsoid"), "correlated_dims": (2,)} if smoke else {})
+        print(f"device: {result['device']}; the annealer against dual_annealing (no local search), evosax's SA, "
+              "CMA-ES and sep-CMA-ES on standard test functions at equal evaluations:", flush=True)
         result["functions"] = function_benchmark.run(**sizes)
     if out is not None:
         files.atomic_write_json(Path(out), result)

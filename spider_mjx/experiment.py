@@ -390,6 +390,8 @@ class Run:
             "device": str(jax.devices()[0]),
             "versions": versions(),
         }
+        if population.optimizer == "sa":
+            summary["families"] = setting_families(np.asarray(result.state.family), population.chains_per_setting)
         if validated:
             summary["validation"] = validated
         coefficients = {} if self.space.searches_table else {"coefficients": searched}
@@ -417,6 +419,9 @@ class Run:
         self.report(f"best chain {best} ({summary['best_label']}): E = {summary['best_energy']:.4g}, forward "
                     f"{summary['forward_velocity_m_per_s']:.4f} m/s ({summary['speed_body_lengths_per_s']:.3f} body "
                     f"lengths/s); {result.evaluations} evaluations, {self.wall_time_s:.1f} s this session; wrote {out}")
+        if "families" in summary:
+            self.report(families_sentence(summary["families"], population.chains_per_setting,
+                                          population.setting_chains(), population.chain_labels))
         if validated:
             self.report(validation_sentence(validated))
         return summary
@@ -429,6 +434,30 @@ class Run:
             return self.finish(self.optimise(on_chunk))
         finally:
             runs.release(self.out)
+
+
+COLLAPSED_SHARE = 1 / 8
+"""A setting whose chains descend from at most this share of its starts has collapsed onto few families."""
+
+
+def setting_families(family: np.ndarray, chains_per_setting: int) -> list[int]:
+    """How many of each setting's starting chains still have descendants (resampling copies a chain's family)."""
+    return [int(np.unique(block).size) for block in family.reshape(-1, chains_per_setting)]
+
+
+def families_sentence(families: list[int], chains_per_setting: int, setting_chains, labels) -> str:
+    """How many starts every setting's chains descend from, in one sentence that names the settings whose chains have
+    collapsed onto few of them (``COLLAPSED_SHARE``)."""
+    spread = f"{min(families)}" if min(families) == max(families) else f"{min(families)}-{max(families)}"
+    whose = "the" if len(families) == 1 else "each setting's"
+    sentence = f"families: {whose} {chains_per_setting} chains descend from {spread} of their starts"
+    collapsed = [i for i, n in enumerate(families) if n <= max(1.0, COLLAPSED_SHARE * chains_per_setting)]
+    if collapsed and chains_per_setting > 1:
+        named = "" if len(families) == 1 else " in " + ", ".join(
+            repr(labels[setting_chains[i][0]]) for i in collapsed[:3]) + (" and more" if len(collapsed) > 3 else "")
+        sentence += (f"; collapsed{named}: chains there descend from at most {max(families[i] for i in collapsed)} "
+                     "starts and search few places (more chains keep more)")
+    return sentence
 
 
 def validation_sentence(validated: dict) -> str:

@@ -1,16 +1,21 @@
 """The annealer as a general tool: standard test functions at equal evaluations, against its peers.
 
-For each function of ``functions.BENCHMARKS`` and each dimension, every method gets the same
+For each function of ``functions.BENCHMARKS`` and each dimension, and each of ``functions.CORRELATED``
+(rotated, shifted and ill-conditioned problems) in 30 dimensions, every method gets the same
 budget of evaluations per run, and a run's result is the lowest value it evaluated:
 
 * ``sa``: this package's annealer with its defaults (``anneal.AnnealConfig()``), 64 chains from
   uniformly random starts, one group (each chain one run of ``evaluations``, its automatic T0
-  included); ``sa (paper)``: the same with the paper's settings (``anneal.PAPER``), every chain
-  on its own;
+  included); ``sa (per-chain)``: the same with ``anneal.PER_CHAIN``, the general annealer before
+  it learned from its population; ``sa (paper)``: the paper's settings (``anneal.PAPER``), every
+  chain on its own;
 * ``dual_annealing``: ``scipy.optimize.dual_annealing`` without its local search
   (``no_local_search=True``), ``maxfun=evaluations``, one run per seed (16 seeds);
 * ``evosax SA``: evosax's SimulatedAnnealing, 64 independent single-candidate strategies, its
-  own default schedule, a step of 10% of the box, candidates clipped into the box.
+  own default schedule, a step of 10% of the box, candidates clipped into the box;
+* ``CMA-ES`` and ``sep-CMA-ES``: ``spider_mjx.evolution`` (evosax), 64 chains as 4 strategies of
+  16 candidates, an initial standard deviation of a quarter of the box (a run: one strategy, the
+  best of its 16 slots).
 
 The annealer and evosax evaluate in float32; their best points are re-evaluated in float64 so
 that every figure is the float64 value of the point found (float32 rounding alone is ~1e-4
@@ -26,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spider_mjx import anneal, functions
+from spider_mjx import anneal, evolution, functions
 from spider_mjx.tables import Column, format_table
 
 CHUNK = 2000
@@ -37,14 +42,14 @@ COLUMNS = (Column("function"), Column("dim", "D", "{:d}"), Column("method"), Col
 
 
 def float64_values(name: str, x) -> np.ndarray:
-    return np.asarray(functions.BENCHMARKS[name][0](np.asarray(x, np.float64), np), np.float64)
+    return np.asarray(functions.ALL[name][0](np.asarray(x, np.float64), np), np.float64)
 
 
 def ours(name: str, dim: int, evaluations: int, chains: int, seed: int,
          settings: anneal.AnnealConfig = anneal.AnnealConfig()) -> tuple[np.ndarray, float]:
     """The float64 best values of ``chains`` chains of the annealer (``settings`` in the function's box) and the wall
     time."""
-    fn, half = functions.BENCHMARKS[name]
+    fn, half = functions.ALL[name]
     config = dataclasses.replace(settings, low=-half, high=half, chunk_size=CHUNK)
     config = dataclasses.replace(config, iterations=evaluations - config.initial_evaluations)
     x0 = jax.random.uniform(jax.random.key(seed), (chains, dim), minval=-half, maxval=half)
@@ -56,7 +61,7 @@ def ours(name: str, dim: int, evaluations: int, chains: int, seed: int,
 def dual_annealing(name: str, dim: int, evaluations: int, seeds: int) -> tuple[np.ndarray, float]:
     from scipy import optimize
 
-    fn, half = functions.BENCHMARKS[name]
+    fn, half = functions.ALL[name]
     started = time.perf_counter()
     best = [optimize.dual_annealing(lambda x: float(fn(x, np)), [(-half, half)] * dim, maxfun=evaluations,
                                     no_local_search=True, seed=seed).fun for seed in range(seeds)]
@@ -67,7 +72,7 @@ def evosax_annealing(name: str, dim: int, evaluations: int, chains: int, seed: i
     import optax
     from evosax.algorithms import SimulatedAnnealing
 
-    fn, half = functions.BENCHMARKS[name]
+    fn, half = functions.ALL[name]
     strategy = SimulatedAnnealing(population_size=1, solution=jnp.zeros(dim),
                                   std_schedule=optax.constant_schedule(0.1 * 2 * half))
     params = strategy.default_params
@@ -93,20 +98,47 @@ def evosax_annealing(name: str, dim: int, evaluations: int, chains: int, seed: i
     return float64_values(name, best_x), time.perf_counter() - started
 
 
+STRATEGY_SIZE = 16
+"""Candidates per CMA-ES strategy: 64 chains are 4 strategies."""
+
+
+def evolution_strategy(name: str, dim: int, evaluations: int, chains: int, seed: int,
+                       algorithm: str) -> tuple[np.ndarray, float]:
+    """The float64 best values of ``chains // STRATEGY_SIZE`` strategies of ``algorithm`` (cmaes, sep-cmaes) and the
+    wall time."""
+    fn, half = functions.ALL[name]
+    config = evolution.EvolutionConfig(low=-half, high=half, iterations=evaluations - 1, chunk_size=CHUNK,
+                                       algorithm=algorithm, population_size=STRATEGY_SIZE)
+    x0 = jax.random.uniform(jax.random.key(seed), (chains, dim), minval=-half, maxval=half)
+    started = time.perf_counter()
+    result = evolution.run(fn, x0, key=seed + 1, config=config)
+    values = float64_values(name, result.best_x).reshape(-1, STRATEGY_SIZE).min(axis=1)
+    return values, time.perf_counter() - started
+
+
+def pairs(dims: tuple[int, ...], names: tuple[str, ...], correlated_dims: tuple[int, ...]) -> list[tuple[str, int]]:
+    """(function, dimension) of every row: ``names`` of ``functions.BENCHMARKS`` at ``dims``, and those of
+    ``functions.CORRELATED`` at ``correlated_dims``."""
+    return [(name, dim) for name in names for dim in (correlated_dims if name in functions.CORRELATED else dims)]
+
+
 def run(dims: tuple[int, ...] = (10, 30), evaluations: int = 20000, chains: int = 64, seeds: int = 16,
-        names: tuple[str, ...] = tuple(functions.BENCHMARKS), report=print) -> list[dict]:
+        names: tuple[str, ...] = tuple(functions.ALL), correlated_dims: tuple[int, ...] = (30,),
+        report=print) -> list[dict]:
     """Every method on every function and dimension; prints the table and returns its rows."""
     rows = []
-    for name in names:
-        for dim in dims:
-            report(f"{name}, {dim} dimensions, {evaluations} evaluations per run ...")
-            for method, (values, seconds) in (
-                    ("sa (ours)", ours(name, dim, evaluations, chains, 0)),
-                    ("sa (paper)", ours(name, dim, evaluations, chains, 0, anneal.PAPER)),
-                    ("dual_annealing", dual_annealing(name, dim, evaluations, seeds)),
-                    ("evosax SA", evosax_annealing(name, dim, evaluations, chains, 0))):
-                rows.append({"function": name, "dim": dim, "method": method, "runs": len(values),
-                             "median": float(np.median(values)), "best": float(np.min(values)),
-                             "worst": float(np.max(values)), "seconds": seconds})
+    for name, dim in pairs(dims, names, correlated_dims):
+        report(f"{name}, {dim} dimensions, {evaluations} evaluations per run ...")
+        for method, (values, seconds) in (
+                ("sa (ours)", ours(name, dim, evaluations, chains, 0)),
+                ("sa (per-chain)", ours(name, dim, evaluations, chains, 0, anneal.PER_CHAIN)),
+                ("sa (paper)", ours(name, dim, evaluations, chains, 0, anneal.PAPER)),
+                ("dual_annealing", dual_annealing(name, dim, evaluations, seeds)),
+                ("evosax SA", evosax_annealing(name, dim, evaluations, chains, 0)),
+                ("CMA-ES", evolution_strategy(name, dim, evaluations, chains, 0, "cmaes")),
+                ("sep-CMA-ES", evolution_strategy(name, dim, evaluations, chains, 0, "sep-cmaes"))):
+            rows.append({"function": name, "dim": dim, "method": method, "runs": len(values),
+                         "median": float(np.median(values)), "best": float(np.min(values)),
+                         "worst": float(np.max(values)), "seconds": seconds})
     report(format_table(rows, COLUMNS))
     return rows

@@ -33,10 +33,16 @@ shifts do not apply."""
 PAPER_ANNEALING = dataclasses.replace(anneal.PAPER, move_fraction=0.05)
 """The paper's annealer on control tables (``--annealer paper``): Gaussian steps on 5% of the values, each chain on its
 own."""
-DEFAULT_ANNEALING = dataclasses.replace(PAPER_ANNEALING, proposal=TABLE_PROPOSAL, resampling="boltzmann")
-"""The annealer's settings for the spiders, unless a run says otherwise: the paper's cooling and revert, the mixture
-of table kernels with population moves, and the population resampled by its Boltzmann weights every 100 iterations."""
-ANNEALERS = {"default": DEFAULT_ANNEALING, "paper": PAPER_ANNEALING}
+PER_CHAIN_ANNEALING = dataclasses.replace(PAPER_ANNEALING, proposal=TABLE_PROPOSAL, resampling="boltzmann")
+"""The spiders' annealer before population annealing proper (``--annealer per-chain``): the paper's cooling and revert
+per chain, the mixture of table kernels with population moves, and the chains resampled by the Boltzmann weights of
+their mean cooling every 100 iterations."""
+DEFAULT_ANNEALING = dataclasses.replace(PAPER_ANNEALING, proposal=TABLE_PROPOSAL, schedule="population",
+                                        sweeps_per_temperature=50, target_ess=0.95)
+"""The annealer's settings for the spiders, unless a run says otherwise: population annealing (a setting's chains
+share one temperature, lowered every 50 iterations as far as an effective sample size of 95% allows, then resampled),
+with the mixture of table kernels and population moves (docs/baselines.md measures the choice)."""
+ANNEALERS = {"default": DEFAULT_ANNEALING, "per-chain": PER_CHAIN_ANNEALING, "paper": PAPER_ANNEALING}
 """The annealer presets of ``--annealer``."""
 
 

@@ -30,7 +30,7 @@ Boltzmann distribution inside the box with no correction:
   each value on its own would not be). A phase shift is a permutation drawn with its inverse's
   probability.
 
-* ``de`` (differential evolution, ter Braak 2006, DE-MC): the only *population* kernel. It
+* ``de`` (differential evolution, ter Braak 2006, DE-MC): a *population* kernel. It
   steps along the difference ``x_a - x_b`` of two other chains of the chain's group (the
   annealer draws them; ``difference`` below), restricted to the coordinates moved with
   probability ``move_fraction`` (one at least; DREAM's crossover), with a length of
@@ -42,6 +42,16 @@ Boltzmann distribution inside the box with no correction:
   landscape's scales and the directions along which the good solutions lie. (The annealer keeps
   the product of the chains' Boltzmann distributions exact by letting only one half of a group
   use it at a time, its partners drawn from the other half, which then makes no population move.)
+* ``de-whole``: ``de`` without the crossover, every coordinate along the whole difference
+  (``m = D``): the same for any rotation of the coordinates, so it follows a valley that runs
+  diagonally (a population kernel too).
+* ``covariance`` (adaptive Metropolis, Haario et al. 2001, with the population's covariance as
+  adaptive SMC samplers learn it, Jasra et al. 2011): a Gaussian step whose covariance the
+  annealer learns from the chains of the group every ``covariance_interval`` iterations and
+  holds fixed in between (``direction`` below: the annealer draws it), of length
+  ``2.38 / sqrt(D)`` times the square root of the chain's temperature over the group's at the
+  estimate, reflected along its line into the box. The covariance does not depend on the chain's
+  solution, so the move is symmetric; any chain may draw it at any iteration.
 """
 
 from __future__ import annotations
@@ -57,18 +67,23 @@ import numpy as np
 from spider_mjx.legs import N_LEGS, TETRAPOD_A, TETRAPOD_B
 
 Kernel = Callable[..., jax.Array]
-"""``(key, x (D,), scale (), low (D,), high (D,)) -> x' (D,)``; a population kernel takes ``difference`` (D,) after."""
+"""``(key, x (D,), scale (), low (D,), high (D,)) -> x' (D,)``; a population kernel takes ``difference`` (D,) after,
+a learned one its drawn step ``direction`` (D,)."""
 GROUPS = ("", "mirror-", "tetrapod-")
 MOVES = ("function", "bump", "shift")
 TABLE_KERNELS = tuple(group + move for group in GROUPS for move in MOVES)
-POPULATION_KERNELS = ("de",)
+POPULATION_KERNELS = ("de", "de-whole")
 """Kernels that move along the difference of two other chains of the group."""
-NAMES = ("values",) + TABLE_KERNELS + POPULATION_KERNELS
+LEARNED_KERNELS = ("covariance",)
+"""Kernels that step with the covariance the annealer learns from the group."""
+NAMES = ("values",) + TABLE_KERNELS + POPULATION_KERNELS + LEARNED_KERNELS
 """Every kernel name a mixture may use."""
 JUMP_PROBABILITY = 0.1
 """de: the share of its steps that are one whole difference long (ter Braak's jumps between modes)."""
 JITTER = 0.1
 """de: the relative spread of its step length."""
+COVARIANCE_FLOOR = 0.01
+"""covariance: the learned covariance's diagonal floor, a share of each coordinate's variance in the group."""
 MAX_SCALE = {"shift": 0.5}
 """The largest scale of a move (a phase shift: half a cycle); the others: the whole box."""
 
@@ -92,6 +107,11 @@ class Mixture:
     def population(self) -> np.ndarray:
         """(kernels,) bool: which kernels move along the differences of other chains."""
         return np.array([n in POPULATION_KERNELS for n in self.names])
+
+    @property
+    def learned(self) -> np.ndarray:
+        """(kernels,) bool: which kernels step with the group's learned covariance."""
+        return np.array([n in LEARNED_KERNELS for n in self.names])
 
     def max_scales(self) -> np.ndarray:
         """(kernels,) the largest scale of each kernel."""
@@ -134,7 +154,7 @@ def parse_mixture(spec: str) -> Mixture:
 
 def check_table(name: str, table_shape: tuple[int, int] | None) -> None:
     """Refuse (one sentence) the table kernel ``name`` on solutions of ``table_shape`` (None: not a table)."""
-    if name in ("values",) + POPULATION_KERNELS:
+    if name in ("values",) + POPULATION_KERNELS + LEARNED_KERNELS:
         return
     if table_shape is None:
         raise ValueError(f"proposal kernel {name!r} needs the solution's table shape (table_shape = (functions, "
@@ -215,6 +235,58 @@ def differential_kernel(move_fraction: float) -> Kernel:
     return kernel
 
 
+def learned_kernel() -> Kernel:
+    """The ``covariance`` kernel: the step ``direction`` the annealer drew from the group's learned covariance (already
+    of its length), reflected along its line into the box."""
+
+    def kernel(key, x, scale, low, high, direction):
+        t_low, t_high = line_segment(x, direction, low, high)
+        t = jnp.where(jnp.isfinite(t_high), reflect(jnp.ones((), x.dtype), t_low, t_high), 0.0)
+        return jnp.clip(x + t * direction, low, high)
+
+    return kernel
+
+
+def learn_covariance(x: jax.Array, groups: int) -> tuple[jax.Array, jax.Array]:
+    """(factor F (groups, D, k), diagonal (groups, D)) of the ``groups`` groups of consecutive rows of ``x`` (chains,
+    D): the covariance of each group's solutions as ``F F^T`` (its centred solutions over sqrt(size - 1), k = size,
+    where the group has no more chains than coordinates; else the Cholesky factor of the covariance, k = D), and the
+    standard deviations of a diagonal floor of ``COVARIANCE_FLOOR`` of each coordinate's variance, so that a direction
+    the group has lost is still searched."""
+    chains, dim = x.shape
+    size = chains // groups
+    grouped = x.reshape(groups, size, dim)
+    centred = grouped - jnp.mean(grouped, axis=1, keepdims=True)
+    denominator = max(size - 1, 1)
+    variance = jnp.sum(centred**2, axis=1) / denominator
+    if size <= dim:
+        factor = jnp.swapaxes(centred, 1, 2) / math.sqrt(denominator)
+    else:
+        covariance = jnp.einsum("gnd,gne->gde", centred, centred) / denominator
+        jitter = 1e-6 * jnp.mean(variance, axis=1) + 1e-30
+        factor = jnp.linalg.cholesky(covariance + jitter[:, None, None] * jnp.eye(dim, dtype=x.dtype))
+        factor = jnp.where(jnp.isfinite(factor), factor, 0.0)
+    return factor, jnp.sqrt(COVARIANCE_FLOOR * variance)
+
+
+def covariance_steps(keys: jax.Array, factor: jax.Array, diagonal: jax.Array, length: jax.Array) -> jax.Array:
+    """(chains, D) each chain's draw ``length * (F z + diagonal * z')`` (z, z' standard normal, from the chain's own
+    key) from its group's learned covariance (``learn_covariance``; ``length`` (chains,)), computed group by group
+    as one matrix product each."""
+    groups, dim, rank = factor.shape
+    chains = keys.shape[0]
+
+    def normals(key):
+        k_rank, k_diagonal = jax.random.split(jax.random.fold_in(key, 3))
+        return jax.random.normal(k_rank, (rank,)), jax.random.normal(k_diagonal, (dim,))
+
+    z, z_diagonal = jax.vmap(normals)(keys)
+    size = chains // groups
+    steps = jnp.einsum("gdk,gnk->gnd", factor, z.reshape(groups, size, rank)).reshape(chains, dim)
+    steps = steps + jnp.repeat(diagonal, size, axis=0) * z_diagonal
+    return steps * length[:, None]
+
+
 def table_kernel(name: str, table_shape: tuple[int, int]) -> Kernel:
     """The kernel ``name`` (one of ``TABLE_KERNELS``) on solutions that are flat tables of ``table_shape``."""
     check_table(name, table_shape)
@@ -267,6 +339,10 @@ def kernels(mixture: Mixture, table_shape: tuple[int, int] | None, move_fraction
             return values_kernel(move_fraction, tails)
         if name == "de":
             return differential_kernel(move_fraction)
+        if name == "de-whole":
+            return differential_kernel(1.0)
+        if name == "covariance":
+            return learned_kernel()
         return table_kernel(name, table_shape)
 
     return tuple(one(name) for name in mixture.names)

@@ -49,7 +49,7 @@ def test_downhill_always_accepted():
 
 
 def test_cooling_is_t0_times_factor_to_the_annealing_steps():
-    cfg = AnnealConfig(low=0.0, high=1.0, initial_temperature=2.0, iterations=137, chunk_size=50)
+    cfg = AnnealConfig(low=0.0, high=1.0, initial_temperature=2.0, iterations=137, chunk_size=50, schedule="accepts")
     # Equal energies are always accepted, so every proposal counts towards cooling.
     result = anneal.run(constant(1.0), jnp.full((4, 2), 0.5), key=0, config=cfg)
     steps = np.asarray(result.state.annealing_steps)
@@ -60,7 +60,7 @@ def test_cooling_is_t0_times_factor_to_the_annealing_steps():
 
 def test_per_chain_cooling_and_initial_temperature():
     cfg = AnnealConfig(low=0.0, high=1.0, initial_temperature=(1.0, 2.0, 4.0), cooling_factor=(0.9, 0.95, 1.0),
-                       iterations=40, chunk_size=40)
+                       iterations=40, chunk_size=40, schedule="accepts")
     result = anneal.run(constant(0.0), jnp.full((3, 2), 0.5), key=0, config=cfg)
     np.testing.assert_allclose(np.asarray(result.state.temperature), [0.9**4, 2 * 0.95**4, 4.0], rtol=1e-6)
     with pytest.raises(ValueError, match="cooling_factor gives 3 values for 4 chains"):
@@ -69,7 +69,8 @@ def test_per_chain_cooling_and_initial_temperature():
 
 def _accept_then_reject(n_rejections, window, ratio):
     """Accept twice (x0 -> x1 -> x2), then reject n times; return (state, x1, x2)."""
-    cfg = AnnealConfig(low=-1.0, high=1.0, initial_temperature=1.0, rejection_window=window, rejection_ratio=ratio)
+    cfg = AnnealConfig(low=-1.0, high=1.0, initial_temperature=1.0, rejection_window=window, rejection_ratio=ratio,
+                       schedule="accepts")
     state = anneal.init(constant(0.0), jnp.zeros((3, 4)), key=jax.random.key(1), config=cfg)
     state, _ = anneal.step(state, constant(-1.0), cfg)
     x1 = state.x
@@ -116,7 +117,7 @@ def test_flat_energy_samples_the_box_uniformly_without_boundary_pileup():
 def test_fixed_temperature_samples_the_boltzmann_distribution():
     chains, temperature, bound = 4096, 1.0, 3.0
     cfg = AnnealConfig(low=-bound, high=bound, initial_temperature=temperature, cooling_factor=1.0,
-                       rejection_ratio=1.0, iterations=400, chunk_size=400)
+                       rejection_ratio=1.0, iterations=400, chunk_size=400, schedule="accepts")
     x0 = jax.random.uniform(jax.random.key(0), (chains, 1), minval=-bound, maxval=bound)
     result = anneal.run(lambda x: 0.5 * jnp.sum(x**2, axis=1), x0, key=7, config=cfg)
     x2 = np.asarray(result.x[:, 0]) ** 2
@@ -134,7 +135,8 @@ def test_nan_region_never_accepted_and_other_chains_untouched():
         return jnp.where(params["bad"], jnp.nan, functions.rastrigin(x))
 
     # Each chain on its own (no population moves, whose partners would see the poisoned chains' solutions).
-    cfg = AnnealConfig(low=-5.12, high=5.12, iterations=300, chunk_size=100, initial_temperature=5.0, proposal="values")
+    cfg = AnnealConfig(low=-5.12, high=5.12, iterations=300, chunk_size=100, initial_temperature=5.0, proposal="values",
+                       schedule="accepts")
     x0 = jax.random.uniform(jax.random.key(2), (chains, 2), minval=-5, maxval=5)
     clean = anneal.run(lambda x, p: functions.rastrigin(x), x0, key=9, config=cfg, chain_params={"bad": bad})
     dirty = anneal.run(poisoned, x0, key=9, config=cfg, chain_params={"bad": bad})

@@ -4,6 +4,7 @@ import dataclasses
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 
 from spider_mjx import cli, models, objective
 
+ROOT = Path(__file__).resolve().parents[1]
 
 def run_cli(*args):
     return subprocess.run([sys.executable, "-m", "spider_mjx.cli", *args], capture_output=True, text=True, timeout=300)
@@ -65,6 +67,12 @@ def test_bad_flag_exits_2_without_traceback():
         (["--final-acceptance", "1"], "--final-acceptance must lie in (0, 1)"),
         (["--annealer", "fast"], "invalid choice 'fast' for argument '--annealer'"),
         (["--proposal", "de"], "--proposal 'de' has only population kernels"),
+        (["--target-ess", "1.5"], "--target-ess must lie in (0, 1)"),
+        (["--sweeps-per-temperature", "0"], "--sweeps-per-temperature must be a positive integer"),
+        (["--covariance-interval", "-1"], "--covariance-interval must be a positive integer"),
+        (["--schedule", "population", "--resampling", "boltzmann"],
+         "--schedule population resamples at every temperature step: --resampling must be off"),
+        (["--schedule", "quench"], "invalid choice 'quench' for argument '--schedule'"),
         (["--proposal", "bump:0.5,values:0.5", "--controls", "fourier:3"],
          "--controls fourier:3 searches other coordinates"),
     ],
@@ -104,6 +112,11 @@ def test_main_job_writes_a_run_directory_and_replays(tmp_path, capsys):
     # Replaying the saved best controls reproduces the saved terms.
     capsys.readouterr()
     assert cli.main(["replay", str(out)]) == 0
+    # The curves script draws the run's best energy against evaluations and wall time.
+    curves = subprocess.run([sys.executable, str(ROOT / "experiments" / "run_curves.py"), f"tiny={out}", "--figure",
+                             str(tmp_path / "curves.png")], capture_output=True, text=True, timeout=300)
+    assert curves.returncode == 0, curves.stderr[-2000:]
+    assert "tiny: 1 runs, final best E" in curves.stdout and (tmp_path / "curves.png").stat().st_size > 0
     printed = capsys.readouterr().out
     vx = float(next(line for line in printed.splitlines() if "forward_velocity_m_per_s" in line).split(":")[1])
     np.testing.assert_allclose(vx, summary["forward_velocity_m_per_s"], rtol=1e-4, atol=1e-6)

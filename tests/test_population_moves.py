@@ -1,6 +1,7 @@
 """The annealer's population: moves along the differences of a group's chains, resampling by Boltzmann weight, and
 the acceptance-path schedule. Each keeps every chain's Metropolis rule; these tests check the distributions kept."""
 
+import dataclasses
 import math
 
 import jax
@@ -16,18 +17,24 @@ from test_anneal import constant, leaves_equal
 
 def fixed_temperature(**settings):
     """A config whose chains never cool or revert: they sample exp(-E / T0)."""
-    return AnnealConfig(**{"initial_temperature": 1.0, "cooling_factor": 1.0, "rejection_ratio": 1.0, **settings})
+    return AnnealConfig(**{"initial_temperature": 1.0, "cooling_factor": 1.0, "rejection_ratio": 1.0,
+                           "schedule": "accepts", **settings})
 
 
-@pytest.mark.parametrize("proposal", ["de:0.9,values:0.1", "de:0.5,values:0.5"])
+LEARNED_MIXTURES = ["covariance:0.8,values:0.2", "de-whole:0.8,values:0.2"]
+"""Mixtures of the kernels that learn from the group (a step with its covariance, along a whole difference)."""
+
+
+@pytest.mark.parametrize("proposal", ["de:0.9,values:0.1", "de:0.5,values:0.5", *LEARNED_MIXTURES])
 def test_population_moves_keep_the_uniform_distribution_of_the_box(proposal):
     """On a flat energy every proposal is accepted; a move clipped into the box, or reflected coordinate by coordinate
-    instead of along its line, would pile values onto the bounds or off them. 65,536 values (chains move along each
+    instead of along its line, would pile values onto the bounds or off them (the learned covariance is refreshed
+    every 25 iterations). 65,536 values (chains move along each
     other's differences, so they are not independent draws): a bin's 5% tolerance is over 4 of its binomial standard
     deviations."""
     x0 = jax.random.uniform(jax.random.key(0), (4096, 16))
     cfg = fixed_temperature(low=0.0, high=1.0, proposal=proposal, move_fraction=0.5, step_tails="gaussian",
-                            step_size=0.05, iterations=300, chunk_size=300, group_size=256)
+                            step_size=0.05, iterations=300, chunk_size=300, group_size=256, covariance_interval=25)
     x = np.asarray(anneal.run(constant(0.0), x0, key=3, config=cfg).x)
     assert x.min() >= 0.0 and x.max() <= 1.0
     counts, _ = np.histogram(x, bins=10, range=(0, 1))
@@ -113,7 +120,7 @@ def test_resampling_draws_each_chain_s_source_in_proportion_to_its_boltzmann_wei
 
     cfg = AnnealConfig(low=0.0, high=4.0, initial_temperature=1.0, cooling_factor=0.5, accepts_per_temperature=1,
                        proposal=((stay, 1.0),), resampling="boltzmann", resample_interval=1, iterations=1,
-                       group_size=1024)
+                       group_size=1024, schedule="accepts")
     result = anneal.run(lambda x: x[:, 0], energy_of, key=4, config=cfg)
     counts = np.bincount(np.asarray(result.x[:, 0]).astype(int), minlength=4)
     weights = np.exp(-np.arange(4.0))
@@ -126,9 +133,9 @@ def test_resampling_draws_each_chain_s_source_in_proportion_to_its_boltzmann_wei
 @pytest.mark.production_compiler
 def test_resampling_and_population_moves_do_not_depend_on_chunks_or_interruption():
     def config(**settings):
-        return AnnealConfig(**{"low": -5.12, "high": 5.12, "iterations": 120, "chunk_size": 40, "group_size": 8,
-                               "initial_temperature": 1.0, "resampling": "boltzmann", "resample_interval": 10,
-                               **settings})
+        return dataclasses.replace(anneal.PER_CHAIN, **{
+            "low": -5.12, "high": 5.12, "iterations": 120, "chunk_size": 40, "group_size": 8, "initial_temperature": 1.0,
+            "resampling": "boltzmann", "resample_interval": 10, **settings})
 
     x0 = jax.random.uniform(jax.random.key(4), (16, 3), minval=-5, maxval=5)
     a = anneal.run(functions.rastrigin, x0, key=11, config=config())
@@ -166,11 +173,17 @@ def test_the_acceptance_schedule_holds_each_chain_on_its_target_path():
     [
         ({"resampling": "systematic"}, "resampling must be off or boltzmann"),
         ({"resample_interval": 0}, "resample_interval must be a positive integer"),
-        ({"schedule": "linear"}, "schedule must be accepts or acceptance"),
+        ({"schedule": "linear"}, "schedule must be accepts, acceptance or population"),
         ({"final_acceptance": 1.5}, "final_acceptance must lie in (0, 1)"),
         ({"final_acceptance": float("nan")}, "final_acceptance must be a number"),
         ({"schedule_rate": 0.0}, "schedule_rate must lie in (0, 1]"),
         ({"proposal": "de"}, "has only population kernels"),
+        ({"proposal": "de-whole"}, "has only population kernels"),
+        ({"schedule": "population", "resampling": "boltzmann"}, "`resampling` must be off"),
+        ({"target_ess": 1.0}, "target_ess must lie in (0, 1)"),
+        ({"target_ess": float("nan")}, "target_ess must be a number"),
+        ({"sweeps_per_temperature": 0}, "sweeps_per_temperature must be a positive integer"),
+        ({"covariance_interval": -3}, "covariance_interval must be a positive integer"),
     ],
 )
 def test_bad_population_settings_are_one_sentence(settings, said):

@@ -1,5 +1,6 @@
 """The annealer's proposal kernels, adapted step sizes and restarts from the population; the Fourier controls."""
 
+import dataclasses
 import math
 
 import jax
@@ -13,7 +14,8 @@ from spider_mjx.anneal import AnnealConfig
 from test_anneal import constant, leaves_equal, paper
 
 SHAPE = (8, 8)  # a table of 8 functions (one per leg) of 8 values
-SMOOTH_KERNELS = [n for n in proposals.NAMES if not n.endswith("shift")]
+SMOOTH_KERNELS = [n for n in proposals.NAMES if not n.endswith("shift")
+                  and n not in proposals.POPULATION_KERNELS + proposals.LEARNED_KERNELS]
 
 
 def flat_run(name, x0, iterations, **settings):
@@ -23,7 +25,7 @@ def flat_run(name, x0, iterations, **settings):
     return anneal.run(constant(0.0), x0, key=3, config=cfg)
 
 
-@pytest.mark.parametrize("name, tails", [(n, "gaussian") for n in SMOOTH_KERNELS if n != "de"] + [("values", "cauchy")])
+@pytest.mark.parametrize("name, tails", [(n, "gaussian") for n in SMOOTH_KERNELS] + [("values", "cauchy")])
 def test_every_kernel_keeps_the_uniform_distribution_of_the_box(name, tails):
     """A symmetric kernel leaves the uniform distribution of the box unchanged on a flat energy (every proposal is
     accepted); a clipped bump or a bump reflected value by value would pile mass onto the bounds or off them."""
@@ -123,8 +125,8 @@ def test_each_kernel_of_a_mixture_adapts_its_own_scale():
 
 def restart_config(**settings):
     settings = {"iterations": 120, "chunk_size": 40, "initial_temperature": 0.01, **settings}
-    return AnnealConfig(low=-5.12, high=5.12, rejection_window=10, rejection_ratio=0.5, restart="population-best",
-                        group_size=4, **settings)
+    return dataclasses.replace(anneal.PER_CHAIN, low=-5.12, high=5.12, rejection_window=10, rejection_ratio=0.5,
+                               restart="population-best", group_size=4, **settings)
 
 
 def test_population_restart_moves_a_stuck_chain_to_its_group_s_best():

@@ -104,8 +104,10 @@ class Anneal(RunSpec):
     preset: Annotated[str | None, tyro.conf.arg(help=PRESET_HELP)] = None
     weights: Annotated[WeightFlags, tyro.conf.arg(name="")] = WeightFlags()
     annealer: Literal[tuple(population.ANNEALERS)] = "default"
-    """sa: the annealer's settings, the measured best (population moves and resampling, docs/baselines.md) or the
-    paper's (Gaussian steps on 5% of the values, each chain on its own); annealing flags given beside it change them."""
+    """sa: the annealer's settings: the measured best (population annealing with population moves, docs/baselines.md),
+    the former default (per-chain: the paper's cooling per chain, with population moves and Boltzmann resampling) or
+    the paper's (Gaussian steps on 5% of the values, each chain on its own); annealing flags given beside it change
+    them."""
     out: Path = Path("runs/anneal")
     """Run directory to write (refused if it exists and is not empty, unless --overwrite)."""
     overwrite: bool = False
