@@ -147,7 +147,8 @@ def measure(args) -> None:
             # resampling and evolution strategies stay within a replica), all evaluated as one batch.
             population = Population("sweep", model, config, objective.weight_matrix(weights, chains),
                                     [label for label in replicas for _ in range(args.chains)], args.seed, optimizer,
-                                    SweepBlocks(replicas, args.chains), controls, start=args.start or model.default_start)
+                                    SweepBlocks(replicas, args.chains), controls,
+                                    start=args.start or model.default_start)
             run = experiment.Run.start(population, run_dir, options, overwrite=True)
         space = run.population.search_space
 

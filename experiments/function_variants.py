@@ -57,7 +57,8 @@ VARIANTS = {
                                               "covariance_interval": 50},
     "population, target_ess 0.9, 20 sweeps": {**LEARNED, "target_ess": 0.9, "sweeps_per_temperature": 20,
                                               "covariance_interval": 20},
-    "population, target_ess 0.9, covariance:0.8": {**LEARNED, "target_ess": 0.9, "proposal": "covariance:0.8,values:0.2"},
+    "population, target_ess 0.9, covariance:0.8": {**LEARNED, "target_ess": 0.9,
+                                                   "proposal": "covariance:0.8,values:0.2"},
     "population, target_ess 0.9, de-whole": {**LEARNED, "target_ess": 0.9,
                                              "proposal": "covariance:0.6,de-whole:0.2,values:0.2"},
 }

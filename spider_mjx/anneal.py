@@ -69,8 +69,8 @@ The rules, per chain:
   chains' mean T0 at the start); after every ``sweeps_per_temperature`` iterations of Metropolis
   proposals at it, the group's next inverse temperature is the largest whose reweighting
   ``exp(-(beta' - beta) E)`` keeps an effective sample size of ``target_ess`` of the group (bisection,
-  ``spider_mjx.resampling``; T at most halved, never below ``MIN_TEMPERATURE``), and the group is resampled to it systematically
-  (each chain copied floor or ceil of its expected number of times). There are no reverts;
+  ``spider_mjx.resampling``; T at most halved, never below ``MIN_TEMPERATURE``), and the group is
+  resampled to it systematically (each chain copied floor or ceil of its expected number of times). There are no reverts;
   ``annealing_steps`` counts the temperature steps.
 * **Families**: every chain carries the index of the start its solution descends from; resampling
   copies it. Each chunk's summary holds each group's surviving ``families`` and ``family_rho``

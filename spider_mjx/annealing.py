@@ -157,6 +157,9 @@ class AnnealConfig(search.SearchConfig):
             raise ValueError(f"schedule must be accepts, acceptance or population, got {self.schedule!r}.")
         if not 0 < self.target_ess < 1:
             raise ValueError(f"target_ess must lie in (0, 1), got {self.target_ess!r}.")
+        if self.schedule == "population" and np.ndim(self.cooling_factor) == 1:
+            raise ValueError("cooling_factor per chain needs `schedule` accepts: the population schedule cools each "
+                             "group by its effective sample size, not by a factor.")
         if self.schedule == "population" and self.resampling != "off":
             raise ValueError("`schedule` population resamples at every temperature step: `resampling` must be off.")
         if not 0 < self.final_acceptance < 1:

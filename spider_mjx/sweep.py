@@ -28,7 +28,8 @@ A sweep config is TOML::
 
 A setting's keys are the objective weights (``objective.TERMS``: energy, velocity, smoothness, lateral,
 heading, upright, steadiness, righting, flight, support; a missing one is 0) and the per-chain
-annealing settings ``cooling_factor`` and ``initial_temperature``.
+annealing settings ``cooling_factor`` (with ``schedule = "accepts"`` in ``[annealing]``: the population schedule
+cools each setting by its effective sample size) and ``initial_temperature``.
 Every setting gets ``chains_per_setting`` chains of one population, annealed in one run.
 The top keys model, chains_per_setting, seed, controls and start are a ``population.RunSpec`` (``SWEEP_RUN`` gives
 what is left out), ``iterations`` and ``[annealing]`` an ``AnnealConfig`` (over ``population.DEFAULT_ANNEALING``),

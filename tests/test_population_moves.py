@@ -134,8 +134,8 @@ def test_resampling_draws_each_chain_s_source_in_proportion_to_its_boltzmann_wei
 def test_resampling_and_population_moves_do_not_depend_on_chunks_or_interruption():
     def config(**settings):
         return dataclasses.replace(anneal.PER_CHAIN, **{
-            "low": -5.12, "high": 5.12, "iterations": 120, "chunk_size": 40, "group_size": 8, "initial_temperature": 1.0,
-            "resampling": "boltzmann", "resample_interval": 10, **settings})
+            "low": -5.12, "high": 5.12, "iterations": 120, "chunk_size": 40, "group_size": 8,
+            "initial_temperature": 1.0, "resampling": "boltzmann", "resample_interval": 10, **settings})
 
     x0 = jax.random.uniform(jax.random.key(4), (16, 3), minval=-5, maxval=5)
     a = anneal.run(functions.rastrigin, x0, key=11, config=config())
@@ -184,6 +184,7 @@ def test_the_acceptance_schedule_holds_each_chain_on_its_target_path():
         ({"target_ess": float("nan")}, "target_ess must be a number"),
         ({"sweeps_per_temperature": 0}, "sweeps_per_temperature must be a positive integer"),
         ({"covariance_interval": -3}, "covariance_interval must be a positive integer"),
+        ({"schedule": "population", "cooling_factor": (0.9, 0.95)}, "cooling_factor per chain needs `schedule` accepts"),
     ],
 )
 def test_bad_population_settings_are_one_sentence(settings, said):

@@ -23,6 +23,7 @@ duration_s = 0.2
 warmup_s = 0.0
 [annealing]
 chunk_size = 2
+schedule = "accepts"
 [grid]
 energy = [0.0, 1.0]
 velocity = [1.0, 10.0]
