@@ -13,10 +13,15 @@ from pathlib import Path
 from spider_mjx import anneal, cli, evolution, functions
 assert len(jax.devices()) == DEVICES, jax.devices()
 out, results = Path(sys.argv[1]), {}
-cfg = anneal.AnnealConfig(low=-5.12, high=5.12, iterations=60, chunk_size=20, resampling="boltzmann", resample_interval=7)
+cfg = anneal.AnnealConfig(low=-5.12, high=5.12, iterations=60, chunk_size=20, resampling="boltzmann", resample_interval=7,
+                          schedule="accepts", proposal="de:0.5,values:0.5")
 x0 = jax.random.uniform(jax.random.key(4), (8, 3), minval=-5, maxval=5)
 r = anneal.run(functions.rastrigin, x0, key=11, config=cfg)
 results.update(rastrigin_x=r.state.x, rastrigin_best=r.best_energy)
+cfg = anneal.AnnealConfig(low=-5.12, high=5.12, iterations=60, chunk_size=20, sweeps_per_temperature=10,
+                          covariance_interval=10)  # population annealing with the learned covariance
+r = anneal.run(functions.rastrigin, x0, key=11, config=cfg)
+results.update(learned_x=r.state.x, learned_best=r.best_energy, learned_factor=r.state.learned_factor)
 for algorithm in ("cmaes", "sep-cmaes", "openes"):
     es = evolution.run(functions.rastrigin, x0, key=11, config=evolution.EvolutionConfig(
         low=-5.12, high=5.12, iterations=30, chunk_size=10, algorithm=algorithm, population_size=4))
@@ -71,8 +76,9 @@ def run_with_devices(devices, tmp_path):
 
 @pytest.mark.slow
 def test_two_and_four_devices_give_the_bits_of_one(tmp_path):
-    # The annealer (with a group's resampling), the three evolution strategies, and the point-mass spider's anneal,
-    # baseline and sweep through the command line: the same best controls and energies, bit for bit.
+    # The annealer (per chain with a group's resampling, and population annealing with the learned covariance), the
+    # three evolution strategies, and the point-mass spider's anneal, baseline and sweep through the command line: the
+    # same best controls and energies, bit for bit.
     one = run_with_devices(1, tmp_path)
     assert str(one["message"]) == "accepted"
     for devices in (2, 4):
