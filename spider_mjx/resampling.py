@@ -24,8 +24,8 @@ MAX_TEMPERATURE_DROP = 0.5
 """The most one step of ``next_beta`` lowers the temperature (T' >= 0.5 T), where the energies alone would allow more
 (a group of equal energies)."""
 BISECTIONS = 40
-"""Halvings of ``next_beta``'s bracket: its step is within 2^-40 of the bracket (MAX_TEMPERATURE_DROP's) of the
-largest that keeps the target."""
+"""Halvings of ``next_beta``'s bracket: the step it finds is within 2^-40 of the bracket's width below the largest
+that keeps the target."""
 
 
 def _gaps(energy: Array) -> tuple[Array, Array]:
