@@ -261,8 +261,10 @@ def initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
     chains = x0.shape[0]
     chain_keys = jax.random.split(key, chains)
     step_scale = jnp.full((chains, len(config.mixture.names)), config.step_size, jnp.float32)
+    factor, diagonal, _ = _learn_covariance(x0, jnp.ones(chains, x0.dtype), config)
     if config.initial_temperature is None:
-        energy, aux, t0 = _evaluate_with_auto_temperature(energy_fn, x0, chain_keys, step_scale, config, chain_params)
+        energy, aux, t0 = _evaluate_with_auto_temperature(energy_fn, x0, chain_keys, step_scale, config, chain_params,
+                                                          (factor, diagonal, jnp.ones(chains, x0.dtype)))
     else:
         energy, aux = search.evaluate(energy_fn, x0, chain_params)
         t0 = config.per_chain("initial_temperature", chains)
@@ -270,7 +272,7 @@ def initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
         t0 = _group_mean(t0, config)
     evaluations = jnp.full((chains,), config.initial_evaluations, jnp.int32)
     zeros = jnp.zeros((chains,), jnp.int32)
-    factor, diagonal, learned_temperature = _learn_covariance(x0, t0, config)
+    learned_temperature = jnp.mean(t0.reshape(_groups(chains, config)), axis=1)  # x0's covariance is of T0
     return AnnealState(
         key=chain_keys, iteration=jnp.zeros((), jnp.int32),
         x=x0, energy=energy, aux=aux,
@@ -284,14 +286,12 @@ def initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
     )
 
 
-def _evaluate_with_auto_temperature(energy_fn, x0, chain_keys, step_scale, config, chain_params):
-    """x0's energy and aux, and T0 from ``auto_temperature_rounds`` proposals from x0.
+def _evaluate_with_auto_temperature(energy_fn, x0, chain_keys, step_scale, config, chain_params, learned):
+    """x0's energy and aux, and T0 from ``auto_temperature_rounds`` proposals from x0 (``learned``: x0's covariance,
+    every chain at the temperature of its estimate).
 
     x0 is round 0 of the same loop as the proposals, so the energy function (the physics) is compiled once.
     """
-    factor, diagonal, _ = _learn_covariance(x0, jnp.ones(x0.shape[0], x0.dtype), config)
-    learned = (factor, diagonal, jnp.ones(x0.shape[0], x0.dtype))
-
     def evaluate_round(r):
         # Round r >= 1 proposes with iteration index -r: negative indices keep these streams apart from the
         # annealing iterations. Round 0's proposal is discarded (x0 is evaluated instead).

@@ -390,8 +390,8 @@ class Run:
             "device": str(jax.devices()[0]),
             "versions": versions(),
         }
-        if population.optimizer == "sa":
-            summary["families"] = setting_families(np.asarray(result.state.family), population.chains_per_setting)
+        if "families" in history:  # an optimizer that counts them (the annealer): each setting's at the last chunk
+            summary["families"] = [int(history["families"][-1][chains[0]]) for chains in population.setting_chains()]
         if validated:
             summary["validation"] = validated
         coefficients = {} if self.space.searches_table else {"coefficients": searched}
@@ -438,11 +438,6 @@ class Run:
 
 COLLAPSED_SHARE = 1 / 8
 """A setting whose chains descend from at most this share of its starts has collapsed onto few families."""
-
-
-def setting_families(family: np.ndarray, chains_per_setting: int) -> list[int]:
-    """How many of each setting's starting chains still have descendants (resampling copies a chain's family)."""
-    return [int(np.unique(block).size) for block in family.reshape(-1, chains_per_setting)]
 
 
 def families_sentence(families: list[int], chains_per_setting: int, setting_chains, labels) -> str:

@@ -35,17 +35,23 @@ def _gaps(energy: Array) -> tuple[Array, Array]:
     return finite, jnp.where(finite, energy - jnp.where(jnp.isfinite(lowest), lowest, 0.0), 0.0)
 
 
-def _weights(finite: Array, gap: Array, beta_change: Array) -> Array:
-    """(groups, size) the reweighting exp(-beta_change * gap), largest 1; every chain alike where none is finite."""
+def _log_weights(energy: Array, beta_change: Array) -> Array:
+    """(groups, size) the log-reweighting -beta_change * (E - the group's lowest E) of ``energy`` (groups, size),
+    -inf where not finite; 0 for every chain of a group of none finite."""
+    finite, gap = _gaps(energy)
     log_w = jnp.where(finite, -beta_change[:, None] * gap, -jnp.inf)
-    log_w = jnp.where(jnp.any(finite, axis=1, keepdims=True), log_w, 0.0)
+    return jnp.where(jnp.any(finite, axis=1, keepdims=True), log_w, 0.0)
+
+
+def _weights(energy: Array, beta_change: Array) -> Array:
+    """(groups, size) the reweighting ``exp(_log_weights)``, its largest 1."""
+    log_w = _log_weights(energy, beta_change)
     return jnp.exp(log_w - jnp.max(log_w, axis=1, keepdims=True))
 
 
 def effective_fraction(energy: Array, beta_change: Array) -> Array:
     """(groups,) the effective sample size over the group's size of the reweighting by ``exp(-beta_change E)``."""
-    finite, gap = _gaps(energy)
-    w = _weights(finite, gap, beta_change)
+    w = _weights(energy, beta_change)
     return jnp.sum(w, axis=1) ** 2 / jnp.sum(w**2, axis=1) / energy.shape[1]
 
 
@@ -71,8 +77,7 @@ def systematic_sources(keys: Array, energy: Array, beta_change: Array, size: int
     the weights ``exp(-beta_change * E)`` (``beta_change`` (groups,)), its one uniform draw from its first chain's
     key; chain ``j`` of a group takes the group's ``j``-th copy, so copies of a chain are neighbours."""
     groups = energy.shape[0] // size
-    finite, gap = _gaps(energy.reshape(groups, size))
-    w = _weights(finite, gap, beta_change)
+    w = _weights(energy.reshape(groups, size), beta_change)
     cumulative = jnp.cumsum(w / jnp.sum(w, axis=1, keepdims=True), axis=1)
     start = jax.vmap(lambda k: jax.random.uniform(jax.random.fold_in(k, 4)))(keys.reshape(groups, size)[:, 0])
     points = (start[:, None] + jnp.arange(size)) / size
@@ -88,10 +93,7 @@ def boltzmann_sources(keys: Array, energy: Array, beta_change: Array, size: int)
     for one group of 16,384 chains.
     """
     groups = energy.shape[0] // size
-    grouped = energy.reshape(groups, size)
-    lowest = jnp.min(jnp.where(jnp.isfinite(grouped), grouped, jnp.inf), axis=1, keepdims=True)
-    log_w = jnp.where(jnp.isfinite(grouped), -beta_change.reshape(groups, size)[:, :1] * (grouped - lowest), -jnp.inf)
-    log_w = jnp.where(jnp.isfinite(lowest), log_w, 0.0)  # a group of no finite energy: every chain alike
+    log_w = _log_weights(energy.reshape(groups, size), beta_change.reshape(groups, size)[:, 0])
     log_w = jnp.repeat(log_w, size, axis=0)  # (chains, size): each chain's weights over its group
     local = jax.vmap(lambda k, w: jax.random.categorical(jax.random.fold_in(k, 2), w))(keys, log_w)
     return local + (jnp.arange(energy.shape[0]) // size) * size
