@@ -292,9 +292,13 @@ class Study:
 
     def righting(self, result: dict, case: Case) -> dict:
         """Righting figures of every chain's best table of a finished run, over the scored window and over
-        validate_s (re-simulated from its best_controls.npz)."""
+        validate_s (re-simulated from its best_controls.npz); how many of the validation's starts (the nominal and
+        ``validation.PERTURBATIONS``) the lowest-energy table rights from within the scored window in the reference
+        simulator (MuJoCo C); and how far the case's robot departs from the paper's (``RigidConfig.morphology``: each
+        changed setting, and the largest relative change)."""
         model = self.config.model_for(case, self.backend)
-        tables = np.load(self.out / result["name"] / "best_controls.npz")["controls"]
+        saved = np.load(self.out / result["name"] / "best_controls.npz")
+        tables = saved["controls"]
         scored = {k: np.asarray(v) for k, v in model.evaluate(tables).items()}
         long = models.variant(model, duration_s=self.validation.validate_s)
         validated = {k: np.asarray(v) for k, v in long.evaluate(tables).items()}
@@ -307,8 +311,18 @@ class Study:
                     "stays_upright_fraction": float((righted & (terms["upright_after"] >= 0.99)).mean()),
                     "most_upright": float(terms["highest_up"].max())}
 
+        reference = models.variant(model, **model.reference_simulator)
+        best = tables[int(np.argmin(saved["best_energy"]))][None]
+        starts = [reference] + [models.variant(reference, **settings) for _, settings in validation.PERTURBATIONS]
+        righted_starts = sum(bool(start.evaluate(best)["righting_time"][0] < model.config.duration_s)
+                             for start in starts)
+        morphology = model.config.morphology
+        paper = {name: getattr(type(model.config), name) for name in morphology}
         return {"scored": figures(scored, model.config.duration_s),
                 "validated": figures(validated, self.validation.validate_s),
+                "starts_righted": righted_starts, "starts": len(starts),
+                "departure": ", ".join(f"{name} {value:g}" for name, value in morphology.items()) or "none",
+                "largest_change": max((abs(value / paper[name] - 1) for name, value in morphology.items()), default=0.0),
                 "highest_up": scored["highest_up"].tolist()}
 
     def validated_elsewhere(self, source: dict, model) -> dict:

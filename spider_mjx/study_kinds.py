@@ -87,9 +87,10 @@ class DamageStudy(StudyKind):
 
 
 class RightingStudy(StudyKind):
-    """One run per start pose with the ``righting`` objective; per run the share of chains whose best table rights
-    the body within the scored window, their median time to right, the share that stays upright afterwards, and the
-    same over ``validate_s``."""
+    """One run per case (a start pose, and any morphology of the robot) with the ``righting`` objective; per run the
+    share of chains whose best table rights the body within the scored window, their median time to right, the share
+    that stays upright afterwards, the same over ``validate_s``, from how many of the validation's four starts the
+    best table rights in MuJoCo C, and how far the robot departs from the paper's."""
 
     name = "righting"
     case_keys = frozenset({"start_pose", "start_pose_seed"})
@@ -102,6 +103,8 @@ class RightingStudy(StudyKind):
                Column("most_upright", "most upright", "{:.2f}"),
                Column("validated_righted_fraction", "righted (validated)", "{:.2f}"),
                Column("validated_stays_upright_fraction", "stays upright (validated)", "{:.2f}"),
+               Column("starts_righted", "best: starts righted in MuJoCo C (of 4)", "{:d}"),
+               Column("departure", "robot"), Column("largest_change", "largest change", "{:.0%}"),
                Column("wall_time_s", "wall s", "{:.0f}")]
 
     def runs(self, study) -> tuple[list[dict], list[dict]]:
@@ -112,6 +115,7 @@ class RightingStudy(StudyKind):
             r = result["righting"] = study.righting(result, case)
             rows.append({"case": case.name, "chains": study.config.run.chains, **r["scored"],
                          **{f"validated_{k}": v for k, v in r["validated"].items()},
+                         **{k: r[k] for k in ("starts_righted", "departure", "largest_change")},
                          "wall_time_s": result["summary"]["wall_time_s"]})
         return results, rows
 

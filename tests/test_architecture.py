@@ -250,6 +250,8 @@ SHARED_NAMES = {
     "posture": "a model's capability (Capabilities) and the rigid spider's setting that uses it",
     "overwrite": "a flag of several commands, each command's own",
     "smoke": "a flag of several commands, each command's own",
+    "femur_m": "each spider's own segment: the point-mass and the rigid robot's femurs happen to be as long",
+    "tibia_m": "each spider's own segment: the point-mass and the rigid robot's tibiae happen to be as long",
 }
 """Field names that several classes give the same default without it being one setting written twice."""
 

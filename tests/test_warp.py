@@ -13,7 +13,7 @@ from spider_mjx.models.rigid import alternating_gait, comparison_gaits
 
 # Scored over two control periods of 0.4 s (so the steadiness term is a spread), started turned and phase-shifted,
 # with a converged solver: MuJoCo Warp and MuJoCo C then agree (docs/performance.md).
-WINDOW = dict(settle_s=0.05, warmup_s=0.05, duration_s=0.8, seconds_per_value=0.1, start_heading_rad=0.5,
+WINDOW = dict(settle_s=0.05, warmup_s=0.05, duration_s=0.8, period_s=0.4, start_heading_rad=0.5,
               phase_offset_s=0.1, solver_iterations=30)
 
 

@@ -15,7 +15,7 @@ from spider_mjx import models
 from spider_mjx.annealing import AnnealConfig
 from spider_mjx.cli.flags import SUBCOMMANDS, Command, SimulatorFlag
 from spider_mjx.experiment import RunOptions
-from spider_mjx.models.settings import ModelSettings, RigidLevers
+from spider_mjx.models.settings import ModelSettings, RigidLevers, RigidMorphology
 
 
 def renamed_value(argv: list[str]) -> str | None:
@@ -68,7 +68,7 @@ def parse(argv: list[str]) -> Command | str:
         return str(err)
 
 
-FLAG_FIELDS = tuple(f.name for spec in (ModelSettings, RigidLevers, AnnealConfig, SimulatorFlag)
+FLAG_FIELDS = tuple(f.name for spec in (ModelSettings, RigidLevers, RigidMorphology, AnnealConfig, SimulatorFlag)
                     for f in dataclasses.fields(spec) if not dataclasses.is_dataclass(f.default))
 """Settings whose messages start with their field name; the command line says their flag instead."""
 

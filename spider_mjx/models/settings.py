@@ -1,5 +1,5 @@
 """The model settings a run may change on either spider, as one typed spec: what the command line's flags are made
-from.
+from (the scored window, the conditions, the rigid spider's control resolution, physics levers and morphology).
 
 Every field keeps the model's own setting unless given (None, or a flag left off): the defaults live in the models'
 configs (``contract.ScoredWindow``, ``contract.Conditions``, ``rigid.RigidConfig``), written once there, and a
@@ -52,9 +52,36 @@ class RigidLevers:
 
 
 @dataclasses.dataclass(frozen=True)
+class RigidMorphology:
+    """The robot's body (each None: the model's own, for the rigid spider the paper's robot as the MJCF has it;
+    ``RigidConfig`` says each one's meaning; the segment lengths and the body's mass are the point-mass spider's
+    settings too)."""
+
+    hip_yaw_range_deg: float | None = None
+    """rigid: each hip's yaw moves within +-this many degrees (default 30)."""
+    hip_pitch_range_deg: float | None = None
+    """rigid: each hip's pitch moves within +-this many degrees (default 30)."""
+    motor_torque_n_m: float | None = None
+    """rigid: the most torque of each hip motor, N m (default 0.6)."""
+    motor_speed_rad_s: float | None = None
+    """rigid: the fastest command of each hip motor, rad/s (default pi)."""
+    femur_m: float | None = None
+    """Femur length, m (default: the model's; rigid 0.08, where a segment's mass follows its length)."""
+    tibia_m: float | None = None
+    """Tibia length, m (default: the model's; rigid 0.10)."""
+    tarsus_m: float | None = None
+    """Tarsus length, m (default: the model's; rigid 0.06)."""
+    body_mass_kg: float | None = None
+    """The cephalothorax's mass, kg (default: the model's; rigid 0.5 of the robot's 0.98)."""
+
+    def given(self) -> dict:
+        return given(self)
+
+
+@dataclasses.dataclass(frozen=True)
 class ModelSettings:
-    """The scored window, the conditions (lost legs, terrain, start pose) and the rigid spider's levers of a run
-    (each None: the model's)."""
+    """The scored window, the conditions (lost legs, terrain, start pose), the rigid spider's control resolution,
+    levers and morphology of a run (each None: the model's)."""
 
     duration_s: float | None = None
     """Scored simulated seconds per candidate (default: the model's, 3 control periods)."""
@@ -78,7 +105,13 @@ class ModelSettings:
     """Seed of the random start pose (default 0)."""
     whole_legs_collide: bool = RigidConfig.whole_legs_collide
     """rigid: every leg capsule touches the ground, not only the tarsi and the body (needed to right from the back)."""
+    values_per_cycle: int | None = None
+    """Values of each control function per control period (default: the model's; rigid 4, the paper's)."""
+    period_s: float | None = None
+    """rigid: seconds of one control period, which the table repeats (default 1, the paper's); each value is held
+    period / values per cycle, a whole number of 10-ms ticks."""
     levers: RigidLevers = RigidLevers()
+    morphology: RigidMorphology = RigidMorphology()
 
     def given(self) -> dict:
         """The model settings these change, as ``models.load`` takes them."""

@@ -40,13 +40,19 @@ def random_stepping(key, count: int, low: float, high: float, values: int = 4) -
     return np.clip(tables, low, high).astype(np.float32)
 
 
-def alternating_gait(direction=1.0, yaw_rate=3.0, pitch_rate=2.0):
-    """A hand-written gait: (16, 4) hip rates (rad/s) of an alternating tetrapod, swinging forward lifted and pushing
-    back down (``direction=-1`` walks backwards). The reference walking gait of the tests and of the speed levers."""
-    table = np.zeros((16, 4), np.float32)
+def alternating_gait(direction=1.0, yaw_rate=3.0, pitch_rate=2.0, values: int = 4, strides: int = 1):
+    """A hand-written gait: (16, values) hip rates (rad/s) of an alternating tetrapod, ``strides`` strides per cycle
+    of ``values / strides`` values each, swinging forward lifted and pushing back down (``direction=-1`` walks
+    backwards), the second tetrapod half a stride after the first. The reference walking gait of the tests and of the
+    speed levers (the paper's 4 values, one stride)."""
+    per_stride = values // strides
+    if per_stride * strides != values or per_stride % 4:
+        raise ValueError(f"a stride needs a multiple of 4 values (swing up, swing down, two of stance): {values} values "
+                         f"make no {strides} equal strides of them.")
+    table = np.zeros((16, values), np.float32)
     for leg in range(len(LEG_NAMES)):
-        rates = leg_rates(leg, yaw_rate, pitch_rate, direction)  # the paper's 4 values per cycle
-        table[2 * leg: 2 * leg + 2] = np.roll(rates, 2, axis=-1) if leg in TETRAPOD_B else rates  # half a cycle later
+        rates = np.tile(leg_rates(leg, yaw_rate, pitch_rate, direction, per_stride), strides)
+        table[2 * leg: 2 * leg + 2] = np.roll(rates, per_stride // 2, axis=-1) if leg in TETRAPOD_B else rates
     return table
 
 

@@ -1,7 +1,8 @@
 """The rigid spider's MJCF for one config, and what is looked up in it by name.
 
 ``xmls/spider.xml`` (its header documents sizes, masses, joints and motors) is loaded unchanged unless the config's
-``Conditions`` or model levers change it (``changed_spec``): lost legs lose their motors' force, and amputated ones
+morphology, ``Conditions`` or model levers change it (``changed_spec``): the morphology settings reshape the robot
+(``reshaped``: hip ranges, motors, segment lengths, the body's mass); lost legs lose their motors' force, and amputated ones
 their mass and contacts; ``foot_tips='sphere'`` gives each tarsus one contact sphere at its tip; ``whole_legs_collide``
 lets every leg capsule touch the ground; terrain adds a tilted floor, boxes or a height field. ``Layout`` holds the
 sensor addresses and indices the terms and simulators read, and the start (``start_qpos``: the ``home`` keyframe in
@@ -18,8 +19,8 @@ import numpy as np
 from spider_mjx import terrain
 from spider_mjx.legs import LEG_NAMES
 from spider_mjx.models.contract import yaw_quaternion
-from spider_mjx.models.rigid.config import (CONES, INTEGRATORS, LEG_SEGMENTS, MOTOR_NAMES, ROOT_BODY, WINDUP_RANGE_RAD,
-                                            XML_PATH, RigidConfig)
+from spider_mjx.models.rigid.config import (CONES, INTEGRATORS, LEG_SEGMENTS, MOTOR_NAMES, ROOT_BODY,
+                                            SEGMENT_ANGLES_DEG, WINDUP_RANGE_RAD, XML_PATH, RigidConfig)
 
 AMPUTATED_MASS_KG = 1e-6
 """Mass of each capsule of an amputated leg: MuJoCo needs a moving body to have some (its joints keep the motor
@@ -30,9 +31,44 @@ FLOOR_CONTACTS = {mujoco.mjtGeom.mjGEOM_SPHERE: 1, mujoco.mjtGeom.mjGEOM_CAPSULE
 """Most contacts MuJoCo generates between the floor plane and one geom, by geom type."""
 
 
+def reshaped(spec: mujoco.MjSpec, config: RigidConfig) -> None:
+    """Give the MJCF the config's morphology: hip ranges (the joints' and the set points'), motor torque and speed,
+    segment lengths (each segment at its angle, its mass in proportion to its length, the foot site at the tarsus's
+    end, the home pose as high above the ground as the MJCF's) and the cephalothorax's mass."""
+    yaw, pitch = config.hip_limits_rad
+    for leg in LEG_NAMES:
+        for axis, limit in (("yaw", yaw), ("pitch", pitch)):
+            spec.joint(f"{leg}_hip_{axis}").range = [-math.degrees(limit), math.degrees(limit)]  # compiler: degrees
+            actuator = spec.actuator(f"{leg}_{axis}")
+            actuator.actrange = [-limit, limit]  # radians: MuJoCo converts no actuator range
+            actuator.forcerange = [-config.motor_torque_n_m, config.motor_torque_n_m]
+            actuator.ctrlrange = [-config.motor_speed_rad_s, config.motor_speed_rad_s]
+    home = spec.key("home")
+    foot = spec.site(f"{LEG_NAMES[0]}_foot")
+    radius = spec.geom(f"{LEG_NAMES[0]}_tarsus").size[0]
+    clearance = home.qpos[2] - (-foot.pos[2]) - radius  # how far the MJCF's home pose holds the feet off the ground
+    lengths = {"femur": config.femur_m, "tibia": config.tibia_m, "tarsus": config.tarsus_m}
+    for leg in LEG_NAMES:
+        end = np.zeros(3)
+        for segment in LEG_SEGMENTS:
+            geom = spec.geom(f"{leg}_{segment}")
+            angle = math.radians(SEGMENT_ANGLES_DEG[segment])
+            start, end = end, end + lengths[segment] * np.array([math.cos(angle), 0.0, math.sin(angle)])
+            geom.fromto = [*start, *end]
+            geom.mass = geom.mass * lengths[segment] / getattr(RigidConfig, f"{segment}_m")
+        spec.site(f"{leg}_foot").pos = end
+    qpos = np.array(home.qpos)
+    qpos[2] = -spec.site(f"{LEG_NAMES[0]}_foot").pos[2] + radius + clearance
+    home.qpos = qpos
+    spec.body(ROOT_BODY).pos = [0.0, 0.0, qpos[2]]
+    spec.geom(ROOT_BODY).mass = config.body_mass_kg
+
+
 def changed_spec(config: RigidConfig) -> mujoco.MjSpec:
-    """The MJCF with the config's lost legs, sphere foot tips, whole-leg contacts and terrain applied."""
+    """The MJCF with the config's morphology, lost legs, sphere foot tips, whole-leg contacts and terrain applied."""
     spec = mujoco.MjSpec.from_file(str(XML_PATH))
+    if config.morphology:
+        reshaped(spec, config)
     for leg in config.disabled_legs:
         for axis in ("yaw", "pitch"):  # no force: the servo's gain and its bias are zero
             actuator = spec.actuator(f"{leg}_{axis}")
@@ -86,7 +122,7 @@ def changed_spec(config: RigidConfig) -> mujoco.MjSpec:
 
 def load_mj_model(config: RigidConfig) -> mujoco.MjModel:
     changed = (config.disabled_legs or config.whole_legs_collide or not config.ground.flat
-               or config.foot_tips != RigidConfig.foot_tips)
+               or config.foot_tips != RigidConfig.foot_tips or config.morphology)
     model = changed_spec(config).compile() if changed else mujoco.MjModel.from_xml_path(str(XML_PATH))
     if config.cone is not None:
         model.opt.cone = CONES[config.cone]

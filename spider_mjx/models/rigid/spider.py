@@ -8,7 +8,7 @@ import numpy as np
 
 from spider_mjx.legs import LEG_NAMES
 from spider_mjx.models.contract import START_POSES, Capabilities, Trajectory, check_controls, settings_from_json
-from spider_mjx.models.rigid.config import BACKENDS, JOINT_LIMIT_RAD, MOTOR_NAMES, ROOT_BODY, RigidConfig, default_backend
+from spider_mjx.models.rigid.config import BACKENDS, MOTOR_NAMES, ROOT_BODY, RigidConfig, default_backend, present_names
 from spider_mjx.models.rigid.drawing import drawing, leg_points
 from spider_mjx.models.rigid.gaits import random_stepping
 from spider_mjx.models.rigid.mjx import Mjx
@@ -68,8 +68,9 @@ class RigidSpider:
         self.mj_model, self.layout = self.physics.mj_model, self.physics.layout
         self.dt, self.substeps = self.physics.dt, self.physics.substeps
         self.control_shape = (len(MOTOR_NAMES), int(config.posture) + config.values_per_cycle)
-        self.posture_limit_rad = JOINT_LIMIT_RAD if config.posture else None
-        """The largest posture angle of a control table's first column (None: the tables have no posture)."""
+        self.posture_limit_rad = min(config.hip_limits_rad) if config.posture else None
+        """The largest posture angle of a control table's first column, the narrower hip range (None: the tables
+        have no posture)."""
         self.period_ticks = config.period_ticks
         # Gaits found in MJX or MuJoCo Warp are checked against MuJoCo C.
         self.reference_simulator = {"backend": "mujoco"} if backend != "mujoco" else {}
@@ -79,8 +80,8 @@ class RigidSpider:
         if not (np.all(self.layout.ctrl_low == self.control_low) and np.all(self.layout.ctrl_high == self.control_high)):
             raise ValueError("every motor of the MJCF must share one control range.")
         hips = self.mj_model.jnt_range[self.mj_model.actuator_trnid[:, 0]]
-        if not np.allclose(hips, (-JOINT_LIMIT_RAD, JOINT_LIMIT_RAD)):
-            raise ValueError("every motor's joint in the MJCF must have the range +-30 degrees (JOINT_LIMIT_RAD).")
+        if not np.allclose(np.abs(hips), np.tile(config.hip_limits_rad, len(LEG_NAMES))[:, None]):
+            raise ValueError("every motor's joint in the MJCF must have the range of its hip axis (hip_limits_rad).")
         sphere = self.mj_model.geom(ROOT_BODY).size[0]
         self.body_length_m = float(2 * sphere)
         self.total_mass_kg = float(self.mj_model.body_subtreemass[self.mj_model.body(ROOT_BODY).id])
@@ -164,7 +165,9 @@ class RigidSpider:
 
 
 def load(**overrides) -> RigidSpider:
-    """The rigid spider with any RigidConfig field overridden (``backend='mjx'|'mujoco'|'auto'``)."""
+    """The rigid spider with any RigidConfig field overridden (``backend='mjx'|'mujoco'|'auto'``; earlier names of
+    settings read as ``config.present_names`` says)."""
+    overrides = present_names(overrides)
     unknown = set(overrides) - {f.name for f in dataclasses.fields(RigidConfig)}
     if unknown:
         raise ValueError(f"unknown rigid-spider setting(s): {', '.join(sorted(unknown))}.")
