@@ -330,7 +330,8 @@ class RunSpec:
     of every control function (fourier:K); default: the model's (docs/results.md)."""
     start: Literal[STARTS] | None = None
     """Where the chains start: uniformly random controls (uniform, the paper's) or random stepping gaits, every leg
-    stepping with its own phase (stepping); default: the model's (docs/results.md)."""
+    stepping (stepping: the rigid spider's legs with the phase lags of an arthropod gait, the point-mass spider's
+    each at its own phase); default: the model's (docs/results.md)."""
     seed: int = 0
     """PRNG seed of the initial controls and of the optimizer."""
     model_settings: ModelSettings = ModelSettings()

@@ -77,20 +77,29 @@ def test_a_population_starts_from_stepping_gaits_and_keeps_its_start_in_config_j
         dataclasses.replace(stepping_start, start="grid")
 
 
-def test_rigid_stepping_gaits_step_every_leg_at_its_own_quarter_and_return_every_set_point(rigid_c):
+def test_rigid_stepping_gaits_step_every_leg_with_the_lags_of_a_metachronal_gait_and_return_every_set_point(rigid_c):
     tables = rigid_c.stepping_gaits(jax.random.key(0), 16)
     assert tables.shape == (16,) + rigid_c.control_shape
     assert tables.min() >= rigid_c.control_low and tables.max() <= rigid_c.control_high
     np.testing.assert_allclose(tables.sum(axis=-1), 0.0, atol=1e-6)  # zero-mean rows: set points return each cycle
-    phases = set()
+    lags = set()
     for table in tables:
+        quarters = []
         for leg in range(8):
             yaw, pitch = table[2 * leg: 2 * leg + 2]
             quarter = next(q for q in range(4) if np.allclose(np.roll(np.sign(pitch), -q), [1, -1, 0, 0]))
             reference = gaits.leg_rates(leg, abs(yaw[0]), abs(pitch).max())
             np.testing.assert_allclose(np.roll(table[2 * leg: 2 * leg + 2], -quarter, axis=-1), reference, rtol=1e-6)
-            phases.add(quarter)
-    assert phases == {0, 1, 2, 3}
+            quarters.append(quarter)
+        left, right = np.array(quarters[:4]), np.array(quarters[4:])  # L1..L4, R1..R4
+        behind = set(np.diff(left) % 4) | set(np.diff(right) % 4)  # each leg to the one behind it, both sides
+        partner = set((right - left) % 4)
+        assert len(behind) == 1 and len(partner) == 1, quarters
+        lags.add((behind.pop(), partner.pop()))
+    assert len(lags) >= 8  # 16 gaits draw many of the 16 pairs of lags
+    shifts = gaits.metachronal_shifts(jax.random.key(1), 256, 4)  # (256, 8)
+    pairs = {(int(s[1] - s[0]) % 4, int(s[4] - s[0]) % 4) for s in shifts}
+    assert len(pairs) == 16  # every pair of lags is drawn, the alternating tetrapod's (2, 2) among them
     posture = population.model_for_controls(rigid_c, "posture")  # a posture column: the rest pose, 0 rad
     with_posture = posture.stepping_gaits(jax.random.key(0), 16)
     np.testing.assert_array_equal(with_posture[..., 0], 0.0)

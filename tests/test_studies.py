@@ -1,6 +1,7 @@
 """Warm starts from a finished run, and the studies of the paper's future work (damage, righting, terrain)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -121,6 +122,24 @@ def test_the_righting_study_runs_from_one_command(tmp_path, capsys):
     capsys.readouterr()
     assert cli.main(["study", "experiments/study_righting.toml", "--smoke", "--out", str(out), "--no-progress"]) == 0
     assert capsys.readouterr().out.count("finished before, kept") == 1
+
+
+def test_a_righting_study_of_another_robot_says_how_far_it_departs_and_keeps_it_in_config_json(tmp_path):
+    text = Path("experiments/study_righting_morphology.toml").read_text()
+    first = text.index("[[cases]]")
+    config = tmp_path / "morphology.toml"  # the config without its first case (the paper's robot)
+    config.write_text(text[:first] + text[text.index("[[cases]]", first + 1):])
+    out = tmp_path / "righting"
+    assert cli.main(["study", str(config), "--smoke", "--out", str(out), "--no-progress"]) == 0
+    record = json.loads((out / "study.json").read_text())
+    (row,), (run,) = record["rows"], record["runs"]
+    assert row["case"] == "hip pitch 60" and row["departure"] == "hip_pitch_range_deg 60"
+    assert row["largest_change"] == pytest.approx(1.0)  # 60 degrees against the paper's 30
+    assert 0 <= row["starts_righted"] <= 4 == run["righting"]["starts"]
+    # The run's config.json holds the robot, and replays it: its hips pitch within +-60 degrees.
+    model = models.load_saved(json.loads((out / run["name"] / "config.json").read_text()))
+    pitch = model.mj_model.joint("L1_hip_pitch")
+    np.testing.assert_allclose(model.mj_model.jnt_range[pitch.id], np.radians([-60.0, 60.0]), rtol=1e-6)
 
 
 @pytest.mark.slow

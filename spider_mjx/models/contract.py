@@ -294,7 +294,7 @@ class SpiderModel(Protocol):
 
     def stepping_gaits(self, key, count: int) -> np.ndarray:
         """(count, *control_shape) tables of random stepping gaits drawn with ``key``: every leg lifts and swings
-        forward, then sweeps back foot down, each leg at its own phase (the chains' ``stepping`` start)."""
+        forward, then sweeps back foot down, at the phases the model draws (the chains' ``stepping`` start)."""
 
     def batch_input(self, controls_batch):
         """A batch as its simulator reads it without a copy (a device array for JAX physics, host arrays for

@@ -1,11 +1,15 @@
 """Experiment II: the rigid-body spider (paper section 4) in MuJoCo MJX, MuJoCo C or MuJoCo Warp.
 
-Control: a (16, 4) table of commanded hip angular velocities (rad/s, within the motors' control range), rows in
-actuator order (L1 yaw, L1 pitch, ..., R4 pitch), each value held 250 ms, the table repeating every second (one
-control period). A motor's command moves its servo's set point, which stays within the joint's +-30 degrees
-(``windup=True``: within +-30 rad, the MJCF as runs before this setting read it, where a set point winds up far past
-the joint's limit). With ``posture=True`` each row starts with a set-point angle (rad): the motor is commanded at
-angle / ``settle_s`` throughout the settle phase, so the cycle starts from that posture, and the table is (16, 1 + 4).
+Control: a (16, ``values_per_cycle``) table of commanded hip angular velocities (rad/s, within the motors' control
+range), rows in actuator order (L1 yaw, L1 pitch, ..., R4 pitch), each value held ``period_s / values_per_cycle``
+(the paper's 4 values of 250 ms), the table repeating every ``period_s`` (one control period, the paper's 1 s). A
+motor's command moves its servo's set point, which stays within the joint's range (``windup=True``: within +-30 rad,
+the MJCF as runs before this setting read it, where a set point winds up far past the joint's limit). With
+``posture=True`` each row starts with a set-point angle (rad): the motor is commanded at angle / ``settle_s``
+throughout the settle phase, so the cycle starts from that posture, and the table is (16, 1 + values).
+
+Morphology (``RigidConfig``: hip yaw and pitch ranges, motor torque and speed, femur, tibia and tarsus lengths, the
+body's mass): the paper's robot, as the MJCF has it, unless a setting departs from it (``mjcf.reshaped``).
 The control tick is 10 ms; physics sub-steps at the MJCF's timestep (default 5 ms). A candidate starts in the
 ``home`` keyframe (in the ``start_pose``, turned, raised or phase-shifted as ``ScoredWindow`` says), settles for
 ``settle_s`` with zero commands, runs its table unscored for ``warmup_s``, then is scored over ``duration_s``.

@@ -1,5 +1,6 @@
 """Hand-written reference gaits of the rigid spider: the walking gait of the tests and of the speed levers, the
-tables on which simulators are compared, and random stepping gaits (the chains' ``stepping`` start)."""
+tables on which simulators are compared, and random stepping gaits whose legs keep the phase lags of arthropod gaits
+(the chains' ``stepping`` start)."""
 
 from __future__ import annotations
 
@@ -27,17 +28,30 @@ def leg_rates(leg: int, yaw_rate: float, pitch_rate: float, direction: float = 1
 
 def random_stepping(key, count: int, low: float, high: float, values: int = 4) -> np.ndarray:
     """(count, 16, values) float32 hip-rate tables of random stepping gaits: every leg steps as ``leg_rates`` says,
-    with its own phase (its pattern started at a random value of the cycle), at a yaw and a pitch rate drawn per gait
-    from ``YAW_RATE`` and ``PITCH_RATE``; clipped to [low, high]. Nothing coordinates the legs."""
+    at a yaw and a pitch rate drawn per gait from ``YAW_RATE`` and ``PITCH_RATE``, clipped to [low, high], its pattern
+    started ``metachronal_shifts`` values into the cycle."""
     k_yaw, k_pitch, k_phase = jax.random.split(key, 3)
     yaw = np.asarray(jax.random.uniform(k_yaw, (count,), minval=YAW_RATE[0], maxval=YAW_RATE[1]))
     pitch = np.asarray(jax.random.uniform(k_pitch, (count,), minval=PITCH_RATE[0], maxval=PITCH_RATE[1]))
-    shifts = np.asarray(jax.random.randint(k_phase, (count, len(LEG_NAMES)), 0, values))
+    shifts = metachronal_shifts(k_phase, count, values)
     unit = np.stack([leg_rates(leg, 1.0, 1.0, values=values) for leg in range(len(LEG_NAMES))])  # (8, 2, values)
     rates = unit[None] * np.stack([yaw, pitch], axis=-1)[:, None, :, None]  # (count, 8, 2, values)
     rolled = (np.arange(values) - shifts[..., None]) % values  # np.roll of each leg's pattern by its shift
     tables = np.take_along_axis(rates, rolled[:, :, None, :], axis=-1).reshape(count, 2 * len(LEG_NAMES), values)
     return np.clip(tables, low, high).astype(np.float32)
+
+
+def metachronal_shifts(key, count: int, values: int) -> np.ndarray:
+    """(count, 8) integer shifts (values into the cycle) at which each leg of each gait starts its step, coordinated
+    as arthropods' legs are: a gait draws a start, a lag from each leg to the one behind it on its side and a lag from
+    each left leg to its right partner, each uniform over the ``values`` of the cycle, so leg i of a side starts at
+    ``start + i x front-to-back lag (+ left-right lag on the right)``. With 4 values the 64 patterns hold the
+    alternating tetrapod (both lags half a cycle), waves running either way along a side, and gaits whose left and
+    right partners step together."""
+    lags = np.asarray(jax.random.randint(key, (count, 3), 0, values))  # start, front-to-back lag, left-right lag
+    position = np.arange(len(LEG_NAMES)) % (len(LEG_NAMES) // 2)
+    right = ~np.vectorize(is_left)(np.arange(len(LEG_NAMES)))
+    return (lags[:, :1] + lags[:, 1:2] * position + lags[:, 2:3] * right) % values
 
 
 def alternating_gait(direction=1.0, yaw_rate=3.0, pitch_rate=2.0, values: int = 4, strides: int = 1):
