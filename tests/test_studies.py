@@ -133,13 +133,13 @@ def test_a_righting_study_of_another_robot_says_how_far_it_departs_and_keeps_it_
     assert cli.main(["study", str(config), "--smoke", "--out", str(out), "--no-progress"]) == 0
     record = json.loads((out / "study.json").read_text())
     (row,), (run,) = record["rows"], record["runs"]
-    assert row["case"] == "hip pitch 60" and row["departure"] == "hip_pitch_range_deg 60"
-    assert row["largest_change"] == pytest.approx(1.0)  # 60 degrees against the paper's 30
+    assert row["case"] == "hip pitch 90" and row["departure"] == "hip_pitch_range_deg 90"
+    assert row["largest_change"] == pytest.approx(2.0)  # 90 degrees against the paper's 30
     assert 0 <= row["starts_righted"] <= 4 == run["righting"]["starts"]
-    # The run's config.json holds the robot, and replays it: its hips pitch within +-60 degrees.
+    # The run's config.json holds the robot, and replays it: its hips pitch within +-90 degrees.
     model = models.load_saved(json.loads((out / run["name"] / "config.json").read_text()))
     pitch = model.mj_model.joint("L1_hip_pitch")
-    np.testing.assert_allclose(model.mj_model.jnt_range[pitch.id], np.radians([-60.0, 60.0]), rtol=1e-6)
+    np.testing.assert_allclose(model.mj_model.jnt_range[pitch.id], np.radians([-90.0, 90.0]), rtol=1e-6)
 
 
 @pytest.mark.slow
