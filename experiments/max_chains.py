@@ -55,7 +55,7 @@ def _annealer(model, chains: int, micro_batch: int | None):
     energy = objective.energy_function(model, micro_batch)
     config = anneal.AnnealConfig(low=model.control_low, high=model.control_high, iterations=2, chunk_size=2,
                                  initial_temperature=1.0)
-    weights = jax.ShapeDtypeStruct((chains, len(objective.TERMS)), np.float32)
+    weights = jax.ShapeDtypeStruct((chains, len(objective.COLUMNS)), np.float32)
     x0 = jax.ShapeDtypeStruct((chains, dim), np.float32)
     state = jax.eval_shape(lambda x, w: anneal.initial_state(energy, x, jax.random.key(0), config, w), x0, weights)
     return energy, config, state, weights

@@ -55,6 +55,8 @@ TERM_UNITS = {
     "righting_time": "s",
     "upright_after": "",
     "highest_up": "",
+    "turn_rate": "rad/s",
+    "path_speed": "m/s",
 }
 SUMMARY_COLUMNS = (Column("chain", "chain", "{:d}"), Column("E", "E"), Column("energy_J", "Em (J)"),
                    Column("forward_velocity_m_per_s", "vx (m/s)", "{:.4f}"),
@@ -174,19 +176,13 @@ def write_recording(path: Path, model: SpiderModel, history, logged, labels, tab
                     series: tuple[str, ...] = (), seconds: float | None = None) -> None:
     """Chain series (the optimizer's ``series`` of ``history``) and replays (``seconds`` long, default the scored
     window) into an .rrd, written beside the target and moved into place."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        rec = recording.open_recording("save", tmp, series)
+    def fill(rec):
         recording.label_chains(rec, logged, labels, series)
         if history:
             recording.log_chain_history(rec, history, logged, series)
         recording.log_replays(rec, model, tables, replayed, seconds)
-        rec.flush()
-        rec.disconnect()
-        tmp.replace(path)
-    except OSError as err:
-        tmp.unlink(missing_ok=True)
-        raise files.WriteFailed(path, err) from None
+
+    recording.write_file(path, fill, series)
 
 
 class Run:
@@ -377,7 +373,7 @@ class Run:
             "forward_velocity_m_per_s": rows[0]["forward_velocity_m_per_s"],
             "speed_body_lengths_per_s": rows[0]["speed_body_lengths_per_s"],
             "best_terms": rows[0],
-            "weights_of_best": dict(zip(objective.TERMS, map(float, chain_weights[best]))),
+            "weights_of_best": dict(zip(objective.COLUMNS, map(float, chain_weights[best]))),
             "term_scales": model.term_scales,
             "body_length_m": model.body_length_m,
             "chains": chains,

@@ -4,6 +4,7 @@
       + v5 |dpsi| / psi_ref + v6 fallen + v7 sd(dx) / dx_ref                       (added here)
       + v8 (t_right / duration + 1 - upright_after + short)                        (righting)
       + v9 flight + v10 max(duty_walk - duty, 0)                                   (walking, not hopping)
+      + v11 |turn_rate - target_turn| / (1 rad/s) + v12 |path_speed - target_speed| / v_ref   (behaviour targets)
 
 * Em: energy spent by the muscles or motors (J) over the scored window;
 * -vx: minus the forward speed (m/s: the body's displacement along its start heading over the
@@ -28,13 +29,21 @@
 * max(duty_walk - duty, 0): how far the mean duty factor (the share of scored ticks the average present foot is on
   the ground) falls short of ``WALKING_DUTY`` (0.5, the walk/run boundary of legged locomotion: a walk keeps each
   foot down at least half the time, a hop or a run less). Above it the term is 0, so that the search trades no
-  speed for more support than a walk needs.
+  speed for more support than a walk needs;
+* |turn_rate - target_turn|: how far the turn rate (rad/s, the heading change over the window / its duration;
+  positive turns left) misses the chain's target turn rate ``target_turn_rate_rad_s``, per rad/s;
+* |path_speed - target_speed|: how far the speed along the body's own heading (the model's ``path_speed``: its
+  displacement along the way it faces, tick by tick, so a turning gait's speed along its arc; negative walking
+  backwards) misses the chain's target speed ``target_speed_bl_s`` (body lengths per second; negative: backwards),
+  per body length per second. With v11 and v12 a population holds a grid of behaviours: each chain's targets are
+  its own, like its weights (the ``repertoire`` command).
 
 Each term is divided by a reference magnitude of its model (``Model.term_scales``: a reference
 power times the scored duration, one body length per second, one unit of roughness per control
-function, one body length, one radian, one, one body length per period; the shares are fractions), so the
-weights are dimensionless and their ratios mean what the paper's do ("Eu 10x Ev, Ev 10x Em"). All weights
-must be finite and >= 0; v5..v10 are 0 unless a preset or the user sets them.
+function, one body length, one radian, one, one body length per period; the shares are fractions; one radian per
+second, one body length per second), so the weights are dimensionless and their ratios mean what the paper's do ("Eu 10x Ev, Ev 10x Em"). All weights
+must be finite and >= 0; v5..v12 are 0 unless a preset or the user sets them. The targets are any finite numbers
+(0 unless set), and are read only where their weight is positive.
 """
 
 from __future__ import annotations
@@ -48,9 +57,14 @@ import numpy as np
 from spider_mjx import batching
 
 TERMS = ("energy", "velocity", "smoothness", "lateral", "heading", "upright", "steadiness", "righting", "flight",
-         "support")
+         "support", "turning", "pace")
+"""The objective's weights, in the order of a chain's weight row."""
+TARGETS = ("target_turn_rate_rad_s", "target_speed_bl_s")
+"""The behaviour targets of the tracking terms (``turning``, ``pace``), after the weights in a chain's row."""
+COLUMNS = TERMS + TARGETS
+"""A chain's row of objective parameters (``weight_matrix``): its weights, then its targets."""
 LABELS = {"energy": "E", "velocity": "V", "smoothness": "S", "lateral": "L", "heading": "H", "upright": "U",
-          "steadiness": "D", "righting": "R", "flight": "F", "support": "G"}
+          "steadiness": "D", "righting": "R", "flight": "F", "support": "G", "turning": "T", "pace": "P"}
 """The letter of each weight in a setting's label ("E1 V10 S100"; D for the spread of displacement, G for ground
 support)."""
 MEANINGS = {
@@ -64,8 +78,12 @@ MEANINGS = {
     "righting": "v8: the time to right the body (per scored duration) plus the share of ticks not upright after it",
     "flight": "v9: the share of scored time with no foot on the ground, a hop's flight phase",
     "support": "v10: how far the mean duty factor (share of time a foot is down) falls short of a walk's 0.5",
+    "turning": "v11: how far the turn rate misses the target turn rate, per rad/s",
+    "pace": "v12: how far the speed along the body's heading misses the target speed, per body length per second",
+    "target_turn_rate_rad_s": "the turn rate (rad/s, positive turns left) that v11 aims at",
+    "target_speed_bl_s": "the speed along the body's heading (body lengths/s, negative: backwards) that v12 aims at",
 }
-"""What each weight weighs, in a phrase (the command line's help of its flag)."""
+"""What each weight weighs and each target is, in a phrase (the command line's help of its flag)."""
 WALKING_DUTY = 0.5
 """The least mean duty factor of a walk; the support term counts the shortfall below it."""
 UPRIGHT_MIN = 0.5
@@ -74,8 +92,9 @@ UPRIGHT_MIN = 0.5
 
 @dataclasses.dataclass(frozen=True)
 class Weights:
-    """v1..v4 of eq. (4) (energy, forward velocity, smoothness Eu, lateral drift) and v5..v10 (heading change,
-    falling, spread of per-period displacement, righting, flight share, the duty factor's shortfall below a walk's)."""
+    """v1..v4 of eq. (4) (energy, forward velocity, smoothness Eu, lateral drift), v5..v10 (heading change,
+    falling, spread of per-period displacement, righting, flight share, the duty factor's shortfall below a walk's),
+    v11 and v12 (missing the target turn rate and speed) and those targets."""
 
     energy: float = 0.0
     velocity: float = 1.0
@@ -87,24 +106,41 @@ class Weights:
     righting: float = 0.0
     flight: float = 0.0
     support: float = 0.0
+    turning: float = 0.0
+    pace: float = 0.0
+    target_turn_rate_rad_s: float = 0.0
+    """The turn rate (rad/s, positive turns left) that ``turning`` aims at."""
+    target_speed_bl_s: float = 0.0
+    """The speed along the body's heading (body lengths/s, negative: backwards) that ``pace`` aims at."""
 
     def __post_init__(self):
-        for name in TERMS:
+        for name in COLUMNS:
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                what = f"target `{name}` must be a finite number" if name in TARGETS else \
+                    f"weight {name} must be a finite number >= 0"
+                raise ValueError(f"{what}, got {value!r}.")
+            if name in TERMS and value < 0:
                 raise ValueError(f"weight {name} must be a finite number >= 0, got {value!r}.")
         if not any(getattr(self, name) for name in TERMS):
             raise ValueError("at least one objective weight must be positive.")
 
     def as_array(self) -> np.ndarray:
-        return np.array([getattr(self, name) for name in TERMS], np.float32)
+        """The chain's row of ``COLUMNS``: its weights, then its targets."""
+        return np.array([getattr(self, name) for name in COLUMNS], np.float32)
 
     def label(self) -> str:
-        return " ".join(f"{LABELS[name]}{getattr(self, name):g}" for name in TERMS if getattr(self, name))
+        """The weights that are set ("E1 V10 S100"), with the targets of those that track one ("T1 P1 @ 0.5 rad/s
+        1 BL/s")."""
+        label = " ".join(f"{LABELS[name]}{getattr(self, name):g}" for name in TERMS if getattr(self, name))
+        aims = ([f"{self.target_turn_rate_rad_s:g} rad/s"] if self.turning else []) + (
+            [f"{self.target_speed_bl_s:g} BL/s"] if self.pace else [])
+        return f"{label} @ {' '.join(aims)}" if aims else label
 
 
 def weight_matrix(weights: list[Weights] | Weights, chains: int) -> np.ndarray:
-    """(chains, len(TERMS)) weights: one setting for all chains, or settings repeated in equal blocks."""
+    """(chains, len(COLUMNS)) weights and targets: one setting for all chains, or settings repeated in equal
+    blocks."""
     weights = [weights] if isinstance(weights, Weights) else list(weights)
     if chains % len(weights):
         raise ValueError(f"{chains} chains cannot be split evenly over {len(weights)} weight settings.")
@@ -112,15 +148,19 @@ def weight_matrix(weights: list[Weights] | Weights, chains: int) -> np.ndarray:
 
 
 def padded(chain_weights) -> np.ndarray:
-    """(chains, len(TERMS)) weights from a saved (chains, k) array of the first k TERMS (older runs have fewer
-    terms; the missing weights are 0)."""
+    """(chains, len(COLUMNS)) weights and targets from a saved (chains, k) array of the first k COLUMNS (older runs
+    have fewer terms and no targets; the missing weights and targets are 0)."""
     w = np.asarray(chain_weights, np.float32)
-    return np.pad(w, ((0, 0), (0, len(TERMS) - w.shape[1])))
+    return np.pad(w, ((0, 0), (0, len(COLUMNS) - w.shape[1])))
 
 
 def combine(terms: dict, weights, scales: dict):
-    """E (B,) from a model's terms (dict of (B,)) and per-candidate weights (B, len(TERMS))."""
+    """E (B,) from a model's terms (dict of (B,)) and per-candidate weights and targets (B, len(COLUMNS))."""
     w = jnp.asarray(weights)
+    if w.shape[-1] != len(COLUMNS):
+        raise ValueError(f"weights must have one column per objective weight and target ({len(COLUMNS)}: "
+                         f"objective.COLUMNS), got {w.shape[-1]}.")
+    target = {name: w[:, len(TERMS) + i] for i, name in enumerate(TARGETS)}
     parts = (
         terms["energy"] / scales["energy"],
         -terms["forward_velocity"] / scales["forward_velocity"],
@@ -133,13 +173,16 @@ def combine(terms: dict, weights, scales: dict):
         + jnp.maximum(UPRIGHT_MIN - terms["highest_up"], 0.0) / (1.0 + UPRIGHT_MIN),
         terms["airborne_fraction"],
         jnp.maximum(WALKING_DUTY - terms["duty_factor"], 0.0),
+        jnp.abs(terms["turn_rate"] - target["target_turn_rate_rad_s"]),
+        jnp.abs(terms["path_speed"] / scales["forward_velocity"] - target["target_speed_bl_s"]),
     )
     # A zero weight must not let a NaN term through (0 * NaN): select instead of multiplying.
     return sum(jnp.where(w[:, i] > 0, w[:, i] * part, 0.0) for i, part in enumerate(parts))
 
 
 def energy_function(model, micro_batch: int | None = None, controls=None):
-    """The annealer's batched energy: (B, D) searched vectors and (B, len(TERMS)) weights -> (E, terms).
+    """The annealer's batched energy: (B, D) searched vectors and (B, len(COLUMNS)) weights and targets -> (E,
+    terms).
 
     ``controls`` (a ``spider_mjx.controls.Controls``) renders the vectors into tables (None: they are the flat
     tables). With ``micro_batch`` the population is simulated ``micro_batch`` candidates at a time (a

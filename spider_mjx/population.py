@@ -93,7 +93,7 @@ class Population:
     command: str  # "anneal" or "sweep": what made it
     model: SpiderModel
     config: SearchConfig  # the optimizer's own config class
-    chain_weights: np.ndarray  # (chains, len(objective.TERMS)), in that order
+    chain_weights: np.ndarray  # (chains, len(objective.COLUMNS)): weights, then targets
     chain_labels: list[str]
     seed: int
     optimizer: str = "sa"

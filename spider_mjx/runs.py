@@ -11,6 +11,7 @@ import fcntl
 import hashlib
 import json
 import os
+import shutil
 import zipfile
 from pathlib import Path
 
@@ -48,6 +49,23 @@ def prepare(out: Path, overwrite: bool, report=print) -> Path:
         release(out)
         raise ValueError(f"run directory {out} already exists and is not empty; pass `overwrite` or choose another `out`.")
     return out
+
+
+def prepare_collection(out: Path, what: str, config_record: dict, overwrite: bool) -> None:
+    """A directory of runs (a study, a repertoire): created with its writability probed, refused in one sentence when
+    its ``{what}_config.json`` is another's (unless ``overwrite``, which empties it first), then that file written."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"`out` {out} is a file, not a {what} directory.")
+    files.check_writable(out / f"{what}.json", "`out`", create_folder=True)
+    saved = out / f"{what}_config.json"
+    if saved.is_file() and json.loads(saved.read_text()) != config_record and not overwrite:
+        raise ValueError(f"{out} holds another {what} (its {saved.name} differs): choose another `out`, or give "
+                         "`overwrite` to start it again.")
+    if overwrite:
+        for child in out.iterdir():
+            shutil.rmtree(child) if child.is_dir() else child.unlink()
+    files.atomic_write_json(saved, config_record)
 
 
 # -- reading a run directory back ---------------------------------------------------------------

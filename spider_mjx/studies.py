@@ -16,6 +16,7 @@ A study config is TOML::
     validate_s = 20.0              # simulated seconds of every validation
     validate_chains = 4            # lowest-energy chains validated at each budget
     recovery_fraction = 0.8        # damage: the share of the intact validated speed to regain
+    repertoire = "runs/rep"        # damage: also start each case from this repertoire's best gait for it
 
     [model_settings]               # fields of the model's config shared by every run
     [annealing]                    # AnnealConfig fields shared by every run
@@ -25,8 +26,9 @@ A study config is TOML::
     disabled_legs = ["L1"]
 
 The studies, one class each (``DamageStudy``, ``RightingStudy``, ``TerrainStudy``, whose docstrings say what they
-run and measure; their figures are drawn by ``viz.plots``): **damage** (recovery from lost legs, from scratch and
-warm-started from the intact gait, ``finished.warm_start``), **righting** (rigid: from every start pose) and
+run and measure; their figures are drawn by ``viz.plots``): **damage** (recovery from lost legs, from scratch,
+warm-started from the intact gait, ``finished.warm_start``, and with ``repertoire`` from the repertoire's gait that
+suits the damaged body best, ``repertoire.warm_start``), **righting** (rigid: from every start pose) and
 **terrain** (the flat gait and each terrain's own). At every budget a run's best chains are validated for
 ``validate_s`` (``spider_mjx.validation``; the fastest straight one counts).
 
@@ -49,7 +51,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from spider_mjx import experiment, files, finished, models, population, reading, validation
+from spider_mjx import experiment, files, finished, models, population, reading, repertoire, runs, validation
 from spider_mjx.controls import parse as parse_controls
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.experiment import RunOptions
@@ -57,7 +59,7 @@ from spider_mjx.study_kinds import KINDS, RESERVED_NAMES, STUDIES
 from spider_mjx.tables import format_table
 
 TOP_KEYS = {"study", "model", "chains", "iterations", "budgets", "seed", "preset", "validate_s", "validate_chains",
-            "recovery_fraction", "controls", "start", "model_settings", "annealing", "cases"}
+            "recovery_fraction", "repertoire", "controls", "start", "model_settings", "annealing", "cases"}
 RUN_KEYS = {key: key for key in ("model", "chains", "seed", "preset", "controls", "start")}
 """The top keys that are ``population.RunSpec`` fields."""
 STUDY_RUN = population.RunSpec(chains=64, controls=population.Population.controls)
@@ -90,6 +92,8 @@ class StudyConfig:
     model_settings: dict
     """``[model_settings]``: fields of the model's config shared by every run (read by ``models.load``)."""
     cases: tuple[Case, ...]
+    repertoire: str | None = None
+    """A damage study's third start: the directory of a finished repertoire (``spider_mjx.repertoire``)."""
 
     def model_for(self, case: Case | None = None, backend: str = "auto"):
         """The model of a case (None: the baseline), its settings over the study's (and a posture column where the
@@ -181,8 +185,13 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
     checked = dataclasses.replace(checked, validate_chains=min(checked.count(run.chains), run.chains))
     if checked.validate_chains < 1:
         raise ValueError(f"study config key 'validate_chains' must be an integer >= 1, got {checked.validate_chains}.")
+    source = reading.convert(str | None, raw.get("repertoire"), "study config key 'repertoire'")
+    if source is not None and study != "damage":
+        raise ValueError(f"study config key 'repertoire' starts a damage study's third arm; this is a {study} study.")
+    if source is not None and not (Path(source) / "repertoire.npz").is_file():
+        raise ValueError(f"study config key 'repertoire': {source} holds no repertoire.npz.")
     config = StudyConfig(study, run, annealing, checked, tuple(sorted(set(budgets))), recovery_fraction,
-                         model_settings, cases)
+                         model_settings, cases, source)
     if config.budgets[-1] > annealing.iterations or any(b % annealing.chunk_size for b in config.budgets):
         raise ValueError(f"study config key 'budgets' must be multiples of the chunk size "
                          f"({annealing.chunk_size}) up to the iterations ({annealing.iterations}), got {list(budgets)}.")
@@ -207,7 +216,10 @@ def load(path: Path, smoke: bool = False, backend: str = "auto", chains: int | N
 
 
 def _jsonable(config: StudyConfig) -> dict:
-    return json.loads(json.dumps(dataclasses.asdict(config), default=list))
+    record = json.loads(json.dumps(dataclasses.asdict(config), default=list))
+    if record["repertoire"] is None:  # as study_config.json was before studies had a repertoire arm
+        del record["repertoire"]
+    return record
 
 
 class Study:
@@ -217,17 +229,7 @@ class Study:
                  overwrite: bool = False, report: Callable[[str], None] = print):
         self.config, self.out, self.backend, self.progress, self.report = config, Path(out), backend, progress, report
         self.kind = KINDS[config.study]
-        if self.out.exists() and not self.out.is_dir():
-            raise ValueError(f"`out` {self.out} is a file, not a study directory.")
-        files.check_writable(self.out / "study.json", "`out`", create_folder=True)
-        saved = self.out / "study_config.json"
-        if saved.is_file() and json.loads(saved.read_text()) != _jsonable(config) and not overwrite:
-            raise ValueError(f"{self.out} holds another study (its study_config.json differs): choose another `out`, "
-                             "or give `overwrite` to start it again.")
-        if overwrite:
-            for child in self.out.iterdir():
-                shutil.rmtree(child) if child.is_dir() else child.unlink()
-        files.atomic_write_json(saved, _jsonable(config))
+        runs.prepare_collection(self.out, "study", _jsonable(config), overwrite)
         self.validation = config.validation
 
     def options(self) -> RunOptions:
@@ -235,8 +237,9 @@ class Study:
         return RunOptions(progress=self.progress, rerun="off", validate_chains=validate,
                           validate_s=self.validation.validate_s, validate_perturbed=self.validation.validate_perturbed)
 
-    def run(self, name: str, case: Case | None, init_from: Path | None = None) -> dict:
-        """One run of the study (kept if already finished): its summary, wall time and validated budgets."""
+    def run(self, name: str, case: Case | None, init_from: Path | None = None, from_repertoire: bool = False) -> dict:
+        """One run of the study (kept if already finished): its summary, wall time and validated budgets; warm-started
+        from the finished run ``init_from``, or (``from_repertoire``) from the config's repertoire."""
         out = self.out / name
         if (out / RESULT_FILE).is_file():
             self.report(f"{name}: finished before, kept ({out})")
@@ -249,10 +252,14 @@ class Study:
         weights = population.resolve_weights(run.model, run.preset)
         chains = population.anneal_population(model, weights, run.chains, run.seed, "sa", config.annealing,
                                               run.controls, run.start)
+        pick = None
         if init_from is not None:
             chains = finished.warm_start(chains, init_from)
+        elif from_repertoire:
+            chains, pick = repertoire.warm_start(chains, Path(config.repertoire))
+        started = chains.init_from
         self.report(f"{name}: {run.chains} chains, {config.annealing.iterations} iterations"
-                    + (f", warm-started from {init_from}" if init_from is not None else ""))
+                    + (f", warm-started from {started}" if started is not None else ""))
         run = experiment.Run.start(chains, out, self.options(), report=self.report)
         snapshots = [self._snapshot(run.state, 0.0)]
 
@@ -272,8 +279,8 @@ class Study:
             else:
                 tables = np.asarray(space.render(best_x, np)).reshape((-1,) + model.control_shape)
                 budgets.append({**snap, **self._validated(model, tables)})
-        result = {"name": name, "case": None if case is None else case.settings, "init_from": None if init_from is None
-                  else str(init_from), "summary": {k: summary[k] for k in ("best_energy", "evaluations", "wall_time_s")},
+        result = {"name": name, "case": None if case is None else case.settings, "init_from": started,
+                  "repertoire_pick": pick, "summary": {k: summary[k] for k in ("best_energy", "evaluations", "wall_time_s")},
                   "budgets": budgets}
         files.atomic_write_json(out / RESULT_FILE, result)
         return result
@@ -345,7 +352,7 @@ def run_study(config: StudyConfig, out: Path, backend: str = "auto", progress: b
     """Every run of the study, then ``study.json``, ``study.md`` and ``study.png`` in ``out``; returns study.json."""
     study = Study(config, out, backend, progress, overwrite, report)
     results, rows = study.kind.runs(study)
-    table = format_table(rows, study.kind.columns)
+    table = format_table(rows, study.kind.columns_of(config))
     record = {"config": _jsonable(config), "versions": experiment.versions(), "device": str(jax.devices()[0]),
               "rows": rows, "runs": results}
     files.atomic_write_json(Path(out) / "study.json", record)

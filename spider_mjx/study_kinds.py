@@ -34,11 +34,16 @@ class StudyKind:
     validates_budgets = True
     """Whether the best chains are validated at every budget (righting is judged from the run's best tables)."""
 
+    def columns_of(self, config) -> list:
+        """The table's columns for ``config``."""
+        return self.columns
+
 
 class DamageStudy(StudyKind):
-    """An ``intact`` run, then for every case a run from scratch and one warm-started from the intact run's best
-    tables; per case the evaluations and wall time until the validated speed regained ``recovery_fraction`` of the
-    intact one."""
+    """An ``intact`` run, then for every case a run from scratch, one warm-started from the intact run's best tables
+    and, with a ``repertoire``, one started from the repertoire's gait that suits the damaged body best (its one
+    batched evaluation of every gait counted in its evaluations); per case the evaluations and wall time until the
+    validated speed regained ``recovery_fraction`` of the intact one."""
 
     name = "damage"
     case_keys = frozenset({"disabled_legs", "leg_loss"})
@@ -52,6 +57,18 @@ class DamageStudy(StudyKind):
                Column("warm_final_speed_body_lengths_per_s", "warm final", "{:.2f}"),
                Column("warm_evaluations_to_target", "warm evals to target", "{:d}"),
                Column("warm_wall_time_to_target_s", "warm s", "{:.1f}")]
+    repertoire_columns = [Column("repertoire_pick", "repertoire pick"),
+                          Column("repertoire_start_speed_body_lengths_per_s", "pick BL/s", "{:.2f}"),
+                          Column("repertoire_final_speed_body_lengths_per_s", "repertoire final", "{:.2f}"),
+                          Column("repertoire_evaluations_to_target", "repertoire evals to target", "{:d}"),
+                          Column("warm_speed_at_1088_body_lengths_per_s", "warm BL/s at 1,088 evals", "{:.2f}")]
+    WARM_BUDGET = 1088
+    """The evaluations at which the warm start is compared with the repertoire's pick (the goal of #61: where the
+    point-mass warm start regains 80% of its intact speed)."""
+
+    def columns_of(self, config) -> list:
+        """The columns, and the repertoire arm's where the study has one."""
+        return self.columns + (self.repertoire_columns if config.repertoire else [])
 
     def runs(self, study) -> tuple[list[dict], list[dict]]:
         config = study.config
@@ -61,27 +78,40 @@ class DamageStudy(StudyKind):
         for i, case in enumerate(config.cases):
             scratch = study.run(f"case{i}-scratch", case)
             warm = study.run(f"case{i}-warm", case, init_from=study.out / self.baseline)
-            results += [scratch, warm]
+            arms = [("scratch", scratch, 0), ("warm", warm, 0)]
+            if config.repertoire:
+                picked = study.run(f"case{i}-repertoire", case, from_repertoire=True)
+                arms.append(("repertoire", picked, picked["repertoire_pick"]["evaluations"]))
+            results += [arm for _, arm, _ in arms]
             row = {"case": case.name, "intact_speed_body_lengths_per_s": speed(intact["budgets"][-1]),
                    "target_speed_body_lengths_per_s": target,
                    "damaged_start_speed_body_lengths_per_s": speed(warm["budgets"][0])}
-            for kind, result in (("scratch", scratch), ("warm", warm)):
+            for kind, result, spent in arms:
                 hit = reached(result["budgets"], target)
                 row[f"{kind}_final_speed_body_lengths_per_s"] = speed(result["budgets"][-1])
-                row[f"{kind}_evaluations_to_target"] = None if hit is None else hit["evaluations"]
+                row[f"{kind}_evaluations_to_target"] = None if hit is None else hit["evaluations"] + spent
                 row[f"{kind}_wall_time_to_target_s"] = None if hit is None else hit["wall_time_s"]
+            if config.repertoire:
+                pick = picked["repertoire_pick"]
+                row["repertoire_pick"] = f"{pick['condition']} cell {pick['cell']}"
+                row["repertoire_start_speed_body_lengths_per_s"] = speed(picked["budgets"][0])
+                within = [b for b in warm["budgets"] if b["evaluations"] <= self.WARM_BUDGET]
+                row["warm_speed_at_1088_body_lengths_per_s"] = speed(within[-1]) if within else None
             rows.append(row)
         return results, rows
 
     def figure(self, config, results: list[dict], rows: list[dict]) -> bytes:
-        def curve(result, label, colour, dashed):
+        def curve(result, label, colour, line):
             return {"evaluations": [b["evaluations"] for b in result["budgets"]],
-                    "speed": [speed(b) for b in result["budgets"]], "label": label, "colour": colour, "dashed": dashed}
+                    "speed": [speed(b) for b in result["budgets"]], "label": label, "colour": colour, "line": line}
 
-        curves = [curve(results[0], self.baseline, "k", False)]
+        curves = [curve(results[0], self.baseline, "k", "o-")]
+        arms = 3 if config.repertoire else 2
         for i, case in enumerate(config.cases):
-            curves += [curve(results[1 + 2 * i], f"{case.name}, from scratch", f"C{i}", True),
-                       curve(results[2 + 2 * i], f"{case.name}, warm start", f"C{i}", False)]
+            curves += [curve(results[1 + arms * i], f"{case.name}, from scratch", f"C{i}", "o--"),
+                       curve(results[2 + arms * i], f"{case.name}, warm start", f"C{i}", "o-")]
+            if config.repertoire:
+                curves.append(curve(results[3 + arms * i], f"{case.name}, from the repertoire", f"C{i}", "s:"))
         return plots.recovery_png(title(config), curves, rows[0]["target_speed_body_lengths_per_s"],
                                   f"target: {config.recovery_fraction:.0%} of intact", speed_label(config))
 

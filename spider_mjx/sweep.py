@@ -27,7 +27,8 @@ A sweep config is TOML::
     smoothness = 100.0
 
 A setting's keys are the objective weights (``objective.TERMS``: energy, velocity, smoothness, lateral,
-heading, upright, steadiness, righting, flight, support; a missing one is 0) and the per-chain
+heading, upright, steadiness, righting, flight, support, turning, pace; a missing one is 0), the behaviour targets of
+turning and pace (``objective.TARGETS``: target_turn_rate_rad_s, target_speed_bl_s; 0 if missing) and the per-chain
 annealing settings ``cooling_factor`` (with ``schedule = "accepts"`` in ``[annealing]``: the population schedule
 cools each setting by its effective sample size) and ``initial_temperature``.
 Every setting gets ``chains_per_setting`` chains of one population, annealed in one run.
@@ -56,7 +57,7 @@ RUN_KEYS = {"model": "model", "chains_per_setting": "chains", "seed": "seed", "c
 """The top keys that are ``population.RunSpec`` fields (a setting's chains are a run's chains)."""
 SWEEP_RUN = RunSpec(chains=8, controls=Population.controls)
 """What a sweep's run keys keep unless given: 8 chains per setting searching the control tables; the rest RunSpec's."""
-SETTING_KEYS = set(objective.TERMS) | set(AnnealConfig.PER_CHAIN) | {"name"}
+SETTING_KEYS = set(objective.COLUMNS) | set(AnnealConfig.PER_CHAIN) | {"name"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,7 +80,7 @@ class SweepConfig:
 
 def _setting(raw: dict, where: str) -> Setting:
     reading.check_keys(raw, SETTING_KEYS, where)
-    weights = {k: reading.convert(float, raw.get(k, 0.0), f"{where} key {k!r}") for k in objective.TERMS}
+    weights = {k: reading.convert(float, raw.get(k, 0.0), f"{where} key {k!r}") for k in objective.COLUMNS}
     try:
         w = objective.Weights(**weights)
     except ValueError as err:
@@ -165,7 +166,8 @@ def settings_table(population: Population, result, controls, validated: list[dic
         energy = aux["energy"][best]
         row = {
             "setting": name,
-            **{f"w_{k}": float(population.chain_weights[best][i]) for i, k in enumerate(objective.TERMS)},
+            **{f"w_{k}" if k in objective.TERMS else k: float(population.chain_weights[best][i])
+               for i, k in enumerate(objective.COLUMNS)},
             "best_chain": best,
             "best_E": float(best_energy[best]),
             "median_E": float(np.median(best_energy[block])),

@@ -11,6 +11,9 @@ that classifies the gait run there (an independent check, and no compilation per
 * ``speed_body_lengths_per_s``: forward displacement along the start heading over the whole
   validation / its duration, in body lengths per second;
 * ``heading_change_rad``, ``lateral_drift_m`` (signed, to the left of the start heading);
+* ``turn_rate_rad_s`` (the heading change / the duration, positive to the left) and
+  ``path_speed_body_lengths_per_s`` (the speed along the body's own heading, the model's ``path_speed``: a turning
+  gait's speed along its arc, negative backwards), in body lengths per second;
 * ``upright`` (the body's up axis stayed within 60 degrees of vertical at every tick,
   ``objective.UPRIGHT_MIN``) and ``lowest_up`` (the least vertical component of the up axis);
 * ``straight``: upright, heading change within ``straight_rad`` and lateral drift at most a
@@ -99,6 +102,7 @@ def measures(model: SpiderModel, terms: dict, seconds: float, straight_rad: floa
     straight = (upright & (np.abs(heading) <= straight_rad) & (distance > 0)
                 & (np.abs(drift) <= STRAIGHT_DRIFT_PER_DISTANCE * distance))
     return {"speed_body_lengths_per_s": terms["forward_velocity"] / model.body_length_m, "heading_change_rad": heading,
+            "turn_rate_rad_s": terms["turn_rate"], "path_speed_body_lengths_per_s": terms["path_speed"] / model.body_length_m,
             "lateral_drift_m": drift, "upright": upright, "lowest_up": terms["lowest_up"], "straight": straight,
             "cost_of_transport": gait.cost_of_transport(terms["energy"], model.total_mass_kg, distance),
             "flight_fraction": terms["airborne_fraction"], "duty_factor": terms["duty_factor"]}

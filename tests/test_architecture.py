@@ -293,7 +293,7 @@ def flag_strings(path: Path):
     docstrings = {id(node.value) for node in ast.walk(tree) if isinstance(node, ast.Expr)}
     for node in ast.walk(tree):
         if (isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings
-                and re.search(r"(?<![\w-])--[a-z]|spider-mjx (anneal|sweep|study|replay|bench)", node.value)):
+                and re.search(r"(?<![\w-])--[a-z]|spider-mjx (anneal|sweep|study|repertoire|replay|bench)", node.value)):
             yield f"{shown(path)}:{node.lineno}: {node.value[:80]!r}"
 
 

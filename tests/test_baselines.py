@@ -51,7 +51,8 @@ def pointmass_runs():
 
 def improves(e0, result, name):
     best = np.asarray(result.best_energy)
-    assert np.all(best <= e0 + 1e-6)
+    # e0 is evaluated op by op, the optimizer's first energies by its jitted program: float32 rounding parts them.
+    assert np.all(best <= e0 + 1e-5)
     assert np.mean(e0 - best) > 0.05, f"{name}: mean improvement {np.mean(e0 - best):.4f}"
 
 

@@ -37,7 +37,8 @@ def test_bad_flag_exits_2_without_traceback():
     [
         (["--chains", "0"], "positive"),
         (["--preset", "nope"], "unknown preset"),
-        (["--velocity-weight", "-1"], "weight velocity"),
+        (["--velocity-weight", "-1"], "--velocity-weight must be a finite number >= 0"),
+        (["--target-speed-bl-s", "nan"], "target --target-speed-bl-s must be a finite number"),
         (["--cooling-factor", "1.5"], "--cooling-factor must lie in (0, 1]"),
         (["--initial-temperature", "-2"], "--initial-temperature must be positive"),
         (["--proposal", "wobble"], "--proposal names an unknown kernel 'wobble'"),
@@ -185,7 +186,8 @@ def test_model_flags_are_the_settings_spec_and_pass_only_what_was_given():
                                               "solver_iterations": 8, "whole_legs_collide": True}
     assert command.weights.flight_weight == 2.0 and command.weights.energy_weight is None
     assert cli.parse(["anneal"]).model_settings.given() == {}  # every default is the model's own
-    assert [f"{term}_weight" for term in objective.TERMS] == [f.name for f in dataclasses.fields(cli.WeightFlags)]
+    assert [f"{term}_weight" for term in objective.TERMS] + list(objective.TARGETS) == [
+        f.name for f in dataclasses.fields(cli.WeightFlags)]
 
 
 @pytest.mark.parametrize("args, message", [(["--duration-s", "0"], "--duration-s must be at least one tick (0.01 s)"),

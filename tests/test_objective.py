@@ -13,7 +13,7 @@ SCALES = {"energy": 10.0, "forward_velocity": 0.1, "smoothness": 32.0, "lateral_
 def terms(**kw):
     base = {"energy": 5.0, "forward_velocity": 0.2, "smoothness": 16.0, "lateral_drift": -0.05, "heading_change": -0.4,
             "fallen": 1.0, "steadiness": 0.02, "righting_time": 0.5, "upright_after": 0.75,
-            "highest_up": 1.0, "airborne_fraction": 0.125, "duty_factor": 0.3}
+            "highest_up": 1.0, "airborne_fraction": 0.125, "duty_factor": 0.3, "turn_rate": -0.2, "path_speed": 0.25}
     base.update(kw)
     return {k: jnp.asarray([v], jnp.float32) for k, v in base.items()}
 
@@ -30,6 +30,10 @@ def test_each_term_scaled_and_signed():
         Weights(velocity=0.0, righting=2.0): 1.0,  # 2 (0.5 s / 2 s + 1 - 0.75): sooner and upright for longer
         Weights(velocity=0.0, flight=4.0): 0.5,  # the share of ticks with no foot down
         Weights(velocity=0.0, support=2.0): 0.4,  # 2 (0.5 - 0.3): the duty factor 0.2 short of a walk's
+        Weights(velocity=0.0, turning=2.0, target_turn_rate_rad_s=0.3): 1.0,  # 2 |-0.2 - 0.3| rad/s
+        Weights(velocity=0.0, turning=1.0): 0.2,  # the target 0: any turn either way
+        Weights(velocity=0.0, pace=1.0, target_speed_bl_s=-1.0): 3.5,  # |0.25 / 0.1 - (-1)| BL/s
+        Weights(velocity=0.0, pace=1.0, target_speed_bl_s=2.5): 0.0,  # on target
     }
     for w, expected in cases.items():
         e = objective.combine(terms(), w.as_array()[None], SCALES)
@@ -55,7 +59,7 @@ def test_paper_best_preset_ratios():
 
 def test_weight_matrix_blocks():
     m = objective.weight_matrix([Weights(velocity=1.0), Weights(energy=1.0, velocity=2.0)], 6)
-    assert m.shape == (6, len(objective.TERMS))
+    assert m.shape == (6, len(objective.COLUMNS))
     np.testing.assert_array_equal(m[:3, 1], 1.0)
     np.testing.assert_array_equal(m[3:, 1], 2.0)
     with pytest.raises(ValueError, match="evenly"):
@@ -64,11 +68,29 @@ def test_weight_matrix_blocks():
 
 def test_old_runs_weights_gain_zero_columns():
     old = [[1.0, 10.0, 100.0, 0.0]]  # config.json of a run made before heading, upright and steadiness
-    np.testing.assert_array_equal(objective.padded(old), [[1.0, 10.0, 100.0] + [0.0] * (len(objective.TERMS) - 3)])
+    np.testing.assert_array_equal(objective.padded(old), [[1.0, 10.0, 100.0] + [0.0] * (len(objective.COLUMNS) - 3)])
     assert Weights(velocity=1.0, heading=3.0, upright=10.0, steadiness=1.0).label() == "V1 H3 U10 D1"
     assert Weights(velocity=1.0, flight=30.0, support=10.0).label() == "V1 F30 G10"
     eight = [[1.0, 10.0, 100.0, 10.0, 100.0, 0.0, 10.0, 0.0]]  # a run made before flight and support
-    np.testing.assert_array_equal(objective.padded(eight)[0, -2:], [0.0, 0.0])
+    np.testing.assert_array_equal(objective.padded(eight)[0, 8:], [0.0] * 6)  # no flight, support, tracking, targets
+    assert Weights(velocity=1.0, turning=2.0, target_turn_rate_rad_s=-0.5).label() == "V1 T2 @ -0.5 rad/s"
+    assert Weights(turning=1.0, pace=1.0, target_speed_bl_s=2.0).label() == "V1 T1 P1 @ 0 rad/s 2 BL/s"
+    assert Weights(velocity=1.0, target_speed_bl_s=2.0).label() == "V1"  # a target without its weight does nothing
+
+
+def test_the_tracking_terms_are_least_on_their_targets_and_need_every_column():
+    speeds = jnp.linspace(-0.4, 0.4, 81)  # m/s, SCALES: 0.1 m per body length
+    rates = jnp.linspace(-1.0, 1.0, 81)
+    batch = {k: jnp.broadcast_to(v, (81,)) for k, v in terms().items()}
+    w = np.repeat(Weights(velocity=0.0, turning=1.0, pace=1.0, target_turn_rate_rad_s=0.5,
+                          target_speed_bl_s=-2.0).as_array()[None], 81, axis=0)
+    by_speed = objective.combine({**batch, "path_speed": speeds, "turn_rate": jnp.full(81, 0.5)}, w, SCALES)
+    by_rate = objective.combine({**batch, "path_speed": jnp.full(81, -0.2), "turn_rate": rates}, w, SCALES)
+    assert float(speeds[int(jnp.argmin(by_speed))]) == pytest.approx(-0.2)
+    assert float(rates[int(jnp.argmin(by_rate))]) == pytest.approx(0.5)
+    assert float(jnp.min(by_speed)) == pytest.approx(0.0, abs=1e-6)
+    with pytest.raises(ValueError, match="one column per objective weight and target"):
+        objective.combine(terms(), Weights(velocity=1.0).as_array()[None, : len(objective.TERMS)], SCALES)
 
 
 def test_flight_and_support_rank_a_walk_above_an_equally_fast_hop():
@@ -84,7 +106,8 @@ def test_flight_and_support_rank_a_walk_above_an_equally_fast_hop():
 
 @pytest.mark.parametrize("kw", [{"energy": -1.0}, {"velocity": float("nan")}, {"lateral": float("inf")},
                                 {"heading": -0.5}, {"steadiness": float("nan")}, {"flight": -1.0},
-                                {"support": float("inf")},
+                                {"support": float("inf")}, {"turning": -1.0}, {"pace": float("nan")},
+                                {"target_turn_rate_rad_s": float("nan")}, {"target_speed_bl_s": float("inf")},
                                 {"velocity": 0.0}])
 def test_bad_weights_refused(kw):
     with pytest.raises(ValueError):

@@ -74,6 +74,9 @@ def test_travelling_wave_gait_walks_forward_and_its_mirror_backward(pointmass):
     vx = np.asarray(terms["forward_velocity"])
     assert vx[0] > 0.05 and vx[1] < -0.05, vx
     assert np.all(np.abs(np.asarray(terms["lateral_drift"])) < 0.1 * np.abs(vx) * 2.0)
+    # Walking straight, the speed along its heading is its forward speed, backwards too; its turn rate per second.
+    np.testing.assert_allclose(terms["path_speed"], vx, rtol=0.05)
+    np.testing.assert_allclose(terms["turn_rate"], terms["heading_change"] / pointmass.config.duration_s, rtol=1e-6)
 
 
 def test_left_right_symmetric_commands_give_no_lateral_drift(pointmass):

@@ -44,7 +44,7 @@ def test_a_body_that_flips_is_scored_as_fallen(rigid_window):
     assert level["lowest_up"] == pytest.approx(1.0) and level["fallen"] == 0.0
     assert flipped["lowest_up"] == pytest.approx(-1.0) and flipped["fallen"] == 1.0
     # The same distance, so the fall alone costs the upright weight.
-    w = np.zeros((1, len(objective.TERMS)), np.float32)
+    w = np.zeros((1, len(objective.COLUMNS)), np.float32)
     w[0, objective.TERMS.index("velocity")], w[0, objective.TERMS.index("upright")] = 1.0, 10.0
     e = [float(objective.combine({k: np.atleast_1d(v) for k, v in t.items()}, w, rigid_window.term_scales)[0])
          for t in (level, flipped)]
@@ -78,6 +78,25 @@ def spinning_table():
     forward, backward = rigid.alternating_gait(1.0), rigid.alternating_gait(-1.0)
     rows = np.array([is_left(leg) for leg in range(8) for _ in range(2)])
     return np.where(rows[:, None], forward, backward).astype(np.float32)
+
+
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_the_path_speed_and_turn_rate_of_a_body_driven_round_a_circle(rigid_window, direction):
+    """0.1 m/s along a circle of radius 0.2 m (0.5 rad/s to the left), facing the way it goes or walking backwards:
+    the path speed is the speed along the arc (its sign the way the body faces), the forward velocity the chord's."""
+    ticks, dt, radius, rate = 300, 0.01, 0.2, 0.5
+    t = dt * np.arange(1, ticks + 1)
+    start = np.asarray(rigid_window.layout.start[:3])
+    # Facing rate * t; walking backwards it moves against the way it faces.
+    arc = direction * radius * np.stack([np.sin(rate * t), 1 - np.cos(rate * t)], axis=-1)
+    body = np.concatenate([arc + start[:2], np.full((ticks, 1), 0.11)], axis=-1)
+    recs = {"body": body, "quat": contract.yaw_quaternion(rate * t),
+            "foot_z": np.zeros((ticks, 8)), "work": np.zeros(ticks)}
+    terms = terms_of(rigid_window, recs)
+    assert terms["turn_rate"] == pytest.approx(rate, rel=1e-3)
+    assert terms["path_speed"] == pytest.approx(direction * radius * rate, rel=1e-3)
+    chord = 2 * radius * np.sin(rate * 3.0 / 2) / 3.0  # the start heading's share of the displacement over 3 s
+    assert abs(terms["forward_velocity"]) < 0.8 * radius * rate and abs(terms["forward_velocity"]) < chord
 
 
 def test_a_spinning_table_turns_and_pays_the_heading_weight(rigid_c):

@@ -75,7 +75,8 @@ def test_warp_agrees_with_mujoco_c_once_the_solver_converges(warp_and_c):
 
     strict = agree("forward_velocity", 3e-3, 2e-5) & agree("energy", 1e-3, 0.0) & agree("heading_change", 0.0, 5e-3)
     assert strict.sum() >= 3, strict
-    assert np.all(agree("forward_velocity", 2e-2, 2e-5) & agree("energy", 3e-2, 0.0) & agree("heading_change", 0.0, 0.05))
+    assert np.all(agree("forward_velocity", 2e-2, 2e-5) & agree("energy", 3e-2, 0.0) & agree("heading_change", 0.0, 0.05)
+                  & agree("path_speed", 2e-2, 2e-5))
     np.testing.assert_allclose(warp.trajectory(tables[0]).extra["qpos"], c.trajectory(tables[0]).extra["qpos"],
                                atol=1e-3)
     assert warp.reference_simulator == {"backend": "mujoco"}  # its gaits are validated in MuJoCo C

@@ -1,8 +1,10 @@
-"""``spider-mjx``: anneal spiders, sweep objective weights, run studies, replay gaits, benchmark evaluators.
+"""``spider-mjx``: anneal spiders, sweep objective weights, run studies, build repertoires and steer with them, replay
+gaits, benchmark evaluators.
 
 A thin layer: it parses flags (``cli.flags``, the library's specs as tyro reads them) and calls
 :mod:`spider_mjx.experiment` (``anneal``, ``sweep``), :mod:`spider_mjx.finished` (``replay``), :mod:`spider_mjx.studies`
-(``study``) or :mod:`spider_mjx.bench`. A problem with what was asked for is one sentence on stderr (``cli.sentences``
+(``study``), :mod:`spider_mjx.repertoire` (``repertoire``), :mod:`spider_mjx.steering` (``steer``) or
+:mod:`spider_mjx.bench`. A problem with what was asked for is one sentence on stderr (``cli.sentences``
 says the library's field names as flags) and exit status 2.
 """
 
@@ -16,9 +18,9 @@ gl.use_headless_gl()
 import dataclasses  # noqa: E402
 import sys  # noqa: E402
 
-from spider_mjx import bench, experiment, files, finished, objective, population, studies, sweep  # noqa: E402
+from spider_mjx import bench, experiment, files, finished, objective, population, repertoire, steering, studies, sweep  # noqa: E402
 from spider_mjx.annealing import AnnealConfig  # noqa: E402
-from spider_mjx.cli.flags import SUBCOMMANDS, Anneal, Bench, Replay, Study, Sweep, WeightFlags  # noqa: E402
+from spider_mjx.cli.flags import SUBCOMMANDS, Anneal, Bench, Repertoire, Replay, Steer, Study, Sweep, WeightFlags  # noqa: E402
 from spider_mjx.cli.sentences import (as_flags, flag, parse, renamed_value, settings_given,  # noqa: E402
                                       typed_options)
 from spider_mjx.models import settings  # noqa: E402
@@ -38,6 +40,7 @@ def anneal(args: Anneal, typed: list[str] = ()) -> dict:
         raise ValueError("--start and --init-from both say where the chains start: give one of them.")
     args.run.join_processes()
     weights = {term: getattr(args.weights, f"{term}_weight") for term in objective.TERMS}
+    weights.update({target: getattr(args.weights, target) for target in objective.TARGETS})
     chains = args.population(weights, annealing_config(args), args.run.simulator.backend)
     if args.init_from is not None:
         chains = finished.warm_start(chains, args.init_from)
@@ -89,10 +92,17 @@ def main(argv: list[str] | None = None) -> int:
             backend = command.simulator.backend
             config = studies.load(command.config, command.smoke, backend, command.chains, command.iterations)
             studies.run_study(config, command.out, backend, command.progress, command.overwrite)
+        elif isinstance(command, Repertoire):
+            backend = command.simulator.backend
+            config = repertoire.load(command.config, command.smoke, backend)
+            repertoire.build(config, command.out, backend, command.progress, command.overwrite)
+        elif isinstance(command, Steer):
+            steering.steer(command.repertoire, command.steering, command.out, command.condition.given(),
+                           command.simulator.backend, command.overwrite)
         elif isinstance(command, Bench):
             run_bench(command)
     except experiment.RunInterrupted as err:
-        again = "the same command" if isinstance(command, Study) else f"`spider-mjx anneal --resume {err.run_dir}`"
+        again = "the same command" if isinstance(command, (Study, Repertoire)) else f"`spider-mjx anneal --resume {err.run_dir}`"
         print(f"spider-mjx: {as_flags(str(err))}: continue with {again}.", file=sys.stderr)
         return 130  # the shell's code for a command stopped by Ctrl-C (128 + SIGINT)
     except files.WriteFailed as err:

@@ -20,8 +20,9 @@ from spider_mjx.annealing import AnnealConfig
 from spider_mjx.experiment import RunOptions
 from spider_mjx.models import rigid
 from spider_mjx.models.rigid import RigidConfig
-from spider_mjx.models.settings import RigidLevers
+from spider_mjx.models.settings import ModelSettings, RigidLevers
 from spider_mjx.population import RunSpec
+from spider_mjx.steering import SteerConfig
 
 Backend = Literal[("auto",) + rigid.BACKENDS]
 
@@ -72,8 +73,11 @@ class SimulatorFlag:
 
 WeightFlags = dataclasses.make_dataclass("WeightFlags", [
     (f"{term}_weight", Annotated[float | None, tyro.conf.arg(help=f"{objective.MEANINGS[term]} (overrides the preset).")],
-     None) for term in objective.TERMS], frozen=True)
-"""One flag per objective weight (``objective.TERMS``), None keeping the preset's."""
+     None) for term in objective.TERMS] + [
+    (target, Annotated[float | None, tyro.conf.arg(help=f"{objective.MEANINGS[target]} (default 0).")], None)
+    for target in objective.TARGETS], frozen=True)
+"""One flag per objective weight (``objective.TERMS``) and behaviour target (``objective.TARGETS``), None keeping
+the preset's."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -162,6 +166,44 @@ class Study:
 
 
 @dataclasses.dataclass(frozen=True)
+class Repertoire:
+    """Build a repertoire of gaits: one population per condition over a grid of target turn rates and speeds, every
+    cell's gait validated (a TOML config: spider_mjx/repertoire.py documents the format)."""
+
+    config: tyro.conf.Positional[Path]
+    """TOML repertoire config (experiments/repertoire_*.toml are ours)."""
+    out: Path = Path("runs/repertoire")
+    """Repertoire directory: one run directory per condition, and repertoire.npz, .json, .md, .png, .rrd (finished
+    conditions are kept, and an interrupted one resumed, when the same repertoire is built into it again)."""
+    overwrite: bool = False
+    """Start again in a directory that holds another repertoire (or this one), removing what it holds."""
+    smoke: bool = False
+    """Shrink the repertoire to seconds for tests (population.SMOKE: 2 chains per cell, 4 iterations, 0.3 s
+    rollouts, 0.5 s validations)."""
+    simulator: Annotated[SimulatorFlag, tyro.conf.arg(name="")] = SimulatorFlag()
+    progress: bool = RunOptions.progress
+    """Show a progress bar for every condition's run."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Steer:
+    """Steer a repertoire's spider along a path: at every period boundary a state machine picks the gait whose
+    measured turn rate and speed best pursue the path (spider_mjx/steering.py)."""
+
+    repertoire: tyro.conf.Positional[Path]
+    """Directory of a finished `spider-mjx repertoire`."""
+    steering: Annotated[SteerConfig, tyro.conf.arg(name="")]
+    out: Path = Path("runs/steer")
+    """Where steer.json, path.png, timeline.png and steer.rrd go (refused if not empty, unless --overwrite)."""
+    overwrite: bool = False
+    """Allow writing into an existing, non-empty directory."""
+    condition: Annotated[ModelSettings, tyro.conf.arg(name="")] = ModelSettings()
+    """The condition steered in (--terrain, --disabled-legs, --leg-loss, ...): the repertoire's condition with these
+    settings (none given: the model's own)."""
+    simulator: Annotated[SimulatorFlag, tyro.conf.arg(name="")] = SimulatorFlag()
+
+
+@dataclasses.dataclass(frozen=True)
 class Replay:
     """Re-simulate the saved best controls of a run directory and print their terms."""
 
@@ -191,7 +233,8 @@ class Bench:
     """The rigid spider's physics in the rigid and warp rows and their peers (default: the MJCF's)."""
 
 
-COMMANDS = {"anneal": Anneal, "sweep": Sweep, "study": Study, "replay": Replay, "bench": Bench}
+COMMANDS = {"anneal": Anneal, "sweep": Sweep, "study": Study, "repertoire": Repertoire, "steer": Steer,
+            "replay": Replay, "bench": Bench}
 """Every subcommand and its flags."""
 SUBCOMMANDS = tuple(COMMANDS)
 Command = Union[tuple(Annotated[flags, tyro.conf.subcommand(name)] for name, flags in COMMANDS.items())]

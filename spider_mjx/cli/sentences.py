@@ -80,8 +80,10 @@ def flag(name: str) -> str:
 
 def as_flags(message: str) -> str:
     """A library sentence in the command line's words: a setting's field name in backticks (```micro_batch```), or
-    one that starts the sentence (``step_tails must ...``), becomes its flag."""
+    one that starts the sentence (``step_tails must ...``), or an objective weight (``weight velocity must ...``),
+    becomes its flag."""
     message = re.sub(r"`([a-z][a-z0-9_]*)`", lambda m: flag(m.group(1)), message)
+    message = re.sub(r"\bweight ([a-z_]+) must", lambda m: flag(f"{m.group(1)}_weight") + " must", message)
     for name in FLAG_FIELDS:
         if re.match(rf"{name}\b(?!-)", message):
             return flag(name) + message[len(name):]

@@ -292,6 +292,11 @@ class SpiderModel(Protocol):
     def trajectory(self, table, seconds: float | None = None) -> Trajectory:
         """Replay one table (``seconds`` replacing the scored duration)."""
 
+    def sequenced(self, periods: int) -> "SpiderModel":
+        """This model with a control table ``periods`` of its periods long, played once through and then repeated, so
+        that tables concatenated along their last axis are a gait sequence switching at period boundaries with the
+        phase kept (a steered walk); no warm-up, the window those periods."""
+
     def stepping_gaits(self, key, count: int) -> np.ndarray:
         """(count, *control_shape) tables of random stepping gaits drawn with ``key``: every leg lifts and swings
         forward, then sweeps back foot down, at the phases the model draws (the chains' ``stepping`` start)."""
@@ -315,7 +320,7 @@ def check_controls(model, controls, batched: bool = True, unit: str = "") -> np.
 
 TERM_NAMES = ("forward_velocity", "lateral_drift", "heading_change", "energy", "smoothness", "height_mean",
               "airborne_fraction", "duty_factor", "lowest_up", "fallen", "steadiness", "righting_time", "upright_after",
-              "highest_up")
+              "highest_up", "turn_rate", "path_speed")
 """What every model's ``terms`` returns (units: spider_mjx.experiment.TERM_UNITS; meanings: each model's docstring)."""
 
 

@@ -93,10 +93,10 @@ def finish_study(fig, ax) -> bytes:
 
 def recovery_png(title: str, curves: list[dict], target: float, target_label: str, ylabel: str) -> bytes:
     """Validated speed against evaluations: one line per dict of ``evaluations``, ``speed``, ``label``, ``colour``
-    and ``dashed``, and the target speed dotted (a damage study)."""
+    and ``line`` (a matplotlib format: "o-", "o--"), and the target speed dotted (a damage study)."""
     fig, ax = study_axes(title)
     for curve in curves:
-        ax.plot(curve["evaluations"], curve["speed"], "o--" if curve["dashed"] else "o-", color=curve["colour"],
+        ax.plot(curve["evaluations"], curve["speed"], curve["line"], color=curve["colour"],
                 label=curve["label"])
     ax.axhline(target, color="k", ls=":", lw=1, label=target_label)
     ax.set_xlabel("evaluations (all chains)")
@@ -129,3 +129,56 @@ def paired_bars_png(title: str, cases: list[str], first: list[float], second: li
     ax.set_xticks(where, cases, fontsize=8)
     ax.set_ylabel(ylabel)
     return finish_study(fig, ax)
+
+
+def behaviour_map_png(conditions: list[str], target_turn, target_speed, turn, speed, on_target) -> bytes:
+    """A repertoire's behaviour space, one panel per condition: every cell's target (turn rate, speed along the
+    heading; an open square), what its validated gait measured (a dot coloured by its speed, ringed green when its
+    turn rate is on target) and a line between them."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    turn, speed, on_target = np.asarray(turn), np.asarray(speed), np.asarray(on_target, bool)
+    fig, axes = plt.subplots(1, len(conditions), figsize=(4.6 * len(conditions), 4.2), squeeze=False)
+    low, high = float(min(np.min(speed), np.min(target_speed), 0.0)), float(max(np.max(speed), np.max(target_speed)))
+    for c, (ax, name) in enumerate(zip(axes[0], conditions)):
+        for k in range(len(target_turn)):
+            ax.plot([target_turn[k], turn[c, k]], [target_speed[k], speed[c, k]], color="0.6", lw=0.8)
+        ax.plot(target_turn, target_speed, "s", mfc="none", mec="k", label="target")
+        dots = ax.scatter(turn[c], speed[c], c=speed[c], cmap="viridis", vmin=low, vmax=high, zorder=3,
+                          edgecolors=np.where(on_target[c], "tab:green", "tab:red"), linewidths=1.5,
+                          label="validated (ring: turn on target, green)")
+        ax.set_title(f"{name}: {int(on_target[c].sum())} of {len(target_turn)} on target", fontsize=9)
+        ax.set_xlabel("turn rate (rad/s, + left)")
+        ax.set_ylabel("speed along the heading (BL/s)")
+        ax.legend(fontsize=7, loc="best")
+    fig.colorbar(dots, ax=axes[0].tolist(), label="validated speed (BL/s)")
+    return png_bytes(fig)
+
+
+def path_png(planned_bl: np.ndarray, followed_bl: np.ndarray, title: str, summary: dict) -> bytes:
+    """A steered walk: the planned path (dashed) and the body's path (body lengths), with its distances to it."""
+    fig, ax = study_axes(f"{title}: mean {summary['mean_distance_bl']:.2f}, largest "
+                         f"{summary['largest_distance_bl']:.2f} BL from the path; {summary['time_s']:g} s")
+    ax.plot(planned_bl[:, 0], planned_bl[:, 1], "k--", lw=1, label="planned")
+    ax.plot(followed_bl[:, 0], followed_bl[:, 1], color="tab:blue", lw=1.5, label="followed (cephalothorax)")
+    ax.plot(followed_bl[:1, 0], followed_bl[:1, 1], "o", color="tab:green", label="start")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (body lengths)")
+    ax.set_ylabel("y (body lengths)")
+    return finish_study(fig, ax)
+
+
+def timeline_png(picks: list[int], labels: list[str], period_s: float) -> bytes:
+    """Which gait of the repertoire ran in every control period of a steered walk."""
+    fig, ax = study_axes("gait of every period")
+    used = sorted(set(picks)) or [0]
+    rows = {cell: i for i, cell in enumerate(used)}
+    for k, cell in enumerate(picks):
+        ax.barh(rows[cell], period_s, left=k * period_s, color=f"C{rows[cell] % 10}")
+    ax.set_yticks(range(len(used)), [labels[c] for c in used], fontsize=7)
+    ax.set_xlabel("time (s)")
+    fig.tight_layout()
+    return png_bytes(fig)

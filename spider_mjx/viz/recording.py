@@ -4,18 +4,20 @@ Timelines: ``iteration`` (chain scalars, one row per annealing chunk) and ``sim_
 Entities: ``chains/cNNN/<series>`` for every series of the run's history (the annealer's: energy,
 best_energy, temperature, acceptance_ratio, rejection_ratio, restarts, ...)
 and ``replay/cNNN/...`` (the model's :class:`~spider_mjx.models.Drawing`: spheres at its points
-and capsules between them, the cephalothorax's frame and path, and the feet on the ground). Sizes and
-colours are logged once as static; trajectories are sent as columns.
+and capsules between them, the cephalothorax's frame and path, and the feet on the ground; ``replay/path``: a
+steered walk's planned path). Sizes and colours are logged once as static; trajectories are sent as columns.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from spider_mjx import files
 from spider_mjx.models import SpiderModel, Trajectory
 
 APPLICATION = "spider_mjx"
@@ -53,6 +55,26 @@ def open_recording(mode: str, path: Path | None, series: tuple[str, ...] = ()) -
         raise ValueError(f"rerun mode must be save, spawn or off, got {mode!r}.")
     rec.log("replay", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     return rec
+
+
+def write_file(path: Path, fill: Callable[[rr.RecordingStream], None], series: tuple[str, ...] = ()) -> None:
+    """A recording that ``fill`` logs into, saved beside ``path`` and moved into place (whole or not at all)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        rec = open_recording("save", tmp, series)
+        fill(rec)
+        rec.flush()
+        rec.disconnect()
+        tmp.replace(path)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise files.WriteFailed(path, err) from None
+
+
+def log_path(rec: rr.RecordingStream, points_m: np.ndarray) -> None:
+    """A planned path ((N, 2) points on the ground, m) as a line strip under ``replay/path``."""
+    strip = np.concatenate([points_m, np.full((len(points_m), 1), 0.002)], axis=-1)
+    rec.log("replay/path", rr.LineStrips3D([strip], colors=[[230, 90, 40]], radii=[0.004]), static=True)
 
 
 def chain_path(chain: int) -> str:

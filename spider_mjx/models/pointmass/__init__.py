@@ -57,7 +57,9 @@ settles for ``settle_s`` holding the table's first column, runs the table unscor
 Terms returned by ``evaluate`` (one (B,) array each; scored window only). "Forward" is the start
 heading (+x unless ``start_heading_rad`` turns it), "lateral" 90 degrees to its left.
     forward_velocity (m/s, forward displacement of C over the window / duration), lateral_drift (m,
-    signed lateral displacement of C), heading_change (rad), energy (J, the paper's sum over muscles
+    signed lateral displacement of C), heading_change (rad), turn_rate (rad/s, heading_change / duration),
+    path_speed (m/s, C's displacement along its own heading summed tick by tick / duration: the speed along a
+    curved path, negative walking backwards), energy (J, the paper's sum over muscles
     and ticks of 1/2 k x^2 with x the muscle's displacement from its rest length L(0)), smoothness
     (Eu of the table), height_mean (m, C above the ground under it), airborne_fraction (ticks with
     no foot on the ground), duty_factor (mean fraction of ticks each present foot is on the

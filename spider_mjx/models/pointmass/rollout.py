@@ -35,6 +35,9 @@ class Tally(NamedTuple):
     first_step: jax.Array  # forward displacement over the first scored period
     period_sum: jax.Array  # sums of the per-period forward displacement's difference from the first and of its square
     period_square: jax.Array
+    last_x: jax.Array  # the body's world position at the previous tick
+    last_y: jax.Array
+    path: jax.Array  # the distance walked along the body's own heading (signed: backwards is negative)
 
 
 def commands_batch_last(tables):
@@ -52,7 +55,8 @@ def scored_terms(tables, start: Start, geo: Geometry, cfg: PointMassConfig, unro
     state = initial_state(geo, start, (tables.shape[0],))
     forward, lateral = in_heading_frame(state[0].body.x, state[0].body.y, start.cos_heading, start.sin_heading)
     zero = jnp.zeros_like(forward)
-    tally = Tally(forward, lateral, state[0].yaw, zero, zero, zero, zero, forward, zero, zero, zero)
+    tally = Tally(forward, lateral, state[0].yaw, zero, zero, zero, zero, forward, zero, zero, zero,
+                  state[0].body.x, state[0].body.y, zero)
 
     def tick(t, carry):
         state, tally = carry
@@ -73,7 +77,9 @@ def scored_terms(tables, start: Start, geo: Geometry, cfg: PointMassConfig, unro
                        add(tally.contact, leg_sum(contact)),
                        jnp.where(starting | boundary, forward, tally.period_start), first_step,
                        jnp.where(boundary, tally.period_sum + deviation, tally.period_sum),
-                       jnp.where(boundary, tally.period_square + deviation**2, tally.period_square))
+                       jnp.where(boundary, tally.period_square + deviation**2, tally.period_square),
+                       q.body.x, q.body.y,
+                       add(tally.path, (q.body.x - tally.last_x) * jnp.cos(q.yaw) + (q.body.y - tally.last_y) * jnp.sin(q.yaw)))
         return state, tally
 
     (q, _, _), tally = jax.lax.fori_loop(0, lead + ticks, tick, (state, tally))
@@ -87,6 +93,8 @@ def scored_terms(tables, start: Start, geo: Geometry, cfg: PointMassConfig, unro
         "forward_velocity": (forward - tally.start_forward) / cfg.duration_s,
         "lateral_drift": lateral - tally.start_lateral,
         "heading_change": q.yaw - tally.start_yaw,
+        "turn_rate": (q.yaw - tally.start_yaw) / cfg.duration_s,
+        "path_speed": tally.path / cfg.duration_s,
         "energy": tally.energy,
         "height_mean": tally.height / ticks,
         "airborne_fraction": tally.airborne / ticks,

@@ -143,6 +143,12 @@ class PointMassSpider:
                           body_position_m=positions[:, 0], body_quaternion=yaw_quaternion(extra["heading"]),
                           feet_m=feet, foot_contact=self.on_ground(feet), points_m=positions, extra=extra)
 
+    def sequenced(self, periods: int) -> "PointMassSpider":
+        """The contract's ``sequenced``: ``values_per_cycle`` ``periods`` times as many (one tick each)."""
+        c = self.config
+        return PointMassSpider(dataclasses.replace(c, values_per_cycle=periods * c.values_per_cycle, warmup_s=0.0,
+                                                   duration_s=periods * c.values_per_cycle * c.tick_s))
+
     def batch_input(self, controls_batch):
         """A batch as the JAX physics reads it: a device array."""
         return jnp.asarray(controls_batch)

@@ -143,6 +143,13 @@ class RigidSpider:
         clearance = feet_m[..., 2] - self.layout.ground.height(feet_m[..., 0], feet_m[..., 1])
         return feet_down(clearance, self.layout, np)
 
+    def sequenced(self, periods: int) -> "RigidSpider":
+        """The contract's ``sequenced``: ``values_per_cycle`` and ``period_s`` ``periods`` times as many."""
+        c = self.config
+        return RigidSpider(dataclasses.replace(c, values_per_cycle=periods * c.values_per_cycle,
+                                               period_s=periods * c.period_s, warmup_s=0.0,
+                                               duration_s=periods * c.period_s))
+
     def trajectory(self, table, seconds: float | None = None) -> Trajectory:
         """Replay one (16, 4) table; ``seconds`` replaces the scored duration (the settle phase is kept before it).
 

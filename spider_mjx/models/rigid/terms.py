@@ -2,7 +2,9 @@
 
 Terms (scored window; "forward" is the start heading, +x unless ``start_heading_rad`` turns it, "lateral" 90
 degrees to its left): forward_velocity (m/s, the cephalothorax's forward displacement over the window / its
-duration), lateral_drift (m), heading_change (rad, yaw turned), energy (J, motor work: the integral of |torque x
+duration), lateral_drift (m), heading_change (rad, yaw turned), turn_rate (rad/s, heading_change / duration),
+path_speed (m/s, the cephalothorax's displacement along its own heading summed tick by tick / duration: the speed
+along a curved path, negative walking backwards), energy (J, motor work: the integral of |torque x
 joint rate| over every motor), smoothness (Eu of the table, rad/s), height_mean (m), airborne_fraction (ticks with
 neither a foot nor the body on the ground), duty_factor (mean fraction of ticks a foot is on the ground), lowest_up
 (the least vertical component of the body's up axis, 1 level, -1 upside down), fallen (1 if it went below
@@ -78,6 +80,9 @@ def scored_terms(records, table, start_body, start_quat, heading_cos_sin, layout
     body, quat = records["body"], records["quat"]
     yaw = xp.concatenate([quaternion_yaw(start_quat, xp)[..., None], quaternion_yaw(quat, xp)], axis=-1)
     turn = xp.angle(xp.exp(1j * xp.diff(yaw, axis=-1)))
+    # The body's heading at every scored tick: the start heading turned by the yaw turned since the window began.
+    heading = xp.arctan2(heading_cos_sin[1], heading_cos_sin[0]) + xp.cumsum(turn, axis=-1)
+    step = xp.diff(xp.concatenate([start_body[..., None, :2], body[..., :2]], axis=-2), axis=-2)
     foot_clearance, body_clearance = records["foot_z"], body[..., 2]
     if "foot_x" in records:
         foot_clearance = foot_clearance - layout.ground.height(records["foot_x"], records["foot_y"], xp)
@@ -96,6 +101,8 @@ def scored_terms(records, table, start_body, start_quat, heading_cos_sin, layout
         "forward_velocity": (forward[..., -1] - start_forward) / cfg.duration_s,
         "lateral_drift": lateral[..., -1] - start_lateral,
         "heading_change": xp.sum(turn, axis=-1),
+        "turn_rate": xp.sum(turn, axis=-1) / cfg.duration_s,
+        "path_speed": xp.sum(step[..., 0] * xp.cos(heading) + step[..., 1] * xp.sin(heading), axis=-1) / cfg.duration_s,
         "lowest_up": lowest_up,
         "highest_up": highest_up,
         "fallen": (lowest_up < UPRIGHT_MIN).astype(lowest_up.dtype),

@@ -37,8 +37,8 @@ wp.config.quiet = True
 
 # Columns of the per-candidate running sums.
 (START_FORWARD, START_LATERAL, LAST_YAW, TURN, LOWEST_UP, HIGHEST_UP, FIRST_UPRIGHT, UPRIGHT_TICKS, ENERGY,
- HEIGHT_SUM, AIRBORNE_TICKS, FOOT_CONTACTS, LAST_FORWARD, LAST_LATERAL, NOT_FINITE) = range(15)
-SUM_COLUMNS = 15
+ HEIGHT_SUM, AIRBORNE_TICKS, FOOT_CONTACTS, LAST_FORWARD, LAST_LATERAL, NOT_FINITE, LAST_X, LAST_Y, PATH) = range(18)
+SUM_COLUMNS = 18
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,11 +116,20 @@ def _score_tick(tick: wp.array(dtype=int), lead_ticks: int, cos_heading: float, 
         sums[world, START_FORWARD] = forward
         sums[world, START_LATERAL] = lateral
         sums[world, LAST_YAW] = yaw
+        sums[world, LAST_X] = x
+        sums[world, LAST_Y] = y
         return
     scored = t - lead_ticks
     turn = yaw - sums[world, LAST_YAW]
     sums[world, TURN] = sums[world, TURN] + wp.atan2(wp.sin(turn), wp.cos(turn))
     sums[world, LAST_YAW] = yaw
+    # Along the body's heading: the start heading turned by the yaw turned since the window began (rigid.terms).
+    cos_turn, sin_turn = wp.cos(sums[world, TURN]), wp.sin(sums[world, TURN])
+    along_x = cos_heading * cos_turn - sin_heading * sin_turn
+    along_y = sin_heading * cos_turn + cos_heading * sin_turn
+    sums[world, PATH] = sums[world, PATH] + (x - sums[world, LAST_X]) * along_x + (y - sums[world, LAST_Y]) * along_y
+    sums[world, LAST_X] = x
+    sums[world, LAST_Y] = y
     up = 1.0 - 2.0 * (qx * qx + qy * qy)
     sums[world, LOWEST_UP] = wp.min(sums[world, LOWEST_UP], up)
     sums[world, HIGHEST_UP] = wp.max(sums[world, HIGHEST_UP], up)
@@ -280,6 +289,8 @@ class WarpRollout:
             "forward_velocity": (sums[:, LAST_FORWARD] - sums[:, START_FORWARD]) / w.duration_s,
             "lateral_drift": sums[:, LAST_LATERAL] - sums[:, START_LATERAL],
             "heading_change": sums[:, TURN],
+            "turn_rate": sums[:, TURN] / w.duration_s,
+            "path_speed": sums[:, PATH] / w.duration_s,
             "lowest_up": lowest,
             "highest_up": sums[:, HIGHEST_UP],
             "fallen": (lowest < s.upright_min).astype(np.float32),

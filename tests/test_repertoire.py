@@ -1,0 +1,236 @@
+"""The repertoire: its config's checks, the choice of each cell's gait, and a smoke build that is kept and resumed."""
+
+import json
+
+import numpy as np
+import pytest
+
+from spider_mjx import cli, models, objective, population, repertoire, steering, studies
+
+SMALL = """
+model = "pointmass"
+chains_per_cell = 4
+iterations = 4
+turn_rates_rad_s = [-0.5, 0.0, 0.5]
+speeds_bl_s = [1.0]
+[[conditions]]
+name = "flat"
+[[conditions]]
+name = "L1 amputated"
+disabled_legs = ["L1"]
+"""
+
+
+def test_a_config_gives_every_cell_its_targets_over_the_tracking_weights():
+    config = repertoire.parse(SMALL)
+    cells = config.cells()
+    assert [(w.target_turn_rate_rad_s, w.target_speed_bl_s) for w in cells] == [(-0.5, 1.0), (0.0, 1.0), (0.5, 1.0)]
+    assert all(w.turning == 100.0 and w.pace == 30.0 and w.velocity == 0.0 and w.heading == 0.0 for w in cells)
+    assert cells[0].smoothness == 100.0  # the rest is the walk preset's
+    sweep = config.sweep_of(config.conditions[1])
+    assert sweep.model_settings == {"disabled_legs": ("L1",)} and len(sweep.settings) == 3
+    assert repertoire.parse(SMALL + "[weights]\nturning = 5.0\n").weights.turning == 5.0
+
+
+@pytest.mark.parametrize("extra, message", [
+    ("[annealing]\ncolour = 1\n", "colour"),
+    ("[weights]\nspeed = 1.0\n", "unknown key 'speed'"),
+    ("[weights]\nturning = -1.0\n", "weight turning must be a finite number >= 0"),
+    ("[[conditions]]\nname = \"flat\"\n", "two conditions share a name"),
+    ("[[conditions]]\nname = \"bad\"\ndisabled_legs = [\"L9\"]\n", "condition 'bad'"),
+])
+def test_a_bad_config_is_one_sentence(extra, message):
+    with pytest.raises(ValueError, match=message):
+        repertoire.parse(SMALL + extra)
+
+
+@pytest.mark.parametrize("text, message", [
+    ('model = "pointmass"\nturn_rates_rad_s = []\n', "'turn_rates_rad_s' must be a non-empty list"),
+    ('model = "pointmass"\nspeeds_bl_s = [1.0, 1.0]\n', "'speeds_bl_s' must hold distinct finite numbers"),
+    ('model = "pointmass"\nspeeds_bl_s = ["fast"]\n', "speeds_bl_s"),
+    ('colour = 1\nmodel = "pointmass"\n', "unknown key 'colour' in repertoire config;"),
+])
+def test_bad_targets_are_one_sentence(text, message):
+    with pytest.raises(ValueError, match=message):
+        repertoire.parse(text)
+
+
+def test_on_target_is_within_a_fifth_of_the_target_or_005_rad_s():
+    assert list(repertoire.on_target([0.81, 0.79, 0.04, -0.06, -0.5], [1.0, 1.0, 0.0, 0.0, 0.5])) == [
+        True, False, True, False, False]
+
+
+def test_a_cell_picks_its_closest_upright_gait():
+    row = lambda chain, turn, speed, upright=True: {"chain": chain, "turn_rate_rad_s": turn,
+                                                    "path_speed_body_lengths_per_s": speed, "upright": upright}
+    rows = [row(0, 0.9, 1.0, upright=False), row(1, 0.5, 1.0), row(2, 0.6, 2.5), row(3, 0.45, 1.2)]
+    assert repertoire.pick(rows, 1.0, 1.0)["chain"] == 1  # 0 is closer but fell
+    assert repertoire.pick(rows, 0.5, 1.2)["chain"] == 3
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    """A smoke repertoire of two conditions x 3 cells (built once for the tests of this module)."""
+    config = repertoire.parse(SMALL, smoke=True)
+    out = tmp_path_factory.mktemp("repertoire") / "rep"
+    return config, out, repertoire.build(config, out, progress=False, report=lambda _: None)
+
+
+def test_a_smoke_repertoire_writes_every_file_and_is_kept_when_built_again(smoke):
+    config, out, record = smoke
+    saved = repertoire.read(out)
+    assert list(saved["condition"]) == ["flat", "L1 amputated"]
+    assert saved["tables"].shape == (2, 3, 32, 100)
+    np.testing.assert_array_equal(saved["target_turn_rate_rad_s"], [-0.5, 0.0, 0.5])
+    for key in ("turn_rate_rad_s", "path_speed_bl_s", "speed_bl_s", "lateral_drift_m", "duty_factor", "gait", "walks",
+                "upright", "on_target", "chain"):
+        assert saved[key].shape == (2, 3), key
+    np.testing.assert_array_equal(saved["on_target"], repertoire.on_target(saved["turn_rate_rad_s"],
+                                                                           saved["target_turn_rate_rad_s"]))
+    # Each pick is one of its own cell's chains, and its table is that chain's best table.
+    assert np.all(saved["chain"] // 2 == np.arange(3))
+    best = np.load(out / "flat" / "best_controls.npz")["controls"]
+    np.testing.assert_array_equal(saved["tables"][0], best[saved["chain"][0]])
+    assert record["cells"] == 6 and json.loads((out / "repertoire.json").read_text())["cells"] == 6
+    for name in ("repertoire.md", "repertoire.png", "repertoire.rrd"):
+        assert (out / name).stat().st_size > 0
+    said = []
+    again = repertoire.build(config, out, progress=False, report=said.append)
+    assert any("finished before, kept" in line for line in said)
+    assert again["rows"] == record["rows"]
+    with pytest.raises(ValueError, match="holds another repertoire"):
+        repertoire.build(repertoire.parse(SMALL.replace("[-0.5, 0.0, 0.5]", "[0.0]"), smoke=True), out,
+                         progress=False)
+
+
+def test_the_command_refuses_a_missing_config_and_a_missing_repertoire(tmp_path, capsys):
+    assert cli.main(["repertoire", str(tmp_path / "none.toml"), "--out", str(tmp_path / "r")]) == 2
+    assert "repertoire config" in capsys.readouterr().err and not (tmp_path / "r").exists()
+    with pytest.raises(FileNotFoundError, match="holds no repertoire.npz"):
+        repertoire.read(tmp_path)
+
+
+def test_the_weights_keep_the_targets_in_their_own_columns():
+    row = objective.Weights(turning=1.0, target_turn_rate_rad_s=-0.25, target_speed_bl_s=1.5).as_array()
+    assert row[objective.COLUMNS.index("target_turn_rate_rad_s")] == -0.25 and row[-1] == 1.5
+
+
+def test_paths_in_body_lengths_and_their_bad_specs():
+    np.testing.assert_array_equal(steering.waypoints("square:10"), [[0, 0], [10, 0], [10, 10], [0, 10], [0, 0]])
+    eight = steering.Polyline(steering.waypoints("figure-eight:2"))
+    assert eight.length == pytest.approx(2 * 2 * np.pi * 2, rel=1e-3)  # two circles of radius 2
+    assert eight.distance(np.array([[0.0, 2.0], [0.0, 4.0], [0.0, -4.0]])) == pytest.approx([2.0, 0.0, 0.0], abs=0.01)
+    for spec, message in [("circle:3", "neither square:SIZE nor figure-eight:SIZE nor a CSV"),
+                          ("square:-1", "needs a positive size"), ("figure-eight:x", "needs a positive size")]:
+        with pytest.raises(ValueError, match=message):
+            steering.waypoints(spec)
+
+
+def test_a_waypoints_file_is_read_from_the_start_and_refused_when_malformed(tmp_path):
+    good = tmp_path / "path.csv"
+    good.write_text("x_bl,y_bl\n5,0\n5,5\n")
+    np.testing.assert_array_equal(steering.waypoints(str(good)), [[0, 0], [5, 0], [5, 5]])
+    for text, message in [("x,y\n1,2\n", "needs the header x_bl,y_bl"), ("x_bl,y_bl\n1,two\n", "two numbers"),
+                          ("x_bl,y_bl\n", "at least one row"), ("x_bl,y_bl\n1,nan\n", "finite")]:
+        bad = tmp_path / "bad.csv"
+        bad.write_text(text)
+        with pytest.raises(ValueError, match=message):
+            steering.waypoints(str(bad))
+
+
+def test_the_pursuit_follows_the_path_and_goes_fastest_straight_ahead():
+    square = steering.Polyline(steering.waypoints("square:10"))
+    assert square.length == 40.0
+    np.testing.assert_allclose(square.at(15.0), [10.0, 5.0])
+    assert square.progress(np.array([10.2, 4.0]), last=9.0, window=8.0) == pytest.approx(14.0)
+    assert square.progress(np.array([0.1, 0.0]), last=30.0, window=4.0) == pytest.approx(30.0)  # never back
+    turn = np.array([-0.5, 0.0, 0.0, 0.5, 0.0])
+    speed = np.array([1.0, 1.0, 2.0, 1.0, -1.0])
+    assert steering.pursuit_pick((0.0, 0.0, 0.0), np.array([2.0, 0.0]), turn, speed) == 2  # ahead: the fast one
+    assert steering.pursuit_pick((0.0, 0.0, 0.0), np.array([1.0, 1.5]), turn, speed) == 3  # to the left
+    assert steering.pursuit_pick((0.0, 0.0, 0.0), np.array([1.0, -1.5]), turn, speed) == 0
+
+
+def test_a_steered_walk_writes_its_path_timeline_and_summary(smoke, tmp_path):
+    _, rep, _ = smoke
+    out = tmp_path / "steer"
+    summary = steering.steer(rep, steering.SteerConfig("square:1", max_periods=2), out, report=lambda _: None)
+    assert summary["periods"] == len(summary["picks"]) <= 2 and summary["time_s"] == summary["periods"] * 1.0  # 1-s periods
+    assert 0 <= summary["mean_distance_bl"] <= summary["largest_distance_bl"]
+    assert "reference_largest_distance_bl" not in summary  # the point-mass spider has no reference simulator
+    for name in ("steer.json", "path.png", "timeline.png", "steer.rrd"):
+        assert (out / name).stat().st_size > 0
+    lost = steering.steer(rep, steering.SteerConfig("square:1", max_periods=1), tmp_path / "lost",
+                          {"disabled_legs": ("L1",)}, report=lambda _: None)
+    assert lost["condition"] == "L1 amputated"
+
+
+def test_steering_refuses_what_the_repertoire_cannot_do(smoke, tmp_path, capsys):
+    _, rep, _ = smoke
+    with pytest.raises(ValueError, match="no condition with terrain=slope:5; it has: 'flat', 'L1 amputated'"):
+        steering.steer(rep, steering.SteerConfig("square:1"), tmp_path / "s", {"terrain": "slope:5"})
+    with pytest.raises(ValueError, match="needs a turn rate of .* rad/s at the slowest gait's speed"):
+        steering.steer(rep, steering.SteerConfig("figure-eight:0.01"), tmp_path / "s")
+    out = tmp_path / "cli"
+    assert cli.main(["steer", str(rep), "--path", "circle:3", "--out", str(out)]) == 2
+    assert "--path 'circle:3' is neither" in capsys.readouterr().err and not out.exists()
+    assert cli.main(["steer", str(tmp_path), "--path", "square:3", "--out", str(out)]) == 2
+    assert "holds no repertoire.npz" in capsys.readouterr().err and not out.exists()
+    with pytest.raises(ValueError, match="`lookahead_bl` must be a positive number"):
+        steering.SteerConfig("square:1", lookahead_bl=0.0)
+
+
+def test_a_damaged_body_starts_from_the_repertoire_gait_that_suits_it_best(smoke):
+    config, rep, _ = smoke
+    model = config.model_of(config.conditions[1])  # L1 amputated
+    weights = objective.Weights(velocity=1.0)
+    chains = population.anneal_population(model, weights, 4, controls="table")
+    started, pick = repertoire.warm_start(chains, rep)
+    saved = repertoire.read(rep)
+    tables = saved["tables"].reshape(6, 32, 100)
+    speeds = np.asarray(model.evaluate(tables)["forward_velocity"])
+    assert pick["evaluations"] == 6 and pick["speed_bl_s"] == pytest.approx(speeds.max() / model.body_length_m)
+    best = int(np.argmax(speeds))  # velocity alone: the lowest energy is the fastest
+    assert (pick["condition"], pick["cell"]) == (str(saved["condition"][best // 3]), best % 3)
+    np.testing.assert_array_equal(started.initial, np.repeat(tables[best].reshape(1, -1), 4, axis=0))
+    assert started.init_from == str(rep)
+    rigid = population.anneal_population(models.load("rigid", backend="mujoco"), weights, 4)
+    with pytest.raises(ValueError, match="do not start chains that search"):
+        repertoire.warm_start(rigid, rep)
+
+
+def test_the_repertoire_arm_of_a_damage_study_starts_from_the_pick(smoke, tmp_path):
+    _, rep, _ = smoke
+    config = studies.parse(STUDY_DAMAGE + f'repertoire = "{rep}"\n[[cases]]\ndisabled_legs = ["L1"]\n', smoke=True)
+    study = studies.Study(config, tmp_path / "study", progress=False, report=lambda _: None)
+    result = study.run("case0-repertoire", config.cases[0], from_repertoire=True)
+    assert result["init_from"] == str(rep) and result["repertoire_pick"]["evaluations"] == 6
+    assert result["budgets"][0]["iteration"] == 0 and len(result["budgets"]) == 3  # the start, then each budget
+
+
+@pytest.mark.slow
+def test_a_damage_study_with_a_repertoire_runs_a_third_arm_and_counts_its_pick(smoke, tmp_path):
+    _, rep, _ = smoke
+    text = (STUDY_DAMAGE + f'repertoire = "{rep}"\n[[cases]]\nname = "L1 amputated"\ndisabled_legs = ["L1"]\n')
+    record = studies.run_study(studies.parse(text, smoke=True), tmp_path / "study", progress=False,
+                               report=lambda _: None)
+    names = [r["name"] for r in record["runs"]]
+    assert names == ["intact", "case0-scratch", "case0-warm", "case0-repertoire"]
+    row, picked = record["rows"][0], record["runs"][3]
+    assert picked["repertoire_pick"]["evaluations"] == 6 and row["repertoire_pick"].endswith(
+        f"cell {picked['repertoire_pick']['cell']}")
+    assert row["repertoire_start_speed_body_lengths_per_s"] == picked["budgets"][0]["validated_speed_body_lengths_per_s"]
+    with pytest.raises(ValueError, match="holds no repertoire.npz"):
+        studies.parse(STUDY_DAMAGE + f'repertoire = "{tmp_path}"\n[[cases]]\ndisabled_legs = ["L1"]\n')
+    with pytest.raises(ValueError, match="starts a damage study's third arm"):
+        studies.parse(STUDY_DAMAGE.replace('"damage"', '"terrain"') + f'repertoire = "{rep}"\n'
+                      '[[cases]]\nterrain = "slope:5"\n')
+
+
+STUDY_DAMAGE = """
+study = "damage"
+model = "pointmass"
+chains = 4
+iterations = 4
+controls = "table"
+"""
