@@ -20,7 +20,7 @@ to the right, through the start), or a CSV of waypoints with the header ``x_bl,y
 What it writes (``--out``): ``steer.json`` (the summary: mean and largest distance to the path in body lengths,
 time, switches, the straight gait's time for the same length, each period's pick), ``path.png`` (the planned and
 followed path), ``timeline.png`` (the gait of every period), ``steer.rrd`` (a Rerun recording of the walk and the
-path) and, where the model has a reference simulator (MJX's is MuJoCo C), the same sequence replayed there and
+path), with ``--mp4`` a video of the walk, and, where the model has a reference simulator (MJX's is MuJoCo C), the same sequence replayed there and
 its largest distance from the walk.
 """
 
@@ -35,9 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
-from spider_mjx import experiment, files, models, repertoire
+from spider_mjx import experiment, files, finished, models, repertoire
 from spider_mjx.models.contract import quaternion_yaw
-from spider_mjx.viz import plots, recording
+from spider_mjx.viz import plots, recording, video
 
 SPEED_PREFERENCE = 0.2
 """rad/s of turn-rate miss worth one body length per second of speed given up (the pick's trade)."""
@@ -177,10 +177,14 @@ def condition_index(saved: dict, config: dict, asked: dict) -> int:
 
 
 def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None = None, backend: str = "auto",
-          overwrite: bool = False, report: Callable[[str], None] = print) -> dict:
-    """Walk the repertoire's spider along ``steering.path``; writes ``out`` (module docstring); returns the
-    summary. ``settings`` are the model settings of the condition to steer in (None: the model's own)."""
+          overwrite: bool = False, movie: finished.VideoRequest = finished.VideoRequest(),
+          report: Callable[[str], None] = print) -> dict:
+    """Walk the repertoire's spider along ``steering.path``; writes ``out`` (module docstring) and, where ``movie``
+    names one, an mp4 of the walk; returns the summary. ``settings`` are the model settings of the condition to steer
+    in (None: the model's own)."""
     polyline = Polyline(waypoints(steering.path))
+    if movie.mp4 is not None:
+        movie.check()
     saved = repertoire.read(rep_dir)
     config = json.loads((Path(rep_dir) / "repertoire_config.json").read_text())
     c = condition_index(saved, config, dict(settings or {}))
@@ -212,7 +216,7 @@ def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None
     bl = model.body_length_m
     ends = model.config.settle_ticks + model.period_ticks * np.arange(periods + 1) - 1
     picks, s = [], 0.0
-    trajectory = long.trajectory(np.concatenate([tables[straight]] * periods, axis=-1))
+    trajectory = long.trajectory(played(tables, [straight], periods))
     report(f"steering {model.name} ({name}) along {steering.path} ({polyline.length:.1f} body lengths) "
            f"with {len(turn)} gaits, {period_s:g} s a period, at most {periods} periods")
     for k in range(periods):
@@ -223,8 +227,7 @@ def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None
             break
         pick = pursuit_pick((xy[0], xy[1], heading), polyline.at(s + steering.lookahead_bl), turn, speed)
         picks.append(pick)
-        sequence = picks + [pick] * (periods - len(picks))
-        trajectory = long.trajectory(np.concatenate([tables[i] for i in sequence], axis=-1))
+        trajectory = long.trajectory(played(tables, picks, periods))
     walked = len(picks)
     walk = slice(model.config.settle_ticks - 1, ends[walked] + 1)  # from the start pose to the last period's end
     body = trajectory.body_position_m[walk, :2] / bl
@@ -245,8 +248,7 @@ def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None
     }
     if model.reference_simulator and walked:
         reference = models.variant(long, **model.reference_simulator)
-        replayed = reference.trajectory(np.concatenate([tables[i] for i in picks + [picks[-1]] * (periods - walked)],
-                                                       axis=-1))
+        replayed = reference.trajectory(played(tables, picks, periods))
         apart = np.linalg.norm(replayed.body_position_m[walk, :2] / bl - body, axis=-1)
         summary["reference_largest_distance_bl"] = float(apart.max())
         summary["reference_simulator"] = model.reference_simulator
@@ -260,17 +262,26 @@ def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None
            f"{summary['time_over_straight']:.2f}x the straight gait's {straight_s:.1f} s); distance to the path: mean "
            f"{summary['mean_distance_bl']:.2f}, largest {summary['largest_distance_bl']:.2f} body lengths; "
            f"{summary['switches']} switches; wrote {out / 'steer.json'}, path.png, timeline.png, steer.rrd")
+    if movie.mp4 is not None:
+        frames = video.write_mp4(movie.mp4, long, played(tables, picks, periods),
+                                 max(walked * period_s, model.config.tick_s), movie.width, movie.height, movie.fps)
+        report(f"wrote {movie.mp4} ({frames} frames at {movie.fps} fps)")
     return summary
+
+
+def played(tables: np.ndarray, picks: list[int], periods: int) -> np.ndarray:
+    """The table of a gait sequence ``periods`` long: the picked cells' tables one after another, the last repeated to
+    the end (``SpiderModel.sequenced``'s table)."""
+    sequence = picks + [picks[-1] if picks else 0] * (periods - len(picks))
+    return np.concatenate([tables[i] for i in sequence], axis=-1)
 
 
 def write_recording(path: Path, model, picks: list[int], tables: np.ndarray, periods: int, path_m: np.ndarray,
                     seconds: float) -> None:
     """The walk (its sequence replayed for ``seconds``) and the path as a line on the ground, into an .rrd."""
-    sequence = picks + [picks[-1] if picks else 0] * (periods - len(picks))
 
     def fill(rec):
         recording.log_path(rec, path_m)
-        recording.log_replays(rec, model, [np.concatenate([tables[i] for i in sequence], axis=-1)], [0],
-                              max(seconds, model.config.tick_s))
+        recording.log_replays(rec, model, [played(tables, picks, periods)], [0], max(seconds, model.config.tick_s))
 
     recording.write_file(path, fill)

@@ -176,6 +176,9 @@ def test_steering_refuses_what_the_repertoire_cannot_do(smoke, tmp_path, capsys)
     assert "--path 'circle:3' is neither" in capsys.readouterr().err and not out.exists()
     assert cli.main(["steer", str(tmp_path), "--path", "square:3", "--out", str(out)]) == 2
     assert "holds no repertoire.npz" in capsys.readouterr().err and not out.exists()
+    assert cli.main(["steer", str(rep), "--path", "square:3", "--mp4", str(tmp_path / "walk.avi"), "--out",
+                     str(out)]) == 2
+    assert "--mp4 must name a .mp4 file" in capsys.readouterr().err and not out.exists()
     with pytest.raises(ValueError, match="`lookahead_bl` must be a positive number"):
         steering.SteerConfig("square:1", lookahead_bl=0.0)
 

@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
             repertoire.build(config, command.out, backend, command.progress, command.overwrite)
         elif isinstance(command, Steer):
             steering.steer(command.repertoire, command.steering, command.out, command.condition.given(),
-                           command.simulator.backend, command.overwrite)
+                           command.simulator.backend, command.overwrite, command.video)
         elif isinstance(command, Bench):
             run_bench(command)
     except experiment.RunInterrupted as err:

@@ -201,6 +201,7 @@ class Steer:
     """The condition steered in (--terrain, --disabled-legs, --leg-loss, ...): the repertoire's condition with these
     settings (none given: the model's own)."""
     simulator: Annotated[SimulatorFlag, tyro.conf.arg(name="")] = SimulatorFlag()
+    video: Annotated[finished.VideoRequest, tyro.conf.arg(name="")] = finished.VideoRequest()
 
 
 @dataclasses.dataclass(frozen=True)
