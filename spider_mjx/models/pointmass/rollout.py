@@ -35,8 +35,6 @@ class Tally(NamedTuple):
     first_step: jax.Array  # forward displacement over the first scored period
     period_sum: jax.Array  # sums of the per-period forward displacement's difference from the first and of its square
     period_square: jax.Array
-    last_x: jax.Array  # the body's world position at the previous tick
-    last_y: jax.Array
     path: jax.Array  # the distance walked along the body's own heading (signed: backwards is negative)
 
 
@@ -55,11 +53,11 @@ def scored_terms(tables, start: Start, geo: Geometry, cfg: PointMassConfig, unro
     state = initial_state(geo, start, (tables.shape[0],))
     forward, lateral = in_heading_frame(state[0].body.x, state[0].body.y, start.cos_heading, start.sin_heading)
     zero = jnp.zeros_like(forward)
-    tally = Tally(forward, lateral, state[0].yaw, zero, zero, zero, zero, forward, zero, zero, zero,
-                  state[0].body.x, state[0].body.y, zero)
+    tally = Tally(forward, lateral, state[0].yaw, zero, zero, zero, zero, forward, zero, zero, zero, zero)
 
     def tick(t, carry):
         state, tally = carry
+        before = state[0].body
         state, _ = control_tick(state, command_at(commands, t, start, cfg), geo, cfg, unrolled)
         q = state[0]
         forward, lateral = in_heading_frame(q.body.x, q.body.y, start.cos_heading, start.sin_heading)
@@ -78,8 +76,7 @@ def scored_terms(tables, start: Start, geo: Geometry, cfg: PointMassConfig, unro
                        jnp.where(starting | boundary, forward, tally.period_start), first_step,
                        jnp.where(boundary, tally.period_sum + deviation, tally.period_sum),
                        jnp.where(boundary, tally.period_square + deviation**2, tally.period_square),
-                       q.body.x, q.body.y,
-                       add(tally.path, (q.body.x - tally.last_x) * jnp.cos(q.yaw) + (q.body.y - tally.last_y) * jnp.sin(q.yaw)))
+                       add(tally.path, (q.body.x - before.x) * jnp.cos(q.yaw) + (q.body.y - before.y) * jnp.sin(q.yaw)))
         return state, tally
 
     (q, _, _), tally = jax.lax.fori_loop(0, lead + ticks, tick, (state, tally))
