@@ -55,6 +55,7 @@ import numpy as np
 from spider_mjx import experiment, files, objective, population, reading, runs, sweep, validation
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.controls import parse as parse_controls
+from spider_mjx.models.settings import NamedSettings
 from spider_mjx.tables import Column, format_table
 from spider_mjx.viz import plots, recording
 
@@ -79,11 +80,8 @@ ON_TARGET_SHARE, ON_TARGET_RAD_S = 0.2, 0.05
 """A cell is on target when its validated turn rate is within 20% of its target turn rate, or within 0.05 rad/s."""
 
 
-@dataclasses.dataclass(frozen=True)
-class Condition:
-    name: str
-    settings: dict
-    """Model settings of this condition over the repertoire's ``model_settings``."""
+Condition = NamedSettings
+"""A repertoire's condition: its name and its model settings over the repertoire's ``model_settings``."""
 
 
 @dataclasses.dataclass(frozen=True)

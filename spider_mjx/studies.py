@@ -55,6 +55,7 @@ from spider_mjx import experiment, files, finished, models, population, reading,
 from spider_mjx.controls import parse as parse_controls
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.experiment import RunOptions
+from spider_mjx.models.settings import NamedSettings
 from spider_mjx.study_kinds import KINDS, RESERVED_NAMES, STUDIES
 from spider_mjx.tables import format_table
 
@@ -72,10 +73,8 @@ RESULT_FILE = "study_run.json"
 """Each finished run's figures, in its run directory (written last: a run without it is unfinished)."""
 
 
-@dataclasses.dataclass(frozen=True)
-class Case:
-    name: str
-    settings: dict
+Case = NamedSettings
+"""A study's case: its name and the model settings that make it."""
 
 
 @dataclasses.dataclass(frozen=True)

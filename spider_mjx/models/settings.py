@@ -121,3 +121,12 @@ class ModelSettings:
         if "disabled_legs" in out:
             out["disabled_legs"] = tuple(leg.strip() for leg in out["disabled_legs"].split(",") if leg.strip())
         return out
+
+
+@dataclasses.dataclass(frozen=True)
+class NamedSettings:
+    """Settings of a model's config under a name: a study's case, a repertoire's condition (over the study's or the
+    repertoire's own ``model_settings``)."""
+
+    name: str
+    settings: dict
