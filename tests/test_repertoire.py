@@ -2,6 +2,7 @@
 
 import json
 
+import jax
 import numpy as np
 import pytest
 
@@ -237,3 +238,20 @@ chains = 4
 iterations = 4
 controls = "table"
 """
+
+
+@pytest.mark.parametrize("name", ["pointmass", "rigid"])
+def test_a_sequenced_model_plays_its_tables_one_after_another_with_the_phase_kept(name):
+    kw = {"backend": "mujoco"} if name == "rigid" else {}
+    model = models.load(name, settle_s=0.2, warmup_s=0.0, duration_s=2.0, **kw)  # two 1-s periods
+    table = model.stepping_gaits(jax.random.key(0), 1)[0]
+    two = model.sequenced(2)
+    assert two.control_shape == (model.control_shape[0], 2 * model.control_shape[1])
+    assert two.period_ticks == 2 * model.period_ticks and two.config.warmup_s == 0.0
+    same = two.trajectory(np.concatenate([table, table], axis=-1))
+    np.testing.assert_allclose(same.body_position_m, model.trajectory(table).body_position_m, atol=1e-6)
+    other = model.stepping_gaits(jax.random.key(1), 1)[0]
+    switched = two.trajectory(np.concatenate([table, other], axis=-1)).body_position_m
+    first = model.config.settle_ticks + model.period_ticks  # the first period's ticks are the same gait's
+    np.testing.assert_allclose(switched[:first], same.body_position_m[:first], atol=1e-6)
+    assert np.abs(switched[-1] - same.body_position_m[-1]).max() > 1e-4  # the second period plays the other
