@@ -86,6 +86,15 @@ def finished_run(run_dir: Path) -> tuple[dict, np.lib.npyio.NpzFile]:
     return config, saved
 
 
+def in_box(population: Population, searched: np.ndarray, source: Path) -> np.ndarray:
+    """``searched`` (k, dim) vectors of a warm start from ``source``, refused in one sentence unless they lie in the
+    population's box."""
+    low, high = population.search_space.bounds()
+    if searched.shape[1] != len(low) or np.any(searched < low) or np.any(searched > high):
+        raise ValueError(f"`init_from` {source}: its controls do not lie in this run's box of {population.controls}.")
+    return searched
+
+
 def warm_start(population: Population, run_dir: Path) -> Population:
     """``population`` with every chain starting from the best controls of the finished run in ``run_dir``: of the
     chains of the same objective setting (label) where that run has them, else of its best chain.
@@ -113,9 +122,7 @@ def warm_start(population: Population, run_dir: Path) -> Population:
         searched = searched.reshape(len(searched), -1)
     else:
         searched = np.asarray(saved["coefficients"], np.float32)
-    low, high = population.search_space.bounds()
-    if searched.shape[1] != len(low) or np.any(searched < low) or np.any(searched > high):
-        raise ValueError(f"`init_from` {run_dir}: its controls do not lie in this run's box of {population.controls}.")
+    searched = in_box(population, searched, run_dir)
     energy, labels = np.asarray(saved["best_energy"]), list(saved_config["chain_labels"])
     overall = int(np.argmin(energy))
 

@@ -52,9 +52,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from spider_mjx import experiment, files, objective, population, reading, runs, sweep, validation
+from spider_mjx import experiment, files, finished, objective, population, reading, runs, sweep, validation
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.controls import parse as parse_controls
+from spider_mjx.models.contract import settings_from_json
 from spider_mjx.models.settings import NamedSettings
 from spider_mjx.tables import Column, format_table
 from spider_mjx.viz import plots, recording
@@ -105,13 +106,18 @@ class RepertoireConfig:
     def model_of(self, condition: Condition, backend: str = "auto"):
         """The model of ``condition`` (its settings over the repertoire's), with a posture column where the controls
         search one."""
-        model = population.load_model(self.run.model, backend, **{**self.model_settings, **condition.settings})
-        return population.model_for_controls(model, self.run.controls)
+        return condition_model(self.run.model, self.run.controls, {**self.model_settings, **condition.settings},
+                               backend)
 
     def sweep_of(self, condition: Condition) -> sweep.SweepConfig:
         """The sweep that anneals ``condition``: one setting per cell."""
         settings = tuple(sweep.Setting(cell_name(w), w, {}) for w in self.cells())
         return sweep.SweepConfig(self.run, self.annealing, {**self.model_settings, **condition.settings}, settings)
+
+
+def condition_model(name: str, controls: str, settings: dict, backend: str = "auto"):
+    """The model ``name`` with a condition's ``settings``, with a posture column where ``controls`` search one."""
+    return population.model_for_controls(population.load_model(name, backend, **settings), controls)
 
 
 def cell_name(w: objective.Weights) -> str:
@@ -141,7 +147,7 @@ def _condition(raw, i: int) -> Condition:
     name = raw.get("name")
     if not isinstance(name, str) or not name or "/" in name:
         raise ValueError(f"{where}.name must be a non-empty string without '/', got {name!r}.")
-    return Condition(name, {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items() if k != "name"})
+    return Condition(name, settings_from_json({k: v for k, v in raw.items() if k != "name"}))
 
 
 def parse(text: str, smoke: bool = False, backend: str = "auto") -> RepertoireConfig:
@@ -162,9 +168,8 @@ def parse(text: str, smoke: bool = False, backend: str = "auto") -> RepertoireCo
         raise ValueError(f"repertoire config: {err}") from None
     checked = reading.read(validation.ValidationConfig, {k: raw[k] for k in VALIDATION_KEYS if k in raw},
                            "repertoire config", REPERTOIRE_VALIDATION, VALIDATION_KEYS)
-    model_settings = {k: tuple(v) if isinstance(v, list) else v for k, v in
-                      reading.convert(dict, raw.get("model_settings", {}), "repertoire config key 'model_settings'"
-                                      ).items()}
+    model_settings = settings_from_json(reading.convert(dict, raw.get("model_settings", {}),
+                                                        "repertoire config key 'model_settings'"))
     listed = raw.get("conditions", [{"name": FLAT}])
     if not isinstance(listed, list) or not listed:
         raise ValueError("repertoire config key 'conditions' must be a non-empty array of tables ([[conditions]]).")
@@ -331,10 +336,8 @@ def write_recording(config: RepertoireConfig, path: Path, tables: np.ndarray, ba
 
 def saved_model(config: dict, condition: int, backend: str = "auto"):
     """The model of condition number ``condition`` of a repertoire's saved ``repertoire_config.json`` (``config``)."""
-    listed = lambda settings: {k: tuple(v) if isinstance(v, list) else v for k, v in settings.items()}
-    model = population.load_model(config["run"]["model"], backend, **listed(config["model_settings"]),
-                                  **listed(config["conditions"][condition]["settings"]))
-    return population.model_for_controls(model, config["run"]["controls"])
+    settings = settings_from_json({**config["model_settings"], **config["conditions"][condition]["settings"]})
+    return condition_model(config["run"]["model"], config["run"]["controls"], settings, backend)
 
 
 def warm_start(chains: population.Population, out: Path) -> tuple[population.Population, dict]:
@@ -349,10 +352,7 @@ def warm_start(chains: population.Population, out: Path) -> tuple[population.Pop
     if tables.shape[1:] != model.control_shape or not chains.search_space.searches_table:
         raise ValueError(f"`init_from` {out}: its tables of shape {tables.shape[1:]} do not start chains that search "
                          f"`controls` {chains.controls} of the {model.name} spider.")
-    low, high = chains.search_space.bounds()
-    flat = tables.reshape(len(tables), -1)
-    if flat.shape[1] != len(low) or np.any(flat < low) or np.any(flat > high):
-        raise ValueError(f"`init_from` {out}: its tables do not lie in this run's box of {chains.controls}.")
+    flat = finished.in_box(chains, tables.reshape(len(tables), -1), out)
     terms = {k: np.asarray(v) for k, v in model.evaluate(tables).items()}
     weights = np.repeat(chains.chain_weights[:1], len(tables), axis=0)
     energy = np.asarray(objective.combine(terms, weights, model.term_scales))

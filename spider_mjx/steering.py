@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from spider_mjx import experiment, files, finished, models, repertoire
-from spider_mjx.models.contract import quaternion_yaw
+from spider_mjx.models.contract import quaternion_yaw, settings_from_json
 from spider_mjx.viz import plots, recording, video
 
 SPEED_PREFERENCE = 0.2
@@ -168,8 +168,7 @@ def condition_index(saved: dict, config: dict, asked: dict) -> int:
     naming those it has."""
     conditions = config["conditions"]
     for i, condition in enumerate(conditions):
-        have = {k: tuple(v) if isinstance(v, list) else v for k, v in condition["settings"].items()}
-        if have == asked:
+        if settings_from_json(condition["settings"]) == asked:
             return i
     said = ", ".join(f"{k}={v}" for k, v in asked.items()) or "the model's own settings"
     raise ValueError(f"the repertoire has no condition with {said}; it has: "

@@ -55,6 +55,7 @@ from spider_mjx import experiment, files, finished, models, population, reading,
 from spider_mjx.controls import parse as parse_controls
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.experiment import RunOptions
+from spider_mjx.models.contract import settings_from_json
 from spider_mjx.models.settings import NamedSettings
 from spider_mjx.study_kinds import KINDS, RESERVED_NAMES, STUDIES
 from spider_mjx.tables import format_table
@@ -112,7 +113,7 @@ def _case(raw, i: int, kind) -> Case:
     where = f"cases[{i}]"
     if not isinstance(raw, dict):
         raise ValueError(f"{where} must be a table.")
-    settings = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items() if k != "name"}
+    settings = settings_from_json({k: v for k, v in raw.items() if k != "name"})
     if not set(settings) & kind.case_keys:
         raise ValueError(f"{where} gives none of {', '.join(sorted(kind.case_keys))}: a {kind.name} case needs one.")
     shown = lambda v: ",".join(map(str, v)) if isinstance(v, tuple) else v
@@ -165,8 +166,8 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
     recovery_fraction = reading.convert(float, raw.get("recovery_fraction", 0.8), "study config key 'recovery_fraction'")
     if recovery_fraction <= 0:
         raise ValueError(f"study config key 'recovery_fraction' must be a positive number, got {recovery_fraction!r}.")
-    model_settings = {k: tuple(v) if isinstance(v, list) else v for k, v in
-                      reading.convert(dict, raw.get("model_settings", {}), "study config key 'model_settings'").items()}
+    model_settings = settings_from_json(reading.convert(dict, raw.get("model_settings", {}),
+                                                        "study config key 'model_settings'"))
     listed = raw.get("cases", [])
     if not isinstance(listed, list) or not listed:
         raise ValueError("study config key 'cases' must be a non-empty array of tables ([[cases]]).")
