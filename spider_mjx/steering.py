@@ -1,10 +1,14 @@
 """Steering along a path with a repertoire of gaits: a state machine that switches gait at period boundaries.
 
 ``spider-mjx steer DIR --path square:SIDE_BL | figure-eight:R_BL | waypoints.csv`` walks the spider of a finished
-repertoire (``spider_mjx.repertoire``, in ``DIR``) along a path. The gait set is that of the repertoire's condition
+repertoire (``spider_mjx.repertoire``, in ``DIR``) along a path. The world walked in is the repertoire's condition
 whose settings are the ones asked for (``--terrain``, ``--disabled-legs``, ...; the model's own: the first
-condition that changes nothing). At every control-period boundary the state machine reads the body's pose and
-picks the cell whose *measured* behaviour (its validated turn rate and speed along its heading) best follows a
+condition that changes nothing). Its gait sets are the conditions with the same body (legs and every setting but the
+ground): at every control-period boundary the state machine senses the ground within a body length of the
+cephalothorax (``sense_ground``: flat, a slope of so many degrees along the heading, or the world's own steps or
+rough ground) and takes the set of the condition with that ground (``sensed_condition``; the world's where the
+repertoire holds none), so a walk onto steps switches from the flat set to the steps set where they begin. Then
+it reads the body's pose and picks the cell of that set whose *measured* behaviour (its validated turn rate and speed along its heading) best follows a
 pure-pursuit arc to a point ``lookahead_bl`` ahead on the path: the arc's curvature is 2 sin(alpha) / L for a
 heading error alpha to a point L away, so the wanted turn rate at a cell's speed v is 2 v sin(alpha) / L; the pick
 minimises the miss of that turn rate (rad/s) plus ``SPEED_PREFERENCE`` times the speed it gives up against the
@@ -18,7 +22,7 @@ Paths are in body lengths, starting at the body's start position along its start
 to the right, through the start), or a CSV of waypoints with the header ``x_bl,y_bl`` (the start is prepended).
 
 What it writes (``--out``): ``steer.json`` (the summary: mean and largest distance to the path in body lengths,
-time, switches, the straight gait's time for the same length, each period's pick), ``path.png`` (the planned and
+time, switches, the straight gait's time for the same length, each period's pick and sensed condition), ``path.png`` (the planned and
 followed path), ``timeline.png`` (the gait of every period), ``steer.rrd`` (a Rerun recording of the walk and the
 path), with ``--mp4`` a video of the walk, and, where the model has a reference simulator (MJX's is MuJoCo C), the same sequence replayed there and
 its largest distance from the walk.
@@ -35,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spider_mjx import experiment, files, finished, models, repertoire
+from spider_mjx import experiment, files, finished, models, repertoire, terrain
 from spider_mjx.models.contract import quaternion_yaw, settings_from_json
 from spider_mjx.viz import plots, recording, video
 
@@ -45,6 +49,11 @@ KINDS = ("square", "figure-eight")
 """The named path kinds (any other --path is a CSV file of waypoints)."""
 CIRCLE_POINTS = 72
 """Points of each circle of a figure-eight."""
+FLAT_M = 0.001
+"""Ground whose height (or whose distance from a fitted plane) varies by at most this within the sensed disc (m) is
+sensed as flat (or as a slope)."""
+SENSED_POINTS = 5
+"""Points per side of the square grid the ground is sensed on, around the cephalothorax."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -163,6 +172,35 @@ def pursuit_pick(pose: tuple[float, float, float], aim: np.ndarray, turn: np.nda
     return int(np.argmin(cost))
 
 
+def sense_ground(ground: terrain.Terrain, xy_m: np.ndarray, heading: float, radius_m: float) -> tuple[str, float]:
+    """What the ground within ``radius_m`` of ``xy_m`` is: ``("flat", 0)`` where its height varies by at most
+    ``FLAT_M``, ``("slope", DEG)`` where a plane fits it to ``FLAT_M`` (DEG rising along ``heading``), else the
+    ground's own kind (steps, rough) with its slope along ``heading``."""
+    u = np.linspace(-radius_m, radius_m, SENSED_POINTS)
+    dx, dy = (a.ravel() for a in np.meshgrid(u, u))
+    height = ground.height(xy_m[0] + dx, xy_m[1] + dy)
+    fit, *_ = np.linalg.lstsq(np.stack([dx, dy, np.ones_like(dx)], axis=1), height, rcond=None)
+    along = math.degrees(math.atan(fit[0] * math.cos(heading) + fit[1] * math.sin(heading)))
+    if np.ptp(height) <= FLAT_M:
+        return "flat", 0.0
+    if np.max(np.abs(height - np.stack([dx, dy, np.ones_like(dx)], axis=1) @ fit)) <= FLAT_M:
+        return "slope", along
+    return ground.kind, along
+
+
+def sensed_condition(terrains: dict[int, terrain.Terrain], world: int, kind: str, slope_deg: float) -> int:
+    """The condition (of ``terrains``, those with the body's legs) whose ground is what was sensed: the flat one, the
+    slope nearest ``slope_deg``, or for other ground the world's own condition ``world``; ``world`` where the
+    repertoire holds none of that kind."""
+    if kind == "flat":
+        flat = [c for c, ground in terrains.items() if ground.flat]
+        return flat[0] if flat else world
+    if kind == "slope":
+        slopes = {c: ground.slope_deg for c, ground in terrains.items() if ground.kind == "slope"}
+        return min(slopes, key=lambda c: abs(slopes[c] - slope_deg)) if slopes else world
+    return world
+
+
 def condition_index(saved: dict, config: dict, asked: dict) -> int:
     """The repertoire's condition whose settings are ``asked`` (model settings; {} the model's own), or one sentence
     naming those it has."""
@@ -186,86 +224,172 @@ def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None
         movie.check()
     saved = repertoire.read(rep_dir)
     config = json.loads((Path(rep_dir) / "repertoire_config.json").read_text())
-    c = condition_index(saved, config, dict(settings or {}))
-    name = str(saved["condition"][c])
-    model = repertoire.saved_model(config, c, backend)
+    world = condition_index(saved, config, dict(settings or {}))
+    model = repertoire.saved_model(config, world, backend)
     if model.posture_limit_rad is not None:
         raise ValueError("steering plays tables one after another: a repertoire of posture tables cannot be steered.")
-    turn, speed, tables = saved["turn_rate_rad_s"][c], saved["path_speed_bl_s"][c], saved["tables"][c]
-    moving = speed > 0
-    if not moving.any():
-        raise ValueError(f"no gait of condition {name!r} moves forward along its heading: nothing can steer.")
-    kind, _, size = steering.path.partition(":")
-    if kind == "figure-eight":
-        need = np.min(speed[moving]) / _size(size, kind)
-        if need > np.max(np.abs(turn)):
-            raise ValueError(f"`path` {steering.path} needs a turn rate of {need:.2f} rad/s at the slowest gait's "
-                             f"speed; the repertoire turns at most {np.max(np.abs(turn)):.2f} rad/s.")
+    check_steerable(saved, world, steering.path)
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not overwrite:
         raise ValueError(f"`out` {out} is not an empty directory: choose another, or give `overwrite`.")
     files.check_writable(out / "steer.json", "`out`", create_folder=True)
+    sets = GaitSets.of(saved, config, world)
     period_s = model.period_ticks * model.config.tick_s
-    level = moving & repertoire.on_target(turn, 0.0)
-    straight = int(np.argmax(np.where(level, speed, -np.inf))) if level.any() else int(
-        np.argmin(np.where(moving, np.abs(turn), np.inf)))
-    straight_s = polyline.length / speed[straight]
+    straight = sets.straight()
+    straight_s = polyline.length / sets.speed[world, straight]
     periods = steering.max_periods or max(2, int(math.ceil(2.0 * straight_s / period_s)))
     long = model.sequenced(periods)
-    bl = model.body_length_m
-    ends = model.config.settle_ticks + model.period_ticks * np.arange(periods + 1) - 1
-    picks, s = [], 0.0
-    trajectory = long.trajectory(played(tables, [straight], periods))
-    report(f"steering {model.name} ({name}) along {steering.path} ({polyline.length:.1f} body lengths) "
-           f"with {len(turn)} gaits, {period_s:g} s a period, at most {periods} periods")
-    for k in range(periods):
-        xy = trajectory.body_position_m[ends[k], :2] / bl
-        heading = float(quaternion_yaw(trajectory.body_quaternion[ends[k]]))
-        s = polyline.progress(xy, s, window=steering.lookahead_bl + 1.5 * speed.max() * period_s)
-        if s >= polyline.length - steering.arrive_bl and np.linalg.norm(xy - polyline.points[-1]) <= steering.arrive_bl:
-            break
-        pick = pursuit_pick((xy[0], xy[1], heading), polyline.at(s + steering.lookahead_bl), turn, speed)
-        picks.append(pick)
-        trajectory = long.trajectory(played(tables, picks, periods))
+    report(f"steering {model.name} ({sets.names[world]}) along {steering.path} ({polyline.length:.1f} body lengths) "
+           f"with {sets.cells} gaits{sets.described()}, {period_s:g} s a period, at most {periods} periods")
+    picks, trajectory = walk(long, model, polyline, steering, sets, periods)
     walked = len(picks)
-    walk = slice(model.config.settle_ticks - 1, ends[walked] + 1)  # from the start pose to the last period's end
-    body = trajectory.body_position_m[walk, :2] / bl
+    ends = model.config.settle_ticks + model.period_ticks * np.arange(periods + 1) - 1
+    walk_ticks = slice(model.config.settle_ticks - 1, ends[walked] + 1)  # from the start pose to the last period's end
+    bl = model.body_length_m
+    body = trajectory.body_position_m[walk_ticks, :2] / bl
     gap = polyline.distance(body)
     arrived = walked < periods
+    conditions = [pick // sets.cells for pick in picks]
     summary = {
-        "repertoire": str(rep_dir), "condition": name, "path": steering.path,
+        "repertoire": str(rep_dir), "condition": sets.names[world], "path": steering.path,
         "path_length_bl": polyline.length, "steering": dataclasses.asdict(steering), "model": model.name,
         "arrived": bool(arrived), "periods": walked, "time_s": walked * period_s,
-        "straight_gait": {"cell": straight, "turn_rate_rad_s": float(turn[straight]),
-                          "path_speed_bl_s": float(speed[straight]), "time_s": float(straight_s)},
+        "straight_gait": {"cell": straight, "turn_rate_rad_s": float(sets.turn[world, straight]),
+                          "path_speed_bl_s": float(sets.speed[world, straight]), "time_s": float(straight_s)},
         "time_over_straight": walked * period_s / straight_s,
         "mean_distance_bl": float(gap.mean()), "largest_distance_bl": float(gap.max()),
-        "switches": int(sum(a != b for a, b in zip(picks, picks[1:]))), "picks": picks,
-        "pick_targets": [[float(saved["target_turn_rate_rad_s"][i]), float(saved["target_speed_bl_s"][i])]
-                         for i in picks],
+        "switches": int(sum(a != b for a, b in zip(picks, picks[1:]))),
+        "picks": [pick % sets.cells for pick in picks],
+        "pick_targets": [[float(saved["target_turn_rate_rad_s"][pick % sets.cells]),
+                          float(saved["target_speed_bl_s"][pick % sets.cells])] for pick in picks],
+        "sensed_conditions": [sets.names[c] for c in conditions],
+        "condition_switches": int(sum(a != b for a, b in zip(conditions, conditions[1:]))),
         "versions": experiment.versions(),
     }
     if model.reference_simulator and walked:
         reference = models.variant(long, **model.reference_simulator)
-        replayed = reference.trajectory(played(tables, picks, periods))
-        apart = np.linalg.norm(replayed.body_position_m[walk, :2] / bl - body, axis=-1)
+        replayed = reference.trajectory(played(sets.tables, picks, periods))
+        apart = np.linalg.norm(replayed.body_position_m[walk_ticks, :2] / bl - body, axis=-1)
         summary["reference_largest_distance_bl"] = float(apart.max())
         summary["reference_simulator"] = model.reference_simulator
     files.atomic_write_json(out / "steer.json", summary)
     files.atomic_write_bytes(out / "path.png", plots.path_png(polyline.points, body, steering.path, summary))
-    files.atomic_write_bytes(out / "timeline.png", plots.timeline_png(
-        picks, [f"{t:+.2f} rad/s, {v:g} BL/s" for t, v in zip(saved["target_turn_rate_rad_s"],
-                                                             saved["target_speed_bl_s"])], period_s))
-    write_recording(out / "steer.rrd", long, picks, tables, periods, polyline.points * bl, walked * period_s)
+    files.atomic_write_bytes(out / "timeline.png", plots.timeline_png(picks, sets.labels(saved), period_s))
+    write_recording(out / "steer.rrd", long, picks, sets.tables, periods, polyline.points * bl, walked * period_s)
     report(f"{'arrived' if arrived else 'did not arrive'} after {walked} periods ({walked * period_s:g} s, "
            f"{summary['time_over_straight']:.2f}x the straight gait's {straight_s:.1f} s); distance to the path: mean "
            f"{summary['mean_distance_bl']:.2f}, largest {summary['largest_distance_bl']:.2f} body lengths; "
-           f"{summary['switches']} switches; wrote {out / 'steer.json'}, path.png, timeline.png, steer.rrd")
+           f"{summary['switches']} switches{sets.switched(summary['condition_switches'])}; wrote "
+           f"{out / 'steer.json'}, path.png, timeline.png, steer.rrd")
     if movie.mp4 is not None:
-        frames = video.write_mp4(movie.mp4, long, played(tables, picks, periods),
+        frames = video.write_mp4(movie.mp4, long, played(sets.tables, picks, periods),
                                  max(walked * period_s, model.config.tick_s), movie.width, movie.height, movie.fps)
         report(f"wrote {movie.mp4} ({frames} frames at {movie.fps} fps)")
     return summary
+
+
+def check_steerable(saved: dict, condition: int, path: str) -> None:
+    """One sentence where no gait of ``condition`` moves forward, or a figure-eight turns tighter than its gaits."""
+    turn, speed = saved["turn_rate_rad_s"][condition], saved["path_speed_bl_s"][condition]
+    moving = speed > 0
+    if not moving.any():
+        raise ValueError(f"no gait of condition {str(saved['condition'][condition])!r} moves forward along its "
+                         "heading: nothing can steer.")
+    kind, _, size = path.partition(":")
+    if kind == "figure-eight":
+        need = np.min(speed[moving]) / _size(size, kind)
+        if need > np.max(np.abs(turn)):
+            raise ValueError(f"`path` {path} needs a turn rate of {need:.2f} rad/s at the slowest gait's "
+                             f"speed; the repertoire turns at most {np.max(np.abs(turn)):.2f} rad/s.")
+
+
+@dataclasses.dataclass(frozen=True)
+class GaitSets:
+    """The gaits a walk may play: every cell of every condition, tables flattened (a pick is condition x cells +
+    cell); the conditions with the walking body's legs are the sets the state machine switches between, by the
+    ground it senses."""
+
+    names: list[str]
+    world: int
+    """The condition of the ground and body walked on (the asked settings)."""
+    grounds: dict[int, terrain.Terrain]
+    """The ground of each condition with the world's legs and every other setting."""
+    turn: np.ndarray
+    """(conditions, cells) validated turn rate, rad/s."""
+    speed: np.ndarray
+    """(conditions, cells) validated speed along the heading, BL/s."""
+    tables: np.ndarray
+    """(conditions x cells, *control shape)."""
+
+    @classmethod
+    def of(cls, saved: dict, config: dict, world: int) -> "GaitSets":
+        def settings(condition):
+            return settings_from_json({**config["model_settings"], **condition["settings"]})
+
+        body = lambda c: {k: v for k, v in settings(c).items() if k != "terrain"}
+        conditions = config["conditions"]
+        grounds = {i: terrain.parse(settings(c).get("terrain", "flat")) for i, c in enumerate(conditions)
+                   if body(c) == body(conditions[world])}
+        tables = saved["tables"]
+        return cls([str(n) for n in saved["condition"]], world, grounds, saved["turn_rate_rad_s"],
+                   saved["path_speed_bl_s"], tables.reshape(-1, *tables.shape[2:]))
+
+    @property
+    def cells(self) -> int:
+        return self.turn.shape[1]
+
+    def straight(self) -> int:
+        """The world condition's fastest on-target straight cell (else its least turning one that moves)."""
+        turn, speed = self.turn[self.world], self.speed[self.world]
+        moving = speed > 0
+        level = moving & repertoire.on_target(turn, 0.0)
+        if level.any():
+            return int(np.argmax(np.where(level, speed, -np.inf)))
+        return int(np.argmin(np.where(moving, np.abs(turn), np.inf)))
+
+    def sensed(self, ground: terrain.Terrain, xy_m: np.ndarray, heading: float, radius_m: float) -> int:
+        """The condition whose gait set fits the ground sensed around ``xy_m`` (the world's where none does, or
+        where none of its gaits moves forward)."""
+        c = sensed_condition(self.grounds, self.world, *sense_ground(ground, xy_m, heading, radius_m))
+        return c if (self.speed[c] > 0).any() else self.world
+
+    def described(self) -> str:
+        return "" if len(self.grounds) == 1 else (
+            f" in {len(self.grounds)} sets by the ground sensed ({', '.join(self.names[c] for c in self.grounds)})")
+
+    def switched(self, count: int) -> str:
+        return "" if len(self.grounds) == 1 else f", {count} between gait sets"
+
+    def labels(self, saved: dict) -> list[str]:
+        """A label for every pick: its targets, after its condition's name where the walk has several sets."""
+        cell = [f"{t:+.2f} rad/s, {v:g} BL/s" for t, v in zip(saved["target_turn_rate_rad_s"],
+                                                              saved["target_speed_bl_s"])]
+        if len(self.grounds) == 1:
+            return cell * len(self.names)
+        return [f"{name}: {label}" for name in self.names for label in cell]
+
+
+def walk(long, model, polyline: Polyline, steering: SteerConfig, sets: GaitSets, periods: int):
+    """The state machine: at every period boundary the pose of the walk so far (simulated from its start with the
+    sequence so far) and the ground sensed under it pick the next gait. Returns the picks and the trajectory."""
+    bl = model.body_length_m
+    ground = model.config.ground
+    ends = model.config.settle_ticks + model.period_ticks * np.arange(periods + 1) - 1
+    period_s = model.period_ticks * model.config.tick_s
+    picks, s = [], 0.0
+    trajectory = long.trajectory(played(sets.tables, [sets.world * sets.cells + sets.straight()], periods))
+    for k in range(periods):
+        xy = trajectory.body_position_m[ends[k], :2] / bl
+        heading = float(quaternion_yaw(trajectory.body_quaternion[ends[k]]))
+        s = polyline.progress(xy, s, window=steering.lookahead_bl + 1.5 * sets.speed.max() * period_s)
+        if s >= polyline.length - steering.arrive_bl and np.linalg.norm(xy - polyline.points[-1]) <= steering.arrive_bl:
+            break
+        c = sets.sensed(ground, xy * bl, heading, bl)
+        cell = pursuit_pick((xy[0], xy[1], heading), polyline.at(s + steering.lookahead_bl), sets.turn[c],
+                            sets.speed[c])
+        picks.append(c * sets.cells + cell)
+        trajectory = long.trajectory(played(sets.tables, picks, periods))
+    return picks, trajectory
 
 
 def played(tables: np.ndarray, picks: list[int], periods: int) -> np.ndarray:

@@ -57,7 +57,7 @@ def test_the_point_mass_spider_walks_slower_uphill_and_faster_downhill(pointmass
 def damaged():
     kw = dict(duration_s=1.0, warmup_s=0.0)
     return {loss: models.load("pointmass", disabled_legs=("L1", "R3"), leg_loss=loss, **kw)
-            for loss in ("amputated", "limp")}
+            for loss in ("amputated", "limp", "held")}
 
 
 def test_a_lost_legs_rows_do_nothing_and_an_amputated_leg_is_gone(damaged, pointmass):
@@ -81,6 +81,20 @@ def test_a_lost_legs_rows_do_nothing_and_an_amputated_leg_is_gone(damaged, point
     assert np.all(limp.drawing.segment_rgba[4:8] == pointmass.drawing.segment_rgba[4:8])
 
 
+def test_a_held_leg_keeps_its_mass_up_off_the_ground(damaged, pointmass):
+    held = damaged["held"]
+    assert held.total_mass_kg == pointmass.total_mass_kg
+    table = table_from_angles(pointmass, tetrapod_angles(pointmass))
+    trajectory = held.trajectory(table)
+    after_settle = trajectory.time_s > held.config.settle_s
+    assert not trajectory.foot_contact[:, [0, 6]].any() and trajectory.foot_contact[:, [1, 2, 3, 4, 5, 7]].any()
+    # Its feet stay above the other feet's stance and the body's height, carried rather than dragged.
+    lowest = trajectory.feet_m[after_settle][:, [0, 6], 2].min()
+    assert lowest > trajectory.body_position_m[after_settle, 2].max(), lowest
+    # The duty factor counts the six feet that can touch the ground: a tetrapod's stance is about half of it.
+    assert 0.3 < float(held.evaluate(table[None])["duty_factor"][0]) <= 1.0
+
+
 def test_a_limp_leg_stays_where_driven_legs_are_swung(damaged):
     model = damaged["limp"]
     swung = np.full(model.control_shape, 0.5, np.float32)
@@ -98,10 +112,12 @@ def test_a_limp_leg_stays_where_driven_legs_are_swung(damaged):
     ({"leg_loss": "broken"}, "leg_loss must be one of"),
     ({"terrain": "slope:90"}, "terrain slope:90"),
     ({"start_pose": "upside-down"}, "cannot pitch or roll"),
+    ({"model": "rigid", "disabled_legs": ("L1",), "leg_loss": "held"}, "held legs are the point-mass spider's"),
 ])
 def test_bad_conditions_are_one_sentence(settings, says):
     with pytest.raises(ValueError, match=says):
-        models.load("pointmass", **settings)
+        settings = dict(settings)
+        models.load(settings.pop("model", "pointmass"), **settings)
 
 
 def test_rigid_lost_legs_and_poses(rigid_c):

@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from spider_mjx import cli, models, objective, population, repertoire, steering, studies
+from spider_mjx import cli, models, objective, population, repertoire, steering, studies, terrain
 
 SMALL = """
 model = "pointmass"
@@ -19,6 +19,9 @@ name = "flat"
 [[conditions]]
 name = "L1 amputated"
 disabled_legs = ["L1"]
+[[conditions]]
+name = "steps"
+terrain = "steps:0.01"
 """
 
 
@@ -80,19 +83,19 @@ def smoke(tmp_path_factory):
 def test_a_smoke_repertoire_writes_every_file_and_is_kept_when_built_again(smoke):
     config, out, record = smoke
     saved = repertoire.read(out)
-    assert list(saved["condition"]) == ["flat", "L1 amputated"]
-    assert saved["tables"].shape == (2, 3, 32, 100)
+    assert list(saved["condition"]) == ["flat", "L1 amputated", "steps"]
+    assert saved["tables"].shape == (3, 3, 32, 100)
     np.testing.assert_array_equal(saved["target_turn_rate_rad_s"], [-0.5, 0.0, 0.5])
     for key in ("turn_rate_rad_s", "path_speed_bl_s", "speed_bl_s", "lateral_drift_m", "duty_factor", "gait", "walks",
                 "upright", "on_target", "chain"):
-        assert saved[key].shape == (2, 3), key
+        assert saved[key].shape == (3, 3), key
     np.testing.assert_array_equal(saved["on_target"], repertoire.on_target(saved["turn_rate_rad_s"],
                                                                            saved["target_turn_rate_rad_s"]))
     # Each pick is one of its own cell's chains, and its table is that chain's best table.
     assert np.all(saved["chain"] // 2 == np.arange(3))
     best = np.load(out / "flat" / "best_controls.npz")["controls"]
     np.testing.assert_array_equal(saved["tables"][0], best[saved["chain"][0]])
-    assert record["cells"] == 6 and json.loads((out / "repertoire.json").read_text())["cells"] == 6
+    assert record["cells"] == 9 and json.loads((out / "repertoire.json").read_text())["cells"] == 9
     for name in ("repertoire.md", "repertoire.png", "repertoire.rrd"):
         assert (out / name).stat().st_size > 0
     said = []
@@ -161,14 +164,36 @@ def test_a_steered_walk_writes_its_path_timeline_and_summary(smoke, tmp_path):
     assert "reference_largest_distance_bl" not in summary  # the point-mass spider has no reference simulator
     for name in ("steer.json", "path.png", "timeline.png", "steer.rrd"):
         assert (out / name).stat().st_size > 0
+    assert summary["sensed_conditions"] == ["flat"] * summary["periods"] and summary["condition_switches"] == 0
     lost = steering.steer(rep, steering.SteerConfig("square:1", max_periods=1), tmp_path / "lost",
                           {"disabled_legs": ("L1",)}, report=lambda _: None)
-    assert lost["condition"] == "L1 amputated"
+    assert lost["condition"] == "L1 amputated" and lost["sensed_conditions"] == ["L1 amputated"]
+    # On steps the walk starts on the flat ground before them, so it senses flat and plays the flat set.
+    stepped = steering.steer(rep, steering.SteerConfig("square:1", max_periods=1), tmp_path / "steps",
+                             {"terrain": "steps:0.01"}, report=lambda _: None)
+    assert stepped["condition"] == "steps" and stepped["sensed_conditions"] == ["flat"]
+
+
+def test_the_state_machine_senses_the_ground_under_it_and_takes_that_conditions_set():
+    flat, steps, slope = (terrain.parse(spec) for spec in ("flat", "steps:0.01", "slope:10"))
+    assert steering.sense_ground(flat, np.array([1.0, 2.0]), 0.3, 0.1) == ("flat", 0.0)
+    assert steering.sense_ground(steps, np.array([0.0, 0.0]), 0.0, 0.1) == ("flat", 0.0)  # before the first step
+    kind, _ = steering.sense_ground(steps, np.array([0.5, 0.0]), 0.0, 0.1)
+    assert kind == "steps"
+    kind, along = steering.sense_ground(slope, np.array([0.3, 0.0]), 0.0, 0.1)
+    assert kind == "slope" and along == pytest.approx(10.0, abs=1e-6)
+    assert steering.sense_ground(slope, np.array([0.3, 0.0]), np.pi, 0.1)[1] == pytest.approx(-10.0, abs=1e-6)
+    assert steering.sense_ground(slope, np.array([0.3, 0.0]), np.pi / 2, 0.1)[1] == pytest.approx(0.0, abs=1e-6)
+    grounds = {0: flat, 2: steps, 3: slope, 4: terrain.parse("slope:-10")}
+    assert steering.sensed_condition(grounds, 2, "flat", 0.0) == 0
+    assert steering.sensed_condition(grounds, 2, "steps", 3.0) == 2
+    assert steering.sensed_condition(grounds, 2, "slope", -7.0) == 4 and steering.sensed_condition(grounds, 2, "slope", 6.0) == 3
+    assert steering.sensed_condition({2: steps}, 2, "flat", 0.0) == 2  # no flat set: the world's own
 
 
 def test_steering_refuses_what_the_repertoire_cannot_do(smoke, tmp_path, capsys):
     _, rep, _ = smoke
-    with pytest.raises(ValueError, match="no condition with terrain=slope:5; it has: 'flat', 'L1 amputated'"):
+    with pytest.raises(ValueError, match="no condition with terrain=slope:5; it has: 'flat', 'L1 amputated', 'steps'"):
         steering.steer(rep, steering.SteerConfig("square:1"), tmp_path / "s", {"terrain": "slope:5"})
     with pytest.raises(ValueError, match="needs a turn rate of .* rad/s at the slowest gait's speed"):
         steering.steer(rep, steering.SteerConfig("figure-eight:0.01"), tmp_path / "s")
@@ -191,9 +216,9 @@ def test_a_damaged_body_starts_from_the_repertoire_gait_that_suits_it_best(smoke
     chains = population.anneal_population(model, weights, 4, controls="table")
     started, pick = repertoire.warm_start(chains, rep)
     saved = repertoire.read(rep)
-    tables = saved["tables"].reshape(6, 32, 100)
+    tables = saved["tables"].reshape(9, 32, 100)
     speeds = np.asarray(model.evaluate(tables)["forward_velocity"])
-    assert pick["evaluations"] == 6 and pick["speed_bl_s"] == pytest.approx(speeds.max() / model.body_length_m)
+    assert pick["evaluations"] == 9 and pick["speed_bl_s"] == pytest.approx(speeds.max() / model.body_length_m)
     best = int(np.argmax(speeds))  # velocity alone: the lowest energy is the fastest
     assert (pick["condition"], pick["cell"]) == (str(saved["condition"][best // 3]), best % 3)
     np.testing.assert_array_equal(started.initial, np.repeat(tables[best].reshape(1, -1), 4, axis=0))
@@ -208,7 +233,7 @@ def test_the_repertoire_arm_of_a_damage_study_starts_from_the_pick(smoke, tmp_pa
     config = studies.parse(STUDY_DAMAGE + f'repertoire = "{rep}"\n[[cases]]\ndisabled_legs = ["L1"]\n', smoke=True)
     study = studies.Study(config, tmp_path / "study", progress=False, report=lambda _: None)
     result = study.run("case0-repertoire", config.cases[0], from_repertoire=True)
-    assert result["init_from"] == str(rep) and result["repertoire_pick"]["evaluations"] == 6
+    assert result["init_from"] == str(rep) and result["repertoire_pick"]["evaluations"] == 9
     assert result["budgets"][0]["iteration"] == 0 and len(result["budgets"]) == 3  # the start, then each budget
 
 
@@ -221,7 +246,7 @@ def test_a_damage_study_with_a_repertoire_runs_a_third_arm_and_counts_its_pick(s
     names = [r["name"] for r in record["runs"]]
     assert names == ["intact", "case0-scratch", "case0-warm", "case0-repertoire"]
     row, picked = record["rows"][0], record["runs"][3]
-    assert picked["repertoire_pick"]["evaluations"] == 6 and row["repertoire_pick"].endswith(
+    assert picked["repertoire_pick"]["evaluations"] == 9 and row["repertoire_pick"].endswith(
         f"cell {picked['repertoire_pick']['cell']}")
     assert row["repertoire_start_speed_body_lengths_per_s"] == picked["budgets"][0]["validated_speed_body_lengths_per_s"]
     with pytest.raises(ValueError, match="holds no repertoire.npz"):

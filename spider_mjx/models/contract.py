@@ -18,7 +18,7 @@ from spider_mjx import terrain
 from spider_mjx.legs import LEG_NAMES
 from spider_mjx.objective import Weights
 
-LEG_LOSSES = ("amputated", "limp")
+LEG_LOSSES = ("amputated", "limp", "held")
 START_POSES = ("upright", "upside-down", "on-side", "random")
 
 
@@ -123,7 +123,9 @@ class Conditions:
 
     ``disabled_legs`` names legs (``legs.LEG_NAMES``) that ``leg_loss`` takes away: ``amputated``
     (the leg is gone: no mass, no contact, no muscles or motors; its control rows do nothing) or
-    ``limp`` (present, with its mass and contacts, but its muscles or motors give no force).
+    ``limp`` (present, with its mass and contacts, but its muscles or motors give no force) or ``held`` (occupied, as
+    if carrying something: present with its mass, held up off the ground in a fixed raised pose whatever the table
+    says, touching nothing; the point-mass spider's only).
     ``terrain`` is a ``spider_mjx.terrain`` spec. ``start_pose`` turns the body before the settle phase
     (``upright``, ``upside-down``, ``on-side`` (rolled onto its right side), or ``random``, a random
     orientation drawn from ``start_pose_seed``); only the rigid spider can start other than upright.
@@ -167,8 +169,19 @@ class Conditions:
 
     @property
     def leg_driven(self) -> np.ndarray:
-        """(8,) bool: the legs whose muscles or motors give force (all but the disabled ones)."""
-        return np.array([leg not in self.disabled_legs for leg in LEG_NAMES])
+        """(8,) bool: the legs whose muscles or motors give force (all but the disabled ones; a held leg's hold it
+        up)."""
+        return np.array([leg not in self.disabled_legs or self.leg_loss == "held" for leg in LEG_NAMES])
+
+    @property
+    def leg_held(self) -> np.ndarray:
+        """(8,) bool: the legs held up off the ground (``leg_loss`` ``held``): their table rows do nothing."""
+        return np.array([leg in self.disabled_legs and self.leg_loss == "held" for leg in LEG_NAMES])
+
+    @property
+    def leg_touches(self) -> np.ndarray:
+        """(8,) bool: the legs that can touch the ground (all but the amputated and the held ones)."""
+        return self.leg_present & ~self.leg_held
 
 
 @dataclasses.dataclass(frozen=True)

@@ -93,8 +93,8 @@ class ModelSettings:
     disabled_legs: str | None = None
     """Legs the spider has lost, by name (L1..L4 left, R1..R4 right, front to back), comma-separated: L1,R3."""
     leg_loss: LegLoss | None = None
-    """How the disabled legs are lost: amputated (the default: gone, no mass, no contact) or limp (present, no muscle
-    or motor force)."""
+    """How the disabled legs are lost: amputated (the default: gone, no mass, no contact), limp (present, no muscle
+    or motor force) or held (point-mass: occupied, held up off the ground as if carrying something)."""
     terrain: str | None = None
     """Ground: flat (the default), slope:DEG (rising along the start heading; negative: downhill), steps:HEIGHT_M
     (steps rising ahead), rough:AMPLITUDE_M,SEED (random smooth bumps of that peak height)."""

@@ -62,15 +62,17 @@ heading (+x unless ``start_heading_rad`` turns it), "lateral" 90 degrees to its 
     curved path, negative walking backwards), energy (J, the paper's sum over muscles
     and ticks of 1/2 k x^2 with x the muscle's displacement from its rest length L(0)), smoothness
     (Eu of the table), height_mean (m, C above the ground under it), airborne_fraction (ticks with
-    no foot on the ground), duty_factor (mean fraction of ticks each present foot is on the
-    ground), lowest_up, highest_up, fallen, righting_time and upright_after (the body's up axis:
+    no foot on the ground), duty_factor (mean fraction of ticks each foot that can touch the ground is
+    on it), lowest_up, highest_up, fallen, righting_time and upright_after (the body's up axis:
     always 1, 1, 0, 0 and 1 here, since the body cannot pitch or roll), and steadiness (m, the spread of the
     forward displacement per control period).
 
 Lost legs and terrain (``Conditions``): an amputated leg's four points have no mass (no weight, and
 the body's inertia is the rest's), touch nothing and are not drawn, and its muscles give no force
 (its control rows do nothing); a limp leg keeps its mass and contacts but its muscles give no
-force or energy (its joint stops still hold). On terrain other than flat the ground's spring
+force or energy (its joint stops still hold); a held leg (occupied, as if carrying something) keeps its mass,
+touches nothing, and its muscles pull it to a fixed raised pose (femur at its hip stop) whatever its control rows
+say. On terrain other than flat the ground's spring
 pushes along the height function's normal (``physics.ground_reaction``), and the start is raised until every
 point clears the ground under it.
 

@@ -101,10 +101,15 @@ class Geometry:
                                      cfg.tibia_elevation_deg - cfg.tarsus_elevation_deg]).astype(np.float32)
         present, driven = cfg.leg_present.astype(np.float32), cfg.leg_driven.astype(np.float32)
         self.present = present.reshape(N_LEGS, 1)
-        """(8, 1) 1 for a leg with mass and contacts (not amputated), 0 for an amputated one."""
+        """(8, 1) 1 for a leg with mass (not amputated), 0 for an amputated one."""
         self.driven = None if driven.all() else driven.reshape(N_LEGS, 1)
         """(8, 1) 1 for a leg whose muscles pull, 0 for a disabled one; None when every leg's do (the intact
         spider's arithmetic stays as it is without the mask)."""
+        self.touches = cfg.leg_touches.astype(np.float32).reshape(N_LEGS, 1)
+        """(8, 1) 1 for a leg whose points touch the ground, 0 for an amputated or a held one."""
+        self.held = cfg.leg_held.reshape(N_LEGS, 1) if cfg.leg_held.any() else None
+        """(8, 1) bool: the legs held up (their muscles pull to ``held_target`` whatever the table says); None when
+        none is."""
         self.ground = cfg.ground
         self.mass = np.concatenate([[cfg.body_mass_kg], np.tile(cfg.joint_mass_kg * present, 4)]).astype(np.float32)
         limits = np.deg2rad([cfg.hip_limit_deg, cfg.hip_limit_deg, cfg.knee_limit_deg, cfg.ankle_limit_deg])
@@ -115,6 +120,10 @@ class Geometry:
         self.length_min = np.asarray(muscle_length(self.limit, self.radius, self.gap), np.float32)
         self.length_max = np.asarray(muscle_length(-self.limit, self.radius, self.gap), np.float32)
         self.length_rest = np.asarray(muscle_length(0.0 * self.limit, self.radius, self.gap), np.float32)
+        # A held leg: its femur raised to its hip stop, its tibia straightened to its knee stop, yaw and ankle at rest.
+        self.held_target = None if self.held is None else tuple(np.float32(muscle_length(
+            theta, self.radius[0, j], self.gap[0, j])) for j, theta in enumerate((limits[0], 0.0, -limits[2], 0.0)))
+        """The four muscle types' target lengths (m) of a held leg; None when no leg is held."""
         self.muscles = tuple(MuscleType(*(np.float32(a[0, j]) for a in (
             self.radius, self.gap, self.k, self.c, self.limit, self.length_min, self.length_max, self.length_rest)))
             for j in range(N_MUSCLES_PER_LEG))
@@ -140,8 +149,8 @@ class Geometry:
         """Weight of one point of each group (N, negative: downwards; (8, 1) per leg, 0 for an amputated one)."""
 
     PHYSICS_CONSTANTS = ("legs", "muscles", "inertia", "weight_n", "segment", "elevation_rest", "rest_bend",
-                         "start_height", "driven")
-    """The constants the physics computes with (``present`` and ``ground`` also decide what is traced)."""
+                         "start_height", "driven", "held_target")
+    """The constants the physics computes with (``touches``, ``held`` and ``ground`` also decide what is traced)."""
 
     def at_run_time(self) -> "Geometry":
         """A copy whose physics constants are run-time values inside a jit (``sharding.runtime_values``), so that

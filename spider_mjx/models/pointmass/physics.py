@@ -69,9 +69,9 @@ def body_height(body: Vec3, geo: Geometry):
 
 
 def feet_on_ground(feet: Vec3, geo: Geometry):
-    """(8, B) bool: feet of legs that are there, on or below the ground."""
+    """(8, B) bool: feet of legs that can touch the ground (not amputated or held), on or below it."""
     touching = feet.z <= (0.0 if geo.ground.flat else geo.ground.height(feet.x, feet.y, jnp))
-    return touching if np.all(geo.present) else touching & (geo.present > 0)
+    return touching if np.all(geo.touches) else touching & (geo.touches > 0)
 
 
 def leg_sum(a):
@@ -139,10 +139,10 @@ def ground_on_every_group(x: Points, v: Points, anchor: Points, geo: Geometry, c
         return (Points(*(Vec3(*p) for p in split(force))), Points(*split(anchors)))
 
     forces, anchor = jax.lax.platform_dependent(x, v, anchor, cpu=at_once, default=per_group)
-    if np.all(geo.present):
+    if np.all(geo.touches):
         return forces, anchor
-    # An amputated leg's points touch nothing.
-    return Points(forces.body, *(Vec3(*(c * geo.present for c in f)) for f in forces[1:])), anchor
+    # An amputated or a held leg's points touch nothing.
+    return Points(forces.body, *(Vec3(*(c * geo.touches for c in f)) for f in forces[1:])), anchor
 
 
 class Start(NamedTuple):
@@ -179,6 +179,8 @@ def initial_state(geo: Geometry, start: Start, batch_shape):
 def control_tick(state, command, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True):
     """One 10 ms control tick: command (four (8, B) arrays in [0, 1]) -> muscle targets -> sub-steps."""
     target = tuple(m.length_min + p * (m.length_max - m.length_min) for p, m in zip(command, geo.muscles))
+    if geo.held is not None:
+        target = tuple(jnp.where(geo.held, held, t) for t, held in zip(target, geo.held_target))
     if not unrolled:
         return jax.lax.fori_loop(0, cfg.substeps, lambda _, s: substep(s, target, geo, cfg), state), target
     for _ in range(cfg.substeps):

@@ -95,7 +95,7 @@ def scored_terms(tables, start: Start, geo: Geometry, cfg: PointMassConfig, unro
         "energy": tally.energy,
         "height_mean": tally.height / ticks,
         "airborne_fraction": tally.airborne / ticks,
-        "duty_factor": tally.contact / (ticks * float(geo.present.sum())),
+        "duty_factor": tally.contact / (ticks * float(geo.touches.sum())),
         "lowest_up": jnp.ones_like(zero),
         "highest_up": jnp.ones_like(zero),
         "fallen": zero,

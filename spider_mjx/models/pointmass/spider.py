@@ -154,9 +154,9 @@ class PointMassSpider:
         return jnp.asarray(controls_batch)
 
     def on_ground(self, feet_m) -> np.ndarray:
-        """(..., 8) bool from (..., 8, 3) foot positions: on or below the ground, and not amputated."""
+        """(..., 8) bool from (..., 8, 3) foot positions: on or below the ground, and not amputated or held."""
         height = self.geometry.ground.height(feet_m[..., 0], feet_m[..., 1])
-        return (feet_m[..., 2] <= height) & self.geometry.present[:, 0].astype(bool)
+        return (feet_m[..., 2] <= height) & self.geometry.touches[:, 0].astype(bool)
 
 
 def load(**overrides) -> PointMassSpider:

@@ -62,6 +62,9 @@ def default_backend() -> str:
     return "mjx" if any(d.platform == "gpu" for d in jax.devices()) else "mujoco"
 
 
+NO_HELD_LEGS = "the rigid spider's motors have no fixed raised pose to hold a leg in"
+
+
 @dataclasses.dataclass(frozen=True)
 class RigidConfig(ScoredWindow, Conditions):
     """Simulation settings of the rigid spider; the body itself lives in the MJCF (``Conditions`` change it: lost
@@ -124,6 +127,9 @@ class RigidConfig(ScoredWindow, Conditions):
 
     def __post_init__(self):
         self.check_conditions()
+        if self.disabled_legs and self.leg_loss == "held":
+            raise ValueError(f"leg_loss held: {NO_HELD_LEGS}; held legs are the point-mass spider's (amputated and "
+                             "limp are both models').")
         for name in ("whole_legs_collide", "posture", "windup"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}.")

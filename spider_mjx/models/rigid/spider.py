@@ -8,7 +8,8 @@ import numpy as np
 
 from spider_mjx.legs import LEG_NAMES
 from spider_mjx.models.contract import START_POSES, Capabilities, Trajectory, check_controls, settings_from_json
-from spider_mjx.models.rigid.config import BACKENDS, MOTOR_NAMES, ROOT_BODY, RigidConfig, default_backend, present_names
+from spider_mjx.models.rigid.config import (BACKENDS, MOTOR_NAMES, NO_HELD_LEGS, ROOT_BODY, RigidConfig, default_backend,
+                                          present_names)
 from spider_mjx.models.rigid.drawing import drawing, leg_points
 from spider_mjx.models.rigid.gaits import random_stepping
 from spider_mjx.models.rigid.mjx import Mjx
@@ -39,8 +40,9 @@ gaits than from random tables, and on one GPU a walk (docs/results.md); ``unifor
 
 CAPABILITIES = Capabilities(
     noun="rigid spider", settings=RigidConfig, simulators=BACKENDS, differentiable=False, start_poses=START_POSES,
-    posture=True,
-    missing={"gradients": "MuJoCo C has none, and MJX's constraint solver blocks reverse mode (a while_loop; with "
+    posture=True, leg_losses=("amputated", "limp"),
+    missing={"held": NO_HELD_LEGS,
+             "gradients": "MuJoCo C has none, and MJX's constraint solver blocks reverse mode (a while_loop; with "
                           "one iteration its line search returns NaN gradients)"})
 """Experiment II: MJX, MuJoCo C or MuJoCo Warp; any start pose; no gradients through its contacts."""
 
