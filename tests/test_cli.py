@@ -239,7 +239,8 @@ def test_replay_of_a_run_without_results_says_how_to_finish_it(tmp_path, capsys)
 
 @pytest.mark.parametrize("args, said", [
     (["anneal", "--chains", "x"], "--chains"), (["anneal", "--chainz", "3"], "--chainz"),
-    (["anneal", "--model", "hexapod"], "hexapod"), (["annel"], "Available subcommands: anneal, sweep"),
+    (["anneal", "--model", "hexapod"], "hexapod"), (["annel"], "unknown command 'annel'; the commands are anneal, sweep"),
+    (["NOSUCH", "--help"], "unknown command 'NOSUCH'"),
     (["sweep"], "missing"), (["replay", "somewhere", "--fps", "x"], "--fps"),
 ])
 def test_a_command_line_that_cannot_be_read_is_one_sentence_pointing_at_the_subcommand_s_help(capsys, args, said):

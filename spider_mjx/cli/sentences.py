@@ -54,6 +54,9 @@ def parse_error_sentence(box: str, argv: list[str]) -> str:
 
 def parse(argv: list[str]) -> Command | str:
     """The command that ``argv`` asks for, or the sentence that says why it cannot be read."""
+    if argv and not argv[0].startswith("-") and argv[0] not in SUBCOMMANDS:
+        # Before tyro, which answers an unknown command followed by --help with the top-level help and exit 0.
+        return f"unknown command {argv[0]!r}; the commands are {', '.join(SUBCOMMANDS)} (see `spider-mjx --help`)."
     box = io.StringIO()
     try:
         with contextlib.redirect_stderr(box):
