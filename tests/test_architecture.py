@@ -205,6 +205,14 @@ def test_the_annealer_imports_without_mujoco():
     assert fresh_python(code) == "False False"
 
 
+def test_the_point_mass_spider_loads_without_mujoco():
+    # The registry imports a model's package when it is first asked for: a point-mass user never loads MuJoCo.
+    code = "import sys, spider_mjx.models as m; m.load('pointmass'); print('mujoco' in sys.modules)"
+    assert fresh_python(code) == "False"
+    code = "import sys, spider_mjx.models as m; m.load('rigid', backend='mujoco'); print('mujoco' in sys.modules)"
+    assert fresh_python(code) == "True"
+
+
 @pytest.mark.parametrize("module", ["spider_mjx.anneal", "spider_mjx.models", "spider_mjx.experiment"])
 def test_the_library_imports_without_the_cli_library(module):
     assert fresh_python(f"import sys, {module}; print('tyro' in sys.modules)") == "False"
