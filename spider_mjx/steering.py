@@ -17,9 +17,8 @@ fastest cell (BL/s). The next period plays that cell's table from the same phase
 pick sees the physics' own pose. The walk ends when the body is within ``arrive_bl`` of the path's end having passed
 its every part, or after ``max_periods``.
 
-Paths are in body lengths, starting at the body's start position along its start heading (+x): ``square:SIDE``
-(counter-clockwise, the first side straight ahead), ``figure-eight:R`` (a circle of radius R to the left, then one
-to the right, through the start), or a CSV of waypoints with the header ``x_bl,y_bl`` (the start is prepended).
+Paths (``spider_mjx.paths``) are in body lengths, from the body's start position along its start heading (+x):
+``square:SIDE``, ``figure-eight:R`` or a CSV of waypoints.
 
 What it writes (``--out``): ``steer.json`` (the summary: mean and largest distance to the path in body lengths,
 time, switches, the straight gait's time for the same length, each period's pick and sensed condition), ``path.png`` (the planned and
@@ -30,7 +29,6 @@ its largest distance from the walk.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import math
@@ -40,15 +38,12 @@ from pathlib import Path
 import numpy as np
 
 from spider_mjx import experiment, files, finished, models, repertoire, terrain
+from spider_mjx.paths import Polyline, size_of, waypoints
 from spider_mjx.models.contract import quaternion_yaw, settings_from_json
 from spider_mjx.viz import plots, recording, video
 
 SPEED_PREFERENCE = 0.2
 """rad/s of turn-rate miss worth one body length per second of speed given up (the pick's trade)."""
-KINDS = ("square", "figure-eight")
-"""The named path kinds (any other --path is a CSV file of waypoints)."""
-CIRCLE_POINTS = 72
-"""Points of each circle of a figure-eight."""
 FLAT_M = 0.001
 """Ground whose height (or whose distance from a fitted plane) varies by at most this within the sensed disc (m) is
 sensed as flat (or as a slope)."""
@@ -77,86 +72,6 @@ class SteerConfig:
         if self.max_periods is not None and (isinstance(self.max_periods, bool) or not isinstance(self.max_periods, int)
                                              or self.max_periods < 1):
             raise ValueError(f"`max_periods` must be a positive integer, got {self.max_periods!r}.")
-
-
-def _size(spec: str, kind: str) -> float:
-    try:
-        value = float(spec)
-    except ValueError:
-        value = float("nan")
-    if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"`path` {kind}:{spec} needs a positive size in body lengths, e.g. {kind}:10.")
-    return value
-
-
-def waypoints(path: str) -> np.ndarray:
-    """(N, 2) points of the path in body lengths from its start at the origin (one sentence if it cannot be read)."""
-    kind, _, size = path.partition(":")
-    if kind == "square":
-        side = _size(size, kind)
-        return np.array([[0, 0], [side, 0], [side, side], [0, side], [0, 0]], float)
-    if kind == "figure-eight":
-        radius = _size(size, kind)
-        turn = np.linspace(0, 2 * np.pi, CIRCLE_POINTS + 1)
-        left = np.stack([radius * np.sin(turn), radius * (1 - np.cos(turn))], axis=-1)
-        right = np.stack([radius * np.sin(turn), -radius * (1 - np.cos(turn))], axis=-1)
-        return np.concatenate([left, right[1:]])
-    file = Path(path)
-    if not file.is_file() or file.suffix.lower() != ".csv":
-        raise ValueError(f"`path` {path!r} is neither {' nor '.join(k + ':SIZE' for k in KINDS)} nor a CSV file of "
-                         "waypoints.")
-    with file.open(newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    if not rows or set(rows[0]) != {"x_bl", "y_bl"}:
-        raise ValueError(f"`path` {path}: a waypoints file needs the header x_bl,y_bl and at least one row.")
-    try:
-        points = np.array([[float(r["x_bl"]), float(r["y_bl"])] for r in rows])
-    except (TypeError, ValueError):
-        raise ValueError(f"`path` {path}: every waypoint must be two numbers (x_bl, y_bl).") from None
-    if not np.all(np.isfinite(points)):
-        raise ValueError(f"`path` {path}: every waypoint must be finite.")
-    return np.concatenate([[[0.0, 0.0]], points])
-
-
-class Polyline:
-    """A path as segments, with the distance of points to it and the point at an arc length along it."""
-
-    def __init__(self, points: np.ndarray):
-        keep = np.concatenate([[True], np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-9])
-        self.points = points[keep]
-        if len(self.points) < 2:
-            raise ValueError("`path` must leave its start: give waypoints other than the start (0, 0).")
-        self.steps = np.diff(self.points, axis=0)
-        self.lengths = np.linalg.norm(self.steps, axis=1)
-        self.starts = np.concatenate([[0.0], np.cumsum(self.lengths)])
-        self.length = float(self.starts[-1])
-
-    def closest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """For (..., 2) points: the distance to the path and the arc length of the closest point, per segment
-        (..., segments)."""
-        rel = xy[..., None, :] - self.points[:-1]
-        along = np.clip(np.sum(rel * self.steps, axis=-1) / self.lengths ** 2, 0.0, 1.0)
-        gap = np.linalg.norm(rel - along[..., None] * self.steps, axis=-1)
-        return gap, self.starts[:-1] + along * self.lengths
-
-    def distance(self, xy: np.ndarray) -> np.ndarray:
-        return self.closest(xy)[0].min(axis=-1)
-
-    def at(self, s: float) -> np.ndarray:
-        s = float(np.clip(s, 0.0, self.length))
-        k = int(np.clip(np.searchsorted(self.starts, s, side="right") - 1, 0, len(self.lengths) - 1))
-        return self.points[k] + (s - self.starts[k]) / self.lengths[k] * self.steps[k]
-
-    def progress(self, xy: np.ndarray, last: float, window: float) -> float:
-        """The arc length of the point closest to ``xy`` within ``window`` ahead of ``last`` (never back: a
-        figure-eight crosses itself), a tenth of a body length of distance charged per body length of advance so that
-        a closed path's end does not pass for its start."""
-        gap, s = self.closest(xy)
-        reachable = (s >= last - 1e-9) & (s <= last + window)
-        if not reachable.any():
-            return last
-        cost = gap[reachable] + 0.1 * (s[reachable] - last)
-        return float(max(last, s[reachable][np.argmin(cost)]))
 
 
 def pursuit_pick(pose: tuple[float, float, float], aim: np.ndarray, turn: np.ndarray, speed: np.ndarray) -> int:
@@ -226,13 +141,7 @@ def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None
     config = json.loads((Path(rep_dir) / "repertoire_config.json").read_text())
     world = condition_index(saved, config, dict(settings or {}))
     model = repertoire.saved_model(config, world, backend)
-    if model.posture_limit_rad is not None:
-        raise ValueError("steering plays tables one after another: a repertoire of posture tables cannot be steered.")
-    check_steerable(saved, world, steering.path)
-    out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not overwrite:
-        raise ValueError(f"`out` {out} is not an empty directory: choose another, or give `overwrite`.")
-    files.check_writable(out / "steer.json", "`out`", create_folder=True)
+    out = check_steerable(model, saved, world, steering.path, Path(out), overwrite)
     sets = GaitSets.of(saved, config, world)
     period_s = model.period_ticks * model.config.tick_s
     straight = sets.straight()
@@ -249,7 +158,6 @@ def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None
     body = trajectory.body_position_m[walk_ticks, :2] / bl
     gap = polyline.distance(body)
     arrived = walked < periods
-    conditions = [pick // sets.cells for pick in picks]
     summary = {
         "repertoire": str(rep_dir), "condition": sets.names[world], "path": steering.path,
         "path_length_bl": polyline.length, "steering": dataclasses.asdict(steering), "model": model.name,
@@ -257,21 +165,13 @@ def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None
         "straight_gait": {"cell": straight, "turn_rate_rad_s": float(sets.turn[world, straight]),
                           "path_speed_bl_s": float(sets.speed[world, straight]), "time_s": float(straight_s)},
         "time_over_straight": walked * period_s / straight_s,
-        "mean_distance_bl": float(gap.mean()), "largest_distance_bl": float(gap.max()),
-        "switches": int(sum(a != b for a, b in zip(picks, picks[1:]))),
-        "picks": [pick % sets.cells for pick in picks],
-        "pick_targets": [[float(saved["target_turn_rate_rad_s"][pick % sets.cells]),
-                          float(saved["target_speed_bl_s"][pick % sets.cells])] for pick in picks],
-        "sensed_conditions": [sets.names[c] for c in conditions],
-        "condition_switches": int(sum(a != b for a, b in zip(conditions, conditions[1:]))),
+        "mean_distance_bl": float(gap.mean()), "largest_distance_bl": float(gap.max()), **sets.picked(picks, saved),
         "versions": experiment.versions(),
     }
     if model.reference_simulator and walked:
-        reference = models.variant(long, **model.reference_simulator)
-        replayed = reference.trajectory(played(sets.tables, picks, periods))
+        replayed = models.variant(long, **model.reference_simulator).trajectory(played(sets.tables, picks, periods))
         apart = np.linalg.norm(replayed.body_position_m[walk_ticks, :2] / bl - body, axis=-1)
-        summary["reference_largest_distance_bl"] = float(apart.max())
-        summary["reference_simulator"] = model.reference_simulator
+        summary.update(reference_largest_distance_bl=float(apart.max()), reference_simulator=model.reference_simulator)
     files.atomic_write_json(out / "steer.json", summary)
     files.atomic_write_bytes(out / "path.png", plots.path_png(polyline.points, body, steering.path, summary))
     files.atomic_write_bytes(out / "timeline.png", plots.timeline_png(picks, sets.labels(saved), period_s))
@@ -288,8 +188,11 @@ def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None
     return summary
 
 
-def check_steerable(saved: dict, condition: int, path: str) -> None:
-    """One sentence where no gait of ``condition`` moves forward, or a figure-eight turns tighter than its gaits."""
+def check_steerable(model, saved: dict, condition: int, path: str, out: Path, overwrite: bool) -> Path:
+    """``out``, or one sentence where the repertoire holds posture tables, where no gait of ``condition`` moves
+    forward, where a figure-eight turns tighter than its gaits, or where ``out`` holds something else."""
+    if model.posture_limit_rad is not None:
+        raise ValueError("steering plays tables one after another: a repertoire of posture tables cannot be steered.")
     turn, speed = saved["turn_rate_rad_s"][condition], saved["path_speed_bl_s"][condition]
     moving = speed > 0
     if not moving.any():
@@ -297,10 +200,14 @@ def check_steerable(saved: dict, condition: int, path: str) -> None:
                          "heading: nothing can steer.")
     kind, _, size = path.partition(":")
     if kind == "figure-eight":
-        need = np.min(speed[moving]) / _size(size, kind)
+        need = np.min(speed[moving]) / size_of(size, kind)
         if need > np.max(np.abs(turn)):
             raise ValueError(f"`path` {path} needs a turn rate of {need:.2f} rad/s at the slowest gait's "
                              f"speed; the repertoire turns at most {np.max(np.abs(turn)):.2f} rad/s.")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not overwrite:
+        raise ValueError(f"`out` {out} is not an empty directory: choose another, or give `overwrite`.")
+    files.check_writable(out / "steer.json", "`out`", create_folder=True)
+    return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -352,6 +259,16 @@ class GaitSets:
         where none of its gaits moves forward)."""
         c = sensed_condition(self.grounds, self.world, *sense_ground(ground, xy_m, heading, radius_m))
         return c if (self.speed[c] > 0).any() else self.world
+
+    def picked(self, picks: list[int], saved: dict) -> dict:
+        """What a walk's picks were: each period's cell, its targets and its sensed condition, and the switches."""
+        conditions = [pick // self.cells for pick in picks]
+        cells = [pick % self.cells for pick in picks]
+        return {"switches": int(sum(a != b for a, b in zip(picks, picks[1:]))), "picks": cells,
+                "pick_targets": [[float(saved["target_turn_rate_rad_s"][c]), float(saved["target_speed_bl_s"][c])]
+                                 for c in cells],
+                "sensed_conditions": [self.names[c] for c in conditions],
+                "condition_switches": int(sum(a != b for a, b in zip(conditions, conditions[1:])))}
 
     def described(self) -> str:
         return "" if len(self.grounds) == 1 else (

@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from spider_mjx import cli, models, objective, population, repertoire, steering, studies, terrain
+from spider_mjx import cli, models, objective, paths, population, repertoire, steering, studies, terrain
 
 SMALL = """
 model = "pointmass"
@@ -120,30 +120,30 @@ def test_the_weights_keep_the_targets_in_their_own_columns():
 
 
 def test_paths_in_body_lengths_and_their_bad_specs():
-    np.testing.assert_array_equal(steering.waypoints("square:10"), [[0, 0], [10, 0], [10, 10], [0, 10], [0, 0]])
-    eight = steering.Polyline(steering.waypoints("figure-eight:2"))
+    np.testing.assert_array_equal(paths.waypoints("square:10"), [[0, 0], [10, 0], [10, 10], [0, 10], [0, 0]])
+    eight = paths.Polyline(paths.waypoints("figure-eight:2"))
     assert eight.length == pytest.approx(2 * 2 * np.pi * 2, rel=1e-3)  # two circles of radius 2
     assert eight.distance(np.array([[0.0, 2.0], [0.0, 4.0], [0.0, -4.0]])) == pytest.approx([2.0, 0.0, 0.0], abs=0.01)
     for spec, message in [("circle:3", "neither square:SIZE nor figure-eight:SIZE nor a CSV"),
                           ("square:-1", "needs a positive size"), ("figure-eight:x", "needs a positive size")]:
         with pytest.raises(ValueError, match=message):
-            steering.waypoints(spec)
+            paths.waypoints(spec)
 
 
 def test_a_waypoints_file_is_read_from_the_start_and_refused_when_malformed(tmp_path):
     good = tmp_path / "path.csv"
     good.write_text("x_bl,y_bl\n5,0\n5,5\n")
-    np.testing.assert_array_equal(steering.waypoints(str(good)), [[0, 0], [5, 0], [5, 5]])
+    np.testing.assert_array_equal(paths.waypoints(str(good)), [[0, 0], [5, 0], [5, 5]])
     for text, message in [("x,y\n1,2\n", "needs the header x_bl,y_bl"), ("x_bl,y_bl\n1,two\n", "two numbers"),
                           ("x_bl,y_bl\n", "at least one row"), ("x_bl,y_bl\n1,nan\n", "finite")]:
         bad = tmp_path / "bad.csv"
         bad.write_text(text)
         with pytest.raises(ValueError, match=message):
-            steering.waypoints(str(bad))
+            paths.waypoints(str(bad))
 
 
 def test_the_pursuit_follows_the_path_and_goes_fastest_straight_ahead():
-    square = steering.Polyline(steering.waypoints("square:10"))
+    square = paths.Polyline(paths.waypoints("square:10"))
     assert square.length == 40.0
     np.testing.assert_allclose(square.at(15.0), [10.0, 5.0])
     assert square.progress(np.array([10.2, 4.0]), last=9.0, window=8.0) == pytest.approx(14.0)
