@@ -46,6 +46,11 @@ ANNEALERS = {"default": DEFAULT_ANNEALING, "per-chain": PER_CHAIN_ANNEALING, "pa
 """The annealer presets of ``--annealer``."""
 
 
+SHARED_ANNEALING = ("iterations", "chunk_size")
+"""The fields of an ``AnnealConfig`` that every optimizer takes (its budget and chunking); the rest are the
+annealer's own."""
+
+
 RENAMED_SETTINGS = {"restart_group_size": "group_size"}
 """Optimizer settings of earlier config.json files under their present names."""
 
@@ -262,7 +267,7 @@ def optimizer_config(optimizer: str, model: SpiderModel, chains: int, annealing:
     """
     if optimizer == "sa":
         return annealing
-    shared = {"iterations": annealing.iterations, "chunk_size": annealing.chunk_size}
+    shared = {name: getattr(annealing, name) for name in SHARED_ANNEALING}
     if learning_rate is not None:
         shared["learning_rate"] = learning_rate
     if optimizer == "gradient":

@@ -251,6 +251,18 @@ def test_a_command_line_that_cannot_be_read_is_one_sentence_pointing_at_the_subc
     assert (f"spider-mjx {help_of} --help" if help_of else "spider-mjx --help") in err
 
 
+@pytest.mark.parametrize("args, said", [
+    (["--optimizer", "cmaes", "--annealer", "paper"], "--annealer sets the annealer's settings"),
+    (["--optimizer", "openes", "--cooling-factor", "0.9", "--proposal", "de"],
+     "--cooling-factor, --proposal set the annealer's settings, and --optimizer openes is not the annealer"),
+])
+def test_the_annealer_s_flags_beside_another_optimizer_are_one_sentence(capsys, tmp_path, args, said):
+    out = tmp_path / "run"
+    assert cli.main(["anneal", *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and said in err and not out.exists()
+
+
 def test_the_annealer_presets_and_the_flags_given_beside_them():
     from spider_mjx import population
 

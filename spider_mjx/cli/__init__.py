@@ -18,7 +18,8 @@ gl.use_headless_gl()
 import dataclasses  # noqa: E402
 import sys  # noqa: E402
 
-from spider_mjx import bench, experiment, files, finished, objective, population, repertoire, steering, studies, sweep  # noqa: E402
+from spider_mjx import (bench, experiment, files, finished, objective, optimizers, population, repertoire,  # noqa: E402
+                        steering, studies, sweep)
 from spider_mjx.annealing import AnnealConfig  # noqa: E402
 from spider_mjx.cli.flags import SUBCOMMANDS, Anneal, Bench, Repertoire, Replay, Steer, Study, Sweep, WeightFlags  # noqa: E402
 from spider_mjx.cli.sentences import (as_flags, flag, parse, renamed_value, settings_given,  # noqa: E402
@@ -38,6 +39,7 @@ def anneal(args: Anneal, typed: list[str] = ()) -> dict:
         return experiment.resume(args.resume, args.run.options)
     if args.init_from is not None and args.start is not None:
         raise ValueError("--start and --init-from both say where the chains start: give one of them.")
+    check_annealer_flags(args, typed)
     args.run.join_processes()
     weights = {term: getattr(args.weights, f"{term}_weight") for term in objective.TERMS}
     weights.update({target: getattr(args.weights, target) for target in objective.TARGETS})
@@ -45,6 +47,21 @@ def anneal(args: Anneal, typed: list[str] = ()) -> dict:
     if args.init_from is not None:
         chains = finished.warm_start(chains, args.init_from)
     return experiment.run(chains, args.out, args.run.options, args.overwrite)
+
+
+def check_annealer_flags(args: Anneal, typed: list[str]) -> None:
+    """One sentence where --annealer or an annealing flag is given to an optimizer that is not the annealer (they
+    would be ignored)."""
+    chosen = args.optimizer.optimizer
+    if optimizers.module(chosen).Config is AnnealConfig:
+        return
+    own = [name for name in settings.given(args.annealing) if name not in population.SHARED_ANNEALING]
+    given = (["--annealer"] if "--annealer" in typed else []) + [flag(name) for name in own]
+    them = "them" if len(given) > 1 else "it"
+    if given:
+        raise ValueError(f"{', '.join(given)} {'set' if len(given) > 1 else 'sets'} the annealer's settings, and "
+                         f"--optimizer {chosen} is not the annealer: give {them} with --optimizer sa, or leave {them} "
+                         "out.")
 
 
 def run_bench(args: Bench) -> list[dict]:
