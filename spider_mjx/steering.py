@@ -6,8 +6,8 @@ whose settings are the ones asked for (``--terrain``, ``--disabled-legs``, ...; 
 condition that changes nothing). Its gait sets are the conditions with the same body (legs and every setting but the
 ground): at every control-period boundary the state machine senses the ground within a body length of the
 cephalothorax (``sense_ground``: flat, a slope of so many degrees along the heading, or the world's own steps or
-rough ground) and takes the set of the condition with that ground (``sensed_condition``; the world's where the
-repertoire holds none), so a walk onto steps switches from the flat set to the steps set where they begin. Then
+rough ground) and takes the set of the condition with that ground (``sensed_condition``: on flat ground or a slope
+the flat or sloping condition of the nearest grade; the world's where the repertoire holds none), so a walk onto steps switches from the flat set to the steps set where they begin. Then
 it reads the body's pose and picks the cell of that set whose *measured* behaviour (its validated turn rate and speed along its heading) best follows a
 pure-pursuit arc to a point ``lookahead_bl`` ahead on the path: the arc's curvature is 2 sin(alpha) / L for a
 heading error alpha to a point L away, so the wanted turn rate at a cell's speed v is 2 v sin(alpha) / L; the pick
@@ -104,15 +104,14 @@ def sense_ground(ground: terrain.Terrain, xy_m: np.ndarray, heading: float, radi
 
 
 def sensed_condition(terrains: dict[int, terrain.Terrain], world: int, kind: str, slope_deg: float) -> int:
-    """The condition (of ``terrains``, those with the body's legs) whose ground is what was sensed: the flat one, the
-    slope nearest ``slope_deg``, or for other ground the world's own condition ``world``; ``world`` where the
+    """The condition (of ``terrains``, those with the body's legs) whose ground is what was sensed: for flat ground or
+    a slope, the flat or sloping condition whose grade is nearest ``slope_deg`` (flat counting as 0 degrees, so a walk
+    across a slope takes the flat set), for other ground the world's own condition ``world``; ``world`` where the
     repertoire holds none of that kind."""
-    if kind == "flat":
-        flat = [c for c, ground in terrains.items() if ground.flat]
-        return flat[0] if flat else world
-    if kind == "slope":
-        slopes = {c: ground.slope_deg for c, ground in terrains.items() if ground.kind == "slope"}
-        return min(slopes, key=lambda c: abs(slopes[c] - slope_deg)) if slopes else world
+    if kind in ("flat", "slope"):
+        grades = {c: 0.0 if ground.flat else ground.slope_deg for c, ground in terrains.items()
+                  if ground.flat or ground.kind == "slope"}
+        return min(grades, key=lambda c: abs(grades[c] - slope_deg)) if grades else world
     return world
 
 

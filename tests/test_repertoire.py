@@ -188,6 +188,7 @@ def test_the_state_machine_senses_the_ground_under_it_and_takes_that_conditions_
     assert steering.sensed_condition(grounds, 2, "flat", 0.0) == 0
     assert steering.sensed_condition(grounds, 2, "steps", 3.0) == 2
     assert steering.sensed_condition(grounds, 2, "slope", -7.0) == 4 and steering.sensed_condition(grounds, 2, "slope", 6.0) == 3
+    assert steering.sensed_condition(grounds, 2, "slope", 3.0) == 0  # across a slope: nearer flat than 10 degrees
     assert steering.sensed_condition({2: steps}, 2, "flat", 0.0) == 2  # no flat set: the world's own
 
 
