@@ -188,6 +188,7 @@ def test_backends_agree_on_qpos_over_the_first_fifth_of_a_second_on_terrain(spec
     (["--start-pose", "upside-down"], "--start-pose upside-down"),
     (["--whole-legs-collide"], "--whole-legs-collide applies to the rigid model only"),
     (["--init-from", "."], "--init-from .: "),
+    (["--model", "rigid", "--disabled-legs", "L1", "--leg-loss", "held"], "--leg-loss held: the rigid spider's motors"),
 ])
 def test_bad_condition_flags_exit_2_with_one_sentence(argv, says, tmp_path, capsys):
     out = tmp_path / "run"
