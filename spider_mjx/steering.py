@@ -38,8 +38,8 @@ from pathlib import Path
 import numpy as np
 
 from spider_mjx import experiment, files, finished, models, repertoire, terrain
+from spider_mjx.models.contract import Conditions, quaternion_yaw, settings_from_json
 from spider_mjx.paths import Polyline, size_of, waypoints
-from spider_mjx.models.contract import quaternion_yaw, settings_from_json
 from spider_mjx.viz import plots, recording, video
 
 SPEED_PREFERENCE = 0.2
@@ -94,11 +94,12 @@ def sense_ground(ground: terrain.Terrain, xy_m: np.ndarray, heading: float, radi
     u = np.linspace(-radius_m, radius_m, SENSED_POINTS)
     dx, dy = (a.ravel() for a in np.meshgrid(u, u))
     height = ground.height(xy_m[0] + dx, xy_m[1] + dy)
-    fit, *_ = np.linalg.lstsq(np.stack([dx, dy, np.ones_like(dx)], axis=1), height, rcond=None)
+    plane = np.stack([dx, dy, np.ones_like(dx)], axis=1)
+    fit, *_ = np.linalg.lstsq(plane, height, rcond=None)
     along = math.degrees(math.atan(fit[0] * math.cos(heading) + fit[1] * math.sin(heading)))
     if np.ptp(height) <= FLAT_M:
         return "flat", 0.0
-    if np.max(np.abs(height - np.stack([dx, dy, np.ones_like(dx)], axis=1) @ fit)) <= FLAT_M:
+    if np.max(np.abs(height - plane @ fit)) <= FLAT_M:
         return "slope", along
     return ground.kind, along
 
@@ -149,9 +150,9 @@ def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None
     long = model.sequenced(periods)
     report(f"steering {model.name} ({sets.names[world]}) along {steering.path} ({polyline.length:.1f} body lengths) "
            f"with {sets.cells} gaits{sets.described()}, {period_s:g} s a period, at most {periods} periods")
-    picks, trajectory = walk(long, model, polyline, steering, sets, periods)
+    ends = period_ends(model, periods)
+    picks, trajectory = walk(long, model, polyline, steering, sets, straight, ends)
     walked = len(picks)
-    ends = model.config.settle_ticks + model.period_ticks * np.arange(periods + 1) - 1
     walk_ticks = slice(model.config.settle_ticks - 1, ends[walked] + 1)  # from the start pose to the last period's end
     bl = model.body_length_m
     body = trajectory.body_position_m[walk_ticks, :2] / bl
@@ -234,7 +235,7 @@ class GaitSets:
 
         body = lambda c: {k: v for k, v in settings(c).items() if k != "terrain"}
         conditions = config["conditions"]
-        grounds = {i: terrain.parse(settings(c).get("terrain", "flat")) for i, c in enumerate(conditions)
+        grounds = {i: terrain.parse(settings(c).get("terrain", Conditions.terrain)) for i, c in enumerate(conditions)
                    if body(c) == body(conditions[world])}
         tables = saved["tables"]
         return cls([str(n) for n in saved["condition"]], world, grounds, saved["turn_rate_rad_s"],
@@ -243,6 +244,11 @@ class GaitSets:
     @property
     def cells(self) -> int:
         return self.turn.shape[1]
+
+    @property
+    def switching(self) -> bool:
+        """Whether the walk has several gait sets to switch between."""
+        return len(self.grounds) > 1
 
     def straight(self) -> int:
         """The world condition's fastest on-target straight cell (else its least turning one that moves)."""
@@ -270,30 +276,37 @@ class GaitSets:
                 "condition_switches": int(sum(a != b for a, b in zip(conditions, conditions[1:])))}
 
     def described(self) -> str:
-        return "" if len(self.grounds) == 1 else (
+        return "" if not self.switching else (
             f" in {len(self.grounds)} sets by the ground sensed ({', '.join(self.names[c] for c in self.grounds)})")
 
     def switched(self, count: int) -> str:
-        return "" if len(self.grounds) == 1 else f", {count} between gait sets"
+        return "" if not self.switching else f", {count} between gait sets"
 
     def labels(self, saved: dict) -> list[str]:
         """A label for every pick: its targets, after its condition's name where the walk has several sets."""
         cell = [f"{t:+.2f} rad/s, {v:g} BL/s" for t, v in zip(saved["target_turn_rate_rad_s"],
                                                               saved["target_speed_bl_s"])]
-        if len(self.grounds) == 1:
+        if not self.switching:
             return cell * len(self.names)
         return [f"{name}: {label}" for name in self.names for label in cell]
 
 
-def walk(long, model, polyline: Polyline, steering: SteerConfig, sets: GaitSets, periods: int):
-    """The state machine: at every period boundary the pose of the walk so far (simulated from its start with the
-    sequence so far) and the ground sensed under it pick the next gait. Returns the picks and the trajectory."""
+def period_ends(model, periods: int) -> np.ndarray:
+    """The tick at which each of ``periods`` control periods after the settle phase begins, and the last one ends
+    (the tick before it: the pose the state machine reads there)."""
+    return model.config.settle_ticks + model.period_ticks * np.arange(periods + 1) - 1
+
+
+def walk(long, model, polyline: Polyline, steering: SteerConfig, sets: GaitSets, straight: int, ends: np.ndarray):
+    """The state machine: at every period boundary (``ends``) the pose of the walk so far (simulated from its start
+    with the sequence so far, the world's ``straight`` cell after it) and the ground sensed under it pick the next
+    gait. Returns the picks and the trajectory."""
     bl = model.body_length_m
     ground = model.config.ground
-    ends = model.config.settle_ticks + model.period_ticks * np.arange(periods + 1) - 1
+    periods = len(ends) - 1
     period_s = model.period_ticks * model.config.tick_s
     picks, s = [], 0.0
-    trajectory = long.trajectory(played(sets.tables, [sets.world * sets.cells + sets.straight()], periods))
+    trajectory = long.trajectory(played(sets.tables, [sets.world * sets.cells + straight], periods))
     for k in range(periods):
         xy = trajectory.body_position_m[ends[k], :2] / bl
         heading = float(quaternion_yaw(trajectory.body_quaternion[ends[k]]))

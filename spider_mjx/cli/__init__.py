@@ -57,8 +57,8 @@ def check_annealer_flags(args: Anneal, typed: list[str]) -> None:
         return
     own = [name for name in settings.given(args.annealing) if name not in population.SHARED_ANNEALING]
     given = (["--annealer"] if "--annealer" in typed else []) + [flag(name) for name in own]
-    them = "them" if len(given) > 1 else "it"
     if given:
+        them = "them" if len(given) > 1 else "it"
         raise ValueError(f"{', '.join(given)} {'set' if len(given) > 1 else 'sets'} the annealer's settings, and "
                          f"--optimizer {chosen} is not the annealer: give {them} with --optimizer sa, or leave {them} "
                          "out.")

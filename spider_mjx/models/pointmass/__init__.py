@@ -71,8 +71,8 @@ Lost legs and terrain (``Conditions``): an amputated leg's four points have no m
 the body's inertia is the rest's), touch nothing and are not drawn, and its muscles give no force
 (its control rows do nothing); a limp leg keeps its mass and contacts but its muscles give no
 force or energy (its joint stops still hold); a held leg (occupied, as if carrying something) keeps its mass,
-touches nothing, and its muscles pull it to a fixed raised pose (femur at its hip stop) whatever its control rows
-say. On terrain other than flat the ground's spring
+touches nothing, and its muscles pull it to a fixed raised pose (femur at its hip stop, tibia straightened to its knee
+stop) whatever its control rows say. On terrain other than flat the ground's spring
 pushes along the height function's normal (``physics.ground_reaction``), and the start is raised until every
 point clears the ground under it.
 
