@@ -187,11 +187,11 @@ def replay(run_dir: Path, request: ReplayRequest = ReplayRequest(), report: Call
         rec = recording.open_recording("spawn", None)
         recording.log_replays(rec, model, [controls[chain]], [chain])
         rec.flush()
+    record = model.trajectory(controls[chain]) if movie is not None or footfall is not None else None
     if movie is not None:
-        frames = video.write_mp4(movie.mp4, model, controls[chain], None, movie.width, movie.height, movie.fps)
+        frames = video.write_mp4(movie.mp4, model, record, movie.width, movie.height, movie.fps)
         report(f"wrote {movie.mp4} ({frames} frames at {movie.fps} fps, {movie.width}x{movie.height})")
     if footfall is not None:
-        record = model.trajectory(controls[chain])
         panel = {"title": f"chain {chain} ({saved_config['chain_labels'][chain]})", "leg_names": model.leg_names,
                  "contact": record.foot_contact[record.scored], "time_s": record.time_s[record.scored]}
         files.atomic_write_bytes(footfall, plots.footfall_png([panel]))

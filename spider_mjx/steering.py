@@ -13,8 +13,8 @@ pure-pursuit arc to a point ``lookahead_bl`` ahead on the path: the arc's curvat
 heading error alpha to a point L away, so the wanted turn rate at a cell's speed v is 2 v sin(alpha) / L; the pick
 minimises the miss of that turn rate (rad/s) plus ``SPEED_PREFERENCE`` times the speed it gives up against the
 fastest cell (BL/s). The next period plays that cell's table from the same phase (the tables concatenated,
-``SpiderModel.sequenced``), and the walk is simulated from its start again with the sequence so far, so that every
-pick sees the physics' own pose. The walk ends when the body is within ``arrive_bl`` of the path's end having passed
+``SpiderModel.sequenced``), simulated on from the physics state where the last period ended
+(``SpiderModel.continued``), so that every pick sees the physics' own pose and a walk costs the periods it walks. The walk ends when the body is within ``arrive_bl`` of the path's end having passed
 its every part, or after ``max_periods``.
 
 Paths (``spider_mjx.paths``) are in body lengths, from the body's start position along its start heading (+x):
@@ -23,8 +23,8 @@ Paths (``spider_mjx.paths``) are in body lengths, from the body's start position
 What it writes (``--out``): ``steer.json`` (the summary: mean and largest distance to the path in body lengths,
 time, switches, the straight gait's time for the same length, each period's pick and sensed condition), ``path.png`` (the planned and
 followed path), ``timeline.png`` (the gait of every period), ``steer.rrd`` (a Rerun recording of the walk and the
-path), with ``--mp4`` a video of the walk, and, where the model has a reference simulator (MJX's is MuJoCo C), the same sequence replayed there and
-its largest distance from the walk.
+path), with ``--mp4`` a video of the walk, and, where the model has a reference simulator (MJX's is MuJoCo C), the same parts replayed there and
+their largest distance from the walk.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from spider_mjx import experiment, files, finished, models, repertoire, terrain
-from spider_mjx.models.contract import Conditions, quaternion_yaw, settings_from_json
+from spider_mjx.models.contract import Conditions, Trajectory, quaternion_yaw, settings_from_json
 from spider_mjx.paths import Polyline, size_of, waypoints
 from spider_mjx.viz import plots, recording, video
 
@@ -151,9 +151,9 @@ def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None
     report(f"steering {model.name} ({sets.names[world]}) along {steering.path} ({polyline.length:.1f} body lengths) "
            f"with {sets.cells} gaits{sets.described()}, {period_s:g} s a period, at most {periods} periods")
     ends = period_ends(model, periods)
-    picks, trajectory = walk(long, model, polyline, steering, sets, straight, ends)
+    picks, parts, trajectory = walk(long, model, polyline, steering, sets, straight, ends)
     walked = len(picks)
-    walk_ticks = slice(model.config.settle_ticks - 1, ends[walked] + 1)  # from the start pose to the last period's end
+    walk_ticks = slice(model.config.settle_ticks - 1, None)  # from the start pose to the last period's end
     bl = model.body_length_m
     body = trajectory.body_position_m[walk_ticks, :2] / bl
     gap = polyline.distance(body)
@@ -169,21 +169,20 @@ def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None
         "versions": experiment.versions(),
     }
     if model.reference_simulator and walked:
-        replayed = models.variant(long, **model.reference_simulator).trajectory(played(sets.tables, picks, periods))
-        apart = np.linalg.norm(replayed.body_position_m[walk_ticks, :2] / bl - body, axis=-1)
+        reference = replayed(models.variant(long, **model.reference_simulator), parts)
+        apart = np.linalg.norm(reference.body_position_m[walk_ticks, :2] / bl - body, axis=-1)
         summary.update(reference_largest_distance_bl=float(apart.max()), reference_simulator=model.reference_simulator)
     files.atomic_write_json(out / "steer.json", summary)
     files.atomic_write_bytes(out / "path.png", plots.path_png(polyline.points, body, steering.path, summary))
     files.atomic_write_bytes(out / "timeline.png", plots.timeline_png(picks, sets.labels(saved), period_s))
-    write_recording(out / "steer.rrd", long, picks, sets.tables, periods, polyline.points * bl, walked * period_s)
+    write_recording(out / "steer.rrd", long, trajectory, polyline.points * bl)
     report(f"{'arrived' if arrived else 'did not arrive'} after {walked} periods ({walked * period_s:g} s, "
            f"{summary['time_over_straight']:.2f}x the straight gait's {straight_s:.1f} s); distance to the path: mean "
            f"{summary['mean_distance_bl']:.2f}, largest {summary['largest_distance_bl']:.2f} body lengths; "
            f"{summary['switches']} switches{sets.switched(summary['condition_switches'])}; wrote "
            f"{out / 'steer.json'}, path.png, timeline.png, steer.rrd")
     if movie.mp4 is not None:
-        frames = video.write_mp4(movie.mp4, long, played(sets.tables, picks, periods),
-                                 max(walked * period_s, model.config.tick_s), movie.width, movie.height, movie.fps)
+        frames = video.write_mp4(movie.mp4, long, trajectory, movie.width, movie.height, movie.fps)
         report(f"wrote {movie.mp4} ({frames} frames at {movie.fps} fps)")
     return summary
 
@@ -298,18 +297,21 @@ def period_ends(model, periods: int) -> np.ndarray:
 
 
 def walk(long, model, polyline: Polyline, steering: SteerConfig, sets: GaitSets, straight: int, ends: np.ndarray):
-    """The state machine: at every period boundary (``ends``) the pose of the walk so far (simulated from its start
-    with the sequence so far, the world's ``straight`` cell after it) and the ground sensed under it pick the next
-    gait. Returns the picks and the trajectory."""
+    """The state machine: at every period boundary (``ends``) the pose where the walk got to and the ground sensed
+    under it pick the next gait, and the model walks on one period from its physics state (``continued``; the settle
+    phase plays the world's ``straight`` cell). Returns the picks, each part's table and ticks (``replayed``) and the
+    trajectory walked."""
     bl = model.body_length_m
     ground = model.config.ground
     periods = len(ends) - 1
     period_s = model.period_ticks * model.config.tick_s
     picks, s = [], 0.0
-    trajectory = long.trajectory(played(sets.tables, [sets.world * sets.cells + straight], periods))
+    parts = [(played(sets.tables, [sets.world * sets.cells + straight], periods), int(ends[0]) + 1)]
+    part, state = long.continued(*parts[0])
+    walked = [part]
     for k in range(periods):
-        xy = trajectory.body_position_m[ends[k], :2] / bl
-        heading = float(quaternion_yaw(trajectory.body_quaternion[ends[k]]))
+        xy = part.body_position_m[-1, :2] / bl
+        heading = float(quaternion_yaw(part.body_quaternion[-1]))
         s = polyline.progress(xy, s, window=steering.lookahead_bl + 1.5 * sets.speed.max() * period_s)
         if s >= polyline.length - steering.arrive_bl and np.linalg.norm(xy - polyline.points[-1]) <= steering.arrive_bl:
             break
@@ -317,8 +319,20 @@ def walk(long, model, polyline: Polyline, steering: SteerConfig, sets: GaitSets,
         cell = pursuit_pick((xy[0], xy[1], heading), polyline.at(s + steering.lookahead_bl), sets.turn[c],
                             sets.speed[c])
         picks.append(c * sets.cells + cell)
-        trajectory = long.trajectory(played(sets.tables, picks, periods))
-    return picks, trajectory
+        parts.append((played(sets.tables, picks, periods), int(ends[k + 1] - ends[k])))
+        part, state = long.continued(*parts[-1], state)
+        walked.append(part)
+    return picks, parts, Trajectory.joined(walked)
+
+
+def replayed(model, parts: list[tuple[np.ndarray, int]]) -> Trajectory:
+    """A walk of ``parts`` (each a table and the ticks it plays, one after another from the start) simulated by
+    ``model`` part by part."""
+    trajectories, state = [], None
+    for table, ticks in parts:
+        trajectory, state = model.continued(table, ticks, state)
+        trajectories.append(trajectory)
+    return Trajectory.joined(trajectories)
 
 
 def played(tables: np.ndarray, picks: list[int], periods: int) -> np.ndarray:
@@ -328,12 +342,11 @@ def played(tables: np.ndarray, picks: list[int], periods: int) -> np.ndarray:
     return np.concatenate([tables[i] for i in sequence], axis=-1)
 
 
-def write_recording(path: Path, model, picks: list[int], tables: np.ndarray, periods: int, path_m: np.ndarray,
-                    seconds: float) -> None:
-    """The walk (its sequence replayed for ``seconds``) and the path as a line on the ground, into an .rrd."""
+def write_recording(path: Path, model, trajectory: Trajectory, path_m: np.ndarray) -> None:
+    """The walk and the path as a line on the ground, into an .rrd."""
 
     def fill(rec):
         recording.log_path(rec, path_m)
-        recording.log_replays(rec, model, [played(tables, picks, periods)], [0], max(seconds, model.config.tick_s))
+        recording.log_replay(rec, "replay/c000", model, trajectory, offset=(0.0, 0.0, 0.0))
 
     recording.write_file(path, fill)

@@ -281,3 +281,26 @@ def test_a_sequenced_model_plays_its_tables_one_after_another_with_the_phase_kep
     first = model.config.settle_ticks + model.period_ticks  # the first period's ticks are the same gait's
     np.testing.assert_allclose(switched[:first], same.body_position_m[:first], atol=1e-6)
     assert np.abs(switched[-1] - same.body_position_m[-1]).max() > 1e-4  # the second period plays the other
+
+
+@pytest.mark.parametrize("name, backend", [("pointmass", None), ("rigid", "mujoco"),
+                                           pytest.param("rigid", "mjx", marks=pytest.mark.slow)])
+def test_a_walk_continued_part_by_part_is_the_replay_of_the_table_its_parts_read(name, backend):
+    """Steering's walk: each part simulated from the state the last one left, its ticks read from its own table, is
+    the one replay of a table made of those ticks (to float32 rounding: two compiled programs; MuJoCo C bit for bit),
+    and only the part's ticks are returned."""
+    model = models.load(name, settle_s=0.2, warmup_s=0.0, duration_s=1.0, **({"backend": backend} if backend else {}))
+    one, other = model.stepping_gaits(jax.random.key(0), 2)
+    ticks = model.config.simulated_ticks
+    cut = model.config.settle_ticks + model.period_ticks // 2  # half-way through the first period
+    first, state = model.continued(other, cut)
+    second, state = model.continued(one, ticks - cut, state)
+    assert state.tick == ticks and len(first.time_s) == cut and len(second.time_s) == ticks - cut
+    half = model.control_shape[1] // 2  # the values of the first half-period (and the settle's first column)
+    mixed = np.concatenate([other[..., :half], one[..., half:]], axis=-1)
+    whole = model.trajectory(mixed)
+    walked = models.Trajectory.joined([first, second])
+    np.testing.assert_array_equal(walked.time_s, whole.time_s)
+    np.testing.assert_allclose(walked.body_position_m, whole.body_position_m, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(walked.points_m, whole.points_m, rtol=0, atol=1e-5)
+    assert np.abs(walked.body_position_m - model.trajectory(one).body_position_m).max() > 1e-4  # the parts differ

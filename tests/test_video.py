@@ -65,7 +65,7 @@ def test_rigid_replay_renders_the_mujoco_bodies(rigid_c, tmp_path):
 
     path = tmp_path / "rigid.mp4"
     # (0.5 s settle + 1 s warm-up + 0.2 s) x 20 fps
-    assert video.write_mp4(path, rigid_c, alternating_gait(), seconds=0.2, width=96, height=64, fps=20) == 34
+    assert video.write_mp4(path, rigid_c, rigid_c.trajectory(alternating_gait(), 0.2), width=96, height=64, fps=20) == 34
     codec, frames = decoded(path)
     assert len(frames) == 34 and frames[0].shape == (64, 96, 3)
     centre = np.stack([f[28:36, 44:52].reshape(-1, 3).mean(0) for f in frames]).astype(float)

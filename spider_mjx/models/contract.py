@@ -271,6 +271,22 @@ class Trajectory:
         """(T,) bool: the ticks of the scored window."""
         return self.time_s > 0
 
+    @classmethod
+    def joined(cls, parts: list["Trajectory"]) -> "Trajectory":
+        """The trajectory of parts simulated one after another (``SpiderModel.continued``), ticks in order."""
+        join = lambda values: np.concatenate([np.asarray(v) for v in values], axis=0)
+        fields = {f.name: join([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(cls) if f.name != "extra"}
+        return cls(**fields, extra={k: join([p.extra[k] for p in parts]) for k in parts[0].extra})
+
+
+@dataclasses.dataclass(frozen=True)
+class Continuation:
+    """Where a walk simulated part by part (``SpiderModel.continued``) stopped: the control ticks simulated and the
+    simulator's state after them, which only the model that made it reads."""
+
+    tick: int
+    physics: Any
+
 
 @runtime_checkable
 class SpiderModel(Protocol):
@@ -304,6 +320,12 @@ class SpiderModel(Protocol):
 
     def trajectory(self, table, seconds: float | None = None) -> Trajectory:
         """Replay one table (``seconds`` replacing the scored duration)."""
+
+    def continued(self, table, ticks: int, state: Continuation | None = None) -> tuple[Trajectory, Continuation]:
+        """The next ``ticks`` control ticks of one table simulated from ``state`` (None: the start, before tick 0),
+        the table read at those ticks, and the state after them: a walk simulated a part at a time costs the ticks
+        it walks, whatever table each part plays. The parts ``Trajectory.joined`` are ``trajectory(table)`` of a
+        table whose ticks are what each part read (to the simulator's rounding)."""
 
     def sequenced(self, periods: int) -> "SpiderModel":
         """This model with a control table ``periods`` of its periods long, played once through and then repeated, so

@@ -1,4 +1,4 @@
-"""mp4 replays of a gait, drawn by MuJoCo's offscreen renderer and encoded with PyAV (H.264).
+"""mp4 videos of a replayed gait or a steered walk (any ``Trajectory``), drawn by MuJoCo's offscreen renderer and encoded with PyAV (H.264).
 
 Headless Linux machines render through EGL (``MUJOCO_GL=egl``, which the command line chooses when
 no display is present, EGL can be loaded and MUJOCO_GL is unset: ``spider_mjx.viz.gl``);
@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 
 from spider_mjx import files
-from spider_mjx.models import SpiderModel
+from spider_mjx.models import SpiderModel, Trajectory
 
 FLOOR_SQUARE_M = 0.1
 FOOT_ON_GROUND_RGBA = np.array([0.85, 0.2, 0.15, 1.0], np.float32)
@@ -97,9 +97,8 @@ def _camera(lookat, span_m: float):
     return camera
 
 
-def render_frames(model: SpiderModel, table, seconds: float | None, width: int, height: int, fps: float):
-    """Re-simulate one control table and yield (height, width, 3) uint8 frames at ``fps`` (settle phase included)."""
-    trajectory = model.trajectory(np.asarray(table), seconds)
+def render_frames(model: SpiderModel, trajectory: Trajectory, width: int, height: int, fps: float):
+    """Yield (height, width, 3) uint8 frames of ``model``'s ``trajectory`` at ``fps`` (settle phase included)."""
     ticks = frame_ticks(len(trajectory.time_s), model.config.tick_s, fps)
     scene_model = _scene_spec(width, height).compile()
     points, contact = np.asarray(trajectory.points_m), np.asarray(trajectory.foot_contact)
@@ -129,9 +128,9 @@ def _draw(scene, drawing, points: np.ndarray, feet_on_ground: np.ndarray) -> Non
         _add_geom(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [drawing.point_radii_m[point], 0, 0], points[point], rgba[point])
 
 
-def write_mp4(path: Path, model, table, seconds: float | None = None, width: int = 640, height: int = 480,
-              fps: int = 30) -> int:
-    """Render the replay of ``table`` into an H.264 mp4 at ``path`` (written atomically); returns the frame count."""
+def write_mp4(path: Path, model, trajectory: Trajectory, width: int = 640, height: int = 480, fps: int = 30) -> int:
+    """Render ``model``'s ``trajectory`` (a replay, or a steered walk) into an H.264 mp4 at ``path`` (written
+    atomically); returns the frame count."""
     import av
 
     buffer = io.BytesIO()
@@ -139,7 +138,7 @@ def write_mp4(path: Path, model, table, seconds: float | None = None, width: int
     with av.open(buffer, mode="w", format="mp4") as container:
         stream = container.add_stream("libx264", rate=fps)
         stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
-        for image in render_frames(model, table, seconds, width, height, fps):
+        for image in render_frames(model, trajectory, width, height, fps):
             container.mux(stream.encode(av.VideoFrame.from_ndarray(image, format="rgb24")))
             frames += 1
         container.mux(stream.encode())

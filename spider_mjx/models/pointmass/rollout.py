@@ -122,6 +122,13 @@ def terms_function(geo: Geometry, cfg: PointMassConfig):
 
 def trajectory_records(table, start: Start, geo: Geometry, cfg: PointMassConfig):
     """Per-tick records of one candidate from ``start``: its points, joint angles, contacts and energies."""
+    state = initial_state(geo.at_run_time(), sharding.runtime_values(start), (1,))
+    return records_from(table, state, 0, cfg.simulated_ticks, start, geo, cfg)[1]
+
+
+def records_from(table, state, first_tick, ticks: int, start: Start, geo: Geometry, cfg: PointMassConfig):
+    """``ticks`` ticks of one candidate from ``state`` after ``first_tick`` ticks: the state after them and their
+    per-tick records (``trajectory_records``)."""
     commands = commands_batch_last(table[None])
     geo, start = geo.at_run_time(), sharding.runtime_values(start)
 
@@ -132,14 +139,28 @@ def trajectory_records(table, start: Start, geo: Geometry, cfg: PointMassConfig)
                        "muscle_energy": muscle_energy(q.theta, geo)[0, 0],
                        "mechanical_energy": mechanical_energy(state, target, geo, cfg)[0, 0]}
 
-    _, records = jax.lax.scan(tick, initial_state(geo, start, (1,)), jnp.arange(cfg.simulated_ticks))
-    return records
+    return jax.lax.scan(tick, state, first_tick + jnp.arange(ticks))
+
+
+class Compiled(NamedTuple):
+    """What ``compiled`` makes once per start-free config."""
+
+    geometry: Geometry
+    terms: object
+    jit_terms: object
+    trajectory: object
+    walk_start: object
+    walk_part: object
 
 
 @functools.lru_cache(maxsize=None)
 def compiled(cfg: PointMassConfig):
-    """Geometry, terms (tables, start), their jit and the jitted trajectory (table, start) of a start-free config."""
+    """A start-free config's geometry, terms (tables, start), their jit, the jitted trajectory (table, start), and a
+    walk's jitted start state (start) and parts (table, state, first_tick, start; ``ticks`` static)."""
     geo = Geometry(cfg)
     in_one_pass = terms_function(geo, cfg)
     terms = lambda tables, start: batching.in_slices(lambda t: in_one_pass(t, start), tables, cfg.slice_candidates)
-    return geo, terms, jax.jit(terms), jax.jit(lambda table, start: trajectory_records(table, start, geo, cfg))
+    part = lambda table, state, first_tick, start, ticks: records_from(table, state, first_tick, ticks, start, geo, cfg)
+    return Compiled(geo, terms, jax.jit(terms), jax.jit(lambda table, start: trajectory_records(table, start, geo, cfg)),
+                    jax.jit(lambda start: initial_state(geo.at_run_time(), sharding.runtime_values(start), (1,))),
+                    jax.jit(part, static_argnames="ticks"))

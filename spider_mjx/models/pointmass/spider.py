@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from spider_mjx.legs import LEG_NAMES, N_LEGS
-from spider_mjx.models.contract import (Capabilities, Drawing, Trajectory, check_controls, disabled_look,
+from spider_mjx.models.contract import (Capabilities, Continuation, Drawing, Trajectory, check_controls, disabled_look,
                                         settings_from_json, yaw_quaternion)
 from spider_mjx.models.pointmass.config import LEG_POINT_CHAINS, N_MUSCLES_PER_LEG, N_POINTS, PointMassConfig
 from spider_mjx.models.pointmass.geometry import muscle_length, stacked_positions
@@ -88,7 +88,8 @@ class PointMassSpider:
         self.control_shape = (N_LEGS * N_MUSCLES_PER_LEG, config.values_per_cycle)
         self.period_ticks = config.values_per_cycle
         self.reference_simulator = {}
-        self.geometry, self._terms, self._jit_terms, self._trajectory = compiled(without_start(config))
+        self._compiled = compiled(without_start(config))
+        self.geometry = self._compiled.geometry
         self._start = start_of(config)
         self.body_length_m = config.body_length_m
         self.total_mass_kg = float(self.geometry.mass.sum())
@@ -117,11 +118,11 @@ class PointMassSpider:
 
     def terms(self, controls_batch):
         """Pure, jittable: (B, 32, V) commands -> dict of (B,) terms (the package docstring names them)."""
-        return self._terms(controls_batch, self._start)
+        return self._compiled.terms(controls_batch, self._start)
 
     def evaluate(self, controls_batch, validate: bool = True) -> dict:
         """Jitted ``terms``: (B, 32, V) -> dict of (B,) arrays; ``validate`` checks shape and bounds first."""
-        return self._jit_terms(check_controls(self, controls_batch) if validate else controls_batch, self._start)
+        return self._compiled.jit_terms(check_controls(self, controls_batch) if validate else controls_batch, self._start)
 
     def trajectory(self, table, seconds: float | None = None) -> Trajectory:
         """Replay one (32, V) table; ``seconds`` replaces the scored duration (the settle phase is kept before it).
@@ -133,13 +134,26 @@ class PointMassSpider:
         table = check_controls(self, table, batched=False)
         if seconds is not None and seconds != self.config.duration_s:
             return PointMassSpider(dataclasses.replace(self.config, duration_s=seconds)).trajectory(table)
-        records = jax.device_get(self._trajectory(table, self._start))
+        return self.trajectory_of(self._compiled.trajectory(table, self._start), self.config.tick_end_s)
+
+    def continued(self, table, ticks: int, state: Continuation | None = None) -> tuple[Trajectory, Continuation]:
+        """The contract's ``continued``: the JAX physics' state carried from part to part."""
+        table = check_controls(self, table, batched=False)
+        first = 0 if state is None else state.tick
+        physics = self._compiled.walk_start(self._start) if state is None else state.physics
+        physics, records = self._compiled.walk_part(table, physics, first, self._start, ticks=ticks)
+        return (self.trajectory_of(records, self.config.tick_end_s[first : first + ticks]),
+                Continuation(first + ticks, physics))
+
+    def trajectory_of(self, records: dict, time_s: np.ndarray) -> Trajectory:
+        """The ``Trajectory`` of per-tick records (``rollout.records_from``) ending at ``time_s``."""
+        records = dict(jax.device_get(records))
         positions = stacked_positions(records.pop("points"))
         feet = positions[:, FOOT_POINTS]
         extra = {"joint_angles": np.stack([t[..., 0] for t in records["joint_angles"]], axis=-1),
                  "heading": np.asarray(records["heading"]), "muscle_energy": np.asarray(records["muscle_energy"]),
                  "mechanical_energy": np.asarray(records["mechanical_energy"])}
-        return Trajectory(time_s=self.config.tick_end_s,
+        return Trajectory(time_s=time_s,
                           body_position_m=positions[:, 0], body_quaternion=yaw_quaternion(extra["heading"]),
                           feet_m=feet, foot_contact=self.on_ground(feet), points_m=positions, extra=extra)
 

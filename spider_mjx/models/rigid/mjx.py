@@ -106,6 +106,15 @@ def mjx_functions(config: RigidConfig) -> dict:
 
         return jax.lax.scan(record, initial_data(1, start), commands(table, start))[1]
 
+    def simulate_from(data, commands):
+        """A walk's part: the data after ``commands`` from ``data``, and qpos and every sensor at every step."""
+
+        def record(d, u):
+            d = physics_step(d, u)
+            return d, (d.qpos, d.sensordata)
+
+        return jax.lax.scan(record, data, commands)
+
     def tick_records(table, data0, start):
         """The per-tick records of one candidate from only what the terms read at each physics step (15 readings
         and the motors' work), not every sensor: a candidate's memory does not grow with what is not scored."""
@@ -125,7 +134,9 @@ def mjx_functions(config: RigidConfig) -> dict:
                                                        layout, config, jnp))(tables)
 
     return {"terms": terms, "jit_terms": jax.jit(terms), "physics_steps": jax.jit(simulate),
-            "batch_physics_steps": jax.jit(jax.vmap(simulate, in_axes=(0, None)))}
+            "batch_physics_steps": jax.jit(jax.vmap(simulate, in_axes=(0, None))),
+            "walk_start": lambda start: initial_data(1, start), "commands": jax.jit(commands),
+            "simulate_from": jax.jit(simulate_from)}
 
 
 
@@ -151,6 +162,14 @@ class Mjx:
     def replay(self, table) -> tuple[np.ndarray, np.ndarray]:
         steps = self.functions["physics_steps"](jnp.asarray(table), self.start)
         return tuple(np.asarray(a) for a in jax.device_get(steps))
+
+    def continued(self, table, first_step: int, steps: int, state) -> tuple[np.ndarray, np.ndarray, object]:
+        """MJX's data carried on the device from part to part."""
+        data = self.functions["walk_start"](self.start) if state is None else state
+        commands = self.functions["commands"](jnp.asarray(table), self.start)[first_step : first_step + steps]
+        data, steps_read = self.functions["simulate_from"](data, commands)
+        qpos, sensors = (np.asarray(a) for a in jax.device_get(steps_read))
+        return qpos, sensors, data
 
     def batch_input(self, tables):
         return jnp.asarray(tables)

@@ -82,6 +82,11 @@ class Simulator(Protocol):
     def replay(self, table) -> tuple[np.ndarray, np.ndarray]:
         """qpos (steps, nq) and every sensor (steps, nsensor) at every physics step of one table."""
 
+    def continued(self, table, first_step: int, steps: int, state) -> tuple[np.ndarray, np.ndarray, object]:
+        """``replay``'s qpos and sensors of the ``steps`` physics steps after ``first_step`` of one table, simulated
+        from ``state`` (the state this method returned after ``first_step`` steps; None at the start), and the state
+        after them."""
+
     def batch_input(self, tables):
         """A batch as this simulator reads it (a device array for JAX, host arrays otherwise)."""
 
@@ -105,6 +110,12 @@ class HostSimulator:
     def replay(self, table) -> tuple[np.ndarray, np.ndarray]:
         return tuple(a[0] for a in self.physics_steps(np.asarray(table)[None]))
 
+    def continued(self, table, first_step: int, steps: int, state) -> tuple[np.ndarray, np.ndarray, object]:
+        """Without a state to start from: the table replayed from the start, the asked steps kept (a walk of many parts
+        costs the square of its length; ``MujocoC`` overrides it)."""
+        qpos, sensors = self.replay(table)
+        return qpos[first_step : first_step + steps], sensors[first_step : first_step + steps], None
+
     def batch_input(self, tables):
         return np.asarray(tables)
 
@@ -116,6 +127,7 @@ class MujocoC(HostSimulator):
     def __init__(self, physics: Physics):
         super().__init__(physics)
         self._pool = None
+        self._walk_data = None
 
     def rollout(self, tables: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """FULLPHYSICS states and sensor data at every physics step of a batch (float64)."""
@@ -133,6 +145,20 @@ class MujocoC(HostSimulator):
     def physics_steps(self, tables) -> tuple[np.ndarray, np.ndarray]:
         states, sensors = self.rollout(tables)
         return states[:, :, 1 : 1 + self.physics.mj_model.nq], sensors  # FULLPHYSICS state: time, qpos, qvel, ...
+
+    def continued(self, table, first_step: int, steps: int, state) -> tuple[np.ndarray, np.ndarray, object]:
+        """One ``mujoco.rollout`` of the part from the FULLPHYSICS state and the solver's warm start where the last
+        part stopped (so parts are one rollout's steps)."""
+        physics = self.physics
+        ctrl = physics.actuator_controls(np.asarray(table)[None])[:, first_step : first_step + steps]
+        with self.lock:
+            if self._walk_data is None:
+                self._walk_data = mujoco.MjData(physics.mj_model)
+            start, warm = (physics.initial_state(), None) if state is None else state
+            states, sensors = mj_rollout.rollout(physics.mj_model, self._walk_data, start[None], ctrl,
+                                                 initial_warmstart=None if warm is None else warm[None])
+            after = (states[0, -1].copy(), self._walk_data.qacc_warmstart.copy())
+        return states[0, :, 1 : 1 + physics.mj_model.nq], sensors[0], after
 
     def host_terms(self, tables) -> dict:
         physics = self.physics

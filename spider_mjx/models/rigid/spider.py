@@ -7,7 +7,8 @@ import dataclasses
 import numpy as np
 
 from spider_mjx.legs import LEG_NAMES
-from spider_mjx.models.contract import START_POSES, Capabilities, Trajectory, check_controls, settings_from_json
+from spider_mjx.models.contract import (START_POSES, Capabilities, Continuation, Trajectory, check_controls,
+                                        settings_from_json)
 from spider_mjx.models.rigid.config import (BACKENDS, MOTOR_NAMES, NO_HELD_LEGS, ROOT_BODY, RigidConfig, default_backend,
                                           present_names)
 from spider_mjx.models.rigid.drawing import drawing, leg_points
@@ -161,12 +162,25 @@ class RigidSpider:
         table = check_controls(self, table, batched=False, unit=" rad/s")
         if seconds is not None and seconds != self.config.duration_s:
             return RigidSpider(dataclasses.replace(self.config, duration_s=seconds)).trajectory(table)
-        qpos, sensors = self.simulator.replay(table)
+        return self.trajectory_of(*self.simulator.replay(table), self.config.tick_end_s)
+
+    def continued(self, table, ticks: int, state: Continuation | None = None) -> tuple[Trajectory, Continuation]:
+        """The contract's ``continued``: the simulator's own state carried from part to part (MuJoCo Warp keeps none
+        and replays the table from the start)."""
+        table = check_controls(self, table, batched=False, unit=" rad/s")
+        first = 0 if state is None else state.tick
+        qpos, sensors, physics = self.simulator.continued(table, first * self.substeps, ticks * self.substeps,
+                                                          None if state is None else state.physics)
+        return (self.trajectory_of(qpos, sensors, self.config.tick_end_s[first : first + ticks]),
+                Continuation(first + ticks, physics))
+
+    def trajectory_of(self, qpos, sensors, time_s: np.ndarray) -> Trajectory:
+        """The ``Trajectory`` of the qpos and sensors at every physics step of whole ticks ending at ``time_s``."""
         qpos = np.asarray(qpos)[self.substeps - 1 :: self.substeps]
         records = tick_records(np.asarray(sensors), self.substeps, self.layout, self.dt, np)
         points = leg_points(self.mj_model, qpos)
         return Trajectory(
-            time_s=self.config.tick_end_s,
+            time_s=time_s,
             body_position_m=np.asarray(records["body"], np.float64),
             body_quaternion=np.asarray(records["quat"], np.float64), feet_m=points[:, -len(LEG_NAMES):],
             foot_contact=self.on_ground(points[:, -len(LEG_NAMES):]),
