@@ -6,10 +6,10 @@ Usage (one GPU; a few minutes per method at 5,000 evaluations per chain):
     python experiments/compare_optimizers.py --report data/optimizers/pointmass --figure docs/figures/optimizers.png
 
 A method is ``NAME[@CONTROLS]``: ``sa-paper`` (the paper's annealer on control tables,
-``population.PAPER_ANNEALING``: Gaussian steps on 5% of the values, revert; rows measured before
+``spider_mjx.annealing.PAPER_ANNEALING``: Gaussian steps on 5% of the values, revert; rows measured before
 this label was mended were the Cauchy-stepping annealer with ``de``), ``sa`` (the project's
-default annealer, ``population.DEFAULT_ANNEALING``), ``sa-per-chain`` (the spiders' annealer
-before it learned the covariance, ``population.PER_CHAIN_ANNEALING``), ``sa-alone`` (the
+default annealer, ``spider_mjx.annealing.DEFAULT_ANNEALING``), ``sa-per-chain`` (the spiders' annealer
+before it learned the covariance, ``spider_mjx.annealing.PER_CHAIN_ANNEALING``), ``sa-alone`` (the
 same table kernels without population moves or resampling, each chain on its own: the default
 before them), ``sa-restart`` and ``sa-adaptive`` (the default with restarts from the
 population's best, or with steps adapted to 20% acceptance), ``sa-cauchy`` (the paper's with
@@ -70,9 +70,10 @@ sample size of 90%; nors: no resampling)."""
 
 def with_share(config, kernel: str, share: float, controls: str):
     """The annealer with ``kernel`` taking ``share`` of its proposals, the others scaled down."""
-    from spider_mjx import population, proposals
+    from spider_mjx import proposals
+    from spider_mjx.annealing import COEFFICIENT_PROPOSAL
 
-    base = population.COEFFICIENT_PROPOSAL if controls.startswith("fourier") else config.proposal
+    base = COEFFICIENT_PROPOSAL if controls.startswith("fourier") else config.proposal
     mixture = proposals.parse_mixture(base)
     others = {n: p for n, p in zip(mixture.names, mixture.probabilities) if n != kernel}
     parts = [f"{n}:{p / sum(others.values()) * (1 - share):.4g}" for n, p in others.items()]
@@ -81,25 +82,27 @@ def with_share(config, kernel: str, share: float, controls: str):
 
 def method_config(method: str, model, chains: int, population_size: int):
     """(optimizer name, its config, controls spec) of a method name."""
-    from spider_mjx import population
+    from spider_mjx import optimizers, population
+    from spider_mjx.annealing import ANNEALERS, DEFAULT_ANNEALING, PAPER_ANNEALING
 
     name, _, controls = method.partition("@")
     controls = controls or "table"
     base, *modifiers = name.split("+")
-    optimizer = "sa" if base.startswith("sa") else base
-    annealing = {
-        "sa-paper": population.PAPER_ANNEALING,
-        "sa": population.DEFAULT_ANNEALING,
-        "sa-per-chain": population.PER_CHAIN_ANNEALING,
-        "sa-alone": dataclasses.replace(population.PAPER_ANNEALING, proposal=FORMER_TABLE_PROPOSAL),
-        "sa-restart": dataclasses.replace(population.DEFAULT_ANNEALING, restart="population-best"),
-        "sa-adaptive": dataclasses.replace(population.DEFAULT_ANNEALING, step_adaptation="one-fifth"),
-        "sa-cauchy": dataclasses.replace(population.PAPER_ANNEALING, step_tails="cauchy"),
-    }
-    if (optimizer == "sa" and base not in annealing) or (modifiers and optimizer != "sa") or any(
+    annealer = optimizers.ANNEALER
+    annealing = {annealer if preset == "default" else f"{annealer}-{preset}": config
+                 for preset, config in ANNEALERS.items()}  # sa, sa-per-chain, sa-paper: the annealer's own presets
+    annealing.update({
+        f"{annealer}-alone": dataclasses.replace(PAPER_ANNEALING, proposal=FORMER_TABLE_PROPOSAL),
+        f"{annealer}-restart": dataclasses.replace(DEFAULT_ANNEALING, restart="population-best"),
+        f"{annealer}-adaptive": dataclasses.replace(DEFAULT_ANNEALING, step_adaptation="one-fifth"),
+        f"{annealer}-cauchy": dataclasses.replace(PAPER_ANNEALING, step_tails="cauchy"),
+    })
+    optimizer = annealer if base in annealing else base
+    if (base not in annealing and base not in optimizers.NAMES) or (modifiers and optimizer != annealer) or any(
             m not in SA_MODIFIERS for m in modifiers):
-        raise SystemExit(f"unknown method {method!r}")
-    settings = annealing.get(base, population.DEFAULT_ANNEALING)
+        raise SystemExit(f"unknown method {method!r}; methods: {', '.join(annealing)}, "
+                         f"{', '.join(n for n in optimizers.NAMES if n != annealer)}")
+    settings = annealing.get(base, DEFAULT_ANNEALING)
     for modifier in modifiers:
         changes = dict(SA_MODIFIERS[modifier])
         if "population_share" in changes:
@@ -107,7 +110,7 @@ def method_config(method: str, model, chains: int, population_size: int):
         if "learned_share" in changes:
             settings = with_share(settings, "covariance", changes.pop("learned_share"), controls)
         settings = dataclasses.replace(settings, **changes)
-    config = population.optimizer_config(optimizer, model, chains, settings, population_size=population_size)
+    config = population.optimizer_config(optimizer, model, settings, population_size=population_size)
     return optimizer, dataclasses.replace(config, chunk_size=CHUNK), controls
 
 
@@ -162,7 +165,7 @@ def measure(args) -> None:
             for budget in args.budgets:
                 if budget in done:
                     continue
-                if run.elapsed_before_s + run.wall_time_s > args.time_limit_s:
+                if run.elapsed_s > args.time_limit_s:
                     print(f"{method}: stopped before {budget} evaluations (--time-limit-s)", flush=True)
                     break
                 # Every method stops at the same evaluations per chain, its own initial ones (an automatic T0's)
@@ -173,7 +176,7 @@ def measure(args) -> None:
                     continue
                 result = run.optimise(record, until=until)
                 state = jax.device_get(result.state)
-                wall = run.elapsed_before_s + run.wall_time_s
+                wall = run.elapsed_s
                 best_energy = np.asarray(state.best_energy).reshape(args.replicas, args.chains)
                 tables = np.asarray(space.render(np.asarray(state.best_x), np)).reshape((chains,) + model.control_shape)
                 picked = []

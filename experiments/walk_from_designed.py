@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from pointmass_walk_ceiling import tetrapod_table
-from spider_mjx import experiment, models, population
+from spider_mjx import experiment, models, optimizers, population
+from spider_mjx.annealing import DEFAULT_ANNEALING
 
 DESIGNS = ((4, 1.0, 0.2), (4, 0.8, 0.2), (3, 1.0, 0.2), (3, 1.0, 0.3), (2, 1.0, 0.2), (2, 0.8, 0.3),
            (3, 0.8, 0.2), (4, 1.0, 0.3))
@@ -31,14 +32,14 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--chains", type=int, default=population.RunSpec.chains)
-    parser.add_argument("--iterations", type=int, default=population.DEFAULT_ANNEALING.iterations)
+    parser.add_argument("--iterations", type=int, default=DEFAULT_ANNEALING.iterations)
     parser.add_argument("--seed", type=int, default=population.RunSpec.seed)
     parser.add_argument("--overwrite", action="store_true")
     args = parser.parse_args(argv)
     model = models.load("pointmass")
     weights = population.resolve_weights("pointmass")
-    config = dataclasses.replace(population.DEFAULT_ANNEALING, iterations=args.iterations)
-    chains = population.anneal_population(model, weights, args.chains, args.seed, "sa", config, controls="table")
+    config = dataclasses.replace(DEFAULT_ANNEALING, iterations=args.iterations)
+    chains = population.anneal_population(model, weights, args.chains, args.seed, optimizers.ANNEALER, config, controls="table")
     starts = np.stack([tetrapod_table(model, *DESIGNS[i % len(DESIGNS)]) for i in range(args.chains)])
     chains = dataclasses.replace(chains, initial=starts.reshape(args.chains, -1), init_from="designed alternating "
                                  "tetrapods: " + ", ".join(f"{s}/s {a} {w}" for s, a, w in DESIGNS))

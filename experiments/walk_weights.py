@@ -21,7 +21,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from spider_mjx import experiment, files, models, population, validation
+from spider_mjx import experiment, files, models, optimizers, population, validation
+from spider_mjx.annealing import DEFAULT_ANNEALING
 from spider_mjx.models import rigid
 from spider_mjx.objective import Weights
 
@@ -83,8 +84,8 @@ def main(argv=None) -> list[dict]:
                   f"{v['lateral_drift_m']:.3f} m, upright {v['upright']}, straight {v['straight']}, worst start "
                   f"{v['worst']['speed_body_lengths_per_s']:.3f} BL/s, {v['gait']}", flush=True)
             continue
-        config = population.optimizer_config("sa", model, args.chains, dataclasses.replace(
-            population.DEFAULT_ANNEALING, iterations=args.iterations))
+        config = population.optimizer_config(optimizers.ANNEALER, model, dataclasses.replace(
+            DEFAULT_ANNEALING, iterations=args.iterations))
         chains = population.anneal_population(model, CANDIDATES[args.model][name], args.chains, 0, config=config)
         if args.initial_harmonics is not None:
             space = chains.search_space

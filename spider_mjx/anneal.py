@@ -101,8 +101,9 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from spider_mjx import driver, proposals, resampling, search
+from spider_mjx import driver, moves, resampling, search
 from spider_mjx.annealing import MIN_POPULATION_GROUP, PAPER, PER_CHAIN, AnnealConfig
 
 __all__ = ["MIN_POPULATION_GROUP", "MIN_TEMPERATURE", "PAPER", "PER_CHAIN", "SERIES", "AnnealConfig", "AnnealState",
@@ -146,109 +147,6 @@ class AnnealState(NamedTuple):
     learned_temperature: Array  # (groups,) the group's mean temperature when its covariance was learned
 
 
-def _propose(keys: Array, x: Array, step_scale: Array, config: AnnealConfig, iteration: Array,
-             learned: tuple[Array, Array, Array]) -> tuple[Array, Array]:
-    """(candidates, kernel index of each chain's proposal); ``learned`` is the group's learned covariance (factor,
-    diagonal) and each chain's temperature over the group's at the estimate."""
-    low, high = config.bounds(x.shape[1])
-    mixture = config.mixture
-    log_p = jnp.log(jnp.asarray(mixture.probabilities, jnp.float32))
-    log_range = math.log(config.min_step_size / config.step_size)
-    population, learned_kernels = mixture.population, mixture.learned
-    big_enough = _groups(x.shape[0], config)[1] >= MIN_POPULATION_GROUP
-    if population.any() and big_enough:
-        moves_with_group, difference = _partner_differences(keys, x, config, iteration)
-    else:  # no population kernel, or too few chains to draw two partners from the other half: the others only
-        moves_with_group, difference = jnp.zeros(x.shape[0], bool), jnp.zeros_like(x)
-    if learned_kernels.any() and big_enough:
-        factor, diagonal, ratio = learned
-        direction = proposals.covariance_steps(keys, factor, diagonal, 2.38 / math.sqrt(x.shape[1]) * jnp.sqrt(ratio))
-    else:
-        direction = jnp.zeros_like(x)
-    # The half that gives the differences (and a group too small to give them) draws from the other kernels only.
-    log_p_alone = jnp.where(jnp.asarray(population | (learned_kernels & (not big_enough))), -jnp.inf, log_p)
-    if not big_enough:
-        log_p = log_p_alone
-    adapted = config.step_adaptation != "off"
-
-    def with_direction(kernel):
-        # A learned kernel's step has its own length; an adapted scale stretches it from its start (step_size).
-        return lambda key, xi, scale, lo, hi, d, dl: kernel(
-            key, xi, scale, lo, hi, dl * (scale / config.step_size if adapted else 1.0))
-
-    kernels = tuple((lambda key, xi, scale, lo, hi, d, dl, k=k: k(key, xi, scale, lo, hi, d)) if is_population
-                    else with_direction(k) if is_learned
-                    else (lambda key, xi, scale, lo, hi, d, dl, k=k: k(key, xi, scale, lo, hi))
-                    for k, is_population, is_learned in zip(config.kernels(), population, learned_kernels))
-
-    def one(key, xi, scales, with_group, di, dli):
-        k_kernel, k_scale, k_move = jax.random.split(key, 3)
-        if len(kernels) == 1:
-            which = jnp.zeros((), jnp.int32)
-        elif population.any():
-            which = jax.random.categorical(k_kernel, jnp.where(with_group, log_p, log_p_alone))
-        else:
-            which = jax.random.categorical(k_kernel, log_p)
-        if config.step_adaptation == "off":
-            scale = config.step_size * jnp.exp(jax.random.uniform(k_scale) * log_range)
-        else:
-            scale = scales[which]
-        if len(kernels) == 1:
-            return kernels[0](k_move, xi, scale, low, high, di, dli), which
-        return jax.lax.switch(which, kernels, k_move, xi, scale, low, high, di, dli), which
-
-    return jax.vmap(one)(keys, x, step_scale, moves_with_group, difference, direction)
-
-
-def _learn_covariance(x: Array, temperature: Array, config: AnnealConfig) -> tuple[Array, Array, Array]:
-    """The groups' learned covariance (``proposals.learn_covariance``; empty without the kernel) and their mean
-    temperature."""
-    groups, size = _groups(x.shape[0], config)
-    mean_temperature = jnp.mean(temperature.reshape(groups, size), axis=1)
-    if not config.mixture.learned.any():
-        return jnp.zeros((groups, x.shape[1], 0), x.dtype), jnp.zeros((groups, 0), x.dtype), mean_temperature
-    return (*proposals.learn_covariance(x, groups), mean_temperature)
-
-
-def _learned(state: "AnnealState", config: AnnealConfig) -> tuple[Array, Array, Array]:
-    """The learned covariance of ``state`` and each chain's temperature over its group's at the estimate."""
-    size = _groups(state.x.shape[0], config)[1]
-    ratio = state.temperature / jnp.repeat(state.learned_temperature, size)
-    return state.learned_factor, state.learned_diagonal, jnp.where(jnp.isfinite(ratio) & (ratio > 0), ratio, 1.0)
-
-
-def _partner_differences(keys: Array, x: Array, config: AnnealConfig, iteration: Array) -> tuple[Array, Array]:
-    """((chains,) whether a chain's half may move with the population at this iteration, (chains, D) x_a - x_b of two
-    distinct chains drawn from the other half of its group).
-
-    A group's first half (local index < size // 2) moves with the population at even iterations, its second half at
-    odd ones; the draws come from each chain's own key, so they do not depend on how the chains are laid out.
-    """
-    chains = x.shape[0]
-    size = config.group_size or chains
-    local = jnp.arange(chains) % size
-    first = size // 2
-    in_second = local >= first
-    other_start = jnp.where(in_second, 0, first) + (jnp.arange(chains) - local)
-    other_size = jnp.where(in_second, first, size - first)
-
-    def partners(key, n):
-        k_a, k_b = jax.random.split(jax.random.fold_in(key, 1))
-        a = jax.random.randint(k_a, (), 0, n)
-        b = jax.random.randint(k_b, (), 0, n - 1)
-        return a, b + (b >= a)
-
-    a, b = jax.vmap(partners)(keys, other_size)
-    moves_with_group = in_second == (iteration % 2 == 1)
-    return moves_with_group, x[other_start + a] - x[other_start + b]
-
-
-def _iteration_keys(state_key: Array, iteration: Array) -> tuple[Array, Array]:
-    """Per-chain (proposal key, acceptance key) for one iteration."""
-    keys = jax.vmap(lambda k: jax.random.split(jax.random.fold_in(k, iteration)))(state_key)
-    return keys[:, 0], keys[:, 1]
-
-
 def init(energy_fn: EnergyFn, x0: Array, *, key: Array, config: AnnealConfig, chain_params=None) -> AnnealState:
     """Evaluate x0 (and, for an automatic T0, a few proposals from it) and build the state."""
     x0 = search.check_start(x0, config)
@@ -261,7 +159,7 @@ def initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
     chains = x0.shape[0]
     chain_keys = jax.random.split(key, chains)
     step_scale = jnp.full((chains, len(config.mixture.names)), config.step_size, jnp.float32)
-    factor, diagonal, _ = _learn_covariance(x0, jnp.ones(chains, x0.dtype), config)
+    factor, diagonal, _ = moves.learn_covariance(x0, jnp.ones(chains, x0.dtype), config)
     if config.initial_temperature is None:
         energy, aux, t0 = _evaluate_with_auto_temperature(energy_fn, x0, chain_keys, step_scale, config, chain_params,
                                                           (factor, diagonal, jnp.ones(chains, x0.dtype)))
@@ -272,7 +170,7 @@ def initial_state(energy_fn, x0, key, config, chain_params) -> AnnealState:
         t0 = _group_mean(t0, config)
     evaluations = jnp.full((chains,), config.initial_evaluations, jnp.int32)
     zeros = jnp.zeros((chains,), jnp.int32)
-    learned_temperature = jnp.mean(t0.reshape(_groups(chains, config)), axis=1)  # x0's covariance is of T0
+    learned_temperature = jnp.mean(t0.reshape(moves.group_shape(chains, config)), axis=1)  # x0's covariance is of T0
     return AnnealState(
         key=chain_keys, iteration=jnp.zeros((), jnp.int32),
         x=x0, energy=energy, aux=aux,
@@ -295,8 +193,8 @@ def _evaluate_with_auto_temperature(energy_fn, x0, chain_keys, step_scale, confi
     def evaluate_round(r):
         # Round r >= 1 proposes with iteration index -r: negative indices keep these streams apart from the
         # annealing iterations. Round 0's proposal is discarded (x0 is evaluated instead).
-        keys, _ = _iteration_keys(chain_keys, -r)
-        x = jnp.where(r == 0, x0, _propose(keys, x0, step_scale, config, -r, learned)[0])
+        keys, _ = moves.iteration_keys(chain_keys, -r)
+        x = jnp.where(r == 0, x0, moves.propose(keys, x0, step_scale, config, -r, learned)[0])
         return search.evaluate(energy_fn, x, chain_params)
 
     energies, auxes = jax.lax.map(evaluate_round, jnp.arange(1 + config.auto_temperature_rounds, dtype=jnp.int32))
@@ -323,21 +221,15 @@ def _adapted_scales(state: AnnealState, which: Array, accept: Array, config: Ann
     return jnp.clip(scaled, config.min_step_size, jnp.asarray(config.mixture.max_scales()))
 
 
-def _groups(chains: int, config: AnnealConfig) -> tuple[int, int]:
-    """(groups, chains per group)."""
-    size = config.group_size or chains
-    return chains // size, size
-
-
 def _group_mean(values: Array, config: AnnealConfig) -> Array:
     """Each chain's group's mean of ``values`` (chains,)."""
-    groups, size = _groups(values.shape[0], config)
+    groups, size = moves.group_shape(values.shape[0], config)
     return jnp.repeat(jnp.mean(values.reshape(groups, size), axis=1), size)
 
 
 def _group_best(best: dict, config: AnnealConfig) -> dict:
     """For every chain, the best solution (x, energy, aux) of its group."""
-    groups, size = _groups(best["best_energy"].shape[0], config)
+    groups, size = moves.group_shape(best["best_energy"].shape[0], config)
     source = (jnp.argmin(best["best_energy"].reshape(groups, size), axis=1) + jnp.arange(groups) * size).repeat(size)
     return {name: jax.tree.map(lambda leaf: leaf[source], best[f"best_{name}"]) for name in ("x", "energy", "aux")}
 
@@ -358,10 +250,10 @@ def _temperature(state: AnnealState, accept: Array, annealing_steps: Array, conf
 
 def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_params=None) -> tuple[AnnealState, dict]:
     """One proposal round for every chain. Returns the new state and per-chain metrics."""
-    k_prop, k_acc = _iteration_keys(state.key, state.iteration)
-    candidate, which = _propose(k_prop, state.x, state.step_scale, config, state.iteration, _learned(state, config))
+    k_prop, k_acc = moves.iteration_keys(state.key, state.iteration)
+    candidate, which = moves.propose(k_prop, state.x, state.step_scale, config, state.iteration,
+                                     moves.learned_covariance(state, config))
     cand_energy, cand_aux = search.evaluate(energy_fn, candidate, chain_params)
-
     finite = jnp.isfinite(cand_energy)
     u = jax.vmap(jax.random.uniform)(k_acc)
     # exp(-dE/T) > u; written as -dE/T > log(u) to avoid underflow and 0 * inf.
@@ -369,12 +261,10 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     accept = finite & ((cand_energy < state.energy) | uphill_ok)
 
     pick = search.pick
-    x = pick(accept, candidate, state.x)
-    energy = pick(accept, cand_energy, state.energy)
-    aux = pick(accept, cand_aux, state.aux)
-    previous_x = pick(accept, state.x, state.previous_x)
-    previous_energy = pick(accept, state.energy, state.previous_energy)
-    previous_aux = pick(accept, state.aux, state.previous_aux)
+    x, energy, aux = pick(accept, candidate, state.x), pick(accept, cand_energy, state.energy), pick(accept, cand_aux,
+                                                                                                      state.aux)
+    previous = (pick(accept, state.x, state.previous_x), pick(accept, state.energy, state.previous_energy),
+                pick(accept, state.aux, state.previous_aux))
     best = search.keep_best(state, x, energy, aux)
 
     accepts = state.accepts_at_temperature + accept
@@ -382,51 +272,19 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     annealing_steps = state.annealing_steps + cool
     accepts = jnp.where(cool, 0, accepts)
     temperature = _temperature(state, accept, annealing_steps, config)
+    window_proposals, window_rejections, revert = _rejection_window(state, accept, config)
+    restart_from = (_group_best(best, config) if config.restart == "population-best"
+                    else {"x": previous[0], "energy": previous[1], "aux": previous[2]})
+    x, energy, aux = (pick(revert, restart_from[k], v) for k, v in (("x", x), ("energy", energy), ("aux", aux)))
 
-    window_proposals = state.window_proposals + 1
-    window_rejections = state.window_rejections + (~accept)
-    window_closed = window_proposals >= config.rejection_window
-    revert = window_closed & (window_rejections > config.max_window_rejections) & (config.schedule != "population")
-    window_proposals = jnp.where(window_closed, 0, window_proposals)
-    window_rejections = jnp.where(window_closed, 0, window_rejections)
-    if config.restart == "population-best":
-        restart_from = _group_best(best, config)
-    else:
-        restart_from = {"x": previous_x, "energy": previous_energy, "aux": previous_aux}
-    x = pick(revert, restart_from["x"], x)
-    energy = pick(revert, restart_from["energy"], energy)
-    aux = pick(revert, restart_from["aux"], aux)
-
-    resampled_beta, family = state.resampled_beta, state.family
-    carried = (x, energy, aux, previous_x, previous_energy, previous_aux, family)
-    if config.schedule == "population":
-        def temperature_step(carried_and_temperature):
-            carried, temperature = carried_and_temperature
-            groups, size = _groups(temperature.shape[0], config)
-            beta = 1.0 / temperature.reshape(groups, size)[:, 0]
-            new_beta = jnp.minimum(resampling.next_beta(carried[1].reshape(groups, size), beta, config.target_ess),
-                                   1.0 / MIN_TEMPERATURE)
-            source = resampling.systematic_sources(k_acc, carried[1], new_beta - beta, size)
-            return jax.tree.map(lambda leaf: leaf[source], carried), jnp.repeat(1.0 / new_beta, size)
-
-        due = (state.iteration + 1) % config.sweeps_per_temperature == 0
-        carried, temperature = jax.lax.cond(due, temperature_step, lambda c: c, (carried, temperature))
-        annealing_steps = state.annealing_steps + due
-    elif config.resampling == "boltzmann":
-        def resample(carried_and_beta):
-            carried, _ = carried_and_beta
-            beta = _group_mean(1.0 / temperature, config)
-            source = resampling.boltzmann_sources(k_acc, carried[1], jnp.maximum(beta - state.resampled_beta, 0.0),
-                                                  _groups(beta.shape[0], config)[1])
-            return jax.tree.map(lambda leaf: leaf[source], carried), beta
-
-        due = (state.iteration + 1) % config.resample_interval == 0
-        carried, resampled_beta = jax.lax.cond(due, resample, lambda c: c, (carried, resampled_beta))
+    carried = (x, energy, aux, *previous, state.family)
+    carried, temperature, annealing_steps, resampled_beta = _resampled(state, carried, temperature, annealing_steps,
+                                                                       k_acc, config)
     x, energy, aux, previous_x, previous_energy, previous_aux, family = carried
     learned = (state.learned_factor, state.learned_diagonal, state.learned_temperature)
     if config.mixture.learned.any():
         learned = jax.lax.cond((state.iteration + 1) % config.covariance_interval == 0,
-                               lambda: _learn_covariance(x, temperature, config), lambda: learned)
+                               lambda: moves.learn_covariance(x, temperature, config), lambda: learned)
 
     new_state = AnnealState(
         key=state.key, iteration=state.iteration + 1,
@@ -445,6 +303,49 @@ def step(state: AnnealState, energy_fn: EnergyFn, config: AnnealConfig, chain_pa
     return new_state, metrics
 
 
+def _rejection_window(state: AnnealState, accept: Array, config: AnnealConfig) -> tuple[Array, Array, Array]:
+    """The rejection window after a proposal (its proposals and rejections, reset where it closes) and which chains
+    revert: those whose window closed with more than ``max_window_rejections`` (never under the population
+    schedule)."""
+    window_proposals = state.window_proposals + 1
+    window_rejections = state.window_rejections + (~accept)
+    window_closed = window_proposals >= config.rejection_window
+    revert = window_closed & (window_rejections > config.max_window_rejections) & (config.schedule != "population")
+    return jnp.where(window_closed, 0, window_proposals), jnp.where(window_closed, 0, window_rejections), revert
+
+
+def _resampled(state: AnnealState, carried: tuple, temperature: Array, annealing_steps: Array, key: Array,
+               config: AnnealConfig) -> tuple[tuple, Array, Array, Array]:
+    """The chains (``carried``: current and previous solutions and families) after this iteration's resampling, with
+    the temperature, annealing steps and resampled 1/T: the population schedule's temperature step every
+    ``sweeps_per_temperature`` iterations, or the Boltzmann resampling every ``resample_interval``."""
+    resampled_beta = state.resampled_beta
+    if config.schedule == "population":
+        def temperature_step(carried_and_temperature):
+            carried, temperature = carried_and_temperature
+            groups, size = moves.group_shape(temperature.shape[0], config)
+            beta = 1.0 / temperature.reshape(groups, size)[:, 0]
+            new_beta = jnp.minimum(resampling.next_beta(carried[1].reshape(groups, size), beta, config.target_ess),
+                                   1.0 / MIN_TEMPERATURE)
+            source = resampling.systematic_sources(key, carried[1], new_beta - beta, size)
+            return jax.tree.map(lambda leaf: leaf[source], carried), jnp.repeat(1.0 / new_beta, size)
+
+        due = (state.iteration + 1) % config.sweeps_per_temperature == 0
+        carried, temperature = jax.lax.cond(due, temperature_step, lambda c: c, (carried, temperature))
+        annealing_steps = state.annealing_steps + due
+    elif config.resampling == "boltzmann":
+        def resample(carried_and_beta):
+            carried, _ = carried_and_beta
+            beta = _group_mean(1.0 / temperature, config)
+            source = resampling.boltzmann_sources(key, carried[1], jnp.maximum(beta - state.resampled_beta, 0.0),
+                                                  moves.group_shape(beta.shape[0], config)[1])
+            return jax.tree.map(lambda leaf: leaf[source], carried), beta
+
+        due = (state.iteration + 1) % config.resample_interval == 0
+        carried, resampled_beta = jax.lax.cond(due, resample, lambda c: c, (carried, resampled_beta))
+    return carried, temperature, annealing_steps, resampled_beta
+
+
 def make_chunk(energy_fn: EnergyFn, config: AnnealConfig) -> Callable:
     """A jitted ``(state, chain_params, length) -> (state, chunk_summary)`` running ``length`` steps."""
 
@@ -454,7 +355,7 @@ def make_chunk(energy_fn: EnergyFn, config: AnnealConfig) -> Callable:
                 "restarts": state.restarts, "reverts_in_chunk": jnp.sum(metrics["reverted"], axis=0),
                 "nonfinite": state.nonfinite, "annealing_steps": state.annealing_steps,
                 "step_scale": jnp.exp(jnp.mean(jnp.log(state.step_scale), axis=1)),
-                **resampling.family_statistics(state.family, _groups(state.family.shape[0], config)[1])}
+                **resampling.family_statistics(state.family, moves.group_shape(state.family.shape[0], config)[1])}
 
     return search.scan_chunk(step, energy_fn, config, summarise)
 
@@ -468,3 +369,15 @@ State = AnnealState
 Config = AnnealConfig
 SERIES = ("energy", "best_energy", "temperature", "acceptance_ratio", "rejection_ratio", "restarts", "step_scale",
           "families")
+VERB = "annealing"
+NEEDS_GRADIENTS = False
+
+
+def from_choice(name: str, annealing: AnnealConfig, **_) -> AnnealConfig:
+    """The search contract's ``from_choice``: the annealer's config is the whole ``annealing``."""
+    return annealing
+
+
+def run_figures(state: AnnealState) -> dict:
+    """The restarts (reverts to a chain's best) of every chain together."""
+    return {"restarts": int(np.sum(np.asarray(state.restarts)))}

@@ -16,6 +16,14 @@ from spider_mjx import proposals, search
 MIN_POPULATION_GROUP = 4
 """Chains a group needs for population moves (two halves of two) and a learned covariance; a smaller group draws from
 the other kernels."""
+UNIT_INTERVALS = {"rejection_ratio": True, "move_fraction": True, "auto_acceptance": False,
+                  "target_acceptance": False, "adaptation_rate": True, "target_ess": False, "final_acceptance": False,
+                  "schedule_rate": True}
+"""The settings that are fractions: each lies in (0, 1] (True) or (0, 1) (False)."""
+CHOICES = {"step_tails": ("gaussian", "cauchy"), "step_adaptation": ("off", "one-fifth"),
+           "restart": ("revert", "population-best"), "resampling": ("off", "boltzmann"),
+           "schedule": ("accepts", "acceptance", "population")}
+"""The settings that name one of a few choices (their ``Literal`` annotations say the same)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,21 +111,32 @@ class AnnealConfig(search.SearchConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        floats = {
-            "rejection_ratio": self.rejection_ratio,
-            "step_size": self.step_size,
-            "min_step_size": self.min_step_size,
-            "move_fraction": self.move_fraction,
-            "auto_acceptance": self.auto_acceptance,
-            "target_acceptance": self.target_acceptance,
-            "adaptation_rate": self.adaptation_rate,
-            "final_acceptance": self.final_acceptance,
-            "schedule_rate": self.schedule_rate,
-            "target_ess": self.target_ess,
-        }
-        search.check_numbers(floats)
+        search.check_numbers({name: getattr(self, name) for name in ("step_size", "min_step_size", *UNIT_INTERVALS)})
         search.check_positive_integers(self, ("accepts_per_temperature", "rejection_window", "auto_temperature_rounds",
                                                "resample_interval", "sweeps_per_temperature", "covariance_interval"))
+        self.check_per_chain_values()
+        if not 0 < self.step_size < math.inf:
+            raise ValueError(f"step_size must be a positive finite number, got {self.step_size!r}.")
+        if not 0 < self.min_step_size <= self.step_size:
+            raise ValueError(f"min_step_size must lie in (0, step_size], got {self.min_step_size!r}.")
+        for name, closed in UNIT_INTERVALS.items():
+            value = getattr(self, name)
+            if not (0 < value <= 1 if closed else 0 < value < 1):
+                raise ValueError(f"{name} must lie in (0, 1{']' if closed else ')'}, got {value!r}.")
+        for name, choices in CHOICES.items():
+            if getattr(self, name) not in choices:
+                said = ", ".join(choices[:-1]) + " or " + choices[-1]
+                raise ValueError(f"{name} must be {said}, got {getattr(self, name)!r}.")
+        if self.schedule == "population" and np.ndim(self.cooling_factor) == 1:
+            raise ValueError("cooling_factor per chain needs `schedule` accepts: the population schedule cools each "
+                             "group by its effective sample size, not by a factor.")
+        if self.schedule == "population" and self.resampling != "off":
+            raise ValueError("`schedule` population resamples at every temperature step: `resampling` must be off.")
+        self.check_layout()
+
+    def check_per_chain_values(self) -> None:
+        """Refuse a per-chain setting (``PER_CHAIN``) that is not a number or a 1-D list of numbers, a temperature
+        that is not positive and finite, and a cooling factor outside (0, 1]."""
         per_chain = {name: getattr(self, name) for name in self.PER_CHAIN if getattr(self, name) is not None}
         for name, value in per_chain.items():
             values = np.asarray(value, dtype=object).reshape(-1)
@@ -131,41 +150,9 @@ class AnnealConfig(search.SearchConfig):
         cooling = np.asarray(self.cooling_factor, np.float64)
         if not np.all((cooling > 0) & (cooling <= 1)):
             raise ValueError(f"cooling_factor must lie in (0, 1], got {self.cooling_factor!r}.")
-        if not 0 < self.rejection_ratio <= 1:
-            raise ValueError(f"rejection_ratio must lie in (0, 1], got {self.rejection_ratio!r}.")
-        if not 0 < self.step_size < math.inf:
-            raise ValueError(f"step_size must be a positive finite number, got {self.step_size!r}.")
-        if not 0 < self.min_step_size <= self.step_size:
-            raise ValueError(f"min_step_size must lie in (0, step_size], got {self.min_step_size!r}.")
-        if not 0 < self.move_fraction <= 1:
-            raise ValueError(f"move_fraction must lie in (0, 1], got {self.move_fraction!r}.")
-        if not 0 < self.auto_acceptance < 1:
-            raise ValueError(f"auto_acceptance must lie in (0, 1), got {self.auto_acceptance!r}.")
-        if not 0 < self.target_acceptance < 1:
-            raise ValueError(f"target_acceptance must lie in (0, 1), got {self.target_acceptance!r}.")
-        if not 0 < self.adaptation_rate <= 1:
-            raise ValueError(f"adaptation_rate must lie in (0, 1], got {self.adaptation_rate!r}.")
-        if self.step_tails not in ("gaussian", "cauchy"):
-            raise ValueError(f"step_tails must be gaussian or cauchy, got {self.step_tails!r}.")
-        if self.step_adaptation not in ("off", "one-fifth"):
-            raise ValueError(f"step_adaptation must be off or one-fifth, got {self.step_adaptation!r}.")
-        if self.restart not in ("revert", "population-best"):
-            raise ValueError(f"restart must be revert or population-best, got {self.restart!r}.")
-        if self.resampling not in ("off", "boltzmann"):
-            raise ValueError(f"resampling must be off or boltzmann, got {self.resampling!r}.")
-        if self.schedule not in ("accepts", "acceptance", "population"):
-            raise ValueError(f"schedule must be accepts, acceptance or population, got {self.schedule!r}.")
-        if not 0 < self.target_ess < 1:
-            raise ValueError(f"target_ess must lie in (0, 1), got {self.target_ess!r}.")
-        if self.schedule == "population" and np.ndim(self.cooling_factor) == 1:
-            raise ValueError("cooling_factor per chain needs `schedule` accepts: the population schedule cools each "
-                             "group by its effective sample size, not by a factor.")
-        if self.schedule == "population" and self.resampling != "off":
-            raise ValueError("`schedule` population resamples at every temperature step: `resampling` must be off.")
-        if not 0 < self.final_acceptance < 1:
-            raise ValueError(f"final_acceptance must lie in (0, 1), got {self.final_acceptance!r}.")
-        if not 0 < self.schedule_rate <= 1:
-            raise ValueError(f"schedule_rate must lie in (0, 1], got {self.schedule_rate!r}.")
+
+    def check_layout(self) -> None:
+        """Refuse groups and a table shape that are not positive integers, and a mixture that cannot propose."""
         if self.group_size is not None:
             search.check_positive_integers(self, ("group_size",))
         if self.table_shape is not None and (len(self.table_shape) != 2 or any(
@@ -241,6 +228,25 @@ class AnnealConfig(search.SearchConfig):
         """Evaluations per chain spent by ``init``: x0, plus the proposals that pick an automatic T0."""
         return 1 + (self.auto_temperature_rounds if self.initial_temperature is None else 0)
 
+    def for_run(self, space: search.RunSpace) -> "AnnealConfig":
+        """The box, the table's shape for the table kernels, the groups (population moves, restarts, resampling)
+        of one setting's chains, and on vectors that are not a table's values the coefficient kernels in place of
+        the table kernels of ``TABLE_PROPOSAL``."""
+        derived = {**space.box(), "table_shape": space.table_shape, "group_size": space.chains_per_setting}
+        if not space.table_kernels and self.proposal == TABLE_PROPOSAL:
+            derived["proposal"] = COEFFICIENT_PROPOSAL
+        return dataclasses.replace(self, **derived)
+
+    def check_run(self, space: search.RunSpace) -> None:
+        """Refuse a kernel on tables where the run searches other coordinates, and a per-chain list of the wrong
+        length."""
+        if not space.table_kernels:
+            moves = [n for n in self.mixture.names if n.endswith(("bump", "shift"))]
+            if moves:
+                raise ValueError(f"`proposal` kernel {moves[0]} changes the values of a table, but `controls` "
+                                 f"{space.controls} searches other coordinates: use the values or function kernels.")
+        self.check_per_chain(space.chains)
+
 
 PAPER = AnnealConfig(step_size=0.1, min_step_size=1e-4, move_fraction=1.0, step_tails="gaussian", proposal="values",
                      schedule="accepts")
@@ -249,3 +255,35 @@ PAPER = AnnealConfig(step_size=0.1, min_step_size=1e-4, move_fraction=1.0, step_
 PER_CHAIN = AnnealConfig(proposal="de:0.5,values:0.5", schedule="accepts")
 """The general annealer before it learned from its population: the paper's cooling and revert per chain, half of the
 proposals along the differences of the group's chains, half Cauchy steps on one coordinate at a time."""
+
+TABLE_PROPOSAL = "bump:0.21,mirror-bump:0.14,tetrapod-bump:0.14,shift:0.07,values:0.14,de:0.3"
+"""The annealer's proposals on control tables: smooth bumps on one function, on a leg and its mirror, on a tetrapod,
+phase shifts, Gaussian steps on 5% of the values, and steps along the differences of the setting's chains
+(docs/baselines.md measures the choice)."""
+COEFFICIENT_PROPOSAL = "values:0.7,de:0.3"
+"""The annealer's proposals on vectors that are not tables (``--controls fourier:K`` or ``posture``), where bumps and
+shifts do not apply."""
+PAPER_ANNEALING = dataclasses.replace(PAPER, move_fraction=0.05)
+"""The paper's annealer on control tables (``--annealer paper``): Gaussian steps on 5% of the values, each chain on its
+own."""
+PER_CHAIN_ANNEALING = dataclasses.replace(PAPER_ANNEALING, proposal=TABLE_PROPOSAL, resampling="boltzmann")
+"""The spiders' annealer before population annealing proper (``--annealer per-chain``): the paper's cooling and revert
+per chain, the mixture of table kernels with population moves, and the chains resampled by the Boltzmann weights of
+their mean cooling every 100 iterations."""
+DEFAULT_ANNEALING = dataclasses.replace(PAPER_ANNEALING, proposal=TABLE_PROPOSAL, schedule="population",
+                                        sweeps_per_temperature=50, target_ess=0.95)
+"""The annealer's settings for the spiders, unless a run says otherwise: population annealing (a setting's chains
+share one temperature, lowered every 50 iterations as far as an effective sample size of 95% allows, then resampled),
+with the mixture of table kernels and population moves (docs/baselines.md measures the choice)."""
+ANNEALERS = {"default": DEFAULT_ANNEALING, "per-chain": PER_CHAIN_ANNEALING, "paper": PAPER_ANNEALING}
+"""The annealer presets of ``--annealer``."""
+
+
+SHARED_ANNEALING = ("iterations", "chunk_size")
+"""The fields of an ``AnnealConfig`` that every optimizer takes (its budget and chunking); the rest are the
+annealer's own."""
+
+
+def shared_settings(config: AnnealConfig) -> dict:
+    """The budget and chunking of ``config`` that every optimizer takes (``SHARED_ANNEALING``)."""
+    return {name: getattr(config, name) for name in SHARED_ANNEALING}

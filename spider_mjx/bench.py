@@ -190,6 +190,32 @@ def evosax_row(model, energy, weights, x0, iterations, ours_s) -> dict:
             "evaluations_per_s": chains * iterations / theirs, "ours_over_evosax_evaluations_per_s": theirs / ours_s}
 
 
+def rigid_group_rows(groups: tuple[str, ...], mjx_batches: list[int], warp_batches: list[int], peer_batch: int,
+                     duration: float, repeats: int, threads: int, rigid_settings: dict) -> list[dict]:
+    """The rows of the rigid and warp groups, and of their peers (``mujoco.rollout``, the mujoco backend) with every
+    row's ratio to ``mujoco.rollout``."""
+    rows = []
+    if "rigid" in groups:
+        print(f"timing the rigid spider on MJX at {mjx_batches} candidates ...", flush=True)
+        rows += rigid_rows(models.load("rigid", backend="mjx", duration_s=duration, **rigid_settings), mjx_batches,
+                           repeats)
+    if "warp" in groups:
+        if importlib.util.find_spec("warp") is not None:
+            print(f"timing the rigid spider in MuJoCo Warp at {warp_batches} candidates ...", flush=True)
+            warp = models.load("rigid", backend="warp", duration_s=duration, **rigid_settings)
+            rows += rigid_rows(warp, warp_batches, repeats) + warp_step_rows(warp, warp_batches, repeats)
+        else:
+            print("no MuJoCo Warp rows: NVIDIA Warp is not installed (pip install -e '.[warp]')", flush=True)
+    if "rigid" in groups or "warp" in groups:
+        print(f"timing mujoco.rollout and the mujoco backend at {peer_batch} candidates ...", flush=True)
+        rows += rigid_peer_rows(peer_batch, duration, threads, **rigid_settings)
+        peer = next(row for row in rows if row["row"].startswith("mujoco.rollout"))["physics_steps_per_s"]
+        for row in rows:
+            if row["row"] in ("rigid mjx", "rigid warp", "MuJoCo Warp step alone") and "physics_steps_per_s" in row:
+                row["ratio_to_mujoco_rollout"] = row["physics_steps_per_s"] / peer
+    return rows
+
+
 def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = DEFAULT_GROUPS,
         rigid_settings: dict | None = None) -> list[dict]:
     """Time the ``groups``' rows (``smoke``: tiny sizes), print them, and write them to ``out`` (JSON and a plot).
@@ -210,25 +236,7 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
         warp_batches = mjx_batches[1:]
         pm_batches = [1, 4096, 16384, 65536] + ([262144] if gpu else [])
         duration, repeats, peer_batch, anneal_batch, iterations = 1.0, 3, 1024, 4096 if gpu else 64, 10
-    rows = []
-    if "rigid" in groups:
-        print(f"timing the rigid spider on MJX at {mjx_batches} candidates ...", flush=True)
-        rows += rigid_rows(models.load("rigid", backend="mjx", duration_s=duration, **rigid_settings), mjx_batches,
-                           repeats)
-    if "warp" in groups:
-        if importlib.util.find_spec("warp") is not None:
-            print(f"timing the rigid spider in MuJoCo Warp at {warp_batches} candidates ...", flush=True)
-            warp = models.load("rigid", backend="warp", duration_s=duration, **rigid_settings)
-            rows += rigid_rows(warp, warp_batches, repeats) + warp_step_rows(warp, warp_batches, repeats)
-        else:
-            print("no MuJoCo Warp rows: NVIDIA Warp is not installed (pip install -e '.[warp]')", flush=True)
-    if "rigid" in groups or "warp" in groups:
-        print(f"timing mujoco.rollout and the mujoco backend at {peer_batch} candidates ...", flush=True)
-        rows += rigid_peer_rows(peer_batch, duration, threads, **rigid_settings)
-        peer = next(row for row in rows if row["row"].startswith("mujoco.rollout"))["physics_steps_per_s"]
-        for row in rows:
-            if row["row"] in ("rigid mjx", "rigid warp", "MuJoCo Warp step alone") and "physics_steps_per_s" in row:
-                row["ratio_to_mujoco_rollout"] = row["physics_steps_per_s"] / peer
+    rows = rigid_group_rows(groups, mjx_batches, warp_batches, peer_batch, duration, repeats, threads, rigid_settings)
     if "pointmass" in groups:
         print(f"timing the point-mass spider at {pm_batches} candidates ...", flush=True)
         rows += pointmass_rows(pm_batches, duration, repeats)
@@ -245,7 +253,7 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
         sizes = ({"dims": (2,), "evaluations": 200, "chains": 2 * function_benchmark.STRATEGY_SIZE, "seeds": 2,
                   "names": ("ackley", "rotated-ellipsoid"), "correlated_dims": (2,)} if smoke else {})
         print(f"device: {result['device']}; the annealer against dual_annealing (no local search), evosax's SA, "
-              "CMA-ES and sep-CMA-ES on standard test functions at equal evaluations:", flush=True)
+              "and the evolution strategies on standard test functions at equal evaluations:", flush=True)
         result["functions"] = function_benchmark.run(**sizes)
     if out is not None:
         files.atomic_write_json(Path(out), result)

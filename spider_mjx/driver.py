@@ -61,11 +61,7 @@ def run(
     if state is None:
         state = method.init(energy_fn, x0, key=key, config=config, chain_params=chain_params)
     if len(jax.devices()) > 1:
-        mesh = sharding.chain_mesh()
-        chains = state.energy.shape[0]
-        sharding.check_divisible(chains, mesh)
-        state, chain_params = sharding.replicate((state, chain_params), mesh)
-        energy_fn = sharding.split_evaluation(energy_fn, mesh)
+        state, chain_params, energy_fn = on_every_device(state, chain_params, energy_fn)
     chunk = method.make_chunk(energy_fn, config)
     history: dict[str, list] = {}
     done = int(state.iteration)
@@ -93,13 +89,19 @@ def run(
         bar.close()
     if jax.process_count() > 1:
         state = sharding.to_host(state)
-    return Result(
-        best_x=state.best_x, best_energy=state.best_energy, best_aux=state.best_aux,
-        x=state.x, energy=state.energy, aux=state.aux,
-        evaluations=int(jnp.sum(state.evaluations)),
-        history={k: np.stack(v) for k, v in history.items()},
-        state=state, wall_time_s=time.perf_counter() - started,
-    )
+    return Result(best_x=state.best_x, best_energy=state.best_energy, best_aux=state.best_aux, x=state.x,
+                  energy=state.energy, aux=state.aux, evaluations=int(jnp.sum(state.evaluations)),
+                  history={k: np.stack(v) for k, v in history.items()}, state=state,
+                  wall_time_s=time.perf_counter() - started)
+
+
+def on_every_device(state, chain_params, energy_fn):
+    """The state and chain parameters whole on every device, and the evaluation split across them (each device
+    evaluates its share of the chains)."""
+    mesh = sharding.chain_mesh()
+    sharding.check_divisible(state.energy.shape[0], mesh)
+    state, chain_params = sharding.replicate((state, chain_params), mesh)
+    return state, chain_params, sharding.split_evaluation(energy_fn, mesh)
 
 
 @contextlib.contextmanager

@@ -1,4 +1,5 @@
-"""Evolution strategies from evosax (CMA-ES, separable CMA-ES, OpenES): the baselines of the annealer.
+"""Evolution strategies from evosax (CMA-ES, separable CMA-ES, OpenES, LM-MA-ES, CR-FM-NES): the annealer's
+baselines.
 
 The population is cut into groups of ``population_size`` consecutive chains; each group is ONE
 evosax strategy, and its chains are the slots of its population. Every iteration each strategy
@@ -17,7 +18,9 @@ sweep's blocks of equal weights become blocks of strategies (a group must not mi
   evaluated in that slot. A group's best is the minimum over its slots.
 * ``cmaes`` is full-covariance CMA-ES (an eigendecomposition of a D x D matrix per generation:
   fine for the rigid spider's 64 controls, heavy for the point-mass spider's 3200);
-  ``sep-cmaes`` keeps a diagonal covariance; ``openes`` is OpenAI-ES with Adam on the mean.
+  ``sep-cmaes`` keeps a diagonal covariance; ``openes`` is OpenAI-ES with Adam on the mean; ``lm-ma-es``
+  (Loshchilov, Glasmachers and Beyer 2019) and ``cr-fm-nes`` (Nomura and Ono 2022) are the large-scale strategies,
+  their memory and time per generation linear in D (a few direction vectors in place of a covariance matrix).
 
 Randomness is per strategy (``fold_in(strategy_key, iteration)``): results do not depend on the
 chunk size.
@@ -25,6 +28,7 @@ chunk size.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import sys
@@ -36,16 +40,24 @@ import jax.numpy as jnp
 import numpy as np
 
 from spider_mjx import driver, proposals, search
+from spider_mjx.annealing import shared_settings
 
 Array = jax.Array
-ALGORITHMS = {"cmaes": "CMA_ES", "sep-cmaes": "Sep_CMA_ES", "openes": "Open_ES"}
+ALGORITHMS = {"cmaes": "CMA_ES", "sep-cmaes": "Sep_CMA_ES", "openes": "Open_ES", "lm-ma-es": "LM_MA_ES",
+              "cr-fm-nes": "CR_FM_NES"}
+"""The strategies (as ``--optimizer`` names them) and their evosax classes."""
+ANTITHETIC = ("openes", "cr-fm-nes")
+"""Strategies that sample mirrored pairs: an even population."""
+CONCRETE_PARAMS = ("lm-ma-es",)
+"""Strategies whose default parameters need concrete numbers (LM-MA-ES sizes its memory with ``int``): built as
+constants of the trace, not inside it."""
 
 
 @dataclasses.dataclass(frozen=True)
 class EvolutionConfig(search.SearchConfig):
     """Settings of the evolution-strategy baselines (box, budget and chunking as for the annealer)."""
 
-    algorithm: Literal["cmaes", "sep-cmaes", "openes"] = "cmaes"
+    algorithm: Literal[tuple(ALGORITHMS)] = "cmaes"
     """Which evosax strategy."""
     population_size: int = 16
     """Candidates per strategy and generation (consecutive chains form one strategy)."""
@@ -62,12 +74,24 @@ class EvolutionConfig(search.SearchConfig):
         search.check_numbers({"std_init": self.std_init, "learning_rate": self.learning_rate})
         if self.population_size < 4:
             raise ValueError(f"population_size must be at least 4, got {self.population_size}.")
-        if self.algorithm == "openes" and self.population_size % 2:
-            raise ValueError(f"openes samples antithetic pairs: population_size must be even, got {self.population_size}.")
+        if self.algorithm in ANTITHETIC and self.population_size % 2:
+            raise ValueError(f"{self.algorithm} samples antithetic pairs: population_size must be even, got "
+                             f"{self.population_size}.")
         if not 0 < self.std_init < np.inf:
             raise ValueError(f"std_init must be a positive finite fraction of the box, got {self.std_init!r}.")
         if not 0 < self.learning_rate < np.inf:
             raise ValueError(f"learning_rate must be positive and finite, got {self.learning_rate!r}.")
+
+    def for_run(self, space: search.RunSpace) -> "EvolutionConfig":
+        """The box; the run's chains must split into strategies of ``population_size`` consecutive chains."""
+        if space.chains % self.population_size:
+            raise ValueError(f"`chains` {space.chains} must be a multiple of `population_size` {self.population_size} "
+                             "(consecutive chains form one strategy).")
+        return super().for_run(space)
+
+    def check_run(self, space: search.RunSpace) -> None:
+        """A strategy's chains must share their objective weights."""
+        search.check_groups(space.chains, self.population_size, space.chain_params, "strategies (population_size)")
 
 
 class EvolutionState(NamedTuple):
@@ -86,6 +110,22 @@ class EvolutionState(NamedTuple):
 State = EvolutionState
 Config = EvolutionConfig
 SERIES = ("energy", "best_energy", "search_std")
+VERB = "optimising ({name})"
+NEEDS_GRADIENTS = False
+
+
+def from_choice(name: str, annealing, population_size: int = EvolutionConfig.population_size,
+                std_init: float = EvolutionConfig.std_init, learning_rate: float | None = None) -> EvolutionConfig:
+    """The search contract's ``from_choice``: strategy ``name`` (``ALGORITHMS``) with ``annealing``'s budget and
+    chunking; ``learning_rate`` is OpenES's (None: its default)."""
+    rate = {} if learning_rate is None else {"learning_rate": learning_rate}
+    return EvolutionConfig(**shared_settings(annealing), **rate, algorithm=name, population_size=population_size,
+                           std_init=std_init)
+
+
+def run_figures(state: EvolutionState) -> dict:
+    """No restarts: a strategy runs on from its start."""
+    return {"restarts": 0}
 
 
 @functools.lru_cache(maxsize=None)
@@ -105,7 +145,8 @@ def _strategy(config: EvolutionConfig, dim: int):
 def _strategy_and_params(config: EvolutionConfig, dim: int):
     """The strategy (built once) and its parameters (built inside each trace: they are arrays)."""
     strategy = _strategy(config, dim)
-    params = strategy.default_params
+    with jax.ensure_compile_time_eval() if config.algorithm in CONCRETE_PARAMS else contextlib.nullcontext():
+        params = strategy.default_params
     if config.algorithm != "openes":
         params = params.replace(std_init=jnp.asarray(config.std_init, jnp.float32))
     return strategy, params

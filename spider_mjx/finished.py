@@ -12,8 +12,9 @@ import jax
 import numpy as np
 
 from spider_mjx import files, models, runs, validation
-from spider_mjx.experiment import (VALIDATED_COLUMNS, Rerun, RunOptions, term_row, validate_best, validated_cells,
-                                   validation_sentence, write_recording)
+from spider_mjx.experiment import Rerun, RunOptions
+from spider_mjx.results import (VALIDATED_COLUMNS, term_row, validate_best, validated_cells, validation_sentence,
+                                write_recording)
 from spider_mjx.population import Population, from_run_dir
 from spider_mjx.tables import Column, format_table
 from spider_mjx.viz import plots, recording, video

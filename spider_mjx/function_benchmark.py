@@ -13,9 +13,10 @@ budget of evaluations per run, and a run's result is the lowest value it evaluat
   (``no_local_search=True``), ``maxfun=evaluations``, one run per seed (16 seeds);
 * ``evosax SA``: evosax's SimulatedAnnealing, 64 independent single-candidate strategies, its
   own default schedule, a step of 10% of the box, candidates clipped into the box;
-* ``CMA-ES`` and ``sep-CMA-ES``: ``spider_mjx.evolution`` (evosax), 64 chains as 4 strategies of
+* ``CMA-ES``, ``sep-CMA-ES``, ``LM-MA-ES`` and ``CR-FM-NES``: ``spider_mjx.evolution`` (evosax), 64 chains as 4 strategies of
   16 candidates, an initial standard deviation of a quarter of the box (a run: one strategy, the
-  best of its 16 slots).
+  best of its 16 slots); ``BIPOP-CMA-ES``: ``spider_mjx.bipop``, 4 runs of 64 slots (256 chains, each with the same
+  evaluations), a run's result the best of its slots.
 
 The annealer and evosax evaluate in float32; their best points are re-evaluated in float64 so
 that every figure is the float64 value of the point found (float32 rounding alone is ~1e-4
@@ -31,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spider_mjx import anneal, evolution, functions
+from spider_mjx import anneal, bipop, evolution, functions
 from spider_mjx.tables import Column, format_table
 
 CHUNK = 2000
@@ -104,7 +105,7 @@ STRATEGY_SIZE = 16
 
 def evolution_strategy(name: str, dim: int, evaluations: int, chains: int, seed: int,
                        algorithm: str) -> tuple[np.ndarray, float]:
-    """The float64 best values of ``chains // STRATEGY_SIZE`` strategies of ``algorithm`` (cmaes, sep-cmaes) and the
+    """The float64 best values of ``chains // STRATEGY_SIZE`` strategies of ``algorithm`` (``STRATEGIES``) and the
     wall time."""
     fn, half = functions.ALL[name]
     config = evolution.EvolutionConfig(low=-half, high=half, iterations=evaluations - 1, chunk_size=CHUNK,
@@ -116,10 +117,33 @@ def evolution_strategy(name: str, dim: int, evaluations: int, chains: int, seed:
     return values, time.perf_counter() - started
 
 
+BIPOP_SLOTS = 64
+"""Slots of one BIPOP-CMA-ES run of the table (its levels from CMA-ES's default population up to these)."""
+BIPOP_RUNS = 4
+"""BIPOP-CMA-ES runs per function: their chains are ``BIPOP_RUNS`` x its slots, each spending the same evaluations
+as every other method's chains."""
+
+
+def bipop_runs(name: str, dim: int, evaluations: int, slots: int, seed: int) -> tuple[np.ndarray, float]:
+    """The float64 best values of ``BIPOP_RUNS`` BIPOP-CMA-ES runs of ``slots`` slots and the wall time."""
+    fn, half = functions.ALL[name]
+    config = bipop.BipopConfig(low=-half, high=half, iterations=evaluations - 1, chunk_size=CHUNK,
+                               population_size=slots)
+    x0 = jax.random.uniform(jax.random.key(seed), (BIPOP_RUNS * slots, dim), minval=-half, maxval=half)
+    started = time.perf_counter()
+    result = bipop.run(fn, x0, key=seed + 1, config=config)
+    values = float64_values(name, result.best_x).reshape(-1, slots).min(axis=1)
+    return values, time.perf_counter() - started
+
+
 def pairs(dims: tuple[int, ...], names: tuple[str, ...], correlated_dims: tuple[int, ...]) -> list[tuple[str, int]]:
     """(function, dimension) of every row: ``names`` of ``functions.BENCHMARKS`` at ``dims``, and those of
     ``functions.CORRELATED`` at ``correlated_dims``."""
     return [(name, dim) for name in names for dim in (correlated_dims if name in functions.CORRELATED else dims)]
+
+
+STRATEGIES = {"CMA-ES": "cmaes", "sep-CMA-ES": "sep-cmaes", "LM-MA-ES": "lm-ma-es", "CR-FM-NES": "cr-fm-nes"}
+"""The evolution strategies of the table (``evolution.ALGORITHMS``), by their labels."""
 
 
 def run(dims: tuple[int, ...] = (10, 30), evaluations: int = 20000, chains: int = 64, seeds: int = 16,
@@ -129,14 +153,15 @@ def run(dims: tuple[int, ...] = (10, 30), evaluations: int = 20000, chains: int 
     rows = []
     for name, dim in pairs(dims, names, correlated_dims):
         report(f"{name}, {dim} dimensions, {evaluations} evaluations per run ...")
-        for method, (values, seconds) in (
-                ("sa (ours)", ours(name, dim, evaluations, chains, 0)),
-                ("sa (per-chain)", ours(name, dim, evaluations, chains, 0, anneal.PER_CHAIN)),
-                ("sa (paper)", ours(name, dim, evaluations, chains, 0, anneal.PAPER)),
-                ("dual_annealing", dual_annealing(name, dim, evaluations, seeds)),
-                ("evosax SA", evosax_annealing(name, dim, evaluations, chains, 0)),
-                ("CMA-ES", evolution_strategy(name, dim, evaluations, chains, 0, "cmaes")),
-                ("sep-CMA-ES", evolution_strategy(name, dim, evaluations, chains, 0, "sep-cmaes"))):
+        methods = [("sa (ours)", ours(name, dim, evaluations, chains, 0)),
+                   ("sa (per-chain)", ours(name, dim, evaluations, chains, 0, anneal.PER_CHAIN)),
+                   ("sa (paper)", ours(name, dim, evaluations, chains, 0, anneal.PAPER)),
+                   ("dual_annealing", dual_annealing(name, dim, evaluations, seeds)),
+                   ("evosax SA", evosax_annealing(name, dim, evaluations, chains, 0))]
+        methods += [(label, evolution_strategy(name, dim, evaluations, chains, 0, algorithm))
+                    for label, algorithm in STRATEGIES.items()]
+        methods.append(("BIPOP-CMA-ES", bipop_runs(name, dim, evaluations, min(BIPOP_SLOTS, chains), 0)))
+        for method, (values, seconds) in methods:
             rows.append({"function": name, "dim": dim, "method": method, "runs": len(values),
                          "median": float(np.median(values)), "best": float(np.min(values)),
                          "worst": float(np.max(values)), "seconds": seconds})

@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from spider_mjx import driver, search
+from spider_mjx.annealing import shared_settings
 
 Array = jax.Array
 
@@ -75,6 +76,20 @@ class GradientState(NamedTuple):
 State = GradientState
 Config = GradientConfig
 SERIES = ("energy", "best_energy", "gradient_norm", "nonfinite_gradients")
+VERB = "optimising ({name})"
+NEEDS_GRADIENTS = True
+
+
+def from_choice(name: str, annealing, learning_rate: float | None = None, **_) -> GradientConfig:
+    """The search contract's ``from_choice``: Adam with ``annealing``'s budget and chunking; ``learning_rate`` None
+    keeps its default."""
+    return GradientConfig(**shared_settings(annealing), **({} if learning_rate is None else
+                                                           {"learning_rate": learning_rate}))
+
+
+def run_figures(state: GradientState) -> dict:
+    """No restarts: every chain descends from its start."""
+    return {"restarts": 0}
 
 
 def _value_and_gradient(energy_fn, x, config, chain_params):

@@ -14,42 +14,13 @@ from typing import Literal
 import jax
 import numpy as np
 
-from spider_mjx import anneal, models, objective, optimizers, reading, runs, search
-from spider_mjx.anneal import AnnealConfig
+from spider_mjx import models, objective, optimizers, reading, runs, search
+from spider_mjx.annealing import DEFAULT_ANNEALING, AnnealConfig
 from spider_mjx.controls import Controls, needs_posture, parse as parse_controls
 from spider_mjx.evolution import EvolutionConfig
-from spider_mjx.gradient import GradientConfig
 from spider_mjx.models import SpiderModel
 from spider_mjx.models.settings import ModelSettings
 from spider_mjx.search import SearchConfig
-
-TABLE_PROPOSAL = "bump:0.21,mirror-bump:0.14,tetrapod-bump:0.14,shift:0.07,values:0.14,de:0.3"
-"""The annealer's proposals on control tables: smooth bumps on one function, on a leg and its mirror, on a tetrapod,
-phase shifts, Gaussian steps on 5% of the values, and steps along the differences of the setting's chains
-(docs/baselines.md measures the choice)."""
-COEFFICIENT_PROPOSAL = "values:0.7,de:0.3"
-"""The annealer's proposals on vectors that are not tables (``--controls fourier:K`` or ``posture``), where bumps and
-shifts do not apply."""
-PAPER_ANNEALING = dataclasses.replace(anneal.PAPER, move_fraction=0.05)
-"""The paper's annealer on control tables (``--annealer paper``): Gaussian steps on 5% of the values, each chain on its
-own."""
-PER_CHAIN_ANNEALING = dataclasses.replace(PAPER_ANNEALING, proposal=TABLE_PROPOSAL, resampling="boltzmann")
-"""The spiders' annealer before population annealing proper (``--annealer per-chain``): the paper's cooling and revert
-per chain, the mixture of table kernels with population moves, and the chains resampled by the Boltzmann weights of
-their mean cooling every 100 iterations."""
-DEFAULT_ANNEALING = dataclasses.replace(PAPER_ANNEALING, proposal=TABLE_PROPOSAL, schedule="population",
-                                        sweeps_per_temperature=50, target_ess=0.95)
-"""The annealer's settings for the spiders, unless a run says otherwise: population annealing (a setting's chains
-share one temperature, lowered every 50 iterations as far as an effective sample size of 95% allows, then resampled),
-with the mixture of table kernels and population moves (docs/baselines.md measures the choice)."""
-ANNEALERS = {"default": DEFAULT_ANNEALING, "per-chain": PER_CHAIN_ANNEALING, "paper": PAPER_ANNEALING}
-"""The annealer presets of ``--annealer``."""
-
-
-SHARED_ANNEALING = ("iterations", "chunk_size")
-"""The fields of an ``AnnealConfig`` that every optimizer takes (its budget and chunking); the rest are the
-annealer's own."""
-
 
 RENAMED_SETTINGS = {"restart_group_size": "group_size"}
 """Optimizer settings of earlier config.json files under their present names."""
@@ -101,7 +72,7 @@ class Population:
     chain_weights: np.ndarray  # (chains, len(objective.COLUMNS)): weights, then targets
     chain_labels: list[str]
     seed: int
-    optimizer: str = "sa"
+    optimizer: str = optimizers.DEFAULT
     sweep: SweepBlocks | None = None
     controls: str = "table"
     """What the optimizer searches (``spider_mjx.controls.parse``): the tables, zero-mean tables, a posture and a
@@ -115,23 +86,20 @@ class Population:
     the searched vectors nearest to random stepping gaits of the model (``stepping_gaits``)."""
 
     def __post_init__(self):
-        """The optimizer's box is that of the searched vectors; the annealer's table kernels learn the table's shape
-        here, and its groups (population moves, restarts, resampling) the chains of one setting. Controls with a
-        posture column give the model one (its ``posture`` setting)."""
+        """The optimizer's config takes what the run gives it (``search.RunSpace``: the box of the searched vectors,
+        the table's shape, the chains of one setting). Controls with a posture column give the model one (its
+        ``posture`` setting)."""
         self.model = model_for_controls(self.model, self.controls)
         if self.start not in STARTS:
             raise ValueError(f"`start` must be one of {', '.join(STARTS)}, got {self.start!r}.")
+        self.config = self.config.for_run(self.run_space())
+
+    def run_space(self) -> search.RunSpace:
+        """What this run gives its optimizer."""
         space = self.search_space
         low, high = space.bounds()
-        uniform = bool(np.all(low == low[0]) and np.all(high == high[0]))
-        derived = ({"low": float(low[0]), "high": float(high[0])} if uniform
-                   else {"low": tuple(map(float, low)), "high": tuple(map(float, high))})
-        if isinstance(self.config, AnnealConfig):
-            derived["table_shape"] = space.shape
-            if not space.table_kernels and self.config.proposal == TABLE_PROPOSAL:
-                derived["proposal"] = COEFFICIENT_PROPOSAL
-            derived["group_size"] = self.chains_per_setting
-        self.config = dataclasses.replace(self.config, **derived)
+        return search.RunSpace(np.asarray(low), np.asarray(high), space.shape, space.table_kernels, self.chains,
+                               self.chains_per_setting, self.chain_weights, self.controls)
 
     @property
     def search_space(self) -> Controls:
@@ -167,16 +135,7 @@ class Population:
 
     def check(self) -> None:
         """Refuse, in one sentence, an optimizer config that does not fit the chains (before anything is written)."""
-        config, chains = self.config, self.chains
-        if isinstance(config, AnnealConfig) and not self.search_space.table_kernels:
-            moves = [n for n in config.mixture.names if n.endswith(("bump", "shift"))]
-            if moves:
-                raise ValueError(f"`proposal` kernel {moves[0]} changes the values of a table, but `controls` "
-                                 f"{self.controls} searches other coordinates: use the values or function kernels.")
-        if isinstance(config, AnnealConfig):
-            config.check_per_chain(chains)
-        if isinstance(config, EvolutionConfig):
-            search.check_groups(chains, config.population_size, self.chain_weights, "strategies (population_size)")
+        self.config.check_run(self.run_space())
 
     def resolved(self) -> dict:
         """The population as the JSON of ``config.json``."""
@@ -256,42 +215,30 @@ def resolve_weights(model_name: str, preset: str | None = None, **overrides: flo
     return dataclasses.replace(presets[name], **{k: v for k, v in overrides.items() if v is not None})
 
 
-def optimizer_config(optimizer: str, model: SpiderModel, chains: int, annealing: AnnealConfig = DEFAULT_ANNEALING,
+def optimizer_config(optimizer: str, model: SpiderModel, annealing: AnnealConfig = DEFAULT_ANNEALING,
                      learning_rate: float | None = None, population_size: int = EvolutionConfig.population_size,
                      std_init: float = EvolutionConfig.std_init) -> SearchConfig:
-    """The chosen optimizer's config: the budget and chunking of ``annealing`` (its box comes from the population).
-
-    ``annealing`` is the annealer's whole config (``sa``) or only its iterations and chunk size (the
-    others); ``learning_rate`` is Adam's (``gradient``, ``openes``; None: their own default);
-    ``population_size`` and ``std_init`` are the evolution strategies'.
-    """
-    if optimizer == "sa":
-        return annealing
-    shared = {name: getattr(annealing, name) for name in SHARED_ANNEALING}
-    if learning_rate is not None:
-        shared["learning_rate"] = learning_rate
-    if optimizer == "gradient":
-        if not model.capabilities.differentiable:
-            having = [name for name in models.NAMES if models.capabilities(name).differentiable]
-            raise ValueError(f"`optimizer` gradient needs gradients through the physics, which only the "
-                             f"{' and '.join(having)} model gives: {model.capabilities.missing['gradients']}.")
-        return GradientConfig(**shared)
-    optimizers.module(optimizer)  # an unknown name is refused here
-    if chains % population_size:
-        raise ValueError(f"`chains` {chains} must be a multiple of `population_size` {population_size} "
-                         "(consecutive chains form one strategy).")
-    return EvolutionConfig(**shared, algorithm=optimizer, population_size=population_size, std_init=std_init)
+    """The chosen optimizer's config (``optimizers.config``: the annealer's is ``annealing``, the others take its
+    budget and chunking; the box comes from the population), refusing in one sentence an optimizer that
+    differentiates the energy on a model without gradients. ``learning_rate`` is Adam's (``gradient``, ``openes``;
+    None: their own default); ``population_size`` and ``std_init`` are the evolution strategies'."""
+    if optimizers.module(optimizer).NEEDS_GRADIENTS and not model.capabilities.differentiable:
+        having = [name for name in models.NAMES if models.capabilities(name).differentiable]
+        raise ValueError(f"`optimizer` {optimizer} needs gradients through the physics, which only the "
+                         f"{' and '.join(having)} model gives: {model.capabilities.missing['gradients']}.")
+    return optimizers.config(optimizer, annealing, learning_rate=learning_rate, population_size=population_size,
+                             std_init=std_init)
 
 
 def anneal_population(model: SpiderModel, weights: objective.Weights, chains: int, seed: int = 0,
-                      optimizer: str = "sa", config: SearchConfig | None = None,
+                      optimizer: str = optimizers.DEFAULT, config: SearchConfig | None = None,
                       controls: str | None = None, start: str | None = None) -> Population:
     """One objective setting for every chain (the ``anneal`` command); ``config`` defaults to the optimizer's
     config from ``optimizer_config``; ``controls`` is what the optimizer searches (``table`` or ``fourier:K``; None:
     the model's ``default_controls``), ``start`` where the chains start (None: the model's ``default_start``)."""
     controls = controls if controls is not None else model.default_controls
     start = start if start is not None else model.default_start
-    config = config if config is not None else optimizer_config(optimizer, model, chains)
+    config = config if config is not None else optimizer_config(optimizer, model)
     return Population("anneal", model, config, objective.weight_matrix(weights, chains), [weights.label()] * chains,
                       seed, optimizer, controls=controls, start=start)
 
@@ -302,18 +249,20 @@ class OptimizerChoice:
     ``AnnealConfig``)."""
 
     optimizer: Literal[optimizers.NAMES] = Population.optimizer
-    """Search method: sa (the paper's simulated annealing), cmaes, sep-cmaes, openes (evosax), gradient (Adam).
-    gradient differentiates through the physics (pointmass only). Each spends one evaluation per chain and iteration."""
+    """Search method: sa (the paper's simulated annealing), the evosax strategies cmaes, sep-cmaes, openes, lm-ma-es and
+    cr-fm-nes (the last two linear in the dimension), gradient (Adam). gradient differentiates through the physics
+    (pointmass only). Each spends one evaluation per chain and iteration."""
     population_size: int = EvolutionConfig.population_size
-    """cmaes, sep-cmaes, openes: chains per strategy (consecutive chains form one strategy)."""
+    """The evolution strategies: chains per strategy (consecutive chains form one strategy; even for openes and
+    cr-fm-nes)."""
     std_init: float = EvolutionConfig.std_init
-    """cmaes, sep-cmaes, openes: initial search standard deviation, as a fraction of the control range."""
+    """The evolution strategies: initial search standard deviation, as a fraction of the control range."""
     learning_rate: float | None = None
     """gradient, openes: Adam's learning rate as a fraction of the control range (default 0.01 and 0.05)."""
 
-    def config(self, model: SpiderModel, chains: int, annealing: AnnealConfig = DEFAULT_ANNEALING) -> SearchConfig:
-        """This optimizer's config for ``chains`` chains of ``model`` (``optimizer_config``)."""
-        return optimizer_config(self.optimizer, model, chains, annealing, self.learning_rate, self.population_size,
+    def config(self, model: SpiderModel, annealing: AnnealConfig = DEFAULT_ANNEALING) -> SearchConfig:
+        """This optimizer's config for ``model`` (``optimizer_config``)."""
+        return optimizer_config(self.optimizer, model, annealing, self.learning_rate, self.population_size,
                                 self.std_init)
 
 
@@ -351,7 +300,7 @@ class RunSpec:
         it) and ``annealing`` as the annealer's config; one sentence for a setting that cannot be run."""
         resolved = resolve_weights(self.model, self.preset, **weights)
         model = load_model(self.model, backend, **self.model_settings.given())
-        config = self.optimizer.config(model, self.chains, annealing)
+        config = self.optimizer.config(model, annealing)
         return anneal_population(model, resolved, self.chains, self.seed, self.optimizer.optimizer, config,
                                  self.controls, self.start)
 

@@ -52,7 +52,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from spider_mjx import experiment, files, finished, objective, population, reading, runs, sweep, validation
+from spider_mjx import experiment, files, finished, objective, population, reading, results, runs, sweep, validation
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.controls import parse as parse_controls
 from spider_mjx.models.contract import settings_from_json
@@ -311,7 +311,7 @@ def build(config: RepertoireConfig, out: Path, backend: str = "auto", progress: 
         saved["turn_rate_rad_s"], saved["path_speed_bl_s"], saved["on_target"]))
     write_recording(config, Path(out) / "repertoire.rrd", tables, backend)
     on = [r for r in rows if r["on_target"]]
-    record = {"config": _jsonable(config), "versions": experiment.versions(), "device": str(jax.devices()[0]),
+    record = {"config": _jsonable(config), "versions": results.versions(), "device": str(jax.devices()[0]),
               "annealing_wall_time_s": times, "wall_time_this_session_s": time.perf_counter() - started,
               "cells": len(rows), "on_target": len(on), "rows": rows}
     files.atomic_write_json(Path(out) / "repertoire.json", record)

@@ -200,7 +200,7 @@ def _digest(arrays: dict) -> str:
     return h.hexdigest()
 
 
-def save_checkpoint(out: Path, state, history: dict, optimizer: str = "sa") -> None:
+def save_checkpoint(out: Path, state, history: dict, optimizer: str = optimizers.DEFAULT) -> None:
     """Write the state and history atomically, keeping the previous checkpoint beside it (a write the disk refuses,
     WriteFailed, leaves both as they were).
 

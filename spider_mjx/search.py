@@ -12,7 +12,17 @@ An optimizer (``spider_mjx.anneal``, ``spider_mjx.evolution``, ``spider_mjx.grad
   checkpoint is rebuilt from field names alone), with at least ``key`` (unless it draws nothing),
   ``iteration``, ``x``, ``energy``, ``aux``, ``best_x``, ``best_energy``, ``best_aux`` and
   ``evaluations`` (per chain);
-* ``SERIES``: the names of its per-chain summary series worth plotting.
+* ``SERIES``: the names of its per-chain summary series worth plotting;
+* ``from_choice(name, shared, choice) -> Config``: its config for a run, from the budget and chunking every
+  optimizer shares (``shared``) and the command line's common optimizer settings (``choice``: population size,
+  initial spread, learning rate), the name as the registry knows it;
+* ``run_figures(state) -> dict``: what a run's summary reports of its final state beyond the shared figures;
+* ``VERB``: how a run's progress names what it does (``{name}``: the registry's name);
+* ``NEEDS_GRADIENTS``: whether it differentiates the energy (only a differentiable model can be searched).
+
+Its ``Config`` derives what a run gives it from the run's :class:`RunSpace` (``for_run``: the box, and the
+annealer's table shape, proposals and groups) and refuses in one sentence what does not fit the run's chains
+(``check_run``): the population never looks inside a config.
 
 Every iteration of every optimizer costs exactly one evaluation per chain (one batched call of
 ``energy_fn`` over all chains), so equal iterations mean equal evaluation budgets.
@@ -31,6 +41,27 @@ import numpy as np
 
 MAX_ITERATIONS = 2**31 - 1
 """The most iterations a run may have: the state's iteration counter is an int32."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpace:
+    """What a run gives its optimizer: the searched vectors' box, the control table's shape, whether the vectors are
+    a table's values (so that kernels on tables apply), and its chains in settings of consecutive chains."""
+
+    low: np.ndarray  # (D,)
+    high: np.ndarray  # (D,)
+    table_shape: tuple[int, int]
+    table_kernels: bool
+    chains: int
+    chains_per_setting: int
+    chain_params: np.ndarray  # (chains, P) each chain's objective weights
+    controls: str  # the searched space as the command line names it
+
+    def box(self) -> dict:
+        """``low`` and ``high`` as a config holds them: one number each where every coordinate has the same bounds."""
+        uniform = bool(np.all(self.low == self.low[0]) and np.all(self.high == self.high[0]))
+        return ({"low": float(self.low[0]), "high": float(self.high[0])} if uniform
+                else {"low": tuple(map(float, self.low)), "high": tuple(map(float, self.high))})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,6 +97,13 @@ class SearchConfig:
     def initial_evaluations(self) -> int:
         """Evaluations per chain spent by ``init`` (x0 only, unless an optimizer says otherwise)."""
         return 1
+
+    def for_run(self, space: RunSpace) -> "SearchConfig":
+        """This config with what ``space`` gives it (the box; an optimizer may derive more)."""
+        return dataclasses.replace(self, **space.box())
+
+    def check_run(self, space: RunSpace) -> None:
+        """Refuse, in one sentence, a config that does not fit the run's chains (nothing to refuse by default)."""
 
     def bounds(self, dim: int) -> tuple[jax.Array, jax.Array]:
         """(low, high) broadcast to (dim,) float32, refusing a bound of the wrong length."""

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spider_mjx import experiment, files, finished, models, repertoire, terrain
+from spider_mjx import files, finished, models, repertoire, results, terrain
 from spider_mjx.models.contract import Conditions, Trajectory, quaternion_yaw, settings_from_json
 from spider_mjx.paths import Polyline, size_of, waypoints
 from spider_mjx.viz import plots, recording, video
@@ -166,7 +166,7 @@ def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None
                           "path_speed_bl_s": float(sets.speed[world, straight]), "time_s": float(straight_s)},
         "time_over_straight": walked * period_s / straight_s,
         "mean_distance_bl": float(gap.mean()), "largest_distance_bl": float(gap.max()), **sets.picked(picks, saved),
-        "versions": experiment.versions(),
+        "versions": results.versions(),
     }
     if model.reference_simulator and walked:
         reference = replayed(models.variant(long, **model.reference_simulator), parts)

@@ -51,7 +51,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from spider_mjx import experiment, files, finished, models, population, reading, repertoire, runs, validation
+from spider_mjx import (experiment, files, finished, models, optimizers, population, reading, repertoire, results,
+                        runs, validation)
 from spider_mjx.controls import parse as parse_controls
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.experiment import RunOptions
@@ -131,6 +132,46 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
     smaller study on a CPU): budgets beyond the iterations are dropped, and the last iteration is always one."""
     raw = reading.read_toml(text, "study config")
     reading.check_keys(raw, TOP_KEYS, "study config")
+    kind, run = kind_and_run(raw)
+    for flag, value in {"chains": chains, "iterations": iterations}.items():
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise ValueError(f"`{flag}` must be a positive integer, got {value!r}.")
+    annealing = population.annealing_from_table(raw, "study config")
+    if chains is not None:
+        run = dataclasses.replace(run, chains=chains)
+    if iterations is not None:
+        annealing = dataclasses.replace(annealing, iterations=iterations)
+    budgets = budgets_of(raw, annealing, iterations)
+    checked = reading.read(validation.ValidationConfig, {k: raw[k] for k in VALIDATION_KEYS if k in raw},
+                           "study config", STUDY_VALIDATION, VALIDATION_KEYS)
+    recovery_fraction = reading.convert(float, raw.get("recovery_fraction", 0.8), "study config key 'recovery_fraction'")
+    if recovery_fraction <= 0:
+        raise ValueError(f"study config key 'recovery_fraction' must be a positive number, got {recovery_fraction!r}.")
+    model_settings = settings_from_json(reading.convert(dict, raw.get("model_settings", {}),
+                                                        "study config key 'model_settings'"))
+    cases = cases_of(raw, kind)
+    if smoke:
+        small = population.SMOKE
+        cases, run, budgets = cases[:1], dataclasses.replace(run, chains=small.chains), (small.chunk_size,
+                                                                                          small.iterations)
+        annealing = dataclasses.replace(annealing, iterations=small.iterations, chunk_size=small.chunk_size)
+        model_settings.update(small.model_settings)
+        checked = dataclasses.replace(checked, validate_s=small.validate_s)
+    checked = dataclasses.replace(checked, validate_chains=min(checked.count(run.chains), run.chains))
+    if checked.validate_chains < 1:
+        raise ValueError(f"study config key 'validate_chains' must be an integer >= 1, got {checked.validate_chains}.")
+    config = StudyConfig(kind.name, run, annealing, checked, tuple(sorted(set(budgets))), recovery_fraction,
+                         model_settings, cases, repertoire_source(raw, kind))
+    if config.budgets[-1] > annealing.iterations or any(b % annealing.chunk_size for b in config.budgets):
+        raise ValueError(f"study config key 'budgets' must be multiples of the chunk size "
+                         f"({annealing.chunk_size}) up to the iterations ({annealing.iterations}), got {list(budgets)}.")
+    check_models(config, backend)
+    return config
+
+
+def kind_and_run(raw: dict) -> tuple:
+    """The study's kind and its run (the top keys over ``STUDY_RUN`` with the kind's preset), refusing a kind that
+    needs start poses its model lacks and a preset the model lacks."""
     study = raw.get("study")
     if study not in STUDIES:
         raise ValueError(f"study config key 'study' must be one of {', '.join(STUDIES)}, got {study!r}.")
@@ -141,61 +182,53 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
         can = [name for name in models.NAMES if set(models.capabilities(name).start_poses) != {"upright"}]
         raise ValueError(f"a righting study needs model = {' or '.join(map(repr, can))}: "
                          f"{models.capabilities(run.model).missing['start_pose']}.")
-    given = {"chains": chains, "iterations": iterations}
-    for flag, value in given.items():
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-            raise ValueError(f"`{flag}` must be a positive integer, got {value!r}.")
-    annealing = population.annealing_from_table(raw, "study config")
-    if chains is not None:
-        run = dataclasses.replace(run, chains=chains)
-    if iterations is not None:
-        annealing = dataclasses.replace(annealing, iterations=iterations)
+    run = dataclasses.replace(run, preset=run.preset or models.default_preset(run.model))
+    try:
+        population.resolve_weights(run.model, run.preset)
+    except ValueError as err:
+        raise ValueError(f"study config key 'preset': {err}") from None
+    return kind, run
+
+
+def budgets_of(raw: dict, annealing, iterations: int | None) -> tuple[int, ...]:
+    """The ``budgets`` key (default: the iterations), those beyond ``iterations`` dropped where it is given."""
     budgets = raw.get("budgets", [annealing.iterations])
     if not isinstance(budgets, list) or not budgets:
         raise ValueError("study config key 'budgets' must be a non-empty list of iterations.")
     budgets = tuple(_integer("budgets", b) for b in budgets)
     if iterations is not None:
         budgets = tuple(b for b in budgets if b < iterations) + (iterations,)
-    run = dataclasses.replace(run, preset=run.preset or models.default_preset(run.model))
-    try:
-        population.resolve_weights(run.model, run.preset)
-    except ValueError as err:
-        raise ValueError(f"study config key 'preset': {err}") from None
-    checked = reading.read(validation.ValidationConfig, {k: raw[k] for k in VALIDATION_KEYS if k in raw},
-                           "study config", STUDY_VALIDATION, VALIDATION_KEYS)
-    recovery_fraction = reading.convert(float, raw.get("recovery_fraction", 0.8), "study config key 'recovery_fraction'")
-    if recovery_fraction <= 0:
-        raise ValueError(f"study config key 'recovery_fraction' must be a positive number, got {recovery_fraction!r}.")
-    model_settings = settings_from_json(reading.convert(dict, raw.get("model_settings", {}),
-                                                        "study config key 'model_settings'"))
+    return budgets
+
+
+def cases_of(raw: dict, kind) -> tuple:
+    """The ``[[cases]]`` of the config, each read by the kind, their names distinct."""
     listed = raw.get("cases", [])
     if not isinstance(listed, list) or not listed:
         raise ValueError("study config key 'cases' must be a non-empty array of tables ([[cases]]).")
     cases = tuple(_case(entry, i, kind) for i, entry in enumerate(listed))
     if len({c.name for c in cases}) != len(cases):
         raise ValueError("study config: two cases share a name.")
-    if smoke:
-        cases = cases[:1]
-        small = population.SMOKE
-        run = dataclasses.replace(run, chains=small.chains)
-        annealing = dataclasses.replace(annealing, iterations=small.iterations, chunk_size=small.chunk_size)
-        budgets = (small.chunk_size, small.iterations)
-        model_settings.update(small.model_settings)
-        checked = dataclasses.replace(checked, validate_s=small.validate_s)
-    checked = dataclasses.replace(checked, validate_chains=min(checked.count(run.chains), run.chains))
-    if checked.validate_chains < 1:
-        raise ValueError(f"study config key 'validate_chains' must be an integer >= 1, got {checked.validate_chains}.")
+    return cases
+
+
+def repertoire_source(raw: dict, kind) -> str | None:
+    """The ``repertoire`` key: a directory holding a repertoire.npz, for a kind that takes one."""
     source = reading.convert(str | None, raw.get("repertoire"), "study config key 'repertoire'")
-    if source is not None and study != "damage":
-        raise ValueError(f"study config key 'repertoire' starts a damage study's third arm; this is a {study} study.")
+    if source is not None and not kind.takes_repertoire:
+        takers = " or ".join(k.name for k in KINDS.values() if k.takes_repertoire)
+        raise ValueError(f"study config key 'repertoire' starts a {takers} study's third arm; this is a {kind.name} "
+                         "study.")
     if source is not None and not (Path(source) / "repertoire.npz").is_file():
         raise ValueError(f"study config key 'repertoire': {source} holds no repertoire.npz.")
-    config = StudyConfig(study, run, annealing, checked, tuple(sorted(set(budgets))), recovery_fraction,
-                         model_settings, cases, source)
-    if config.budgets[-1] > annealing.iterations or any(b % annealing.chunk_size for b in config.budgets):
-        raise ValueError(f"study config key 'budgets' must be multiples of the chunk size "
-                         f"({annealing.chunk_size}) up to the iterations ({annealing.iterations}), got {list(budgets)}.")
-    for case in (None, *cases):
+    return source
+
+
+def check_models(config: StudyConfig, backend: str) -> None:
+    """Build the model of the config's settings and of every case, refusing one the controls or the validation
+    cannot take."""
+    run = config.run
+    for case in (None, *config.cases):
         try:
             model_of = config.model_for(case, backend)
             parse_controls(run.controls, model_of.control_shape, model_of.control_low, model_of.control_high,
@@ -203,8 +236,7 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
         except (TypeError, ValueError) as err:
             where = "[model_settings]" if case is None else f"case {case.name!r}"
             raise ValueError(f"study config {where}: {err}") from None
-        checked.check(model_of, run.chains)
-    return config
+        config.validation.check(model_of, run.chains)
 
 
 def load(path: Path, smoke: bool = False, backend: str = "auto", chains: int | None = None,
@@ -250,7 +282,7 @@ class Study:
         model = config.model_for(case, self.backend)
         run = config.run
         weights = population.resolve_weights(run.model, run.preset)
-        chains = population.anneal_population(model, weights, run.chains, run.seed, "sa", config.annealing,
+        chains = population.anneal_population(model, weights, run.chains, run.seed, optimizers.ANNEALER, config.annealing,
                                               run.controls, run.start)
         pick = None
         if init_from is not None:
@@ -351,13 +383,13 @@ def run_study(config: StudyConfig, out: Path, backend: str = "auto", progress: b
               report: Callable[[str], None] = print) -> dict:
     """Every run of the study, then ``study.json``, ``study.md`` and ``study.png`` in ``out``; returns study.json."""
     study = Study(config, out, backend, progress, overwrite, report)
-    results, rows = study.kind.runs(study)
+    summaries, rows = study.kind.runs(study)
     table = format_table(rows, study.kind.columns_of(config))
-    record = {"config": _jsonable(config), "versions": experiment.versions(), "device": str(jax.devices()[0]),
-              "rows": rows, "runs": results}
+    record = {"config": _jsonable(config), "versions": results.versions(), "device": str(jax.devices()[0]),
+              "rows": rows, "runs": summaries}
     files.atomic_write_json(Path(out) / "study.json", record)
     files.atomic_write_bytes(Path(out) / "study.md", (table + "\n").encode())
-    files.atomic_write_bytes(Path(out) / "study.png", study.kind.figure(config, results, rows))
+    files.atomic_write_bytes(Path(out) / "study.png", study.kind.figure(config, summaries, rows))
     report(table)
     report(f"wrote {Path(out) / 'study.json'}, study.md and study.png")
     return record

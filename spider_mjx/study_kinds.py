@@ -33,6 +33,8 @@ class StudyKind:
     """Whether its model must start in other poses than upright."""
     validates_budgets = True
     """Whether the best chains are validated at every budget (righting is judged from the run's best tables)."""
+    takes_repertoire = False
+    """Whether a ``repertoire`` key adds an arm started from a repertoire's pick."""
 
     def columns_of(self, config) -> list:
         """The table's columns for ``config``."""
@@ -46,6 +48,7 @@ class DamageStudy(StudyKind):
     validated speed regained ``recovery_fraction`` of the intact one."""
 
     name = "damage"
+    takes_repertoire = True
     case_keys = frozenset({"disabled_legs", "leg_loss"})
     baseline = "intact"
     columns = [Column("case"), Column("intact_speed_body_lengths_per_s", "intact BL/s", "{:.2f}"),

@@ -1,4 +1,5 @@
-"""Sweeps: a grid or list of settings -> one population (per-chain weights) -> a tidy table.
+"""Sweeps: a grid or list of settings -> one population (per-chain weights), whose run writes a tidy table of one
+row per setting (``sweep.csv``, ``results.settings_table``).
 
 A sweep config is TOML::
 
@@ -12,7 +13,7 @@ A sweep config is TOML::
     duration_s = 3.0
 
     [annealing]                    # optional: AnnealConfig fields shared by every chain, over the
-    move_fraction = 0.05           # defaults of `spider-mjx anneal` (population.DEFAULT_ANNEALING)
+    move_fraction = 0.05           # defaults of `spider-mjx anneal` (annealing.DEFAULT_ANNEALING)
     proposal = "bump:0.5,values:0.3,de:0.2"
     resampling = "off"             # population moves and resampling stay inside a setting's chains
 
@@ -33,7 +34,7 @@ annealing settings ``cooling_factor`` (with ``schedule = "accepts"`` in ``[annea
 cools each setting by its effective sample size) and ``initial_temperature``.
 Every setting gets ``chains_per_setting`` chains of one population, annealed in one run.
 The top keys model, chains_per_setting, seed, controls and start are a ``population.RunSpec`` (``SWEEP_RUN`` gives
-what is left out), ``iterations`` and ``[annealing]`` an ``AnnealConfig`` (over ``population.DEFAULT_ANNEALING``),
+what is left out), ``iterations`` and ``[annealing]`` an ``AnnealConfig`` (over ``annealing.DEFAULT_ANNEALING``),
 read by ``spider_mjx.reading`` as every settings file is.
 """
 
@@ -43,13 +44,10 @@ import dataclasses
 import itertools
 from pathlib import Path
 
-import numpy as np
-
-from spider_mjx import controls, gait, objective, reading, validation
+from spider_mjx import controls, objective, reading
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.population import (SMOKE, Population, RunSpec, SweepBlocks, annealing_from_table, load_model,
                                    model_for_controls, run_spec_from_table)
-from spider_mjx.tables import Column, format_table
 
 TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "controls", "start", "model_settings", "annealing",
             "grid", "settings"}
@@ -149,61 +147,6 @@ def population(sweep: SweepConfig, backend: str = "auto") -> Population:
     start = sweep.run.start if sweep.run.start is not None else model.default_start
     return Population("sweep", model, config, weights, labels, sweep.run.seed, sweep=blocks, controls=space.spec,
                       start=start)
-
-
-def settings_table(population: Population, result, controls, validated: list[dict] = ()) -> list[dict]:
-    """One row per setting: weights, best and median energy, terms and gait metrics of its best chain, and the
-    ``validated_*`` figures of its best validated chain (``validated``: rows of ``validation.validate``)."""
-    model = population.model
-    best_energy = np.asarray(result.best_energy)
-    aux = {k: np.asarray(v) for k, v in result.best_aux.items()}
-    rows = []
-    for name, block in zip(population.sweep.settings, population.setting_chains()):
-        best = int(block[np.argmin(best_energy[block])])
-        trajectory = model.trajectory(controls[best])
-        contact = trajectory.foot_contact[trajectory.scored]
-        distance = aux["forward_velocity"][best] * model.config.duration_s
-        energy = aux["energy"][best]
-        row = {
-            "setting": name,
-            **{f"w_{k}" if k in objective.TERMS else k: float(population.chain_weights[best][i])
-               for i, k in enumerate(objective.COLUMNS)},
-            "best_chain": best,
-            "best_E": float(best_energy[best]),
-            "median_E": float(np.median(best_energy[block])),
-            "energy_J": float(energy),
-            "forward_velocity_m_per_s": float(aux["forward_velocity"][best]),
-            "speed_body_lengths_per_s": float(aux["forward_velocity"][best] / model.body_length_m),
-            # Per metre travelled, whichever way (the speed's sign says which).
-            "energy_per_metre_J_per_m": float(energy / abs(distance)) if distance != 0 else float("inf"),
-            "cost_of_transport": float(gait.cost_of_transport(energy, model.total_mass_kg, distance)),
-            "height_mean_m": float(aux["height_mean"][best]),
-            "lateral_drift_m": float(aux["lateral_drift"][best]),
-            "heading_change_rad": float(aux["heading_change"][best]),
-            "airborne_fraction": float(aux["airborne_fraction"][best]),
-            "roughness": float(aux["smoothness"][best]),
-            "duty_factor": float(gait.duty_factors(contact).mean()),
-            "gait": gait.classify(contact),
-        }
-        for key in AnnealConfig.PER_CHAIN:
-            value = getattr(population.config, key, None)  # the annealer's only
-            if isinstance(value, tuple):
-                row[key] = value[best]
-        mine = [r for r in validated if r["chain"] in block]
-        if mine:
-            row.update(validation.csv_columns(mine))
-        rows.append(row)
-    return rows
-
-
-TABLE_COLUMNS = ("setting", "best_E", "forward_velocity_m_per_s", "speed_body_lengths_per_s", "energy_J", "roughness",
-                 "height_mean_m", "lateral_drift_m", "heading_change_rad", "airborne_fraction", "duty_factor", "gait",
-                 "validated_speed_body_lengths_per_s", "validated_heading_change_rad", "validated_upright")
-
-
-def format_settings(rows: list[dict]) -> str:
-    """The settings table as printed at the end of a sweep."""
-    return format_table(rows, [Column(c) for c in TABLE_COLUMNS])
 
 
 def load(path: Path, smoke: bool = False) -> SweepConfig:

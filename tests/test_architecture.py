@@ -96,7 +96,7 @@ def test_imports_keep_to_the_layers_and_none_sits_in_a_function():
     assert not problems, "\n".join(problems)
 
 
-MOST_LINES = 500
+MOST_LINES = 400
 """The most lines of one module: a longer one holds more than one concept."""
 MOST_CLI_LINES = 300
 """The most lines of one module of the command line, a thin layer over the library."""
@@ -107,6 +107,34 @@ def test_no_module_is_long():
     long = {name: n for name, n in lines.items()
             if n > (MOST_CLI_LINES if name.startswith("spider_mjx.cli") else MOST_LINES)}
     assert not long, f"modules over {MOST_LINES} lines (the command line's over {MOST_CLI_LINES}): {long}"
+
+
+MOST_FUNCTION_LINES = 60
+"""The most lines of one function of the package: a longer one does more than one thing."""
+MOST_RUN_LINES = 120
+"""The most lines of ``experiment.Run``'s class body: the run's lifecycle, its host loop and results elsewhere."""
+
+
+def long_functions(path: Path) -> dict[str, int]:
+    """Every function of ``path`` longer than ``MOST_FUNCTION_LINES`` (decorators left out), by name and length."""
+    tree = ast.parse(path.read_text())
+    return {f"{shown(path)}:{node.name}": node.end_lineno - node.lineno + 1 for node in ast.walk(tree)
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
+            and node.end_lineno - node.lineno + 1 > MOST_FUNCTION_LINES}
+
+
+def test_no_function_is_long_and_the_run_class_is_short():
+    long = {k: v for path in MODULES.values() for k, v in long_functions(path).items()}
+    assert not long, f"functions over {MOST_FUNCTION_LINES} lines: {long}"
+    tree = ast.parse(MODULES["spider_mjx.experiment"].read_text())
+    run = next(node for node in tree.body if isinstance(node, ast.ClassDef) and node.name == "Run")
+    assert run.end_lineno - run.lineno + 1 <= MOST_RUN_LINES
+
+
+def test_a_long_function_is_found(tmp_path):
+    sample = tmp_path / "sample.py"
+    sample.write_text("def short():\n    pass\n\n\ndef long():\n" + "    x = 1\n" * MOST_FUNCTION_LINES)
+    assert list(long_functions(sample).values()) == [MOST_FUNCTION_LINES + 1]
 
 
 def test_a_package_import_counts_its_init():
@@ -218,9 +246,9 @@ def test_the_library_imports_without_the_cli_library(module):
     assert fresh_python(f"import sys, {module}; print('tyro' in sys.modules)") == "False"
 
 
-def name_branches(path: Path, names: set[str]):
-    """Comparisons of a model or simulator (``backend``) with one of ``names``: ``model.name == "rigid"``,
-    ``backend != "mjx"``, ``args.model in ("pointmass", "rigid")``."""
+def name_branches(path: Path, names: set[str], subject: str = r"model|backend"):
+    """Comparisons of a model or simulator (``backend``; or what ``subject`` matches) with one of ``names``:
+    ``model.name == "rigid"``, ``backend != "mjx"``, ``args.model in ("pointmass", "rigid")``."""
     tree = ast.parse(path.read_text())
     for node in ast.walk(tree):
         if not isinstance(node, ast.Compare):
@@ -229,7 +257,7 @@ def name_branches(path: Path, names: set[str]):
         named = [o for o in operands if isinstance(o, ast.Constant) and o.value in names
                  or isinstance(o, (ast.Tuple, ast.List, ast.Set)) and any(
                      isinstance(e, ast.Constant) and e.value in names for e in o.elts)]
-        asked = [o for o in operands if o not in named and re.search(r"model|backend", ast.unparse(o))]
+        asked = [o for o in operands if o not in named and re.search(subject, ast.unparse(o))]
         if named and asked:
             yield f"{shown(path)}:{node.lineno}: {ast.unparse(node)}"
 
@@ -246,11 +274,27 @@ def test_no_model_or_simulator_name_is_branched_on_outside_the_models():
     assert not problems, "\n".join(problems)
 
 
+OPTIMIZER_MODULES = ("anneal.py", "annealing.py", "evolution.py", "gradient.py", "optimizers.py")
+
+
+def test_no_optimizer_name_is_branched_on_outside_the_optimizers_and_their_registry():
+    # What an optimizer needs and reports is its module's to say (search's contract), not a test of its name.
+    from spider_mjx import optimizers
+
+    names = set(optimizers.NAMES)
+    sources = [p for p in PACKAGE.rglob("*.py") if p.name not in OPTIMIZER_MODULES]
+    sources += [*(ROOT / "experiments").glob("*.py"), *(ROOT / "notebooks").glob("*.py")]
+    problems = [p for f in sorted(sources) for p in name_branches(f, names, r"optimizer|algorithm|method")]
+    assert not problems, "\n".join(problems)
+
+
 def test_a_name_branch_is_found(tmp_path):
     sample = tmp_path / "sample.py"
     sample.write_text('if model.name == "rigid": pass\nif backend != "mjx": pass\nif args.model in ("pointmass",): pass\n'
                       'if "rigid" in groups: pass\nif backend != "auto": pass\n')
     assert len(list(name_branches(sample, {"rigid", "pointmass", "mjx"}))) == 3
+    sample.write_text('if population.optimizer == "sa": pass\nif config.algorithm != "openes": pass\n')
+    assert len(list(name_branches(sample, {"sa", "openes"}, r"optimizer|algorithm|method"))) == 2
 
 
 SHARED_NAMES = {

@@ -69,13 +69,14 @@ def test_the_function_benchmark_prints_every_method_with_float64_results(tmp_pat
     assert cli.main(["bench", "--smoke", "--groups", "functions", "--out", str(out)]) == 0
     result = json.loads(out.read_text())
     rows = result["functions"]
-    methods = ["sa (ours)", "sa (per-chain)", "sa (paper)", "dual_annealing", "evosax SA", "CMA-ES", "sep-CMA-ES"]
+    methods = ["sa (ours)", "sa (per-chain)", "sa (paper)", "dual_annealing", "evosax SA", "CMA-ES", "sep-CMA-ES",
+               "LM-MA-ES", "CR-FM-NES", "BIPOP-CMA-ES"]
     assert [(r["function"], r["method"]) for r in rows] == [(f, m) for f in ("ackley", "rotated-ellipsoid")
                                                             for m in methods]
-    assert [r["runs"] for r in rows] == [32, 32, 32, 2, 32, 2, 2] * 2
-    for r in rows[:7]:  # Ackley is >= 0 everywhere and < its value at a random point after 200 evaluations
+    assert [r["runs"] for r in rows] == [32, 32, 32, 2, 32, 2, 2, 2, 2, 4] * 2
+    for r in rows[:10]:  # Ackley is >= 0 everywhere and < its value at a random point after 200 evaluations
         assert 0 <= r["best"] <= r["median"] <= r["worst"] < 22.0
-    for r in rows[7:]:  # the ellipsoid's value at its box's corner opposite the optimum bounds it
+    for r in rows[10:]:  # the ellipsoid's value at its box's corner opposite the optimum bounds it
         assert 0 <= r["best"] <= r["median"] <= r["worst"] < 1e4 * 2 * 6.5**2
     printed = capsys.readouterr().out
     assert "median best" in printed and "dual_annealing" in printed

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from spider_mjx import cli, models, objective
+from spider_mjx.annealing import DEFAULT_ANNEALING, PAPER_ANNEALING
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -264,14 +265,12 @@ def test_the_annealer_s_flags_beside_another_optimizer_are_one_sentence(capsys, 
 
 
 def test_the_annealer_presets_and_the_flags_given_beside_them():
-    from spider_mjx import population
-
     paper = cli.parse(["anneal", "--annealer", "paper"])
-    assert cli.annealing_config(paper) == population.PAPER_ANNEALING
+    assert cli.annealing_config(paper) == PAPER_ANNEALING
     argv = ["anneal", "--annealer", "paper", "--resampling", "boltzmann"]  # the default's value, typed: kept
     changed = cli.annealing_config(cli.parse(argv))
-    assert changed.resampling == "boltzmann" and changed.proposal == population.PAPER_ANNEALING.proposal
-    assert cli.annealing_config(cli.parse(["anneal"])) == population.DEFAULT_ANNEALING
+    assert changed.resampling == "boltzmann" and changed.proposal == PAPER_ANNEALING.proposal
+    assert cli.annealing_config(cli.parse(["anneal"])) == DEFAULT_ANNEALING
 
 
 @pytest.mark.parametrize("said, shown", [

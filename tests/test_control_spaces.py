@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from spider_mjx import controls, models, objective, population
+from spider_mjx.annealing import COEFFICIENT_PROPOSAL
 from spider_mjx.models import rigid
 
 PI = 3.14159
@@ -57,7 +58,7 @@ def test_posture_controls_give_the_rigid_spider_its_posture_column_and_the_point
     chains = population.anneal_population(spider, objective.Weights(velocity=1.0), 4, controls="posture")
     assert chains.model.config.posture and chains.model.control_shape == (16, 5)
     assert chains.model.posture_limit_rad == pytest.approx(np.radians(30))
-    assert chains.config.proposal == population.COEFFICIENT_PROPOSAL  # no bumps across the posture column
+    assert chains.config.proposal == COEFFICIENT_PROPOSAL  # no bumps across the posture column
     with pytest.raises(ValueError, match="set-point angle .* not pointmass"):
         population.anneal_population(pointmass, objective.Weights(velocity=1.0), 4, controls="posture")
     with pytest.raises(ValueError, match="posture needs settle_s >= 0.167"):

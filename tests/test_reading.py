@@ -7,6 +7,7 @@ from typing import Literal
 import pytest
 
 from spider_mjx import cli, models, population, reading, studies, sweep
+from spider_mjx.annealing import DEFAULT_ANNEALING
 from spider_mjx.annealing import AnnealConfig
 from spider_mjx.validation import ValidationConfig
 
@@ -133,5 +134,5 @@ def test_a_config_json_gives_back_the_annealer_it_saved(tmp_path):
 
 def test_the_default_annealer_of_a_config_is_the_commands():
     read = population.annealing_from_table({}, "sweep config")
-    assert read == population.DEFAULT_ANNEALING == cli.annealing_config(cli.parse(["anneal"]))
+    assert read == DEFAULT_ANNEALING == cli.annealing_config(cli.parse(["anneal"]))
     assert set(AnnealConfig.FROM_RUN) <= {f.name for f in dataclasses.fields(AnnealConfig)}

@@ -15,6 +15,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from spider_mjx import anneal, cli, driver, experiment, files, models, population, runs
+from spider_mjx.annealing import DEFAULT_ANNEALING
 from spider_mjx.viz import recording
 
 RUN = ["--chains", "4", "--iterations", "12", "--chunk-size", "3", "--duration-s", "0.3", "--warmup-s", "0",
@@ -51,9 +52,9 @@ def assert_same_run(a, b, series=("energy", "best_energy", "temperature", "itera
 def library_run(out, duration_s, iterations, chunk_size, seed, **options) -> dict:
     """A run of 4 point-mass chains (the default annealer and weights, no warm-up) through the library, not the CLI."""
     model = models.load("pointmass", duration_s=duration_s, warmup_s=0.0)
-    annealing = dataclasses.replace(population.DEFAULT_ANNEALING, iterations=iterations, chunk_size=chunk_size)
+    annealing = dataclasses.replace(DEFAULT_ANNEALING, iterations=iterations, chunk_size=chunk_size)
     chains = population.anneal_population(model, population.resolve_weights("pointmass"), 4, seed=seed,
-                                          config=population.optimizer_config("sa", model, 4, annealing))
+                                          config=population.optimizer_config("sa", model, annealing))
     return experiment.run(chains, out, experiment.RunOptions(progress=False, validate_chains=0, **options))
 
 
@@ -70,9 +71,9 @@ def test_a_run_optimised_in_stages_is_the_run_in_one(reference, tmp_path):
     # optimise(until=...) stops at an iteration (the comparison of optimizers scores every method at equal budgets);
     # the next call goes on from there, and the run is bitwise the one optimised in one go.
     model = models.load("pointmass", duration_s=0.3, warmup_s=0.0)
-    annealing = dataclasses.replace(population.DEFAULT_ANNEALING, iterations=12, chunk_size=3)
+    annealing = dataclasses.replace(DEFAULT_ANNEALING, iterations=12, chunk_size=3)
     chains = population.anneal_population(model, population.resolve_weights("pointmass"), 4, seed=3,
-                                          config=population.optimizer_config("sa", model, 4, annealing))
+                                          config=population.optimizer_config("sa", model, annealing))
     run = experiment.Run.start(chains, tmp_path / "staged", experiment.RunOptions(
         progress=False, validate_chains=0, checkpoint_every=1, rerun="off"), report=lambda _: None)
     try:

@@ -19,7 +19,7 @@ TINY = dict(duration_s=0.2, settle_s=0.1, warmup_s=0.0)
 def source_run(tmp_path_factory):
     """A finished run of two objective settings ('fast' and 'frugal'), two chains each."""
     model = models.load("pointmass", **TINY)
-    config = population.optimizer_config("sa", model, 4, AnnealConfig(
+    config = population.optimizer_config("sa", model, AnnealConfig(
         iterations=2, chunk_size=2, move_fraction=0.05))
     weights = [objective.Weights(velocity=1.0), objective.Weights(energy=1.0, velocity=0.1)]
     chains = Population("anneal", model, config, objective.weight_matrix(weights, 4), ["fast"] * 2 + ["frugal"] * 2, 0)
@@ -46,7 +46,7 @@ def test_a_warm_start_begins_every_chain_at_the_best_of_its_own_setting(source_r
     assert json.loads((tmp_path / "warm" / "config.json").read_text())["init_from"] == str(out)
     # Resumed (before any iteration) it starts from the same tables, read back from its directory.
     again = experiment.Run.resume(tmp_path / "warm", QUIET, report=lambda _: None)
-    np.testing.assert_array_equal(np.asarray(again.x0), warm.initial)
+    np.testing.assert_array_equal(np.asarray(again.loop.x0), warm.initial)
 
 
 def test_bad_warm_starts_are_one_sentence(source_run, tmp_path):

@@ -12,14 +12,15 @@ from __future__ import annotations
 
 # MuJoCo fixes its OpenGL backend when first imported, which the modules below do.
 from spider_mjx.viz import gl
+from spider_mjx.annealing import ANNEALERS, SHARED_ANNEALING
 
 gl.use_headless_gl()
 
 import dataclasses  # noqa: E402
 import sys  # noqa: E402
 
-from spider_mjx import (bench, experiment, files, finished, objective, optimizers, population, repertoire,  # noqa: E402
-                        steering, studies, sweep)
+from spider_mjx import (bench, experiment, files, finished, host_loop, objective, optimizers,  # noqa: E402
+                        population, repertoire, steering, studies, sweep)
 from spider_mjx.annealing import AnnealConfig  # noqa: E402
 from spider_mjx.cli.flags import SUBCOMMANDS, Anneal, Bench, Repertoire, Replay, Steer, Study, Sweep, WeightFlags  # noqa: E402
 from spider_mjx.cli.sentences import (as_flags, flag, parse, renamed_value, settings_given,  # noqa: E402
@@ -55,7 +56,7 @@ def check_annealer_flags(args: Anneal, typed: list[str]) -> None:
     chosen = args.optimizer.optimizer
     if optimizers.module(chosen).Config is AnnealConfig:
         return
-    own = [name for name in settings.given(args.annealing) if name not in population.SHARED_ANNEALING]
+    own = [name for name in settings.given(args.annealing) if name not in SHARED_ANNEALING]
     given = (["--annealer"] if "--annealer" in typed else []) + [flag(name) for name in own]
     if given:
         them = "them" if len(given) > 1 else "it"
@@ -89,7 +90,7 @@ def replay(args: Replay) -> dict:
 
 def annealing_config(args: Anneal) -> AnnealConfig:
     """The annealer of ``--annealer`` with the annealing flags given beside it."""
-    return dataclasses.replace(population.ANNEALERS[args.annealer], **settings.given(args.annealing))
+    return dataclasses.replace(ANNEALERS[args.annealer], **settings.given(args.annealing))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -118,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
                            command.simulator.backend, command.overwrite, command.video)
         elif isinstance(command, Bench):
             run_bench(command)
-    except experiment.RunInterrupted as err:
+    except host_loop.RunInterrupted as err:
         again = "the same command" if isinstance(command, (Study, Repertoire)) else f"`spider-mjx anneal --resume {err.run_dir}`"
         print(f"spider-mjx: {as_flags(str(err))}: continue with {again}.", file=sys.stderr)
         return 130  # the shell's code for a command stopped by Ctrl-C (128 + SIGINT)

@@ -15,7 +15,8 @@ from typing import Annotated, Literal, Union
 
 import tyro
 
-from spider_mjx import bench, finished, models, objective, population, sharding, validation
+from spider_mjx import bench, finished, models, objective, sharding, validation
+from spider_mjx.annealing import ANNEALERS
 from spider_mjx.annealing import AnnealConfig
 from spider_mjx.experiment import RunOptions
 from spider_mjx.models import rigid
@@ -107,7 +108,7 @@ class Anneal(RunSpec):
 
     preset: Annotated[str | None, tyro.conf.arg(help=PRESET_HELP)] = None
     weights: Annotated[WeightFlags, tyro.conf.arg(name="")] = WeightFlags()
-    annealer: Literal[tuple(population.ANNEALERS)] = "default"
+    annealer: Literal[tuple(ANNEALERS)] = "default"
     """sa: the annealer's settings: the measured best (population annealing with population moves, docs/baselines.md),
     the former default (per-chain: the paper's cooling per chain, with population moves and Boltzmann resampling) or
     the paper's (Gaussian steps on 5% of the values, each chain on its own); annealing flags given beside it change

@@ -356,7 +356,7 @@ def check_controls(model, controls, batched: bool = True, unit: str = "") -> np.
 TERM_NAMES = ("forward_velocity", "lateral_drift", "heading_change", "energy", "smoothness", "height_mean",
               "airborne_fraction", "duty_factor", "lowest_up", "fallen", "steadiness", "righting_time", "upright_after",
               "highest_up", "turn_rate", "path_speed")
-"""What every model's ``terms`` returns (units: spider_mjx.experiment.TERM_UNITS; meanings: each model's docstring)."""
+"""What every model's ``terms`` returns (units: spider_mjx.results.TERM_UNITS; meanings: each model's docstring)."""
 
 
 def up_component(quat, xp=np):

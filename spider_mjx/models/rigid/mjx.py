@@ -69,14 +69,10 @@ def without_start(cfg: RigidConfig) -> RigidConfig:
                                phase_offset_s=0.0)
 
 
-@functools.lru_cache(maxsize=None)
-def mjx_functions(config: RigidConfig) -> dict:
-    """The MJX evaluation and replays of ``config``'s spider, each taking the ``Start`` after the tables; the
-    config's own start fields are not read (``without_start``)."""
-    physics = Physics.of(config)
-    mj_model, layout, dt, substeps = physics.mj_model, physics.layout, physics.dt, physics.substeps
-    mjx = import_mjx()
-    if config.mjx_impl == "warp":
+def model_and_initial_data(mjx, mj_model: mujoco.MjModel, impl: str):
+    """MJX's model of ``mj_model`` on ``impl`` (jax or warp) and ``initial_data(batch, start)``: the data a candidate
+    starts from."""
+    if impl == "warp":
         model = warp_model(mj_model)
         contacts, rows = warp_capacity(mj_model)
 
@@ -90,6 +86,17 @@ def mjx_functions(config: RigidConfig) -> dict:
 
         def initial_data(batch, start):
             return data_jax.replace(qpos=start.qpos)
+    return model, initial_data
+
+
+@functools.lru_cache(maxsize=None)
+def mjx_functions(config: RigidConfig) -> dict:
+    """The MJX evaluation and replays of ``config``'s spider, each taking the ``Start`` after the tables; the
+    config's own start fields are not read (``without_start``)."""
+    physics = Physics.of(config)
+    mj_model, layout, dt, substeps = physics.mj_model, physics.layout, physics.dt, physics.substeps
+    mjx = import_mjx()
+    model, initial_data = model_and_initial_data(mjx, mj_model, config.mjx_impl)
 
     def physics_step(d, u):
         return mjx.step(model, d.replace(ctrl=u))
@@ -97,23 +104,17 @@ def mjx_functions(config: RigidConfig) -> dict:
     def commands(table, start):
         return control_steps(table, layout, config, substeps, start.phase_ticks, jnp)
 
-    def simulate(table, start):
-        """qpos and every sensor at every physics step of one candidate (replays)."""
-
-        def record(d, u):
-            d = physics_step(d, u)
-            return d, (d.qpos, d.sensordata)
-
-        return jax.lax.scan(record, initial_data(1, start), commands(table, start))[1]
-
     def simulate_from(data, commands):
-        """A walk's part: the data after ``commands`` from ``data``, and qpos and every sensor at every step."""
-
+        """The data after ``commands`` from ``data``, and qpos and every sensor at every physics step (a walk's part)."""
         def record(d, u):
             d = physics_step(d, u)
             return d, (d.qpos, d.sensordata)
 
         return jax.lax.scan(record, data, commands)
+
+    def simulate(table, start):
+        """qpos and every sensor at every physics step of one candidate (replays)."""
+        return simulate_from(initial_data(1, start), commands(table, start))[1]
 
     def tick_records(table, data0, start):
         """The per-tick records of one candidate from only what the terms read at each physics step (15 readings
