@@ -26,6 +26,7 @@ around Schwefel's 419 D). The table reports the median and best over runs, and w
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 
 import jax
@@ -124,9 +125,11 @@ BIPOP_RUNS = 4
 as every other method's chains."""
 
 
-def bipop_runs(name: str, dim: int, evaluations: int, slots: int, seed: int) -> tuple[np.ndarray, float]:
-    """The float64 best values of ``BIPOP_RUNS`` BIPOP-CMA-ES runs of ``slots`` slots and the wall time."""
+def bipop_runs(name: str, dim: int, evaluations: int, chains: int, seed: int) -> tuple[np.ndarray, float]:
+    """The float64 best values of ``BIPOP_RUNS`` BIPOP-CMA-ES runs of ``BIPOP_SLOTS`` slots (at most ``chains``) and
+    the wall time."""
     fn, half = functions.ALL[name]
+    slots = min(BIPOP_SLOTS, chains)
     config = bipop.BipopConfig(low=-half, high=half, iterations=evaluations - 1, chunk_size=CHUNK,
                                population_size=slots)
     x0 = jax.random.uniform(jax.random.key(seed), (BIPOP_RUNS * slots, dim), minval=-half, maxval=half)
@@ -136,14 +139,18 @@ def bipop_runs(name: str, dim: int, evaluations: int, slots: int, seed: int) -> 
     return values, time.perf_counter() - started
 
 
+STRATEGIES = {"CMA-ES": functools.partial(evolution_strategy, algorithm="cmaes"),
+              "sep-CMA-ES": functools.partial(evolution_strategy, algorithm="sep-cmaes"),
+              "LM-MA-ES": functools.partial(evolution_strategy, algorithm="lm-ma-es"),
+              "CR-FM-NES": functools.partial(evolution_strategy, algorithm="cr-fm-nes"), "BIPOP-CMA-ES": bipop_runs}
+"""The evolution strategies of the table, by their labels: ``(function, dim, evaluations, chains, seed) -> (values,
+seconds)``."""
+
+
 def pairs(dims: tuple[int, ...], names: tuple[str, ...], correlated_dims: tuple[int, ...]) -> list[tuple[str, int]]:
     """(function, dimension) of every row: ``names`` of ``functions.BENCHMARKS`` at ``dims``, and those of
     ``functions.CORRELATED`` at ``correlated_dims``."""
     return [(name, dim) for name in names for dim in (correlated_dims if name in functions.CORRELATED else dims)]
-
-
-STRATEGIES = {"CMA-ES": "cmaes", "sep-CMA-ES": "sep-cmaes", "LM-MA-ES": "lm-ma-es", "CR-FM-NES": "cr-fm-nes"}
-"""The evolution strategies of the table (``evolution.ALGORITHMS``), by their labels."""
 
 
 def run(dims: tuple[int, ...] = (10, 30), evaluations: int = 20000, chains: int = 64, seeds: int = 16,
@@ -158,9 +165,7 @@ def run(dims: tuple[int, ...] = (10, 30), evaluations: int = 20000, chains: int 
                    ("sa (paper)", ours(name, dim, evaluations, chains, 0, anneal.PAPER)),
                    ("dual_annealing", dual_annealing(name, dim, evaluations, seeds)),
                    ("evosax SA", evosax_annealing(name, dim, evaluations, chains, 0))]
-        methods += [(label, evolution_strategy(name, dim, evaluations, chains, 0, algorithm))
-                    for label, algorithm in STRATEGIES.items()]
-        methods.append(("BIPOP-CMA-ES", bipop_runs(name, dim, evaluations, min(BIPOP_SLOTS, chains), 0)))
+        methods += [(label, strategy(name, dim, evaluations, chains, 0)) for label, strategy in STRATEGIES.items()]
         for method, (values, seconds) in methods:
             rows.append({"function": name, "dim": dim, "method": method, "runs": len(values),
                          "median": float(np.median(values)), "best": float(np.min(values)),
