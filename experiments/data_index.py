@@ -87,8 +87,19 @@ def first_mention(entry: str, texts: dict[Path, list[str]]) -> tuple[str, str, s
     return None
 
 
+def joined_lines(text: str) -> list[str]:
+    """The lines of ``text``, a shell line continued with a backslash joined to the next."""
+    lines: list[str] = []
+    for line in text.splitlines():
+        if lines and lines[-1].endswith("\\"):
+            lines[-1] = lines[-1][:-1].rstrip() + " " + line.strip()
+        else:
+            lines.append(line)
+    return lines
+
+
 def index() -> str:
-    texts = {path: path.read_text().splitlines() for path in documents()}
+    texts = {path: joined_lines(path.read_text()) for path in documents()}
     rows = []
     for entry in entries():
         mention = first_mention(entry, texts)

@@ -228,6 +228,10 @@ class AnnealConfig(search.SearchConfig):
         """Evaluations per chain spent by ``init``: x0, plus the proposals that pick an automatic T0."""
         return 1 + (self.auto_temperature_rounds if self.initial_temperature is None else 0)
 
+    def chain_settings(self) -> dict[str, tuple]:
+        """The per-chain settings (``PER_CHAIN``) given one value per chain."""
+        return {key: getattr(self, key) for key in self.PER_CHAIN if isinstance(getattr(self, key), tuple)}
+
     def for_run(self, space: search.RunSpace) -> "AnnealConfig":
         """The box, the table's shape for the table kernels, the groups (population moves, restarts, resampling)
         of one setting's chains, and on vectors that are not a table's values the coefficient kernels in place of

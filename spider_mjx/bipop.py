@@ -45,7 +45,7 @@ SPREAD_TOLERANCE = 1e-12
 
 
 @dataclasses.dataclass(frozen=True)
-class BipopConfig(search.SearchConfig):
+class BipopConfig(search.Grouped, search.SearchConfig):
     """Settings of BIPOP-CMA-ES (box, budget and chunking as for the annealer)."""
 
     population_size: int = 64
@@ -53,25 +53,12 @@ class BipopConfig(search.SearchConfig):
     std_init: float = EvolutionConfig.std_init
     """The large regimes' initial standard deviation, as a fraction of (high - low)."""
 
+    GROUP = "BIPOP run"
+    GROUPS = "BIPOP runs"
+
     def __post_init__(self):
         super().__post_init__()
-        search.check_positive_integers(self, ("population_size",))
-        search.check_numbers({"std_init": self.std_init})
-        if self.population_size < 4:
-            raise ValueError(f"population_size must be at least 4, got {self.population_size}.")
-        if not 0 < self.std_init < np.inf:
-            raise ValueError(f"std_init must be a positive finite fraction of the box, got {self.std_init!r}.")
-
-    def for_run(self, space: search.RunSpace) -> "BipopConfig":
-        """The box; the run's chains must split into BIPOP runs of ``population_size`` consecutive chains."""
-        if space.chains % self.population_size:
-            raise ValueError(f"`chains` {space.chains} must be a multiple of `population_size` {self.population_size} "
-                             "(consecutive chains form one BIPOP run).")
-        return super().for_run(space)
-
-    def check_run(self, space: search.RunSpace) -> None:
-        """A BIPOP run's chains must share their objective weights."""
-        search.check_groups(space.chains, self.population_size, space.chain_params, "BIPOP runs (population_size)")
+        self.check_group_settings()
 
 
 def levels(slots: int, dim: int) -> tuple[int, ...]:
@@ -141,10 +128,7 @@ def _like(config: BipopConfig, dim: int, groups: int):
 
 def init(energy_fn: Callable, x0, *, key, config: BipopConfig, chain_params=None) -> BipopState:
     """Evaluate every chain's x0 and start each run's level-0 instances at their first chains' x0."""
-    x0 = search.check_start(x0, config)
-    search.check_groups(x0.shape[0], config.population_size, chain_params, "BIPOP runs (population_size)")
-    key = jax.random.key(key) if isinstance(key, int) else key
-    return jax.jit(lambda x, k, p: initial_state(energy_fn, x, k, config, p))(x0, key, chain_params)
+    return config.started(initial_state, energy_fn, x0, key, chain_params)
 
 
 def initial_state(energy_fn, x0, key, config: BipopConfig, chain_params) -> BipopState:

@@ -54,7 +54,7 @@ constants of the trace, not inside it."""
 
 
 @dataclasses.dataclass(frozen=True)
-class EvolutionConfig(search.SearchConfig):
+class EvolutionConfig(search.Grouped, search.SearchConfig):
     """Settings of the evolution-strategy baselines (box, budget and chunking as for the annealer)."""
 
     algorithm: Literal[tuple(ALGORITHMS)] = "cmaes"
@@ -70,28 +70,13 @@ class EvolutionConfig(search.SearchConfig):
         super().__post_init__()
         if self.algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}.")
-        search.check_positive_integers(self, ("population_size",))
-        search.check_numbers({"std_init": self.std_init, "learning_rate": self.learning_rate})
-        if self.population_size < 4:
-            raise ValueError(f"population_size must be at least 4, got {self.population_size}.")
+        self.check_group_settings()
+        search.check_numbers({"learning_rate": self.learning_rate})
         if self.algorithm in ANTITHETIC and self.population_size % 2:
             raise ValueError(f"{self.algorithm} samples antithetic pairs: population_size must be even, got "
                              f"{self.population_size}.")
-        if not 0 < self.std_init < np.inf:
-            raise ValueError(f"std_init must be a positive finite fraction of the box, got {self.std_init!r}.")
         if not 0 < self.learning_rate < np.inf:
             raise ValueError(f"learning_rate must be positive and finite, got {self.learning_rate!r}.")
-
-    def for_run(self, space: search.RunSpace) -> "EvolutionConfig":
-        """The box; the run's chains must split into strategies of ``population_size`` consecutive chains."""
-        if space.chains % self.population_size:
-            raise ValueError(f"`chains` {space.chains} must be a multiple of `population_size` {self.population_size} "
-                             "(consecutive chains form one strategy).")
-        return super().for_run(space)
-
-    def check_run(self, space: search.RunSpace) -> None:
-        """A strategy's chains must share their objective weights."""
-        search.check_groups(space.chains, self.population_size, space.chain_params, "strategies (population_size)")
 
 
 class EvolutionState(NamedTuple):
@@ -154,10 +139,7 @@ def _strategy_and_params(config: EvolutionConfig, dim: int):
 
 def init(energy_fn: Callable, x0, *, key, config: EvolutionConfig, chain_params=None) -> EvolutionState:
     """Evaluate every chain's x0 and start one strategy per group at its first chain's x0."""
-    x0 = search.check_start(x0, config)
-    search.check_groups(x0.shape[0], config.population_size, chain_params, "strategies (population_size)")
-    key = jax.random.key(key) if isinstance(key, int) else key
-    return jax.jit(lambda x, k, p: initial_state(energy_fn, x, k, config, p))(x0, key, chain_params)
+    return config.started(initial_state, energy_fn, x0, key, chain_params)
 
 
 def initial_state(energy_fn, x0, key, config: EvolutionConfig, chain_params) -> EvolutionState:

@@ -250,11 +250,12 @@ class OptimizerChoice:
 
     optimizer: Literal[optimizers.NAMES] = Population.optimizer
     """Search method: sa (the paper's simulated annealing), the evosax strategies cmaes, sep-cmaes, openes, lm-ma-es and
-    cr-fm-nes (the last two linear in the dimension), gradient (Adam). gradient differentiates through the physics
-    (pointmass only). Each spends one evaluation per chain and iteration."""
+    cr-fm-nes (the last two linear in the dimension), bipop-cmaes (CMA-ES with BIPOP restarts; full covariance: for
+    the rigid spider's 64 values, slow on the point-mass spider's 3,200), gradient (Adam through the physics,
+    pointmass only). Each spends one evaluation per chain and iteration."""
     population_size: int = EvolutionConfig.population_size
     """The evolution strategies: chains per strategy (consecutive chains form one strategy; even for openes and
-    cr-fm-nes)."""
+    cr-fm-nes); bipop-cmaes: slots of one BIPOP run, its largest population."""
     std_init: float = EvolutionConfig.std_init
     """The evolution strategies: initial search standard deviation, as a fraction of the control range."""
     learning_rate: float | None = None

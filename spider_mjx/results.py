@@ -21,7 +21,6 @@ import numpy as np
 
 import spider_mjx
 from spider_mjx import driver, files, gait, objective, optimizers, validation
-from spider_mjx.annealing import AnnealConfig
 from spider_mjx.models import SpiderModel
 from spider_mjx.population import Population
 from spider_mjx.tables import Column, format_table
@@ -198,10 +197,7 @@ def settings_table(population: Population, result, controls, validated: list[dic
             "duty_factor": float(gait.duty_factors(contact).mean()),
             "gait": gait.classify(contact),
         }
-        for key in AnnealConfig.PER_CHAIN:
-            value = getattr(population.config, key, None)  # the annealer's only
-            if isinstance(value, tuple):
-                row[key] = value[best]
+        row.update({key: values[best] for key, values in population.config.chain_settings().items()})
         mine = [r for r in validated if r["chain"] in block]
         if mine:
             row.update(validation.csv_columns(mine))

@@ -98,6 +98,10 @@ class SearchConfig:
         """Evaluations per chain spent by ``init`` (x0 only, unless an optimizer says otherwise)."""
         return 1
 
+    def chain_settings(self) -> dict[str, tuple]:
+        """The settings given one value per chain (a sweep's table lists each setting's; none by default)."""
+        return {}
+
     def for_run(self, space: RunSpace) -> "SearchConfig":
         """This config with what ``space`` gives it (the box; an optimizer may derive more)."""
         return dataclasses.replace(self, **space.box())
@@ -113,6 +117,42 @@ class SearchConfig:
                 raise ValueError(f"{name} has {b.shape[0]} entries but candidates have {dim} coordinates.")
         return (jnp.broadcast_to(jnp.asarray(low, jnp.float32), (dim,)),
                 jnp.broadcast_to(jnp.asarray(high, jnp.float32), (dim,)))
+
+
+class Grouped:
+    """What a config whose chains form groups of ``population_size`` consecutive chains (one strategy each) checks:
+    its population and initial spread, the run's chains split into whole groups, a group's chains sharing their
+    weights. ``GROUP`` and ``GROUPS`` name a group in sentences."""
+
+    GROUP = "strategy"
+    GROUPS = "strategies"
+
+    def check_group_settings(self) -> None:
+        check_positive_integers(self, ("population_size",))
+        check_numbers({"std_init": self.std_init})
+        if self.population_size < 4:
+            raise ValueError(f"population_size must be at least 4, got {self.population_size}.")
+        if not 0 < self.std_init < np.inf:
+            raise ValueError(f"std_init must be a positive finite fraction of the box, got {self.std_init!r}.")
+
+    def for_run(self, space: RunSpace):
+        """The box; the run's chains must split into groups of ``population_size`` consecutive chains."""
+        if space.chains % self.population_size:
+            raise ValueError(f"`chains` {space.chains} must be a multiple of `population_size` {self.population_size} "
+                             f"(consecutive chains form one {self.GROUP}).")
+        return super().for_run(space)
+
+    def check_run(self, space: RunSpace) -> None:
+        """A group's chains must share their objective weights."""
+        check_groups(space.chains, self.population_size, space.chain_params, f"{self.GROUPS} (population_size)")
+
+    def started(self, initial_state: Callable, energy_fn: Callable, x0, key, chain_params):
+        """``initial_state(energy_fn, x0, key, config, chain_params)`` in one jitted call, after x0 and the groups
+        are checked on the host (an optimizer's ``init``)."""
+        x0 = check_start(x0, self)
+        check_groups(x0.shape[0], self.population_size, chain_params, f"{self.GROUPS} (population_size)")
+        key = jax.random.key(key) if isinstance(key, int) else key
+        return jax.jit(lambda x, k, p: initial_state(energy_fn, x, k, self, p))(x0, key, chain_params)
 
 
 def check_positive_integers(config, names) -> None:
