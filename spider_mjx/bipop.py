@@ -227,12 +227,14 @@ def step(state: BipopState, energy_fn, config: BipopConfig, chain_params=None):
     like = _like(config, dim, groups)
     states = search.from_leaf_dict(state.strategy, like)
     keys = jax.vmap(lambda k: jax.random.split(jax.random.fold_in(k, state.iteration), 3))(state.key)
-    unit, states = jax.vmap(lambda s, k, lv: _ask(s, k, lv, config, dim))(states, keys[:, 0], state.level)
+    # One group after another (lax.map, not vmap): a level's switch and a restart's cond then run one branch.
+    unit, states = jax.lax.map(lambda a: _ask(*a, config, dim), (states, keys[:, 0], state.level))
     unit = proposals.reflect(unit, 0.0, 1.0)  # (groups, slots, D)
     candidate = search.from_unit(unit.reshape(chains, dim), config)
     energy, aux = search.evaluate(energy_fn, candidate, chain_params)
-    states, done, best = jax.vmap(lambda s, k, u, f, lv: _tell(s, k, u, f, lv, config, dim))(
-        states, keys[:, 1], unit, energy.reshape(groups, config.population_size), state.level)
+    states, done, best = jax.lax.map(lambda a: _tell(*a, config, dim),
+                                     (states, keys[:, 1], unit, energy.reshape(groups, config.population_size),
+                                      state.level))
     improved = best < state.instance_best
     stall = jnp.where(improved, 0, state.stall + 1)
     sizes = jnp.asarray(levels(config.population_size, dim))[state.level]
@@ -241,8 +243,8 @@ def step(state: BipopState, energy_fn, config: BipopConfig, chain_params=None):
              "large_generations": state.large_generations + ~state.small,
              "small_generations": state.small_generations + state.small, "stopped": state.stopped | done | stalled,
              "stall": stall, "instance_best": jnp.minimum(best, state.instance_best), "restarts": state.restarts}
-    group = jax.vmap(lambda g, k: jax.lax.cond(jnp.all(g["stopped"]), lambda: restart(g, k, config, dim),
-                                               lambda: g))(group, keys[:, 2])
+    group = jax.lax.map(lambda a: jax.lax.cond(jnp.all(a[0]["stopped"]), lambda: restart(*a, config, dim),
+                                               lambda: a[0]), (group, keys[:, 2]))
     restarted = group.pop("states")
     new_state = state._replace(
         iteration=state.iteration + 1, strategy=search.as_leaf_dict(restarted), **group,
