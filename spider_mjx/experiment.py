@@ -28,7 +28,7 @@ import jax
 import numpy as np
 
 from spider_mjx import batching, driver, files, objective, optimizers, results, runs, sharding, validation
-from spider_mjx.host_loop import HostLoop
+from spider_mjx.host_loop import HostLoop, stacked
 from spider_mjx.models.contract import TERM_NAMES
 from spider_mjx.population import Population, from_run_dir
 
@@ -184,9 +184,8 @@ class Run:
         """Write every result file and ``summary.json`` (last), print the best chains; returns the summary."""
         loop = self.loop
         session = results.Session(loop.elapsed_before_s, loop.wall_time_s, loop.evaluations_before)
-        history = {k: np.stack(v) for k, v in loop.history.items()}
-        return results.finish(self.population, result, self.out, self.options, session, history, loop.logged,
-                              loop.live, self.report)
+        return results.finish(self.population, result, self.out, self.options, session, stacked(loop.history),
+                              loop.logged, loop.live, self.report)
 
     def complete(self, on_chunk: Callable[[object, float], None] | None = None) -> dict:
         """Optimise what is left (``on_chunk`` as for ``optimise``), then finish; returns the summary. The lock is

@@ -150,8 +150,7 @@ def steer(rep_dir: Path, steering: SteerConfig, out: Path, settings: dict | None
     long = model.sequenced(periods)
     report(f"steering {model.name} ({sets.names[world]}) along {steering.path} ({polyline.length:.1f} body lengths) "
            f"with {sets.cells} gaits{sets.described()}, {period_s:g} s a period, at most {periods} periods")
-    ends = period_ends(model, periods)
-    picks, parts, trajectory = walk(long, model, polyline, steering, sets, straight, ends)
+    picks, parts, trajectory = walk(long, model, polyline, steering, sets, straight, periods)
     walked = len(picks)
     walk_ticks = slice(model.config.settle_ticks - 1, None)  # from the start pose to the last period's end
     bl = model.body_length_m
@@ -290,26 +289,19 @@ class GaitSets:
         return [f"{name}: {label}" for name in self.names for label in cell]
 
 
-def period_ends(model, periods: int) -> np.ndarray:
-    """The tick at which each of ``periods`` control periods after the settle phase begins, and the last one ends
-    (the tick before it: the pose the state machine reads there)."""
-    return model.config.settle_ticks + model.period_ticks * np.arange(periods + 1) - 1
-
-
-def walk(long, model, polyline: Polyline, steering: SteerConfig, sets: GaitSets, straight: int, ends: np.ndarray):
-    """The state machine: at every period boundary (``ends``) the pose where the walk got to and the ground sensed
-    under it pick the next gait, and the model walks on one period from its physics state (``continued``; the settle
-    phase plays the world's ``straight`` cell). Returns the picks, each part's table and ticks (``replayed``) and the
+def walk(long, model, polyline: Polyline, steering: SteerConfig, sets: GaitSets, straight: int, periods: int):
+    """The state machine: at every period boundary (at most ``periods``) the pose where the walk got to and the
+    ground sensed under it pick the next gait, and the model walks on one period from its physics state
+    (``continued``; the settle phase plays the world's ``straight`` cell). Returns the picks, each part's table and ticks (``replayed``) and the
     trajectory walked."""
     bl = model.body_length_m
     ground = model.config.ground
-    periods = len(ends) - 1
     period_s = model.period_ticks * model.config.tick_s
     picks, s = [], 0.0
-    parts = [(played(sets.tables, [sets.world * sets.cells + straight], periods), int(ends[0]) + 1)]
+    parts = [(played(sets.tables, [sets.world * sets.cells + straight], periods), model.config.settle_ticks)]
     part, state = long.continued(*parts[0])
     walked = [part]
-    for k in range(periods):
+    for _ in range(periods):
         xy = part.body_position_m[-1, :2] / bl
         heading = float(quaternion_yaw(part.body_quaternion[-1]))
         s = polyline.progress(xy, s, window=steering.lookahead_bl + 1.5 * sets.speed.max() * period_s)
@@ -319,7 +311,7 @@ def walk(long, model, polyline: Polyline, steering: SteerConfig, sets: GaitSets,
         cell = pursuit_pick((xy[0], xy[1], heading), polyline.at(s + steering.lookahead_bl), sets.turn[c],
                             sets.speed[c])
         picks.append(c * sets.cells + cell)
-        parts.append((played(sets.tables, picks, periods), int(ends[k + 1] - ends[k])))
+        parts.append((played(sets.tables, picks, periods), model.period_ticks))
         part, state = long.continued(*parts[-1], state)
         walked.append(part)
     return picks, parts, Trajectory.joined(walked)
