@@ -36,7 +36,7 @@ def panels(run_dir: Path) -> list[dict]:
         record = model.trajectory(controls[best["chain"]])
         out.append({"title": f"{config['model']} {label}, {best['speed_body_lengths_per_s']:.2f} BL/s",
                     "contact": record.foot_contact[record.scored], "time_s": record.time_s[record.scored],
-                    "leg_names": model.leg_names})
+                    "legs": model.legs})
     return out
 
 

@@ -17,7 +17,7 @@ import json
 from pathlib import Path
 
 from spider_mjx import files, models, population, repertoire, validation
-from spider_mjx.legs import LEG_NAMES
+from spider_mjx.legs import SPIDER
 
 
 def main(argv=None) -> list[dict]:
@@ -31,7 +31,7 @@ def main(argv=None) -> list[dict]:
     weights = population.resolve_weights(name, models.default_preset(name))
     check = validation.ValidationConfig(validate_perturbed=False)
     rows = []
-    for leg in LEG_NAMES:
+    for leg in SPIDER.names:
         model = population.model_for_controls(models.load(name, disabled_legs=(leg,), leg_loss=args.leg_loss),
                                               config["run"]["controls"])
         chains = population.anneal_population(model, weights, 1, controls=config["run"]["controls"])

@@ -29,7 +29,7 @@ import mujoco
 import numpy as np
 
 from spider_mjx import files, terrain
-from spider_mjx.legs import LEG_NAMES, is_left
+from spider_mjx.legs import SPIDER
 from spider_mjx.models import rigid
 from spider_mjx.models.rigid.config import MORPHOLOGY_LIMITS
 
@@ -45,8 +45,8 @@ def potential(model, q: float, right: float) -> np.ndarray:
     ``right x q``, each configuration lowered onto the ground."""
     m, d = model.mj_model, mujoco.MjData(model.mj_model)
     qpos = model.layout.home_qpos.copy()
-    for leg in LEG_NAMES:
-        qpos[m.jnt_qposadr[m.joint(f"{leg}_hip_pitch").id]] = q if is_left(LEG_NAMES.index(leg)) else right * q
+    for leg in SPIDER.names:
+        qpos[m.jnt_qposadr[m.joint(f"{leg}_hip_pitch").id]] = q if SPIDER.is_left(SPIDER.names.index(leg)) else right * q
     mass = float(m.body_subtreemass[m.body(rigid.ROOT_BODY).id])
     energy = np.zeros(len(ROLLS_DEG))
     for i, roll in enumerate(np.radians(ROLLS_DEG)):
@@ -85,7 +85,7 @@ def path(model, right: float, steps: int = 61) -> list[dict]:
     for k, row in enumerate(rows):
         lo, hi = max(k - 1, 0), min(k + 1, len(rows) - 1)
         row["torque_needed_n_m"] = (rows[hi]["energy_j"] - rows[lo]["energy_j"]) / (qs[hi] - qs[lo])
-        row["torque_limit_n_m"] = len(LEG_NAMES) * model.config.motor_torque_n_m  # the eight pitch motors
+        row["torque_limit_n_m"] = SPIDER.count * model.config.motor_torque_n_m  # the eight pitch motors
     return rows
 
 

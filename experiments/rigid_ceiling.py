@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 
 from spider_mjx import files, validation
-from spider_mjx.legs import LEG_NAMES
+from spider_mjx.legs import SPIDER
 from spider_mjx.models import rigid
 
 RESOLUTIONS = ((4, 1.0), (4, 0.8), (8, 0.8), (16, 0.8), (4, 0.6), (4, 0.4), (8, 0.4))
@@ -44,14 +44,14 @@ def forward_sweeps(model, angles: int = 121) -> tuple[np.ndarray, np.ndarray, fl
     m, d = model.mj_model, mujoco.MjData(model.mj_model)
     limit = model.config.hip_limits_rad[0]
     yaw = np.linspace(-limit, limit, angles)
-    x = np.zeros((len(LEG_NAMES), angles))
+    x = np.zeros((SPIDER.count, angles))
     reach = 0.0
     for i, angle in enumerate(yaw):
         d.qpos[:] = model.layout.home_qpos
-        for leg in LEG_NAMES:
+        for leg in SPIDER.names:
             d.qpos[m.jnt_qposadr[m.joint(f"{leg}_hip_yaw").id]] = angle
         mujoco.mj_kinematics(m, d)
-        for j, leg in enumerate(LEG_NAMES):
+        for j, leg in enumerate(SPIDER.names):
             foot, hip = d.site_xpos[m.site(f"{leg}_foot").id], d.xpos[m.body(f"{leg}_leg").id]
             x[j, i] = foot[0]
             reach = max(reach, float(np.hypot(*(foot - hip)[:2])))

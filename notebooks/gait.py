@@ -26,7 +26,7 @@ records = {s: model.trajectory(saved["controls"][c]) for s, c in best.items()}
 
 # %%
 panels = [{"title": setting, "contact": records[setting].foot_contact[records[setting].scored],
-           "time_s": records[setting].time_s[records[setting].scored], "leg_names": model.leg_names}
+           "time_s": records[setting].time_s[records[setting].scored], "legs": model.legs}
           for setting in settings]
 footfall = FIGURES / f"{RUN.name}_footfall.png"
 footfall.write_bytes(plots.footfall_png(panels))

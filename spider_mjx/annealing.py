@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from spider_mjx import proposals, search
+from spider_mjx.legs import Legs
 
 MIN_POPULATION_GROUP = 4
 """Chains a group needs for population moves (two halves of two) and a learned covariance; a smaller group draws from
@@ -42,9 +43,9 @@ class AnnealConfig(search.SearchConfig):
 
     PER_CHAIN: ClassVar[tuple[str, ...]] = ("cooling_factor", "initial_temperature")
     """The settings that take one value for every chain, or one per chain (a sweep's settings give them)."""
-    FROM_RUN: ClassVar[tuple[str, ...]] = ("low", "high", "table_shape", "group_size")
+    FROM_RUN: ClassVar[tuple[str, ...]] = ("low", "high", "table_shape", "legs", "group_size")
     """The settings a run gives the annealer itself, never a flag or a config's key: the box and the table's shape
-    come from the model and the controls, the groups from the population's settings."""
+    come from the model and the controls, so do the body's legs, the groups from the population's settings."""
 
     initial_temperature: float | tuple[float, ...] | None = None
     """T0 in energy units (one, or one per chain); None picks it from sampled uphill moves."""
@@ -69,6 +70,8 @@ class AnnealConfig(search.SearchConfig):
     (kernel, probability) pairs of the caller's own symmetric kernels ``(key, x, scale, low, high) -> x'``."""
     table_shape: tuple[int, int] | None = None
     """(functions, values per cycle) of a solution seen as a periodic control table (the table kernels need it)."""
+    legs: Legs | None = None
+    """The body's legs, whose functions the leg-grouped table kernels (``mirror-...``, ``tetrapod-...``) move together."""
     step_adaptation: Literal["off", "one-fifth"] = "off"
     """Proposal scales: drawn log-uniformly in [min_step_size, step_size] (off), or adapted per chain and kernel to
     ``target_acceptance`` (one-fifth)."""
@@ -181,14 +184,14 @@ class AnnealConfig(search.SearchConfig):
 
     def kernels(self) -> tuple[proposals.Kernel, ...]:
         if isinstance(self.proposal, str):
-            return proposals.kernels(self.mixture, self.table_shape, self.move_fraction, self.step_tails)
+            return proposals.kernels(self.mixture, self.table_shape, self.legs, self.move_fraction, self.step_tails)
         return tuple(kernel for kernel, _ in self.proposal)
 
     def check_table_kernels(self) -> None:
         """Refuse (one sentence) a named table kernel that ``table_shape`` cannot take (or that has none)."""
         if isinstance(self.proposal, str):
             for name in self.mixture.names:
-                proposals.check_table(name, self.table_shape)
+                proposals.check_table(name, self.table_shape, self.legs)
 
     def check_chains(self, chains: int, dim: int) -> None:
         """Refuse settings that do not fit ``chains`` solutions of ``dim`` coordinates (one sentence)."""
@@ -233,10 +236,11 @@ class AnnealConfig(search.SearchConfig):
         return {key: getattr(self, key) for key in self.PER_CHAIN if isinstance(getattr(self, key), tuple)}
 
     def for_run(self, space: search.RunSpace) -> "AnnealConfig":
-        """The box, the table's shape for the table kernels, the groups (population moves, restarts, resampling)
+        """The box, the table's shape and the body's legs for the table kernels, the groups (population moves, restarts, resampling)
         of one setting's chains, and on vectors that are not a table's values the coefficient kernels in place of
         the table kernels of ``TABLE_PROPOSAL``."""
-        derived = {**space.box(), "table_shape": space.table_shape, "group_size": space.chains_per_setting}
+        derived = {**space.box(), "table_shape": space.table_shape, "legs": space.legs,
+                   "group_size": space.chains_per_setting}
         if not space.table_kernels and self.proposal == TABLE_PROPOSAL:
             derived["proposal"] = COEFFICIENT_PROPOSAL
         return dataclasses.replace(self, **derived)

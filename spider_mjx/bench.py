@@ -217,13 +217,16 @@ def rigid_group_rows(groups: tuple[str, ...], mjx_batches: list[int], warp_batch
 
 
 def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = DEFAULT_GROUPS,
-        rigid_settings: dict | None = None) -> list[dict]:
-    """Time the ``groups``' rows (``smoke``: tiny sizes), print them, and write them to ``out`` (JSON and a plot).
+        rigid_settings: dict | None = None,
+        function_methods: tuple[str, ...] = function_benchmark.METHODS) -> list[dict]:
+    """Time the ``groups``' rows (``smoke``: tiny sizes), print them, and write them to ``out`` (JSON and a plot);
+    the functions group runs ``function_methods``.
 
     ``rigid_settings`` (``solver_iterations``, ``foot_tips``, ...) set the rigid spider of the rigid and warp rows and
     of their peers alike, so that every ratio compares one model."""
     rigid_settings = dict(rigid_settings or {})
     RigidConfig(**rigid_settings)  # a bad setting is one sentence before anything is written or compiled
+    function_benchmark.check_methods(function_methods)
     if out is not None:
         files.check_writable(Path(out), "`out`", create_folder=True)  # before any row runs
     gpu = any(d.platform == "gpu" for d in jax.devices())
@@ -254,7 +257,7 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
                   "names": ("ackley", "rotated-ellipsoid"), "correlated_dims": (2,)} if smoke else {})
         print(f"device: {result['device']}; the annealer against dual_annealing (no local search), evosax's SA, "
               "and the evolution strategies on standard test functions at equal evaluations:", flush=True)
-        result["functions"] = function_benchmark.run(**sizes)
+        result["functions"] = function_benchmark.run(**sizes, methods=function_methods)
     if out is not None:
         files.atomic_write_json(Path(out), result)
         if rows:

@@ -93,8 +93,6 @@ class Run:
         micro_batch = options.micro_batch or batching.auto_micro_batch(model.terms, model.control_shape, chains)
         check_micro_batch(micro_batch, chains)
         energy_fn = objective.energy_function(model, micro_batch or None, population.search_space)
-        if len(jax.devices()) > 1:
-            sharding.check_divisible(chains, sharding.chain_mesh())  # before anything compiles
         if state is None:
             if population.initial is not None:
                 files.atomic_write_npz(self.out / INITIAL_CONTROLS, searched=population.initial)
@@ -140,6 +138,7 @@ class Run:
         population = from_run_dir(out)
         if population.init_from is not None:
             population.initial = np.load(out / INITIAL_CONTROLS)["searched"]
+        population.check()  # this process's devices may not be the ones it started on
         options.validation.check(population.model, population.chains_per_setting)
         runs.lock(out, report)  # before anything of a process that may still write here is touched
         unfinished = runs.remove_unfinished_writes(out)

@@ -193,7 +193,7 @@ def replay(run_dir: Path, request: ReplayRequest = ReplayRequest(), report: Call
         frames = video.write_mp4(movie.mp4, model, record, movie.width, movie.height, movie.fps)
         report(f"wrote {movie.mp4} ({frames} frames at {movie.fps} fps, {movie.width}x{movie.height})")
     if footfall is not None:
-        panel = {"title": f"chain {chain} ({saved_config['chain_labels'][chain]})", "leg_names": model.leg_names,
+        panel = {"title": f"chain {chain} ({saved_config['chain_labels'][chain]})", "legs": model.legs,
                  "contact": record.foot_contact[record.scored], "time_s": record.time_s[record.scored]}
         files.atomic_write_bytes(footfall, plots.footfall_png([panel]))
         report(f"wrote {footfall} (footfall diagram of the {model.config.duration_s:g} s scored)")

@@ -153,20 +153,36 @@ def pairs(dims: tuple[int, ...], names: tuple[str, ...], correlated_dims: tuple[
     return [(name, dim) for name in names for dim in (correlated_dims if name in functions.CORRELATED else dims)]
 
 
+ANNEALERS = {"sa (ours)": ours, "sa (per-chain)": functools.partial(ours, settings=anneal.PER_CHAIN),
+             "sa (paper)": functools.partial(ours, settings=anneal.PAPER), "evosax SA": evosax_annealing}
+"""The population annealers of the table, by their labels: ``(function, dim, evaluations, chains, seed) -> (values,
+seconds)``."""
+METHODS = ("sa (ours)", "sa (per-chain)", "sa (paper)", "dual_annealing", "evosax SA") + tuple(STRATEGIES)
+"""Every method of the table, in its order (dual_annealing: one run per seed, ``run``'s ``seeds``)."""
+
+
+def check_methods(methods: tuple[str, ...]) -> None:
+    """One sentence for a method label not in ``METHODS``."""
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise ValueError(f"`function_methods` names an unknown method {unknown[0]!r}; the methods are "
+                         f"{', '.join(repr(m) for m in METHODS)}.")
+
+
 def run(dims: tuple[int, ...] = (10, 30), evaluations: int = 20000, chains: int = 64, seeds: int = 16,
         names: tuple[str, ...] = tuple(functions.ALL), correlated_dims: tuple[int, ...] = (30,),
-        report=print) -> list[dict]:
-    """Every method on every function and dimension; prints the table and returns its rows."""
+        methods: tuple[str, ...] = METHODS, report=print) -> list[dict]:
+    """The ``methods`` (labels of ``METHODS``, in its order) on every function and dimension; prints the table and
+    returns its rows."""
+    check_methods(methods)
     rows = []
     for name, dim in pairs(dims, names, correlated_dims):
         report(f"{name}, {dim} dimensions, {evaluations} evaluations per run ...")
-        methods = [("sa (ours)", ours(name, dim, evaluations, chains, 0)),
-                   ("sa (per-chain)", ours(name, dim, evaluations, chains, 0, anneal.PER_CHAIN)),
-                   ("sa (paper)", ours(name, dim, evaluations, chains, 0, anneal.PAPER)),
-                   ("dual_annealing", dual_annealing(name, dim, evaluations, seeds)),
-                   ("evosax SA", evosax_annealing(name, dim, evaluations, chains, 0))]
-        methods += [(label, strategy(name, dim, evaluations, chains, 0)) for label, strategy in STRATEGIES.items()]
-        for method, (values, seconds) in methods:
+        for method in (m for m in METHODS if m in methods):
+            if method == "dual_annealing":
+                values, seconds = dual_annealing(name, dim, evaluations, seeds)
+            else:
+                values, seconds = {**ANNEALERS, **STRATEGIES}[method](name, dim, evaluations, chains, 0)
             rows.append({"function": name, "dim": dim, "method": method, "runs": len(values),
                          "median": float(np.median(values)), "best": float(np.min(values)),
                          "worst": float(np.max(values)), "seconds": seconds})

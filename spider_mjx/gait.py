@@ -1,7 +1,7 @@
 """Gait analysis from foot contacts: footfall diagrams, duty factor, phases, a gait class, cost of transport.
 
-``contact`` is a boolean (T, 8) array, one row per control tick, legs in the order of
-``spider_mjx.legs`` (L1..L4, R1..R4). Gaits are
+``contact`` is a boolean (T, legs) array, one row per control tick, legs in the order the model declares
+(``spider_mjx.legs``; the spiders' L1..L4, R1..R4). Gaits are
 periodic with the control cycle (``period_ticks``, 100 ticks = 1 s for both spiders), and a
 gait may take several strides per cycle: its stride is the cycle divided by the lowest harmonic
 (1..``MAX_STRIDES_PER_CYCLE``) in which the feet's contact is at least half as periodic as in the most
@@ -13,9 +13,10 @@ Classification (first rule that matches):
 * ``hopping``: no foot down for at least 10% of the time (the paper's frog-like jumps);
 * ``irregular``: the feet's contact is not periodic with the stride (mean first-harmonic
   strength below 0.25 of what a square wave of the same duty factor would have);
-* ``alternating tetrapod``: the tetrapods {L1, L3, R2, R4} and {L2, L4, R1, R3} are each in phase
-  (resultant length > 0.7) and half a cycle apart (0.35..0.65 cycles);
-* ``synchronous``: all eight feet in phase (resultant > 0.8), bounding or pronking;
+* ``alternating tetrapod`` (the body's ``Legs.alternating_gait``): the halves of ``Legs.alternating``, the
+  spiders' tetrapods {L1, L3, R2, R4} and {L2, L4, R1, R3}, are each in phase (resultant length > 0.7) and
+  half a cycle apart (0.35..0.65 cycles);
+* ``synchronous``: all the feet in phase (resultant > 0.8), bounding or pronking;
 * ``wave``: periodic otherwise (metachronal waves and the like).
 
 A gait *walks* (:func:`walks`) when its class is a periodic footfall pattern (alternating tetrapod,
@@ -28,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from spider_mjx.legs import TETRAPOD_A, TETRAPOD_B
+from spider_mjx.legs import Legs
 from spider_mjx.objective import WALKING_DUTY
 
 WALK_MAX_FLIGHT = 0.02
@@ -86,7 +87,9 @@ def _resultant(phases) -> tuple[float, float]:
     return float(np.abs(z)), float(np.mod(np.angle(z) / (2 * np.pi), 1.0))
 
 
-def classify(contact, period_ticks: int = 100) -> str:
+def classify(contact, legs: Legs, period_ticks: int = 100) -> str:
+    """The gait class of ``contact`` ((T, legs.count) bool) by the module docstring's rules, ``legs``' alternating
+    halves (``legs.alternating_gait``: the spiders' ``alternating tetrapod``) for the alternating rule."""
     contact = np.asarray(contact, bool)
     duty = duty_factors(contact)
     if np.all(duty >= 0.95):
@@ -97,11 +100,10 @@ def classify(contact, period_ticks: int = 100) -> str:
     if periodicity(contact, stride_ticks) < 0.25:
         return "irregular"
     phases = np.nan_to_num(phase_offsets(contact, stride_ticks))
-    r_a, mean_a = _resultant(phases[list(TETRAPOD_A)])
-    r_b, mean_b = _resultant(phases[list(TETRAPOD_B)])
+    (r_a, mean_a), (r_b, mean_b) = (_resultant(phases[list(half)]) for half in legs.alternating)
     apart = np.mod(mean_b - mean_a, 1.0)
     if r_a > 0.7 and r_b > 0.7 and 0.35 <= apart <= 0.65:
-        return "alternating tetrapod"
+        return legs.alternating_gait
     if _resultant(phases)[0] > 0.8:
         return "synchronous"
     return "wave"
@@ -114,7 +116,7 @@ def cost_of_transport(energy_j, mass_kg, distance_m, gravity=9.8):
         return np.where(distance > 0, np.asarray(energy_j) / (mass_kg * gravity * np.maximum(distance, 1e-12)), np.inf)
 
 
-def footfall_diagram(ax, contact, time_s, leg_names):
+def footfall_diagram(ax, contact, time_s, legs: Legs):
     """Hildebrand footfall diagram: a bar where each foot is on the ground."""
     contact = np.asarray(contact, bool)
     dt = float(np.median(np.diff(time_s))) if len(time_s) > 1 else 0.01
@@ -123,7 +125,7 @@ def footfall_diagram(ax, contact, time_s, leg_names):
         edges = np.flatnonzero(np.diff(np.concatenate([[0], down, [0]])))
         spans = [(time_s[a], (b - a) * dt) for a, b in zip(edges[::2], edges[1::2])]
         ax.broken_barh(spans, (leg - 0.4, 0.8), color="0.2")
-    ax.set_yticks(range(contact.shape[1]), leg_names)
+    ax.set_yticks(range(contact.shape[1]), legs.names)
     ax.invert_yaxis()
     ax.set_xlabel("time (s)")
     return ax

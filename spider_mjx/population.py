@@ -14,7 +14,7 @@ from typing import Literal
 import jax
 import numpy as np
 
-from spider_mjx import models, objective, optimizers, reading, runs, search
+from spider_mjx import models, objective, optimizers, reading, runs, search, sharding
 from spider_mjx.annealing import DEFAULT_ANNEALING, AnnealConfig
 from spider_mjx.controls import Controls, needs_posture, parse as parse_controls
 from spider_mjx.evolution import EvolutionConfig
@@ -98,7 +98,7 @@ class Population:
         """What this run gives its optimizer."""
         space = self.search_space
         low, high = space.bounds()
-        return search.RunSpace(np.asarray(low), np.asarray(high), space.shape, space.table_kernels, self.chains,
+        return search.RunSpace(np.asarray(low), np.asarray(high), space.shape, self.model.legs, space.table_kernels, self.chains,
                                self.chains_per_setting, self.chain_weights, self.controls)
 
     @property
@@ -134,7 +134,10 @@ class Population:
         return [np.arange(start, start + n) for start in range(0, self.chains, n)]
 
     def check(self) -> None:
-        """Refuse, in one sentence, an optimizer config that does not fit the chains (before anything is written)."""
+        """Refuse, in one sentence, chains that do not divide over this process's devices and an optimizer config that
+        does not fit them (its groups: ``check_run``), before anything is written or compiled."""
+        if jax.device_count() > 1:
+            sharding.check_divisible(self.chains, sharding.chain_mesh())
         self.config.check_run(self.run_space())
 
     def resolved(self) -> dict:
@@ -316,6 +319,21 @@ def annealing_from_table(raw: dict, where: str) -> AnnealConfig:
     if "iterations" not in raw:
         return config
     return reading.read(AnnealConfig, {"iterations": raw["iterations"]}, where, config, {"iterations": "iterations"})
+
+
+def resized(run: RunSpec, annealing: AnnealConfig, chains: int | None, iterations: int | None,
+            chains_flag: str = "chains") -> tuple[RunSpec, AnnealConfig]:
+    """A sweep's or study's run and annealer with the command line's ``chains`` (its flag: ``chains_flag``) and
+    ``iterations`` in place of the config's (None: the config's); one sentence for a value that is not a positive
+    integer."""
+    for flag, value in {chains_flag: chains, "iterations": iterations}.items():
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise ValueError(f"`{flag}` must be a positive integer, got {value!r}.")
+    if chains is not None:
+        run = dataclasses.replace(run, chains=chains)
+    if iterations is not None:
+        annealing = dataclasses.replace(annealing, iterations=iterations)
+    return run, annealing
 
 
 def run_spec_from_table(raw: dict, where: str, base: RunSpec, keys: dict[str, str]) -> RunSpec:

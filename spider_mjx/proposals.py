@@ -15,9 +15,10 @@ Boltzmann distribution inside the box with no correction:
   values per cycle)) and change one *group* of its functions by the same amount:
 
   - groups: one function (``function``, ``bump``, ``shift``); a leg's function and the same
-    function of its mirror leg (``mirror-...``: L1 with R1, ...); the same function of the four
-    legs of one alternating tetrapod (``tetrapod-...``: L1 L3 R2 R4, or L2 L4 R1 R3). Functions
-    are leg-major, ``functions / 8`` per leg (``spider_mjx.legs``), as both spiders lay them out.
+    function of its mirror leg (``mirror-...``: L1 with R1, ...); the same function of the legs of
+    one half of the alternating gait (``tetrapod-...``: the spiders' tetrapods L1 L3 R2 R4, or L2 L4
+    R1 R3). The legs are the model's (``spider_mjx.legs.Legs``, which the run gives the annealer);
+    functions are leg-major, ``functions / legs`` per leg, as both spiders lay them out.
   - moves: ``function``: an independent Gaussian step on each value of the function;
     ``bump``: a smooth periodic bump (a Gaussian of random centre and of a width of 1 tick to a
     quarter cycle, wrapped around the cycle) of Gaussian amplitude, added to the function;
@@ -64,7 +65,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spider_mjx.legs import N_LEGS, TETRAPOD_A, TETRAPOD_B
+from spider_mjx.legs import Legs
 
 Kernel = Callable[..., jax.Array]
 """``(key, x (D,), scale (), low (D,), high (D,)) -> x' (D,)``; a population kernel takes ``difference`` (D,) after,
@@ -152,29 +153,31 @@ def parse_mixture(spec: str) -> Mixture:
     return Mixture(tuple(names), tuple(v / total for v in filled))
 
 
-def check_table(name: str, table_shape: tuple[int, int] | None) -> None:
-    """Refuse (one sentence) the table kernel ``name`` on solutions of ``table_shape`` (None: not a table)."""
+def check_table(name: str, table_shape: tuple[int, int] | None, legs: Legs | None) -> None:
+    """Refuse (one sentence) the table kernel ``name`` on solutions of ``table_shape`` (None: not a table) of a body
+    with ``legs`` (None: not given)."""
     if name in ("values",) + POPULATION_KERNELS + LEARNED_KERNELS:
         return
     if table_shape is None:
         raise ValueError(f"proposal kernel {name!r} needs the solution's table shape (table_shape = (functions, "
                          "values per cycle)).")
     functions, _ = table_shape
-    if name.startswith(("mirror-", "tetrapod-")) and functions % N_LEGS:
+    if not name.startswith(("mirror-", "tetrapod-")):
+        return
+    if legs is None:
+        raise ValueError(f"proposal kernel {name!r} groups functions by leg: it needs the body's legs (legs).")
+    if functions % legs.count:
         raise ValueError(f"proposal kernel {name!r} groups functions by leg: the table's {functions} functions are "
-                         f"not a multiple of the {N_LEGS} legs.")
+                         f"not a multiple of the {legs.count} legs.")
 
 
-def group_rows(group: str, functions: int) -> np.ndarray:
-    """(groups, functions) bool: the functions each group of the kind moves together."""
+def group_rows(group: str, functions: int, legs: Legs | None) -> np.ndarray:
+    """(groups, functions) bool: the functions each group of the kind moves together (``legs``: the body's, for the
+    leg groups)."""
     if group == "":
         return np.eye(functions, dtype=bool)
-    per_leg = functions // N_LEGS
-    sets = []
-    if group == "mirror-":
-        sets = [(leg, leg + N_LEGS // 2) for leg in range(N_LEGS // 2)]
-    elif group == "tetrapod-":
-        sets = [TETRAPOD_A, TETRAPOD_B]
+    per_leg = functions // legs.count
+    sets = legs.mirrored() if group == "mirror-" else legs.alternating
     rows = np.zeros((len(sets) * per_leg, functions), bool)
     for i, legs in enumerate(sets):
         for j in range(per_leg):
@@ -287,13 +290,14 @@ def covariance_steps(keys: jax.Array, factor: jax.Array, diagonal: jax.Array, le
     return steps * length[:, None]
 
 
-def table_kernel(name: str, table_shape: tuple[int, int]) -> Kernel:
-    """The kernel ``name`` (one of ``TABLE_KERNELS``) on solutions that are flat tables of ``table_shape``."""
-    check_table(name, table_shape)
+def table_kernel(name: str, table_shape: tuple[int, int], legs: Legs | None) -> Kernel:
+    """The kernel ``name`` (one of ``TABLE_KERNELS``) on solutions that are flat tables of ``table_shape`` of a body
+    with ``legs``."""
+    check_table(name, table_shape, legs)
     functions, values = table_shape
     group = next(g for g in GROUPS[::-1] if name.startswith(g))
     move = name[len(group):]
-    rows = jnp.asarray(group_rows(group, functions))
+    rows = jnp.asarray(group_rows(group, functions, legs))
     ticks = jnp.arange(values, dtype=jnp.float32)
     max_width = max(1.0, values / 4)
 
@@ -329,10 +333,10 @@ def table_kernel(name: str, table_shape: tuple[int, int]) -> Kernel:
     return kernel
 
 
-def kernels(mixture: Mixture, table_shape: tuple[int, int] | None, move_fraction: float,
+def kernels(mixture: Mixture, table_shape: tuple[int, int] | None, legs: Legs | None, move_fraction: float,
             tails: str = "gaussian") -> tuple[Kernel, ...]:
-    """The kernel functions of a mixture, in its order (``move_fraction``: the values and de kernels'; ``tails``: the
-    values kernel's)."""
+    """The kernel functions of a mixture, in its order (``table_shape`` and ``legs``: the table kernels';
+    ``move_fraction``: the values and de kernels'; ``tails``: the values kernel's)."""
 
     def one(name):
         if name == "values":
@@ -343,6 +347,6 @@ def kernels(mixture: Mixture, table_shape: tuple[int, int] | None, move_fraction
             return differential_kernel(1.0)
         if name == "covariance":
             return learned_kernel()
-        return table_kernel(name, table_shape)
+        return table_kernel(name, table_shape, legs)
 
     return tuple(one(name) for name in mixture.names)

@@ -119,7 +119,8 @@ def _convert(annotation, value, where: str) -> tuple[bool, Any]:
     if dataclasses.is_dataclass(annotation):
         if not isinstance(value, Mapping):
             return False, None
-        return True, read(annotation, value, where.replace(" key ", " table ", 1), base=annotation())
+        defaults = not any(_required(f) for f in dataclasses.fields(annotation))  # else the table gives them all
+        return True, read(annotation, value, where.replace(" key ", " table ", 1), base=annotation() if defaults else None)
     return isinstance(value, annotation), value
 
 

@@ -195,7 +195,7 @@ def settings_table(population: Population, result, controls, validated: list[dic
             "airborne_fraction": float(aux["airborne_fraction"][best]),
             "roughness": float(aux["smoothness"][best]),
             "duty_factor": float(gait.duty_factors(contact).mean()),
-            "gait": gait.classify(contact),
+            "gait": gait.classify(contact, model.legs),
         }
         row.update({key: values[best] for key, values in population.config.chain_settings().items()})
         mine = [r for r in validated if r["chain"] in block]

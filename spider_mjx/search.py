@@ -38,6 +38,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from spider_mjx.legs import Legs
+
 
 MAX_ITERATIONS = 2**31 - 1
 """The most iterations a run may have: the state's iteration counter is an int32."""
@@ -45,12 +47,14 @@ MAX_ITERATIONS = 2**31 - 1
 
 @dataclasses.dataclass(frozen=True)
 class RunSpace:
-    """What a run gives its optimizer: the searched vectors' box, the control table's shape, whether the vectors are
-    a table's values (so that kernels on tables apply), and its chains in settings of consecutive chains."""
+    """What a run gives its optimizer: the searched vectors' box, the control table's shape and the body's legs,
+    whether the vectors are a table's values (so that kernels on tables apply), and its chains in settings of
+    consecutive chains."""
 
     low: np.ndarray  # (D,)
     high: np.ndarray  # (D,)
     table_shape: tuple[int, int]
+    legs: Legs
     table_kernels: bool
     chains: int
     chains_per_setting: int

@@ -133,14 +133,8 @@ def parse(text: str, smoke: bool = False, backend: str = "auto", chains: int | N
     raw = reading.read_toml(text, "study config")
     reading.check_keys(raw, TOP_KEYS, "study config")
     kind, run = kind_and_run(raw)
-    for flag, value in {"chains": chains, "iterations": iterations}.items():
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-            raise ValueError(f"`{flag}` must be a positive integer, got {value!r}.")
     annealing = population.annealing_from_table(raw, "study config")
-    if chains is not None:
-        run = dataclasses.replace(run, chains=chains)
-    if iterations is not None:
-        annealing = dataclasses.replace(annealing, iterations=iterations)
+    run, annealing = population.resized(run, annealing, chains, iterations)
     budgets = budgets_of(raw, annealing, iterations)
     checked = reading.read(validation.ValidationConfig, {k: raw[k] for k in VALIDATION_KEYS if k in raw},
                            "study config", STUDY_VALIDATION, VALIDATION_KEYS)

@@ -47,7 +47,7 @@ from pathlib import Path
 from spider_mjx import controls, objective, reading
 from spider_mjx.anneal import AnnealConfig
 from spider_mjx.population import (SMOKE, Population, RunSpec, SweepBlocks, annealing_from_table, load_model,
-                                   model_for_controls, run_spec_from_table)
+                                   model_for_controls, resized, run_spec_from_table)
 
 TOP_KEYS = {"model", "chains_per_setting", "iterations", "seed", "controls", "start", "model_settings", "annealing",
             "grid", "settings"}
@@ -89,14 +89,17 @@ def _setting(raw: dict, where: str) -> Setting:
     return Setting(label, w, annealing)
 
 
-def parse(text: str, smoke: bool = False) -> SweepConfig:
-    """Validate a TOML sweep config; any problem is a ValueError naming the key."""
+def parse(text: str, smoke: bool = False, chains_per_setting: int | None = None,
+          iterations: int | None = None) -> SweepConfig:
+    """Validate a TOML sweep config; any problem is a ValueError naming the key. ``chains_per_setting`` and
+    ``iterations`` replace the config's (a smaller sweep on a CPU, a larger one on a GPU)."""
     raw = reading.read_toml(text, "sweep config")
     reading.check_keys(raw, TOP_KEYS, "sweep config")
     if "model" not in raw:
         raise ValueError("sweep config has no 'model': give model = \"pointmass\" or another spider.")
     run = run_spec_from_table(raw, "sweep config", SWEEP_RUN, RUN_KEYS)
     annealing = annealing_from_table(raw, "sweep config")
+    run, annealing = resized(run, annealing, chains_per_setting, iterations, "chains_per_setting")
     model_settings = reading.convert(dict, raw.get("model_settings", {}), "sweep config key 'model_settings'")
     settings = []
     grid = reading.convert(dict, raw.get("grid", {}), "sweep config key 'grid'")
@@ -149,10 +152,11 @@ def population(sweep: SweepConfig, backend: str = "auto") -> Population:
                       start=start)
 
 
-def load(path: Path, smoke: bool = False) -> SweepConfig:
+def load(path: Path, smoke: bool = False, chains_per_setting: int | None = None,
+         iterations: int | None = None) -> SweepConfig:
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"sweep config {path} is a directory, not a TOML file.")
     if not path.is_file():
         raise FileNotFoundError(f"sweep config {path} does not exist.")
-    return parse(path.read_text(), smoke)
+    return parse(path.read_text(), smoke, chains_per_setting, iterations)

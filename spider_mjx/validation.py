@@ -147,7 +147,7 @@ def validate(model: SpiderModel, tables, chains: list[int], labels: list[str], c
         if scored_speed is not None:
             row["scored_speed_body_lengths_per_s"] = float(scored_speed[i])
         row.update({k: _value(v[i]) for k, v in nominal.items()})
-        row["gait"] = gait.classify(trajectory.foot_contact[trajectory.scored], long.period_ticks)
+        row["gait"] = gait.classify(trajectory.foot_contact[trajectory.scored], reference.legs, long.period_ticks)
         row["walks"] = gait.walks(row["gait"], row["flight_fraction"], row["duty_factor"])
         row["worst"] = {k: _value(v[i]) for k, v in worst.items()}
         row["starts"] = {name: {k: _value(m[k][i]) for k in MEASURES} for name, m in starts.items()}

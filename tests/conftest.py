@@ -41,7 +41,7 @@ from spider_mjx.viz import gl
 gl.use_headless_gl()  # MuJoCo reads MUJOCO_GL once, when first imported (below)
 
 from spider_mjx import models  # noqa: E402
-from spider_mjx.legs import TETRAPOD_B  # noqa: E402
+from spider_mjx.legs import SPIDER  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -60,7 +60,7 @@ def tetrapod_angles(model, direction=1.0, values=100):
     """Alternating-tetrapod joint angles (8, 4, V): swing forward lifted (direction=1) or lowered (-1)."""
     lim = np.asarray(model.geometry.limit)
     t = np.arange(values) / values
-    group = np.isin(np.arange(8), TETRAPOD_B).astype(int)  # L1 L3 R2 R4 against L2 L4 R1 R3
+    group = np.isin(np.arange(8), SPIDER.alternating[1]).astype(int)  # L1 L3 R2 R4 against L2 L4 R1 R3
     phase = np.pi * group[:, None] + 2 * np.pi * t[None]
     theta = np.zeros((8, 4, values), np.float32)
     theta[:, 1] = 0.8 * lim[:, 1:2] * np.sin(phase)

@@ -80,3 +80,16 @@ def test_the_function_benchmark_prints_every_method_with_float64_results(tmp_pat
         assert 0 <= r["best"] <= r["median"] <= r["worst"] < 1e4 * 2 * 6.5**2
     printed = capsys.readouterr().out
     assert "median best" in printed and "dual_annealing" in printed
+
+
+def test_the_function_benchmark_runs_the_methods_asked_for_and_names_an_unknown_one(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert cli.main(["bench", "--smoke", "--groups", "functions", "--function-methods", "CMA-ES", "sa (ours)",
+                     "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())["functions"]
+    assert [r["method"] for r in rows] == ["sa (ours)", "CMA-ES"] * 2  # in the table's order
+    capsys.readouterr()
+    assert cli.main(["bench", "--smoke", "--groups", "functions", "--function-methods", "SA", "--out", str(out)]) == 2
+    assert "--function-methods names an unknown method 'SA'; the methods are 'sa (ours)'" in capsys.readouterr().err
+    assert cli.main(["bench", "--smoke", "--groups", "pointmass", "--function-methods", "CMA-ES"]) == 2
+    assert "--function-methods applies to the functions group only" in capsys.readouterr().err

@@ -283,3 +283,15 @@ def test_the_annealer_presets_and_the_flags_given_beside_them():
 ])
 def test_the_command_line_says_a_library_sentence_s_settings_as_flags(said, shown):
     assert cli.as_flags(said) == shown
+
+
+def test_gpu_autotuning_is_pinned_unless_the_user_sets_its_level():
+    environ = {"XLA_FLAGS": "--xla_dump_to=/tmp/x"}
+    cli.pin_gpu_autotuning(environ)
+    assert environ["XLA_FLAGS"] == "--xla_dump_to=/tmp/x --xla_gpu_autotune_level=0"
+    mine = {"XLA_FLAGS": "--xla_gpu_autotune_level=4"}
+    cli.pin_gpu_autotuning(mine)
+    assert mine["XLA_FLAGS"] == "--xla_gpu_autotune_level=4"
+    empty = {}
+    cli.pin_gpu_autotuning(empty)
+    assert empty["XLA_FLAGS"] == "--xla_gpu_autotune_level=0"

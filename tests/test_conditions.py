@@ -6,7 +6,7 @@ import pytest
 from conftest import table_from_angles, tetrapod_angles
 from spider_mjx import cli, models, terrain
 from spider_mjx.models import rigid
-from spider_mjx.legs import LEG_NAMES
+from spider_mjx.legs import SPIDER
 from spider_mjx.models.rigid import alternating_gait
 
 
@@ -107,7 +107,7 @@ def test_a_limp_leg_stays_where_driven_legs_are_swung(damaged):
 
 @pytest.mark.parametrize("settings, says", [
     ({"disabled_legs": ("L9",)}, "unknown leg 'L9'"),
-    ({"disabled_legs": LEG_NAMES}, "every leg"),
+    ({"disabled_legs": SPIDER.names}, "every leg"),
     ({"disabled_legs": ("L1", "L1")}, "twice"),
     ({"leg_loss": "broken"}, "leg_loss must be one of"),
     ({"terrain": "slope:90"}, "terrain slope:90"),

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from spider_mjx import gait
+from spider_mjx.legs import SPIDER, Legs
 
 T = np.arange(300)
 
@@ -35,7 +36,7 @@ def test_duty_factor_and_phases():
     ],
 )
 def test_classification(contact, expected):
-    assert gait.classify(contact) == expected
+    assert gait.classify(contact, SPIDER) == expected
 
 
 def test_cost_of_transport():
@@ -49,7 +50,16 @@ def test_a_gait_walks_with_a_periodic_pattern_no_flight_and_half_its_feet_down()
     assert not gait.walks("alternating tetrapod", 0.0, 0.49)  # too little support
     assert not any(gait.walks(kind, 0.0, 0.9) for kind in ("hopping", "irregular", "standing"))
     tetrapod = pattern([0, 0.5, 0, 0.5, 0.5, 0, 0.5, 0], duty=0.55)
-    assert gait.walks(gait.classify(tetrapod), np.mean(~tetrapod.any(axis=1)), gait.duty_factors(tetrapod).mean())
+    assert gait.walks(gait.classify(tetrapod, SPIDER), np.mean(~tetrapod.any(axis=1)), gait.duty_factors(tetrapod).mean())
+
+
+def test_the_alternating_rule_reads_the_bodys_halves_a_hexapods_tripods():
+    hexapod = Legs(("L1", "L2", "L3", "R1", "R2", "R3"), ((0, 2, 4), (1, 3, 5)), "alternating tripod")
+    tripod = pattern([0, 0.5, 0, 0.5, 0, 0.5])  # L1 L3 R2 down together, then L2 R1 R3
+    assert gait.classify(tripod, hexapod) == "alternating tripod"
+    # The same six contacts read with halves that mix the tripods are no alternating gait.
+    mixed = Legs(hexapod.names, ((0, 1, 2), (3, 4, 5)), "alternating tripod")
+    assert gait.classify(tripod, mixed) == "wave"
 
 
 def test_footfall_diagrams_draw_a_bar_where_a_foot_is_down():
@@ -61,7 +71,7 @@ def test_footfall_diagrams_draw_a_bar_where_a_foot_is_down():
 
     def ink(duty):
         panel = {"title": "t", "contact": pattern([0, 0.5] * 4, duty), "time_s": T * 0.01,
-                 "leg_names": list("ABCDEFGH")}
+                 "legs": SPIDER}
         image = matplotlib.image.imread(io.BytesIO(plots.footfall_png([panel, panel], columns=2)), format="png")
         return np.mean(image[..., :3].mean(axis=-1) < 0.3)
 
@@ -70,7 +80,7 @@ def test_footfall_diagrams_draw_a_bar_where_a_foot_is_down():
 
 def test_a_gait_of_several_strides_per_cycle_is_classified_by_its_stride():
     two = np.stack([((T / 50 + p) % 1.0) < 0.55 for p in [0, 0.5, 0, 0.5, 0.5, 0, 0.5, 0]], axis=1)
-    assert gait.strides_per_cycle(two) == 2 and gait.classify(two) == "alternating tetrapod"
+    assert gait.strides_per_cycle(two) == 2 and gait.classify(two, SPIDER) == "alternating tetrapod"
     for duty in (0.2, 0.3, 0.5, 0.7):  # one stride per cycle, whose higher harmonics are weaker
         assert gait.strides_per_cycle(pattern([0, 0.5, 0, 0.5, 0.5, 0, 0.5, 0], duty)) == 1
     four = np.stack([((T / 25 + p) % 1.0) < 0.5 for p in [0, 0.5, 0, 0.5, 0.5, 0, 0.5, 0]], axis=1)
@@ -84,7 +94,7 @@ def test_footfall_panels_fill_the_grid_column_by_column_and_leave_only_the_rest_
 
     from spider_mjx.viz import plots
 
-    panel = {"title": "t", "contact": pattern([0, 0.5] * 4), "time_s": T * 0.01, "leg_names": list("ABCDEFGH")}
+    panel = {"title": "t", "contact": pattern([0, 0.5] * 4), "time_s": T * 0.01, "legs": SPIDER}
     image = matplotlib.image.imread(io.BytesIO(plots.footfall_png([panel] * 7, columns=3)), format="png")
     dark = image[..., :3].mean(axis=-1) < 0.3
     h, w = dark.shape

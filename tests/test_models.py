@@ -20,7 +20,7 @@ def test_the_registry_settings_cover_every_model():
 
 def test_a_model_keeps_the_contract(model):
     assert isinstance(model, SpiderModel)
-    assert model.name in models.NAMES and len(model.leg_names) == 8
+    assert model.name in models.NAMES and model.legs.count == 8 and model.config.LEGS is model.legs
     assert model.default_preset in model.presets
     assert set(model.term_scales) == {"energy", "forward_velocity", "smoothness", "lateral_drift", "heading_change",
                                       "steadiness", "righting_time"}

@@ -10,6 +10,7 @@ import pytest
 
 from spider_mjx import anneal, controls, driver, functions, proposals
 from spider_mjx.anneal import AnnealConfig
+from spider_mjx.legs import SPIDER, Legs
 
 from test_anneal import constant, leaves_equal, paper
 
@@ -20,7 +21,8 @@ SMOOTH_KERNELS = [n for n in proposals.NAMES if not n.endswith("shift")
 
 def flat_run(name, x0, iterations, **settings):
     cfg = AnnealConfig(low=0.0, high=1.0, initial_temperature=1.0, rejection_ratio=1.0, iterations=iterations,
-                       chunk_size=iterations, proposal=name, table_shape=SHAPE, step_size=1.0, min_step_size=0.2,
+                       chunk_size=iterations, proposal=name, table_shape=SHAPE, legs=SPIDER, step_size=1.0,
+                       min_step_size=0.2,
                        **settings)
     return anneal.run(constant(0.0), x0, key=3, config=cfg)
 
@@ -42,7 +44,7 @@ def test_every_kernel_keeps_the_uniform_distribution_of_the_box(name, tails):
 def test_a_clipped_bump_fails_the_uniformity_check():
     """The check above can fail: a bump clipped into the box instead of reflected along its line piles values
     onto the bounds."""
-    bump = proposals.table_kernel("bump", SHAPE)
+    bump = proposals.table_kernel("bump", SHAPE, SPIDER)
 
     def clipped(key, x, scale, low, high):
         return jnp.clip(x + 5.0 * (bump(key, x, scale, low, high) - x) + 0.3 * scale, low, high)
@@ -56,7 +58,7 @@ def test_a_clipped_bump_fails_the_uniformity_check():
 
 @pytest.mark.parametrize("name", ["shift", "mirror-shift", "tetrapod-shift"])
 def test_a_phase_shift_rotates_the_moved_functions_and_keeps_the_others(name):
-    kernel = proposals.table_kernel(name, SHAPE)
+    kernel = proposals.table_kernel(name, SHAPE, SPIDER)
     table = jax.random.uniform(jax.random.key(1), SHAPE)
     low, high = jnp.zeros(64), jnp.ones(64)
     moved_rows = set()
@@ -76,9 +78,37 @@ def test_a_phase_shift_rotates_the_moved_functions_and_keeps_the_others(name):
         assert moved_rows <= {(0, 2, 5, 7), (1, 3, 4, 6)}
 
 
+HEXAPOD = Legs(("L1", "L2", "L3", "R1", "R2", "R3"), ((0, 2, 4), (1, 3, 5)), "alternating tripod")
+
+
+@pytest.mark.parametrize("name, sets", [("mirror-shift", {(0, 3), (1, 4), (2, 5)}),
+                                        ("tetrapod-shift", {(0, 2, 4), (1, 3, 5)})])
+def test_leg_groups_come_from_the_body_a_hexapod_moves_its_mirror_pairs_and_tripods(name, sets):
+    kernel = proposals.table_kernel(name, (12, 8), HEXAPOD)  # two functions per leg, leg-major
+    table = jax.random.uniform(jax.random.key(2), (12, 8))
+    seen = set()
+    for i in range(40):
+        out = np.asarray(kernel(jax.random.key(i), table.reshape(-1), 0.5, jnp.zeros(96), jnp.ones(96))).reshape(12, 8)
+        rows = [r for r in range(12) if not np.array_equal(out[r], np.asarray(table[r]))]
+        legs = tuple(sorted({r // 2 for r in rows}))
+        assert legs in sets and len({r % 2 for r in rows}) == 1  # one function of each leg of one group
+        seen.add(legs)
+    assert seen == sets
+
+
+@pytest.mark.parametrize("names, halves, said", [
+    (("L1", "L2", "R1"), ((0,), (1, 2)), "even number of distinct names"),
+    (("L1", "L1", "R1", "R2"), ((0, 2), (1, 3)), "even number of distinct names"),
+    (("L1", "L2", "R1", "R2"), ((0, 2), (1,)), "share out legs 0..3"),
+])
+def test_a_body_whose_legs_do_not_pair_up_is_refused(names, halves, said):
+    with pytest.raises(ValueError, match=said):
+        Legs(names, halves, "alternating")
+
+
 @pytest.mark.parametrize("name", ["bump", "mirror-function", "tetrapod-bump"])
 def test_group_kernels_move_the_functions_of_a_group_by_the_same_change(name):
-    kernel = proposals.table_kernel(name, SHAPE)
+    kernel = proposals.table_kernel(name, SHAPE, SPIDER)
     table = jnp.full(SHAPE, 0.5)
     out = np.asarray(kernel(jax.random.key(4), table.reshape(-1), 0.1, jnp.zeros(64), jnp.ones(64))).reshape(SHAPE)
     change = out - 0.5
@@ -186,7 +216,8 @@ def test_population_restarts_beat_independent_chains_on_rastrigin_at_equal_evalu
         ({"proposal": "bump:x", "table_shape": SHAPE}, "not a positive number: 'x'"),
         ({"proposal": "bump,bump", "table_shape": SHAPE}, "names kernel 'bump' twice"),
         ({"proposal": "bump:1,values"}, "leaves no probability"),
-        ({"proposal": "mirror-bump", "table_shape": (6, 4)}, "not a multiple of the 8 legs"),
+        ({"proposal": "mirror-bump", "table_shape": (6, 4), "legs": SPIDER}, "not a multiple of the 8 legs"),
+        ({"proposal": "tetrapod-bump", "table_shape": SHAPE}, "needs the body's legs"),
         ({"table_shape": (0, 4)}, "two positive integers"),
         ({"step_adaptation": "fast"}, "off or one-fifth"),
         ({"step_tails": "laplace"}, "gaussian or cauchy"),

@@ -16,7 +16,7 @@ from spider_mjx.models.rigid import alternating_gait, comparison_gaits
 
 def test_mjcf_structure(rigid_c):
     m = rigid_c.mj_model
-    legs = [m.body(f"{leg}_leg") for leg in rigid.LEG_NAMES]
+    legs = [m.body(f"{leg}_leg") for leg in rigid.LEGS.names]
     azimuth = np.sort(np.rad2deg(np.arctan2([b.pos[1] for b in legs], [b.pos[0] for b in legs])))
     np.testing.assert_allclose(np.diff(azimuth), 40.0, atol=1e-6)
     for b in legs:
@@ -29,14 +29,14 @@ def test_mjcf_structure(rigid_c):
     body = m.geom(rigid.ROOT_BODY)
     assert body.type == mujoco.mjtGeom.mjGEOM_SPHERE
     # Each hip's two axes are perpendicular (a universal joint).
-    for leg in rigid.LEG_NAMES:
+    for leg in rigid.LEGS.names:
         assert abs(np.dot(m.joint(f"{leg}_hip_yaw").axis, m.joint(f"{leg}_hip_pitch").axis)) < 1e-12
     # Only the floor meets the tarsi and the body.
     floor = m.geom("floor").id
     colliding = [g for g in range(m.ngeom) if g != floor and (m.geom_contype[floor] & m.geom_conaffinity[g]
                                                               or m.geom_contype[g] & m.geom_conaffinity[floor])]
     names = sorted(m.geom(g).name for g in colliding)
-    assert names == sorted([rigid.ROOT_BODY] + [f"{leg}_tarsus" for leg in rigid.LEG_NAMES])
+    assert names == sorted([rigid.ROOT_BODY] + [f"{leg}_tarsus" for leg in rigid.LEGS.names])
     assert all(m.geom_contype[g] == 0 for g in colliding)  # so they never meet each other
 
 

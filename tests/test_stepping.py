@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from spider_mjx import controls, gait, population
-from spider_mjx.legs import TETRAPOD_A, TETRAPOD_B
+from spider_mjx.legs import SPIDER
 from spider_mjx.models.pointmass import stepping
 from spider_mjx.models.rigid import gaits
 
@@ -33,7 +33,7 @@ def test_a_stepping_leg_lifts_over_its_swing_and_sweeps_back_over_its_stance(poi
     assert np.all(theta[:, 2:] == 0)
     assert np.allclose(np.abs(theta[:, 1]).max(axis=-1), 0.8 * limit[:, 1])
     # the alternating tetrapod: each leg of one half lifts while every leg of the other is down
-    assert not np.any(lifted[list(TETRAPOD_B)].any(axis=0) & lifted[list(TETRAPOD_A)].any(axis=0))
+    assert not np.any(lifted[list(SPIDER.alternating[1])].any(axis=0) & lifted[list(SPIDER.alternating[0])].any(axis=0))
 
 
 def test_random_stepping_gaits_keep_a_foot_on_the_ground(pointmass):

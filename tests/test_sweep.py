@@ -119,6 +119,16 @@ def test_smoke_shrinks_the_paper_sweeps():
         assert len(config.settings) == 5  # the paper's four and walk
 
 
+def test_the_command_line_resizes_a_sweep_and_refuses_a_size_that_is_none(capsys):
+    config = sweep.load("experiments/exp1_pointmass.toml", chains_per_setting=3, iterations=7)
+    assert config.run.chains == 3 and config.annealing.iterations == 7 and len(config.settings) == 5
+    assert sweep.population(config).chains == 15
+    with pytest.raises(ValueError, match="`chains_per_setting` must be a positive integer, got 0"):
+        sweep.load("experiments/exp1_pointmass.toml", chains_per_setting=0)
+    assert cli.main(["sweep", "experiments/exp1_pointmass.toml", "--iterations", "-1"]) == 2
+    assert "--iterations must be a positive integer, got -1." in capsys.readouterr().err
+
+
 def test_missing_config_is_one_sentence(tmp_path, capsys):
     assert cli.main(["sweep", str(tmp_path / "none.toml")]) == 2
     assert "does not exist" in capsys.readouterr().err

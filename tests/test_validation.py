@@ -8,7 +8,7 @@ import pytest
 from conftest import table_from_angles, tetrapod_angles
 from spider_mjx import cli, gait, models, objective, runs, validation
 from spider_mjx.models import contract, rigid
-from spider_mjx.legs import is_left
+from spider_mjx.legs import SPIDER
 
 
 def records(forward_per_tick, quat=None, ticks=300):
@@ -76,7 +76,7 @@ def test_the_point_mass_spread_is_that_of_its_trajectory():
 def spinning_table():
     """Left legs walk forward, right legs backward: the rigid spider turns on the spot."""
     forward, backward = rigid.alternating_gait(1.0), rigid.alternating_gait(-1.0)
-    rows = np.array([is_left(leg) for leg in range(8) for _ in range(2)])
+    rows = np.array([SPIDER.is_left(leg) for leg in range(8) for _ in range(2)])
     return np.where(rows[:, None], forward, backward).astype(np.float32)
 
 

@@ -90,7 +90,7 @@ def test_sphere_foot_tips_touch_where_the_capsules_ended(rigid_c):
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
     mujoco.mj_kinematics(m, d)
-    for leg in rigid.LEG_NAMES:
+    for leg in rigid.LEGS.names:
         tip = m.geom(f"{leg}_tip")
         assert tip.type == mujoco.mjtGeom.mjGEOM_SPHERE and tip.conaffinity[0] == 1
         assert m.geom(f"{leg}_tarsus").conaffinity[0] == 0

@@ -17,12 +17,14 @@ from spider_mjx.annealing import ANNEALERS, SHARED_ANNEALING
 gl.use_headless_gl()
 
 import dataclasses  # noqa: E402
+import os  # noqa: E402
 import sys  # noqa: E402
 
-from spider_mjx import (bench, experiment, files, finished, host_loop, objective, optimizers,  # noqa: E402
-                        population, repertoire, steering, studies, sweep)
+from spider_mjx import (bench, experiment, files, finished, function_benchmark, host_loop, objective, optimizers,  # noqa: E402
+                        population, repertoire, reproduce, steering, studies, sweep)
 from spider_mjx.annealing import AnnealConfig  # noqa: E402
-from spider_mjx.cli.flags import SUBCOMMANDS, Anneal, Bench, Repertoire, Replay, Steer, Study, Sweep, WeightFlags  # noqa: E402
+from spider_mjx.cli.flags import (SUBCOMMANDS, Anneal, Bench, Repertoire, Replay, Reproduce, Steer, Study, Sweep,  # noqa: E402
+                                  WeightFlags)
 from spider_mjx.cli.sentences import (as_flags, flag, parse, renamed_value, settings_given,  # noqa: E402
                                       typed_options)
 from spider_mjx.models import settings  # noqa: E402
@@ -70,12 +72,37 @@ def run_bench(args: Bench) -> list[dict]:
     if levers and not {"rigid", "warp"} & set(args.groups):
         raise ValueError(f"{flag(next(iter(levers)))} applies to the rigid and warp groups only; --groups is "
                          f"{' '.join(args.groups)}.")
-    return bench.run(args.smoke, args.out, args.groups, levers)
+    if args.function_methods != function_benchmark.METHODS and "functions" not in args.groups:
+        raise ValueError(f"--function-methods applies to the functions group only; --groups is {' '.join(args.groups)}.")
+    return bench.run(args.smoke, args.out, args.groups, levers, args.function_methods)
+
+
+def run_reproduce(args: Reproduce) -> int:
+    """The reproduction's entries (``--entries``: listed only); 130 when a step was stopped, 1 when one failed."""
+    if args.entries:
+        for entry in reproduce.chosen(reproduce.read_catalogue(args.catalogue), args.only):
+            steps = entry.steps(args.scale)
+            print(f"{entry.name} ({entry.document}: {entry.section})" + ("" if steps else f": no {args.scale} steps"))
+            for step in steps:
+                print(f"    {step.run}")
+        return 0
+    try:
+        state = reproduce.run(args.catalogue, args.scale, args.out, args.only, args.overwrite)
+    except KeyboardInterrupt as err:
+        print(f"spider-mjx: reproduce stopped ({err}): the same command goes on from there.", file=sys.stderr)
+        return 130
+    print((args.out / reproduce.SUMMARY).read_text())
+    failed = [name for name, record in state["entries"].items() if record["status"].startswith("failed")]
+    if failed:
+        print(f"spider-mjx: error: {', '.join(failed)} failed (their output is in {args.out}): see above.",
+              file=sys.stderr)
+        return 1
+    return 0
 
 
 def run_sweep(args: Sweep) -> dict:
     args.run.join_processes()
-    config = sweep.load(args.config, smoke=args.smoke)
+    config = sweep.load(args.config, args.smoke, args.chains_per_setting, args.iterations)
     options = args.run.options
     if args.smoke:
         options = dataclasses.replace(options, validate_s=population.SMOKE.validate_s)
@@ -93,8 +120,23 @@ def annealing_config(args: Anneal) -> AnnealConfig:
     return dataclasses.replace(ANNEALERS[args.annealer], **settings.given(args.annealing))
 
 
+PINNED_AUTOTUNING = "--xla_gpu_autotune_level=0"
+"""XLA's GPU autotuner times candidate kernels while it compiles and keeps the fastest, a choice that can differ from
+one process to the next, and with it the last bits of a run's results; pinned, the same command twice on one GPU
+gives the same bits where docs/devices.md measured it, at a few per cent of speed."""
+
+
+def pin_gpu_autotuning(environ=os.environ) -> None:
+    """``PINNED_AUTOTUNING`` added to ``XLA_FLAGS`` unless they set an autotune level themselves (before JAX starts its
+    backend, which reads them)."""
+    flags = environ.get("XLA_FLAGS", "")
+    if "xla_gpu_autotune_level" not in flags:
+        environ["XLA_FLAGS"] = f"{flags} {PINNED_AUTOTUNING}".strip()
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    pin_gpu_autotuning()
     command = renamed_value(argv) or parse(argv)
     if isinstance(command, str):
         print(f"spider-mjx: error: {as_flags(command)}", file=sys.stderr)
@@ -119,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
                            command.simulator.backend, command.overwrite, command.video)
         elif isinstance(command, Bench):
             run_bench(command)
+        elif isinstance(command, Reproduce):
+            return run_reproduce(command)
     except host_loop.RunInterrupted as err:
         again = "the same command" if isinstance(command, (Study, Repertoire)) else f"`spider-mjx anneal --resume {err.run_dir}`"
         print(f"spider-mjx: {as_flags(str(err))}: continue with {again}.", file=sys.stderr)

@@ -15,7 +15,7 @@ from typing import Annotated, Literal, Union
 
 import tyro
 
-from spider_mjx import bench, finished, models, objective, sharding, validation
+from spider_mjx import bench, finished, function_benchmark, models, objective, sharding, validation
 from spider_mjx.annealing import ANNEALERS
 from spider_mjx.annealing import AnnealConfig
 from spider_mjx.experiment import RunOptions
@@ -139,6 +139,10 @@ class Sweep:
     smoke: bool = False
     """Shrink the sweep to seconds for tests (population.SMOKE: 2 chains per setting, 4 iterations, 0.3 s rollouts
     after 0.1 s settling without warm-up, 0.5 s validations)."""
+    chains_per_setting: int | None = None
+    """Chains of every setting, replacing the config's (a smaller sweep for a CPU)."""
+    iterations: int | None = None
+    """Iterations of every chain, replacing the config's."""
     run: Annotated[RunFlags, tyro.conf.arg(name="")] = RunFlags()
 
 
@@ -231,12 +235,35 @@ class Bench:
     annealer's throughput;
     functions: the annealer against scipy's dual_annealing and evosax's SA on standard test functions (64 chains,
     20,000 evaluations each, 10 and 30 dimensions; minutes on a CPU)."""
+    function_methods: tuple[str, ...] = function_benchmark.METHODS
+    """The methods of the functions group, by their labels (default: all of them; BIPOP-CMA-ES takes about 8 minutes
+    a row on 2 CPU cores)."""
     levers: Annotated[RigidLevers, tyro.conf.arg(name="")] = RigidLevers()
     """The rigid spider's physics in the rigid and warp rows and their peers (default: the MJCF's)."""
 
 
+@dataclasses.dataclass(frozen=True)
+class Reproduce:
+    """Run every documented experiment (the catalogue's entries) at one scale into one directory, entry by entry:
+    run again, it goes on where it stopped (spider_mjx/reproduce.py); OUT/summary.md says what ran where."""
+
+    scale: Literal["cpu", "gpu"] = "cpu"
+    """The sizes: cpu (2 cores, an hour in all) or gpu (one GPU, in calls of minutes: each goes on from the last)."""
+    only: tuple[str, ...] = ()
+    """The entries to run (default: all of them, in the catalogue's order)."""
+    out: Path = Path("runs/reproduce")
+    """One directory per entry, and reproduce.json (the state) and summary.md; refused if it holds another scale or
+    the results of other code, unless --overwrite."""
+    overwrite: bool = False
+    """Start again in a directory that holds another scale or other code's results, removing what it holds."""
+    catalogue: Path = Path("experiments/reproduce.toml")
+    """The entries and their commands at each scale."""
+    entries: bool = False
+    """Print the entries and their commands at --scale, and run nothing."""
+
+
 COMMANDS = {"anneal": Anneal, "sweep": Sweep, "study": Study, "repertoire": Repertoire, "steer": Steer,
-            "replay": Replay, "bench": Bench}
+            "replay": Replay, "bench": Bench, "reproduce": Reproduce}
 """Every subcommand and its flags."""
 SUBCOMMANDS = tuple(COMMANDS)
 Command = Union[tuple(Annotated[flags, tyro.conf.subcommand(name)] for name, flags in COMMANDS.items())]

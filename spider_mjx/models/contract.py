@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
 from spider_mjx import terrain
-from spider_mjx.legs import LEG_NAMES
+from spider_mjx.legs import Legs
 from spider_mjx.objective import Weights
 
 LEG_LOSSES = ("amputated", "limp", "held")
@@ -121,7 +121,8 @@ class ScoredWindow:
 class Conditions:
     """What the spider has lost, what it stands on and how it lies at the start: the settings both models share.
 
-    ``disabled_legs`` names legs (``legs.LEG_NAMES``) that ``leg_loss`` takes away: ``amputated``
+    ``LEGS`` are the body's legs (each model's config declares its own, ``spider_mjx.legs``); ``disabled_legs``
+    names legs of them that ``leg_loss`` takes away: ``amputated``
     (the leg is gone: no mass, no contact, no muscles or motors; its control rows do nothing) or
     ``limp`` (present, with its mass and contacts, but its muscles or motors give no force) or ``held`` (occupied, as
     if carrying something: present with its mass, held up off the ground in a fixed raised pose whatever the table
@@ -130,6 +131,8 @@ class Conditions:
     (``upright``, ``upside-down``, ``on-side`` (rolled onto its right side), or ``random``, a random
     orientation drawn from ``start_pose_seed``); only the rigid spider can start other than upright.
     """
+
+    LEGS: ClassVar[Legs]
 
     disabled_legs: tuple[str, ...] = ()
     leg_loss: str = "amputated"
@@ -142,12 +145,12 @@ class Conditions:
         legs = self.disabled_legs
         if isinstance(legs, str) or not all(isinstance(leg, str) for leg in legs):
             raise ValueError(f"disabled_legs must be leg names such as L1,R3, got {legs!r}.")
-        unknown = [leg for leg in legs if leg not in LEG_NAMES]
+        unknown = [leg for leg in legs if leg not in self.LEGS.names]
         if unknown:
-            raise ValueError(f"disabled_legs: unknown leg {unknown[0]!r}; the legs are {', '.join(LEG_NAMES)}.")
+            raise ValueError(f"disabled_legs: unknown leg {unknown[0]!r}; the legs are {', '.join(self.LEGS.names)}.")
         if len(set(legs)) != len(legs):
             raise ValueError(f"disabled_legs names a leg twice: {','.join(legs)}.")
-        if len(legs) == len(LEG_NAMES):
+        if len(legs) == self.LEGS.count:
             raise ValueError("disabled_legs disables every leg: a spider needs at least one leg to move.")
         if self.leg_loss not in LEG_LOSSES:
             raise ValueError(f"leg_loss must be one of {', '.join(LEG_LOSSES)}, got {self.leg_loss!r}.")
@@ -163,24 +166,24 @@ class Conditions:
 
     @property
     def leg_present(self) -> np.ndarray:
-        """(8,) bool: the legs that have mass and touch the ground (all but the amputated ones)."""
+        """(legs,) bool: the legs that have mass and touch the ground (all but the amputated ones)."""
         gone = self.disabled_legs if self.leg_loss == "amputated" else ()
-        return np.array([leg not in gone for leg in LEG_NAMES])
+        return np.array([leg not in gone for leg in self.LEGS.names])
 
     @property
     def leg_driven(self) -> np.ndarray:
-        """(8,) bool: the legs whose muscles or motors give force (all but the disabled ones; a held leg's hold it
+        """(legs,) bool: the legs whose muscles or motors give force (all but the disabled ones; a held leg's hold it
         up)."""
-        return np.array([leg not in self.disabled_legs or self.leg_loss == "held" for leg in LEG_NAMES])
+        return np.array([leg not in self.disabled_legs or self.leg_loss == "held" for leg in self.LEGS.names])
 
     @property
     def leg_held(self) -> np.ndarray:
-        """(8,) bool: the legs held up off the ground (``leg_loss`` ``held``): their table rows do nothing."""
-        return np.array([leg in self.disabled_legs and self.leg_loss == "held" for leg in LEG_NAMES])
+        """(legs,) bool: the legs held up off the ground (``leg_loss`` ``held``): their table rows do nothing."""
+        return np.array([leg in self.disabled_legs and self.leg_loss == "held" for leg in self.LEGS.names])
 
     @property
     def leg_touches(self) -> np.ndarray:
-        """(8,) bool: the legs that can touch the ground (all but the amputated and the held ones)."""
+        """(legs,) bool: the legs that can touch the ground (all but the amputated and the held ones)."""
         return self.leg_present & ~self.leg_held
 
 
@@ -299,7 +302,7 @@ class SpiderModel(Protocol):
     control_high: float
     body_length_m: float  # the unit of "body lengths per second"
     total_mass_kg: float
-    leg_names: tuple[str, ...]
+    legs: Legs  # the body's legs (its config's LEGS): names, sides, the alternating gait's halves
     term_scales: dict[str, float]  # reference magnitudes of the objective's terms
     presets: dict[str, Weights]  # named objective weights (the paper's settings)
     default_preset: str

@@ -35,7 +35,7 @@ def throughput_plot(result: dict, path: Path) -> Path:
 
 def footfall_png(panels: list[dict | None], columns: int = 1, last_s: float | None = None) -> bytes:
     """A PNG of Hildebrand footfall diagrams side by side: one panel per dict of ``title``, ``contact`` ((T, 8) bool),
-    ``time_s`` (T,) and ``leg_names``, laid out in ``columns`` columns (filled column by column) and each cut to
+    ``time_s`` (T,) and ``legs`` (``spider_mjx.legs.Legs``), laid out in ``columns`` columns (filled column by column) and each cut to
     its last ``last_s`` seconds (None: whole); a None panel, and every place after the last, is left empty. Each
     panel's title gets the gait class, flight share and mean duty factor of what it shows."""
     import matplotlib
@@ -54,10 +54,10 @@ def footfall_png(panels: list[dict | None], columns: int = 1, last_s: float | No
         if last_s is not None:
             shown = time_s >= time_s[-1] - last_s
             contact, time_s = contact[shown], time_s[shown]
-        gait.footfall_diagram(ax, contact, time_s, panel["leg_names"])
+        gait.footfall_diagram(ax, contact, time_s, panel["legs"])
         flight = float(np.mean(~np.any(contact, axis=1)))
-        ax.set_title(f"{panel['title']}: {gait.classify(contact)}, no foot down {flight:.0%}, duty factor "
-                     f"{gait.duty_factors(contact).mean():.2f}", fontsize=8)
+        ax.set_title(f"{panel['title']}: {gait.classify(contact, panel['legs'])}, no foot down {flight:.0%}, "
+                     f"duty factor {gait.duty_factors(contact).mean():.2f}", fontsize=8)
         ax.tick_params(labelsize=7)
     fig.tight_layout()
     return png_bytes(fig)

@@ -5,25 +5,30 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import ClassVar
 
 import numpy as np
 
-from spider_mjx.legs import N_LEGS
+from spider_mjx.legs import SPIDER, Legs
 from spider_mjx.models.contract import Conditions, ScoredWindow
 
-
+LEGS = SPIDER
+"""The legs this model's body has (``spider_mjx.legs``)."""
 LEG_AZIMUTH_DEG = (20.0, 60.0, 100.0, 140.0, -20.0, -60.0, -100.0, -140.0)
 MUSCLE_NAMES = ("vertical_hip", "horizontal_hip", "upper_leg", "lower_leg")
 N_MUSCLES_PER_LEG, N_POINTS = 4, 33
 CONDITION_FIELDS = {f.name for f in dataclasses.fields(Conditions)}
 # Per leg, the points from the cephalothorax to the foot (indices into the (33, 3) positions of ``stacked_positions``).
-LEG_POINT_CHAINS = np.stack([np.zeros(N_LEGS, int)] + [1 + N_LEGS * j + np.arange(N_LEGS) for j in range(4)], axis=1)
+LEG_POINT_CHAINS = np.stack([np.zeros(LEGS.count, int)] + [1 + LEGS.count * j + np.arange(LEGS.count)
+                                                         for j in range(4)], axis=1)
 
 
 @dataclasses.dataclass(frozen=True)
 class PointMassConfig(ScoredWindow, Conditions):
     """Every physical constant of the point-mass spider, in SI units, in one place (and the shared ``Conditions``:
     lost legs, terrain; its body cannot pitch or roll, so it only starts upright)."""
+
+    LEGS: ClassVar[Legs] = LEGS
 
     # Geometry (m) and rest pose (deg, elevation of each segment in the leg plane).
     hip_radius_m: float = 0.05

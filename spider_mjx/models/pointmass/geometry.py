@@ -11,8 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from spider_mjx import sharding
-from spider_mjx.legs import N_LEGS
-from spider_mjx.models.pointmass.config import LEG_AZIMUTH_DEG, N_MUSCLES_PER_LEG, PointMassConfig
+from spider_mjx.models.pointmass.config import LEG_AZIMUTH_DEG, LEGS, N_MUSCLES_PER_LEG, PointMassConfig
 
 
 def muscle_length(theta, radius, gap):
@@ -100,14 +99,14 @@ class Geometry:
         self.rest_bend = np.deg2rad([cfg.femur_elevation_deg - cfg.tibia_elevation_deg,
                                      cfg.tibia_elevation_deg - cfg.tarsus_elevation_deg]).astype(np.float32)
         present, driven = cfg.leg_present.astype(np.float32), cfg.leg_driven.astype(np.float32)
-        self.present = present.reshape(N_LEGS, 1)
+        self.present = present.reshape(LEGS.count, 1)
         """(8, 1) 1 for a leg with mass (not amputated), 0 for an amputated one."""
-        self.driven = None if driven.all() else driven.reshape(N_LEGS, 1)
+        self.driven = None if driven.all() else driven.reshape(LEGS.count, 1)
         """(8, 1) 1 for a leg whose muscles pull, 0 for a disabled one; None when every leg's do (the intact
         spider's arithmetic stays as it is without the mask)."""
-        self.touches = cfg.leg_touches.astype(np.float32).reshape(N_LEGS, 1)
+        self.touches = cfg.leg_touches.astype(np.float32).reshape(LEGS.count, 1)
         """(8, 1) 1 for a leg whose points touch the ground, 0 for an amputated or a held one."""
-        self.held = cfg.leg_held.reshape(N_LEGS, 1) if cfg.leg_held.any() else None
+        self.held = cfg.leg_held.reshape(LEGS.count, 1) if cfg.leg_held.any() else None
         """(8, 1) bool: the legs held up (their muscles pull to ``held_target`` whatever the table says); None when
         none is."""
         self.ground = cfg.ground
@@ -127,7 +126,7 @@ class Geometry:
         self.muscles = tuple(MuscleType(*(np.float32(a[0, j]) for a in (
             self.radius, self.gap, self.k, self.c, self.limit, self.length_min, self.length_max, self.length_rest)))
             for j in range(N_MUSCLES_PER_LEG))
-        column = lambda v: np.asarray(v, np.float32).reshape(N_LEGS, 1)
+        column = lambda v: np.asarray(v, np.float32).reshape(LEGS.count, 1)
         self.legs = LegConstants(column(self.azimuth), column(self.side), *(column(c) for c in self.hip_offset.T))
         # Rest pose, with its lowest point drop_height_m above the ground under it.
         pose = stacked_positions(kinematics(zero_coordinates((1,), np), self))
@@ -163,7 +162,7 @@ class Geometry:
 
 
 def zero_coordinates(batch_shape, xp=jnp) -> Coordinates:
-    one, leg = xp.zeros((1,) + batch_shape, np.float32), xp.zeros((N_LEGS,) + batch_shape, np.float32)
+    one, leg = xp.zeros((1,) + batch_shape, np.float32), xp.zeros((LEGS.count,) + batch_shape, np.float32)
     return Coordinates(Vec3(one, one, one), one, (leg,) * N_MUSCLES_PER_LEG)
 
 

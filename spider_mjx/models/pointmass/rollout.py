@@ -10,9 +10,8 @@ import jax
 import jax.numpy as jnp
 
 from spider_mjx import batching, controls, sharding
-from spider_mjx.legs import N_LEGS
 from spider_mjx.models.contract import in_heading_frame
-from spider_mjx.models.pointmass.config import N_MUSCLES_PER_LEG, PointMassConfig
+from spider_mjx.models.pointmass.config import LEGS, N_MUSCLES_PER_LEG, PointMassConfig
 from spider_mjx.models.pointmass.geometry import Geometry, kinematics
 from spider_mjx.models.pointmass.physics import (Start, body_height, command_at, control_tick, feet_on_ground,
                                                  initial_state, leg_sum, mechanical_energy, muscle_energy)
@@ -41,7 +40,7 @@ class Tally(NamedTuple):
 def commands_batch_last(tables):
     """(B, 32, V) -> (V, 4, 8, B): at tick column v and muscle type j, the (8, B) commands of every leg."""
     batch, _, values = tables.shape
-    return jnp.transpose(tables.reshape(batch, N_LEGS, N_MUSCLES_PER_LEG, values), (3, 2, 1, 0))
+    return jnp.transpose(tables.reshape(batch, LEGS.count, N_MUSCLES_PER_LEG, values), (3, 2, 1, 0))
 
 
 def scored_terms(tables, start: Start, geo: Geometry, cfg: PointMassConfig, unrolled: bool = True) -> dict:

@@ -9,10 +9,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spider_mjx.legs import LEG_NAMES, N_LEGS
 from spider_mjx.models.contract import (Capabilities, Continuation, Drawing, Trajectory, check_controls, disabled_look,
                                         settings_from_json, yaw_quaternion)
-from spider_mjx.models.pointmass.config import LEG_POINT_CHAINS, N_MUSCLES_PER_LEG, N_POINTS, PointMassConfig
+from spider_mjx.models.pointmass.config import LEGS, LEG_POINT_CHAINS, N_MUSCLES_PER_LEG, N_POINTS, PointMassConfig
 from spider_mjx.models.pointmass.geometry import muscle_length, stacked_positions
 from spider_mjx.models.pointmass.physics import start_of, without_start
 from spider_mjx.models.pointmass.rollout import compiled
@@ -66,8 +65,8 @@ def drawing(cfg: PointMassConfig) -> Drawing:
     shapes = Drawing(point_radii_m=radii, point_rgba=np.concatenate([rgba(BODY_RGBA, 1), rgba(LEG_RGBA, N_POINTS - 1)]),
                      segments=segments, segment_radii_m=np.full(len(segments), 0.003, np.float32),
                      segment_rgba=rgba(LEG_RGBA, len(segments)), foot_points=FOOT_POINTS)
-    leg_of_point = np.r_[-1, np.tile(np.arange(N_LEGS), 4)]
-    return disabled_look(shapes, cfg, leg_of_point, np.repeat(np.arange(N_LEGS), 4))
+    leg_of_point = np.r_[-1, np.tile(np.arange(LEGS.count), 4)]
+    return disabled_look(shapes, cfg, leg_of_point, np.repeat(np.arange(LEGS.count), 4))
 
 
 class PointMassSpider:
@@ -85,7 +84,7 @@ class PointMassSpider:
 
     def __init__(self, config: PointMassConfig):
         self.config = config
-        self.control_shape = (N_LEGS * N_MUSCLES_PER_LEG, config.values_per_cycle)
+        self.control_shape = (LEGS.count * N_MUSCLES_PER_LEG, config.values_per_cycle)
         self.period_ticks = config.values_per_cycle
         self.reference_simulator = {}
         self._compiled = compiled(without_start(config))
@@ -93,7 +92,7 @@ class PointMassSpider:
         self._start = start_of(config)
         self.body_length_m = config.body_length_m
         self.total_mass_kg = float(self.geometry.mass.sum())
-        self.leg_names = LEG_NAMES
+        self.legs = LEGS
         self.drawing = drawing(config)
         # Reference magnitudes that make the objective's weights dimensionless (see objective.py).
         self.term_scales = {

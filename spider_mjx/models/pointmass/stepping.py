@@ -4,7 +4,7 @@ A stepping leg lifts its foot (vertical hip) and carries it forward (horizontal 
 each stride, then lowers it and sweeps it back over the rest, linearly (the stance), so the foot is down about
 ``1 - swing`` of the time; knee and ankle hold their rest angles. A table holds ``strides`` strides per cycle at
 ``amplitude`` times each hip's range, and each leg starts its stride at its own ``phase`` (a fraction of a stride):
-the alternating tetrapod is phases 0 and 1/2 (``legs.TETRAPOD_A``, ``TETRAPOD_B``), a wave any other pattern.
+the alternating tetrapod is phases 0 and 1/2 (``Legs.stride_phases``), a wave any other pattern.
 
 ``random_stepping`` draws the stride count, amplitude, swing share and every leg's phase at random: gaits that keep
 feet on the ground (none of 32 drawn had a moment with no foot down over 20 s, docs/results.md) but turn, drift or
@@ -17,8 +17,7 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from spider_mjx.legs import N_LEGS, TETRAPOD_B
-from spider_mjx.models.pointmass.config import N_MUSCLES_PER_LEG
+from spider_mjx.models.pointmass.config import LEGS, N_MUSCLES_PER_LEG
 
 STRIDES = (2, 4)
 """The fewest and most strides per cycle ``random_stepping`` draws (both included)."""
@@ -50,12 +49,12 @@ def stepping_tables(model, strides, amplitude, swing, phase) -> np.ndarray:
     theta = stepping_angles(model.geometry.limit, values, strides, amplitude, swing, phase)
     commands = np.asarray(model.command_for_angle(np.moveaxis(theta, -1, -3)))  # (..., V, 8, 4)
     commands = np.moveaxis(commands, -3, -1)
-    return commands.reshape(commands.shape[:-3] + (N_LEGS * N_MUSCLES_PER_LEG, values)).astype(np.float32)
+    return commands.reshape(commands.shape[:-3] + (LEGS.count * N_MUSCLES_PER_LEG, values)).astype(np.float32)
 
 
 def tetrapod_phases() -> np.ndarray:
-    """(8,) stride phases of the alternating tetrapod: ``legs.TETRAPOD_B`` half a stride after ``TETRAPOD_A``."""
-    return 0.5 * np.isin(np.arange(N_LEGS), TETRAPOD_B).astype(np.float32)
+    """(8,) stride phases of the alternating tetrapod: its second half half a stride after the first."""
+    return np.asarray(LEGS.stride_phases(), np.float32)
 
 
 def random_stepping(model, key, count: int) -> np.ndarray:
@@ -65,5 +64,5 @@ def random_stepping(model, key, count: int) -> np.ndarray:
     strides = jax.random.randint(k_strides, (count,), STRIDES[0], STRIDES[1] + 1)
     amplitude = jax.random.uniform(k_amplitude, (count,), minval=AMPLITUDE[0], maxval=AMPLITUDE[1])
     swing = jax.random.uniform(k_swing, (count,), minval=SWING[0], maxval=SWING[1])
-    phase = jax.random.uniform(k_phase, (count, N_LEGS))
+    phase = jax.random.uniform(k_phase, (count, LEGS.count))
     return stepping_tables(model, strides, amplitude, swing, phase)

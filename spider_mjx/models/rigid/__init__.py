@@ -29,8 +29,7 @@ The package, one module per concern:
 * ``spider``: ``RigidSpider`` (the model contract), its presets and capabilities, and ``load``.
 """
 
-from spider_mjx.legs import LEG_NAMES
-from spider_mjx.models.rigid.config import (BACKENDS, JOINT_LIMIT_RAD, MOTOR_NAMES, ROOT_BODY,
+from spider_mjx.models.rigid.config import (BACKENDS, JOINT_LIMIT_RAD, LEGS, MOTOR_NAMES, ROOT_BODY,
                                             SETTINGS_OF_EARLIER_RUNS, WINDUP_RANGE_RAD, RigidConfig, default_backend)
 from spider_mjx.models.rigid.gaits import alternating_gait, comparison_gaits
 from spider_mjx.models.rigid.mjcf import Layout, ground_clearance, strided, warp_capacity
@@ -39,7 +38,7 @@ from spider_mjx.models.rigid.spider import (CAPABILITIES, DEFAULT_CONTROLS, DEFA
                                             load)
 from spider_mjx.models.rigid.terms import terms_from_records, tick_records
 
-__all__ = ["BACKENDS", "CAPABILITIES", "DEFAULT_CONTROLS", "DEFAULT_PRESET", "JOINT_LIMIT_RAD", "LEG_NAMES",
+__all__ = ["BACKENDS", "CAPABILITIES", "DEFAULT_CONTROLS", "DEFAULT_PRESET", "JOINT_LIMIT_RAD", "LEGS",
            "MOTOR_NAMES", "PRESETS", "ROOT_BODY", "SETTINGS_OF_EARLIER_RUNS", "WINDUP_RANGE_RAD", "Layout", "Physics",
            "RigidConfig", "RigidSpider", "Simulator", "alternating_gait", "comparison_gaits", "default_backend",
            "ground_clearance", "load", "strided", "terms_from_records", "tick_records", "warp_capacity"]

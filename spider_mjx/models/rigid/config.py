@@ -6,15 +6,19 @@ import dataclasses
 import importlib.util
 import math
 from pathlib import Path
+from typing import ClassVar
 
 import jax
 import mujoco
 
-from spider_mjx.legs import LEG_NAMES
+from spider_mjx.legs import SPIDER, Legs
 from spider_mjx.models.contract import Conditions, ScoredWindow
 
+LEGS = SPIDER
+"""The legs this model's body has (``spider_mjx.legs``)."""
+
 XML_PATH = Path(__file__).parents[1] / "xmls" / "spider.xml"
-MOTOR_NAMES = tuple(f"{leg}_{axis}" for leg in LEG_NAMES for axis in ("yaw", "pitch"))
+MOTOR_NAMES = tuple(f"{leg}_{axis}" for leg in LEGS.names for axis in ("yaw", "pitch"))
 ROOT_BODY = "cephalothorax"
 LEG_SEGMENTS = ("femur", "tibia", "tarsus")
 CONTACT_TOLERANCE_M = 0.002
@@ -69,6 +73,8 @@ NO_HELD_LEGS = "the rigid spider's motors have no fixed raised pose to hold a le
 class RigidConfig(ScoredWindow, Conditions):
     """Simulation settings of the rigid spider; the body itself lives in the MJCF (``Conditions`` change it: lost
     legs, terrain, the start pose)."""
+
+    LEGS: ClassVar[Legs] = LEGS
 
     backend: str = "auto"
     """'mjx', 'mujoco', 'warp' (the whole evaluation in MuJoCo Warp), or 'auto' (mjx on a GPU, mujoco otherwise)."""

@@ -7,7 +7,7 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from spider_mjx.legs import LEG_NAMES, TETRAPOD_B, is_left
+from spider_mjx.models.rigid.config import LEGS
 
 YAW_RATE = (1.5, 3.0)
 """The range of the swing's hip yaw rate (rad/s) ``random_stepping`` draws per gait."""
@@ -19,7 +19,7 @@ def leg_rates(leg: int, yaw_rate: float, pitch_rate: float, direction: float = 1
     """(2, values) hip rates (rad/s) of one stepping leg over a cycle, yaw then pitch: swung forward over the first
     half while lifted (pitch up over the first quarter, down over the second) and pushed back over the second half,
     foot down; each row sums to zero where ``values`` is a multiple of 4."""
-    forward = -1.0 if is_left(leg) else 1.0  # left hips swing forward clockwise, right ones anticlockwise
+    forward = -1.0 if LEGS.is_left(leg) else 1.0  # left hips swing forward clockwise, right ones anticlockwise
     t = np.arange(values) / values
     yaw = direction * forward * yaw_rate * np.where(t < 0.5, 1.0, -1.0)
     pitch = pitch_rate * np.where(t < 0.25, 1.0, np.where(t < 0.5, -1.0, 0.0))
@@ -34,10 +34,10 @@ def random_stepping(key, count: int, low: float, high: float, values: int = 4) -
     yaw = np.asarray(jax.random.uniform(k_yaw, (count,), minval=YAW_RATE[0], maxval=YAW_RATE[1]))
     pitch = np.asarray(jax.random.uniform(k_pitch, (count,), minval=PITCH_RATE[0], maxval=PITCH_RATE[1]))
     shifts = metachronal_shifts(k_phase, count, values)
-    unit = np.stack([leg_rates(leg, 1.0, 1.0, values=values) for leg in range(len(LEG_NAMES))])  # (8, 2, values)
+    unit = np.stack([leg_rates(leg, 1.0, 1.0, values=values) for leg in range(LEGS.count)])  # (8, 2, values)
     rates = unit[None] * np.stack([yaw, pitch], axis=-1)[:, None, :, None]  # (count, 8, 2, values)
     rolled = (np.arange(values) - shifts[..., None]) % values  # np.roll of each leg's pattern by its shift
-    tables = np.take_along_axis(rates, rolled[:, :, None, :], axis=-1).reshape(count, 2 * len(LEG_NAMES), values)
+    tables = np.take_along_axis(rates, rolled[:, :, None, :], axis=-1).reshape(count, 2 * LEGS.count, values)
     return np.clip(tables, low, high).astype(np.float32)
 
 
@@ -49,8 +49,8 @@ def metachronal_shifts(key, count: int, values: int) -> np.ndarray:
     alternating tetrapod (both lags half a cycle), waves running either way along a side, and gaits whose left and
     right partners step together."""
     lags = np.asarray(jax.random.randint(key, (count, 3), 0, values))  # start, front-to-back lag, left-right lag
-    position = np.arange(len(LEG_NAMES)) % (len(LEG_NAMES) // 2)
-    right = ~np.vectorize(is_left)(np.arange(len(LEG_NAMES)))
+    position = np.arange(LEGS.count) % (LEGS.count // 2)
+    right = ~np.vectorize(LEGS.is_left)(np.arange(LEGS.count))
     return (lags[:, :1] + lags[:, 1:2] * position + lags[:, 2:3] * right) % values
 
 
@@ -64,9 +64,9 @@ def alternating_gait(direction=1.0, yaw_rate=3.0, pitch_rate=2.0, values: int = 
         raise ValueError(f"a stride needs a multiple of 4 values (swing up, swing down, two of stance): {values} values "
                          f"make no {strides} equal strides of them.")
     table = np.zeros((16, values), np.float32)
-    for leg in range(len(LEG_NAMES)):
+    for leg in range(LEGS.count):
         rates = np.tile(leg_rates(leg, yaw_rate, pitch_rate, direction, per_stride), strides)
-        table[2 * leg: 2 * leg + 2] = np.roll(rates, per_stride // 2, axis=-1) if leg in TETRAPOD_B else rates
+        table[2 * leg: 2 * leg + 2] = np.roll(rates, per_stride // 2, axis=-1) if leg in LEGS.alternating[1] else rates
     return table
 
 

@@ -17,9 +17,8 @@ import mujoco
 import numpy as np
 
 from spider_mjx import terrain
-from spider_mjx.legs import LEG_NAMES
 from spider_mjx.models.contract import yaw_quaternion
-from spider_mjx.models.rigid.config import (CONES, INTEGRATORS, LEG_SEGMENTS, MOTOR_NAMES, ROOT_BODY,
+from spider_mjx.models.rigid.config import (CONES, INTEGRATORS, LEG_SEGMENTS, LEGS, MOTOR_NAMES, ROOT_BODY,
                                             SEGMENT_ANGLES_DEG, WINDUP_RANGE_RAD, XML_PATH, RigidConfig)
 
 AMPUTATED_MASS_KG = 1e-6
@@ -36,7 +35,7 @@ def reshaped(spec: mujoco.MjSpec, config: RigidConfig) -> None:
     segment lengths (each segment at its angle, its mass in proportion to its length, the foot site at the tarsus's
     end, the home pose as high above the ground as the MJCF's) and the cephalothorax's mass."""
     yaw, pitch = config.hip_limits_rad
-    for leg in LEG_NAMES:
+    for leg in LEGS.names:
         for axis, limit in (("yaw", yaw), ("pitch", pitch)):
             spec.joint(f"{leg}_hip_{axis}").range = [-math.degrees(limit), math.degrees(limit)]  # compiler: degrees
             actuator = spec.actuator(f"{leg}_{axis}")
@@ -44,11 +43,11 @@ def reshaped(spec: mujoco.MjSpec, config: RigidConfig) -> None:
             actuator.forcerange = [-config.motor_torque_n_m, config.motor_torque_n_m]
             actuator.ctrlrange = [-config.motor_speed_rad_s, config.motor_speed_rad_s]
     home = spec.key("home")
-    foot = spec.site(f"{LEG_NAMES[0]}_foot")
-    radius = spec.geom(f"{LEG_NAMES[0]}_tarsus").size[0]
+    foot = spec.site(f"{LEGS.names[0]}_foot")
+    radius = spec.geom(f"{LEGS.names[0]}_tarsus").size[0]
     clearance = home.qpos[2] - (-foot.pos[2]) - radius  # how far the MJCF's home pose holds the feet off the ground
     lengths = {"femur": config.femur_m, "tibia": config.tibia_m, "tarsus": config.tarsus_m}
-    for leg in LEG_NAMES:
+    for leg in LEGS.names:
         end = np.zeros(3)
         for segment in LEG_SEGMENTS:
             geom = spec.geom(f"{leg}_{segment}")
@@ -58,7 +57,7 @@ def reshaped(spec: mujoco.MjSpec, config: RigidConfig) -> None:
             geom.mass = geom.mass * lengths[segment] / getattr(RigidConfig, f"{segment}_m")
         spec.site(f"{leg}_foot").pos = end
     qpos = np.array(home.qpos)
-    qpos[2] = -spec.site(f"{LEG_NAMES[0]}_foot").pos[2] + radius + clearance
+    qpos[2] = -spec.site(f"{LEGS.names[0]}_foot").pos[2] + radius + clearance
     home.qpos = qpos
     spec.body(ROOT_BODY).pos = [0.0, 0.0, qpos[2]]
     spec.geom(ROOT_BODY).mass = config.body_mass_kg
@@ -79,7 +78,7 @@ def changed_spec(config: RigidConfig) -> mujoco.MjSpec:
                 geom = spec.geom(f"{leg}_{segment}")
                 geom.mass, geom.contype, geom.conaffinity = AMPUTATED_MASS_KG, 0, 0
     if config.foot_tips == "sphere":
-        for leg, present in zip(LEG_NAMES, config.leg_present):
+        for leg, present in zip(LEGS.names, config.leg_present):
             tarsus = spec.geom(f"{leg}_tarsus")
             spec.body(f"{leg}_leg").add_geom(
                 name=f"{leg}_tip", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[tarsus.size[0], 0, 0],
@@ -87,7 +86,7 @@ def changed_spec(config: RigidConfig) -> mujoco.MjSpec:
                 condim=tarsus.condim, friction=tarsus.friction, rgba=tarsus.rgba)
             tarsus.conaffinity = 0
     if config.whole_legs_collide:
-        for leg, present in zip(LEG_NAMES, config.leg_present):
+        for leg, present in zip(LEGS.names, config.leg_present):
             if not present:
                 continue
             for segment in LEG_SEGMENTS[:-1]:
@@ -158,17 +157,17 @@ class Layout:
 
         self.body_pos = sensor("body_pos")
         self.body_quat = sensor("body_quat")
-        self.foot_z = strided([sensor(f"{leg}_foot_pos").start + 2 for leg in LEG_NAMES])
+        self.foot_z = strided([sensor(f"{leg}_foot_pos").start + 2 for leg in LEGS.names])
         self.ground = config.ground
         self.foot_xy = None if self.ground.flat else tuple(
-            strided([sensor(f"{leg}_foot_pos").start + i for leg in LEG_NAMES]) for i in range(2))
+            strided([sensor(f"{leg}_foot_pos").start + i for leg in LEGS.names]) for i in range(2))
         """The sensor addresses of the feet's x and of their y, read only on terrain other than flat."""
         self.present = config.leg_present
         self.torque = strided([sensor(f"{m}_torque").start for m in MOTOR_NAMES])
         self.rate = strided([sensor(f"{m}_rate").start for m in MOTOR_NAMES])
         self.actuators = np.array([model.actuator(m).id for m in MOTOR_NAMES])
         self.motor_of_actuator = np.argsort(self.actuators)
-        foot_geom = model.geom(f"{LEG_NAMES[0]}_tarsus")
+        foot_geom = model.geom(f"{LEGS.names[0]}_tarsus")
         self.foot_radius = float(foot_geom.size[0])
         body_geom = model.geom(ROOT_BODY)
         self.body_radius = float(body_geom.size[0])

@@ -6,11 +6,10 @@ import dataclasses
 
 import numpy as np
 
-from spider_mjx.legs import LEG_NAMES
 from spider_mjx.models.contract import (START_POSES, Capabilities, Continuation, Trajectory, check_controls,
                                         settings_from_json)
-from spider_mjx.models.rigid.config import (BACKENDS, MOTOR_NAMES, NO_HELD_LEGS, ROOT_BODY, RigidConfig, default_backend,
-                                          present_names)
+from spider_mjx.models.rigid.config import (BACKENDS, LEGS, MOTOR_NAMES, NO_HELD_LEGS, ROOT_BODY, RigidConfig,
+                                            default_backend, present_names)
 from spider_mjx.models.rigid.drawing import drawing, leg_points
 from spider_mjx.models.rigid.gaits import random_stepping
 from spider_mjx.models.rigid.mjx import Mjx
@@ -83,12 +82,12 @@ class RigidSpider:
         if not (np.all(self.layout.ctrl_low == self.control_low) and np.all(self.layout.ctrl_high == self.control_high)):
             raise ValueError("every motor of the MJCF must share one control range.")
         hips = self.mj_model.jnt_range[self.mj_model.actuator_trnid[:, 0]]
-        if not np.allclose(np.abs(hips), np.tile(config.hip_limits_rad, len(LEG_NAMES))[:, None]):
+        if not np.allclose(np.abs(hips), np.tile(config.hip_limits_rad, LEGS.count)[:, None]):
             raise ValueError("every motor's joint in the MJCF must have the range of its hip axis (hip_limits_rad).")
         sphere = self.mj_model.geom(ROOT_BODY).size[0]
         self.body_length_m = float(2 * sphere)
         self.total_mass_kg = float(self.mj_model.body_subtreemass[self.mj_model.body(ROOT_BODY).id])
-        self.leg_names = LEG_NAMES
+        self.legs = LEGS
         self.term_scales = {
             "energy": config.reference_power_w * config.duration_s,
             "forward_velocity": self.body_length_m,
@@ -182,8 +181,8 @@ class RigidSpider:
         return Trajectory(
             time_s=time_s,
             body_position_m=np.asarray(records["body"], np.float64),
-            body_quaternion=np.asarray(records["quat"], np.float64), feet_m=points[:, -len(LEG_NAMES):],
-            foot_contact=self.on_ground(points[:, -len(LEG_NAMES):]),
+            body_quaternion=np.asarray(records["quat"], np.float64), feet_m=points[:, -LEGS.count:],
+            foot_contact=self.on_ground(points[:, -LEGS.count:]),
             points_m=points, extra={"qpos": qpos})
 
 

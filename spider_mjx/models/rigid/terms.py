@@ -24,9 +24,8 @@ from __future__ import annotations
 import numpy as np
 
 from spider_mjx import controls
-from spider_mjx.legs import LEG_NAMES
 from spider_mjx.models.contract import in_heading_frame, period_spread, quaternion_yaw, up_component
-from spider_mjx.models.rigid.config import CONTACT_TOLERANCE_M, RigidConfig
+from spider_mjx.models.rigid.config import CONTACT_TOLERANCE_M, LEGS, RigidConfig
 from spider_mjx.models.rigid.mjcf import Layout
 from spider_mjx.objective import UPRIGHT_MIN
 
@@ -111,7 +110,7 @@ def scored_terms(records, table, start_body, start_quat, heading_cos_sin, layout
         "smoothness": controls.smoothness(cycle_of(table, cfg), xp),
         "height_mean": xp.mean(body_clearance, axis=-1),
         "airborne_fraction": xp.mean(~xp.any(contact, axis=-1) & ~body_down, axis=-1),
-        "duty_factor": xp.mean(contact, axis=(-1, -2)) * (len(LEG_NAMES) / float(np.sum(layout.present))),
+        "duty_factor": xp.mean(contact, axis=(-1, -2)) * (LEGS.count / float(np.sum(layout.present))),
         "righting_time": xp.where(righted, (first + 1) * cfg.tick_s, cfg.duration_s).astype(lowest_up.dtype),
         "upright_after": xp.where(righted, xp.sum(upright & after, axis=-1) / xp.sum(after, axis=-1), 0.0
                                   ).astype(lowest_up.dtype),
