@@ -18,7 +18,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data"
-GROUPS = ("optimizers", "repertoire", "steer", "studies", "walk", "rigid_controls_cpu", "search_probes_cpu")
+GROUPS = ("optimizers", "repertoire", "reproduce", "steer", "studies", "walk", "rigid_controls_cpu", "search_probes_cpu")
 """Folders of data/ whose entries are listed one by one."""
 DOCS = ("README.md", "docs")
 COMMAND = re.compile(r"(spider-mjx [^`|]+|python3? experiments/[^`|]+)")

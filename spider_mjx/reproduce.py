@@ -15,8 +15,8 @@ experiments/...``) at that scale's size, run one after another, each in its own 
 step's path inside the entry's directory), ``{dir}`` (the entry's directory) and ``{entry:NAME}`` (another entry's
 directory) filled in. ``run(catalogue, scale, out)`` writes ``OUT/ENTRY/OUT_OF_STEP`` for every step and keeps its
 state in ``OUT/reproduce.json`` (written atomically after every step): the scale, the code it runs (``CodeVersion``:
-the git commit where there is one, and a hash of the package's and the catalogue's sources, which must match to go
-on in a directory), and per step its wall time, device and status.
+the git commit where there is one, and a hash of the package's sources, the experiments' scripts and configs and
+the catalogue's steps at that scale, which must match to go on in a directory), and per step its wall time, device and status.
 
 Run again into the same directory, it goes on where it stopped: finished steps are skipped, and a step cut off
 mid-way goes on as its ``resume`` says (a run from its last checkpoint, a study or a repertoire by its own command
@@ -49,7 +49,8 @@ from spider_mjx.tables import Column, markdown_table
 SCALES = ("cpu", "gpu")
 STATE = "reproduce.json"
 SUMMARY = "summary.md"
-INTERRUPTED = 130
+INTERRUPTED = (130, -2)
+"""Exit statuses of a step stopped by Ctrl-C: the CLI's 130, and a script killed by the SIGINT it did not catch."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,7 +81,7 @@ class Entry:
 @dataclasses.dataclass(frozen=True)
 class CodeVersion:
     """What code an output directory holds the results of: the git commit (None outside a git checkout) and a hash
-    of the package's sources and the catalogue (what must match for a run to go on in it)."""
+    of the sources that make them (``code_version``: what must match for a reproduction to go on in it)."""
 
     commit: str | None
     source: str
@@ -119,13 +120,19 @@ def chosen(entries: tuple[Entry, ...], only: tuple[str, ...]) -> tuple[Entry, ..
     return tuple(e for e in entries if not only or e.name in only)
 
 
-def code_version(catalogue: Path) -> CodeVersion:
-    """The code this process runs: its git commit where the package lies in a git checkout, and the hash."""
+def code_version(catalogue: Path, entries: tuple[Entry, ...], scale: str) -> CodeVersion:
+    """The code this process runs at ``scale``: its git commit where the package lies in a git checkout, and a hash
+    of the package's sources, of the experiment scripts and configs beside the catalogue (which steps run and read)
+    and of the catalogue's steps at this scale (so that a change to the other scale's steps keeps this one's
+    results)."""
     package = Path(__file__).resolve().parent
+    folder = Path(catalogue).resolve().parent
     digest = hashlib.sha256()
-    for path in sorted(package.rglob("*.py")) + sorted(package.rglob("*.xml")):
-        digest.update(str(path.relative_to(package)).encode() + b"\0" + path.read_bytes())
-    digest.update(Path(catalogue).read_bytes())
+    sources = sorted(package.rglob("*.py")) + sorted(package.rglob("*.xml"))
+    sources += [p for p in sorted(folder.glob("*.py")) + sorted(folder.glob("*.toml")) if p != Path(catalogue).resolve()]
+    for path in sources:
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    digest.update(repr([(e.name, e.steps(scale)) for e in entries]).encode())
     try:
         commit = subprocess.run(["git", "-C", str(package), "rev-parse", "HEAD"], capture_output=True, text=True,
                                 check=True).stdout.strip()
@@ -208,7 +215,7 @@ def run(catalogue: Path, scale: str, out: Path, only: tuple[str, ...] = (), over
     entries = read_catalogue(catalogue)
     todo = chosen(entries, tuple(only))
     out = Path(out)
-    version = code_version(catalogue)
+    version = code_version(catalogue, entries, scale)
     state = open_state(out, scale, version, overwrite)
     for entry in todo:
         missing = [n for n in entry.needs if state["entries"].get(n, {}).get("status") != "done"
@@ -222,41 +229,61 @@ def run(catalogue: Path, scale: str, out: Path, only: tuple[str, ...] = (), over
     files.atomic_write_json(out / STATE, state)
     machine = device()
     for number, entry in enumerate(todo, 1):
-        record = state["entries"].setdefault(entry.name, {"status": "pending", "steps": {}})
-        steps = entry.steps(scale)
-        if record["status"] == "done" or not steps:
-            report(f"[{number}/{len(todo)}] {entry.name}: " + ("done before" if steps else f"no {scale} steps"))
-            continue
-        entry_dir = out / entry.name
-        entry_dir.mkdir(parents=True, exist_ok=True)
-        for step in steps:
-            done = record["steps"].get(step.out, {})
-            if done.get("status") == "done":
-                continue
-            going_on = (entry_dir / step.out).exists()
-            command = continued(step, entry_dir, out) if going_on else command_of(step, entry_dir, out)
-            report(f"[{number}/{len(todo)}] {entry.name}: {shown(command)}")
-            started = time.perf_counter()
-            code = subprocess.run(command).returncode
-            wall = time.perf_counter() - started + done.get("wall_s", 0.0)
-            status = "done" if code == 0 else ("interrupted" if code == INTERRUPTED else f"failed (exit {code})")
-            record["steps"][step.out] = {"status": status, "wall_s": wall, "device": machine,
-                                         "commit": version.commit,
-                                         "finished": datetime.datetime.now(datetime.timezone.utc).isoformat(
-                                             timespec="seconds")}
-            record["status"] = status if code else "running"
-            files.atomic_write_json(out / STATE, state)
-            if code == INTERRUPTED:
-                write_summary(out, state, entries)
-                raise KeyboardInterrupt(f"{entry.name} stopped in {step.out}")
-            if code:
-                break
-        if record["status"] == "running":
-            record["status"] = "done"
-            files.atomic_write_bytes(entry_dir / "tables.md", result_tables.entry_tables(entry_dir, steps).encode())
-        files.atomic_write_json(out / STATE, state)
+        say = lambda text: report(f"[{number}/{len(todo)}] {entry.name}: {text}")
+        try:
+            run_entry(entry, scale, out, state, machine, version, say)
+        except KeyboardInterrupt:
+            write_summary(out, state, entries)
+            raise
     write_summary(out, state, entries)
     return state
+
+
+def run_entry(entry: Entry, scale: str, out: Path, state: dict, machine: str, version: CodeVersion,
+              say: Callable[[str], None]) -> None:
+    """The entry's steps not done yet, one process each, its record in ``state`` saved after every step; its
+    tables once all are done. Raises KeyboardInterrupt when a step was stopped."""
+    record = state["entries"].setdefault(entry.name, {"status": "pending", "steps": {}})
+    steps = entry.steps(scale)
+    if record["status"] == "done" or not steps:
+        say("done before" if steps else f"no {scale} steps")
+        return
+    entry_dir = out / entry.name
+    entry_dir.mkdir(parents=True, exist_ok=True)
+    for step in steps:
+        done = record["steps"].get(step.out, {})
+        if done.get("status") == "done":
+            continue
+        going_on = (entry_dir / step.out).exists()
+        command = continued(step, entry_dir, out) if going_on else command_of(step, entry_dir, out)
+        say(shown(command))
+        started = time.perf_counter()
+        code = waited(command)
+        status = "done" if code == 0 else ("interrupted" if code in INTERRUPTED else f"failed (exit {code})")
+        record["steps"][step.out] = {
+            "status": status, "wall_s": time.perf_counter() - started + done.get("wall_s", 0.0), "device": machine,
+            "commit": version.commit,
+            "finished": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+        record["status"] = status if code else "running"
+        files.atomic_write_json(out / STATE, state)
+        if code in INTERRUPTED:
+            raise KeyboardInterrupt(f"{entry.name} stopped in {step.out}")
+        if code:
+            return
+    record["status"] = "done"
+    files.atomic_write_bytes(entry_dir / "tables.md", result_tables.entry_tables(entry_dir, steps).encode())
+    files.atomic_write_json(out / STATE, state)
+
+
+def waited(command: list[str]) -> int:
+    """The exit status of ``command`` run to its end: a Ctrl-C reaches the step's process too (one process group),
+    which stops at its next checkpoint and exits, so this one waits for it rather than killing it."""
+    process = subprocess.Popen(command)
+    while True:
+        try:
+            return process.wait()
+        except KeyboardInterrupt:
+            continue
 
 
 SUMMARY_COLUMNS = (Column("entry"), Column("status"), Column("steps"), Column("wall_s", "wall (s)", "{:.0f}"),

@@ -30,7 +30,7 @@ RUN_COLUMNS = (Column("model"), Column("optimizer"), Column("chains", "chains", 
 SWEEP_COLUMNS = (Column("setting"), Column("best_E", "best E", "{:.2f}"),
                  Column("speed_body_lengths_per_s", "scored BL/s", "{:.2f}"),
                  Column("validated_speed_body_lengths_per_s", "validated BL/s", "{:.2f}"),
-                 Column("validated_worst_speed", "worst start BL/s", "{:.2f}"),
+                 Column("validated_worst_speed_body_lengths_per_s", "worst start BL/s", "{:.2f}"),
                  Column("validated_heading_change_rad", "turn (rad)", "{:.2f}"), Column("validated_gait", "gait"),
                  Column("validated_duty_factor", "duty", "{:.2f}"), Column("validated_walks", "walks"))
 STEER_COLUMNS = (Column("path"), Column("condition"), Column("arrived"), Column("periods", "periods", "{:d}"),
@@ -94,6 +94,12 @@ def comparison_rows(final: list[dict]) -> list[dict]:
             for (method, budget), rows in groups.items()]
 
 
+def worded_table(rows: list[dict], columns) -> str:
+    """``rows`` as a Markdown table of ``columns``, a yes or no for each flag."""
+    worded = [{k: ("yes" if v is True else "no" if v is False else v) for k, v in row.items()} for row in rows]
+    return markdown_table(worded, columns)
+
+
 def fenced(text: str) -> str:
     return "```text\n" + text.rstrip("\n") + "\n```"
 
@@ -106,16 +112,16 @@ def step_table(path: Path) -> str:
         result = json.loads(path.read_text())
         parts = [f"device: {result.get('device', 'unknown')}"]
         if result.get("rows"):
-            parts.append(markdown_table(result["rows"], BENCH_COLUMNS))
+            parts.append(worded_table(result["rows"], BENCH_COLUMNS))
         if result.get("functions"):
-            parts.append(markdown_table(result["functions"], FUNCTION_COLUMNS))
+            parts.append(worded_table(result["functions"], FUNCTION_COLUMNS))
         return "\n\n".join(parts)
-    for name, make in (("sweep.csv", lambda p: markdown_table(read_csv(p), SWEEP_COLUMNS)),
-                       ("summary.json", lambda p: markdown_table([run_row(json.loads(p.read_text()))], RUN_COLUMNS)),
+    for name, make in (("sweep.csv", lambda p: worded_table(read_csv(p), SWEEP_COLUMNS)),
+                       ("summary.json", lambda p: worded_table([run_row(json.loads(p.read_text()))], RUN_COLUMNS)),
                        ("study.md", lambda p: fenced(p.read_text())),
                        ("repertoire.md", lambda p: fenced(p.read_text())),
-                       ("steer.json", lambda p: markdown_table([json.loads(p.read_text())], STEER_COLUMNS)),
-                       ("final.csv", lambda p: markdown_table(comparison_rows(read_csv(p)), COMPARISON_COLUMNS))):
+                       ("steer.json", lambda p: worded_table([json.loads(p.read_text())], STEER_COLUMNS)),
+                       ("final.csv", lambda p: worded_table(comparison_rows(read_csv(p)), COMPARISON_COLUMNS))):
         if (path / name).is_file():
             return make(path / name)
     return f"({path.name} holds no table.)"

@@ -134,7 +134,7 @@ def test_tables_of_a_sweep_and_an_optimizer_comparison(tmp_path):
     (tmp_path / "cmp" / "final.csv").write_text("method,budget,replica,wall_time_s,best_E,best_validated_speed\n"
                                                 "sa,100,0,10,-3,4\nsa,100,1,12,-5,2\n")
     sweep = result_tables.step_table(tmp_path / "sweep")
-    assert sweep.splitlines()[2] == "| walk | -2.50 | 1.25 | wave | True |"
+    assert sweep.splitlines()[2] == "| walk | -2.50 | 1.25 | wave | yes |"
     comparison = result_tables.step_table(tmp_path / "cmp")
     assert comparison.splitlines()[2] == "| sa | 100 | 2 | -4.00 | 3.00 | 11 |"  # medians over the replicas
     assert result_tables.step_table(tmp_path / "nothing") == "(nothing holds no table.)"

@@ -1,0 +1,49 @@
+"""The docs' tables are what their data give (experiments/tables.py): a table edited by hand, or data changed
+without the docs, fails here."""
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "experiments"))
+import tables  # noqa: E402
+
+
+@pytest.mark.parametrize("document", tables.DOCUMENTS, ids=lambda p: p.name)
+def test_every_block_of_a_document_is_what_its_data_give(document):
+    assert tables.rewritten(document) == document.read_text(), (
+        f"{document.name} is stale: run `python experiments/tables.py docs`")
+
+
+def test_every_finished_entry_of_the_data_is_shown_somewhere():
+    shown = {(m.group(2), m.group(3)) for d in tables.DOCUMENTS for m in tables.BLOCK.finditer(d.read_text())}
+    for state_path in sorted(tables.DATA.glob("*/reproduce.json")):
+        state = json.loads(state_path.read_text())
+        done = {name for name, record in state["entries"].items() if record["status"] == "done"}
+        assert done <= {name for scale, name in shown if scale == state["scale"]}, done
+
+
+def test_a_block_is_rebuilt_from_the_entrys_files_and_says_where_they_came_from(tmp_path):
+    data = tmp_path / "data"
+    run = data / "cpu" / "main-job" / "run"
+    run.mkdir(parents=True)
+    summary = {"model": "pointmass", "optimizer": "sa", "chains": 4, "iterations": 10, "evaluations": 44,
+               "best_energy": -1.5, "speed_body_lengths_per_s": 2.0, "wall_time_s": 3.0}
+    (run / "summary.json").write_text(json.dumps(summary))
+    state = {"scale": "cpu", "entries": {"main-job": {"status": "done", "steps": {"run": {
+        "status": "done", "wall_s": 90.0, "device": "Some CPU, 2 cores", "commit": "abcdef0123",
+        "finished": "2026-12-25T12:00:00+00:00"}}}}}
+    (data / "cpu" / "reproduce.json").write_text(json.dumps(state))
+    document = tmp_path / "doc.md"
+    document.write_text("Before.\n<!-- reproduce cpu main-job -->\nhand-typed\n<!-- /reproduce -->\nAfter.\n")
+    text = tables.rewritten(document, data)
+    assert text.startswith("Before.\n<!-- reproduce cpu main-job -->\n##### run\n\n| model |")
+    assert "| pointmass | sa | 4 | 10 | 44 | -1.50 | 2.00 | 3 |" in text
+    assert "commit abcdef0, Some CPU, 2 cores, 2026-12-25, 1.5 min.\n<!-- /reproduce -->\nAfter.\n" in text
+    shutil.rmtree(data / "cpu" / "main-job")
+    (data / "cpu" / "reproduce.json").write_text(json.dumps({"scale": "cpu", "entries": {}}))
+    assert "Not measured at the cpu scale with the current code" in tables.rewritten(document, data)
