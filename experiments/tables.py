@@ -56,35 +56,33 @@ def figures(entry_dir: Path, document: Path) -> list[str]:
             for p in pictures]
 
 
-def block(scale: str, name: str, document: Path, data: Path = DATA) -> str:
-    """The generated text of one block (``scale``, entry ``name``), as it stands in ``document``."""
-    entries = {e.name: e for e in reproduce.read_catalogue(CATALOGUE)}
+def block(scale: str, name: str, document: Path, entries: dict, states: dict, data: Path = DATA) -> str:
+    """The generated text of one block (``scale``, entry ``name``), as it stands in ``document`` (``entries``: the
+    catalogue's by name; ``states``: each scale's reproduce.json, None where data/ holds none)."""
     if name not in entries:
         raise ValueError(f"{document.name}: a block names no entry {name!r}; the entries are {', '.join(entries)}.")
     entry, entry_dir = entries[name], data / scale / name
-    state_path = data / scale / reproduce.STATE
-    record = json.loads(state_path.read_text())["entries"].get(name) if state_path.is_file() else None
+    record = states[scale]["entries"].get(name) if states[scale] else None
     if record is None or record["status"] != "done":
         return (f"Not measured at the {scale} scale with the current code: "
                 f"`spider-mjx reproduce --scale {scale} --only {name}` measures it.\n")
     steps = entry.steps(scale)
-    text = result_tables.entry_tables(entry_dir, steps).replace("#### ", "##### ")
+    text = result_tables.entry_tables(entry_dir, steps, heading="#####")
     shown = figures(entry_dir, document)
-    done = record["steps"].values()
-    devices = ", ".join(sorted({s["device"] for s in done}))
-    commits = ", ".join(sorted({(s["commit"] or "unknown")[:7] for s in done}))
-    finished = max(s["finished"] for s in done)[:10]
-    wall = sum(s["wall_s"] for s in done)
+    made = reproduce.provenance(record, commit_digits=7)
     commands = "; ".join(f"`{s.run.replace(' --out {out}', '')}`" for s in steps)
     return (text + ("\n" + "\n".join(shown) + "\n" if shown else "")
-            + f"\n`spider-mjx reproduce --scale {scale} --only {name}` ({commands}): commit {commits}, {devices}, "
-              f"{finished}, {wall / 60:.1f} min.\n")
+            + f"\n`spider-mjx reproduce --scale {scale} --only {name}` ({commands}): commit {made['commit']}, "
+              f"{made['device']}, {made['finished']}, {made['wall_s'] / 60:.1f} min.\n")
 
 
 def rewritten(document: Path, data: Path = DATA) -> str:
     """``document``'s text with every block made from the data."""
-    return BLOCK.sub(lambda m: m.group(1) + block(m.group(2), m.group(3), document, data) + m.group(5),
-                     document.read_text())
+    entries = {e.name: e for e in reproduce.read_catalogue(CATALOGUE)}
+    states = {scale: json.loads(path.read_text()) if (path := data / scale / reproduce.STATE).is_file() else None
+              for scale in reproduce.SCALES}
+    return BLOCK.sub(lambda m: m.group(1) + block(m.group(2), m.group(3), document, entries, states, data)
+                     + m.group(5), document.read_text())
 
 
 def main(argv: list[str] | None = None) -> int:

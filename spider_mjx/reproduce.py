@@ -290,26 +290,33 @@ SUMMARY_COLUMNS = (Column("entry"), Column("status"), Column("steps"), Column("w
                    Column("device"), Column("commit"), Column("document"))
 
 
+def provenance(record: dict, commit_digits: int = 10) -> dict:
+    """Where an entry's steps ran (an entry's record of the state): the steps done, their wall time, devices and
+    commits (their first ``commit_digits``), and when the last one finished ("-" for what none of them has)."""
+    steps = record["steps"].values()
+    return {"done": sum(s["status"] == "done" for s in steps), "wall_s": sum(s["wall_s"] for s in steps),
+            "device": ", ".join(sorted({s["device"] for s in steps})) or "-",
+            "commit": ", ".join(sorted({(s["commit"] or "unknown")[:commit_digits] for s in steps})) or "-",
+            "finished": max((s["finished"] for s in steps), default="-")[:10]}
+
+
 def summary_rows(state: dict, entries: tuple[Entry, ...]) -> list[dict]:
     """One row per entry of the catalogue: its status, steps done, wall time, devices and commits."""
     rows = []
     for entry in entries:
         record = state["entries"].get(entry.name, {"status": "not run", "steps": {}})
-        steps = record["steps"].values()
+        made = provenance(record)
         rows.append({"entry": entry.name, "status": record["status"],
-                     "steps": f"{sum(s['status'] == 'done' for s in steps)}/{len(entry.steps(state['scale']))}",
-                     "wall_s": sum(s["wall_s"] for s in steps),
-                     "device": ", ".join(sorted({s["device"] for s in steps})) or "-",
-                     "commit": ", ".join(sorted({(s["commit"] or "unknown")[:10] for s in steps})) or "-",
+                     "steps": f"{made['done']}/{len(entry.steps(state['scale']))}", "wall_s": made["wall_s"],
+                     "device": made["device"], "commit": made["commit"],
                      "document": f"{entry.document} ({entry.section})"})
     return rows
 
 
-def write_summary(out: Path, state: dict, entries: tuple[Entry, ...]) -> str:
+def write_summary(out: Path, state: dict, entries: tuple[Entry, ...]) -> None:
     """``OUT/summary.md``: the summary table of every entry, and the total wall time."""
     rows = summary_rows(state, entries)
     total = sum(r["wall_s"] for r in rows)
     text = (f"# The reproduction at the {state['scale']} scale\n\nsource {state['source']}, "
             f"{total / 60:.1f} min of steps in all\n\n{markdown_table(rows, SUMMARY_COLUMNS)}\n")
     files.atomic_write_bytes(out / SUMMARY, text.encode())
-    return text

@@ -127,6 +127,7 @@ def step_table(path: Path) -> str:
     return f"({path.name} holds no table.)"
 
 
-def entry_tables(entry_dir: Path, steps: Sequence) -> str:
-    """Every step's table of one entry (``steps``: its ``reproduce.Step``\\ s), each under the step's name."""
-    return "\n\n".join(f"#### {step.out}\n\n{step_table(Path(entry_dir) / step.out)}" for step in steps) + "\n"
+def entry_tables(entry_dir: Path, steps: Sequence, heading: str = "####") -> str:
+    """Every step's table of one entry (``steps``: its ``reproduce.Step``\\ s), each under the step's name as a
+    ``heading`` of Markdown."""
+    return "\n\n".join(f"{heading} {step.out}\n\n{step_table(Path(entry_dir) / step.out)}" for step in steps) + "\n"
