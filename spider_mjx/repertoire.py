@@ -150,13 +150,16 @@ def _condition(raw, i: int) -> Condition:
     return Condition(name, settings_from_json({k: v for k, v in raw.items() if k != "name"}))
 
 
-def parse(text: str, smoke: bool = False, backend: str = "auto") -> RepertoireConfig:
+def parse(text: str, smoke: bool = False, backend: str = "auto", chains_per_cell: int | None = None,
+          iterations: int | None = None) -> RepertoireConfig:
     """Validate a TOML repertoire config (building every condition's model, so that a bad setting is refused before
-    anything compiles); any problem is one sentence naming the key."""
+    anything compiles); any problem is one sentence naming the key. ``chains_per_cell`` and ``iterations`` replace
+    the config's (a smaller repertoire within a device's time)."""
     raw = reading.read_toml(text, "repertoire config")
     reading.check_keys(raw, TOP_KEYS, "repertoire config")
     run = population.run_spec_from_table(raw, "repertoire config", REPERTOIRE_RUN, RUN_KEYS)
     annealing = population.annealing_from_table(raw, "repertoire config")
+    run, annealing = population.resized(run, annealing, chains_per_cell, iterations, "chains_per_cell")
     turns = _targets(raw, "turn_rates_rad_s", [0.0])
     speeds = _targets(raw, "speeds_bl_s", [1.0])
     overrides = reading.convert(dict, raw.get("weights", {}), "repertoire config key 'weights'")
@@ -195,11 +198,12 @@ def parse(text: str, smoke: bool = False, backend: str = "auto") -> RepertoireCo
     return config
 
 
-def load(path: Path, smoke: bool = False, backend: str = "auto") -> RepertoireConfig:
+def load(path: Path, smoke: bool = False, backend: str = "auto", chains_per_cell: int | None = None,
+         iterations: int | None = None) -> RepertoireConfig:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"repertoire config {path} does not exist.")
-    return parse(path.read_text(), smoke, backend)
+    return parse(path.read_text(), smoke, backend, chains_per_cell, iterations)
 
 
 def _jsonable(config: RepertoireConfig) -> dict:

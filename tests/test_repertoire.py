@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from spider_mjx import cli, models, objective, paths, population, repertoire, steering, studies, terrain
+from spider_mjx import cli, models, objective, paths, population, repertoire, steering, studies, sweep, terrain
 
 SMALL = """
 model = "pointmass"
@@ -112,6 +112,18 @@ def test_the_command_refuses_a_missing_config_and_a_missing_repertoire(tmp_path,
     assert "repertoire config" in capsys.readouterr().err and not (tmp_path / "r").exists()
     with pytest.raises(FileNotFoundError, match="holds no repertoire.npz"):
         repertoire.read(tmp_path)
+
+
+def test_the_command_line_resizes_a_repertoire_and_refuses_a_size_that_is_none(capsys):
+    config = repertoire.load("experiments/repertoire_pointmass.toml", chains_per_cell=3, iterations=7)
+    cells = len(config.cells())
+    assert config.run.chains == 3 and config.annealing.iterations == 7 and cells == 18
+    assert config.validation.validate_chains == 3  # no more validated than a cell has
+    assert sweep.population(config.sweep_of(config.conditions[0])).chains == 3 * cells
+    with pytest.raises(ValueError, match="`chains_per_cell` must be a positive integer, got 0"):
+        repertoire.load("experiments/repertoire_pointmass.toml", chains_per_cell=0)
+    assert cli.main(["repertoire", "experiments/repertoire_pointmass.toml", "--iterations", "0"]) == 2
+    assert "--iterations must be a positive integer, got 0." in capsys.readouterr().err
 
 
 def test_the_weights_keep_the_targets_in_their_own_columns():

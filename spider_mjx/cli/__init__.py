@@ -154,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
             studies.run_study(config, command.out, backend, command.progress, command.overwrite)
         elif isinstance(command, Repertoire):
             backend = command.simulator.backend
-            config = repertoire.load(command.config, command.smoke, backend)
+            config = repertoire.load(command.config, command.smoke, backend, command.chains_per_cell,
+                                     command.iterations)
             repertoire.build(config, command.out, backend, command.progress, command.overwrite)
         elif isinstance(command, Steer):
             steering.steer(command.repertoire, command.steering, command.out, command.condition.given(),

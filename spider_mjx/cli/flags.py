@@ -186,6 +186,10 @@ class Repertoire:
     """Shrink the repertoire to seconds for tests (population.SMOKE: 2 chains per cell, 4 iterations, 0.3 s
     rollouts, 0.5 s validations)."""
     simulator: Annotated[SimulatorFlag, tyro.conf.arg(name="")] = SimulatorFlag()
+    chains_per_cell: int | None = None
+    """Chains of every cell, replacing the config's."""
+    iterations: int | None = None
+    """Iterations of every condition's run, replacing the config's (a smaller repertoire within a device's time)."""
     progress: bool = RunOptions.progress
     """Show a progress bar for every condition's run."""
 
