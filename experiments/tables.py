@@ -10,6 +10,10 @@ entry's tables (``spider_mjx.result_tables.entry_tables`` of the committed files
 figures, and under them the command, the commit, the device and the date of the entry's steps
 (data/reproduce/SCALE/reproduce.json). ``collect`` copies what the tables and figures read (JSON, CSV, Markdown and
 PNG files, none of a run's arrays, checkpoints or recordings) and the reproduction's state.
+
+A data block, ``<!-- data PATH -->`` to ``<!-- /data -->``, holds the table of one committed file of data/ that no
+entry makes (a GPU measurement of a script: ``experiments/same_bits.py``'s Markdown, ``experiments/max_chains.py``'s
+JSON), made by ``result_tables.step_table`` and followed by the file's name; ``docs`` rewrites those too.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ DATA = ROOT / "data" / "reproduce"
 CATALOGUE = ROOT / "experiments" / "reproduce.toml"
 DOCUMENTS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 BLOCK = re.compile(r"(<!-- reproduce (cpu|gpu) ([\w-]+) -->\n)(.*?)(<!-- /reproduce -->)", re.S)
+DATA_BLOCK = re.compile(r"(<!-- data ([\w./-]+) -->\n)(.*?)(<!-- /data -->)", re.S)
 KEPT = (".json", ".csv", ".md", ".png")
 LARGEST_FIGURE_BYTES = 400_000
 """A figure larger than this stays out of data/ (the recording and the videos are not figures of the docs)."""
@@ -76,13 +81,24 @@ def block(scale: str, name: str, document: Path, entries: dict, states: dict, da
               f"{made['device']}, {made['finished']}, {made['wall_s'] / 60:.1f} min.\n")
 
 
-def rewritten(document: Path, data: Path = DATA) -> str:
+def data_block(name: str, document: Path, root: Path = ROOT) -> str:
+    """The generated text of a data block: the table of the file ``name`` (relative to the repository) and a link
+    to it from ``document``."""
+    path = root / name
+    if not name.startswith("data/") or not path.is_file():
+        raise ValueError(f"{document.name}: a data block names {name!r}, which is no file of data/.")
+    link = Path(".." if document.parent.name == "docs" else ".") / name
+    return result_tables.step_table(path) + f"\n\nFrom [`{name}`]({link}).\n"
+
+
+def rewritten(document: Path, data: Path = DATA, root: Path = ROOT) -> str:
     """``document``'s text with every block made from the data."""
     entries = {e.name: e for e in reproduce.read_catalogue(CATALOGUE)}
     states = {scale: json.loads(path.read_text()) if (path := data / scale / reproduce.STATE).is_file() else None
               for scale in reproduce.SCALES}
-    return BLOCK.sub(lambda m: m.group(1) + block(m.group(2), m.group(3), document, entries, states, data)
+    text = BLOCK.sub(lambda m: m.group(1) + block(m.group(2), m.group(3), document, entries, states, data)
                      + m.group(5), document.read_text())
+    return DATA_BLOCK.sub(lambda m: m.group(1) + data_block(m.group(2), document, root) + m.group(4), text)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -90,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     commands = parser.add_subparsers(dest="command", required=True)
     gather = commands.add_parser("collect", help="copy a reproduction's result files into data/reproduce/SCALE")
     gather.add_argument("out", type=Path)
-    docs = commands.add_parser("docs", help="rewrite the blocks of README.md and docs/ from data/reproduce")
+    docs = commands.add_parser("docs", help="rewrite the blocks of README.md and docs/ from data/")
     docs.add_argument("--check", action="store_true", help="change nothing; exit 1 where a block is stale")
     args = parser.parse_args(argv)
     if args.command == "collect":

@@ -7,7 +7,8 @@
 * a sweep's run directory (``sweep.csv``): one row per setting, scored and validated;
 * a study, a repertoire or a steered path (``study.md``, ``repertoire.md``, ``steer.json``): their own tables;
 * an optimizer comparison (``final.csv``): one row per method and budget, the medians over replicas;
-* a benchmark (a JSON of ``rows`` and ``functions``) or a Markdown file (the paper's findings): their rows, or as is.
+* a benchmark (a JSON of ``rows`` and ``functions``), a memory probe (``experiments/max_chains.py``'s JSON) or a
+  Markdown file (the paper's findings, ``experiments/same_bits.py``'s tables): their rows, or as is.
 """
 
 from __future__ import annotations
@@ -50,6 +51,12 @@ BENCH_COLUMNS = (Column("row"), Column("batch", "batch", "{:d}"),
                  Column("ratio_to_mujoco_rollout", "x mujoco.rollout", "{:.2f}"),
                  Column("ratio_to_bare_evaluation", "x bare evaluation", "{:.2f}"),
                  Column("ours_over_evosax_evaluations_per_s", "x evosax SA", "{:.2f}"))
+
+MAX_CHAINS_COLUMNS = (Column("model"), Column("scored_s", "scored s", "{:g}"),
+                      Column("per_candidate", "bytes per candidate (one evaluation)"),
+                      Column("largest", "largest evaluation (estimate)"), Column("checked"),
+                      Column("chunk", "annealing chunk per chain: at once / micro-batches of 1,024"),
+                      Column("chains", "chains: at once / micro-batches"))
 
 
 def _number(text: str):
@@ -94,6 +101,40 @@ def comparison_rows(final: list[dict]) -> list[dict]:
             for (method, budget), rows in groups.items()]
 
 
+def _bytes(n: float) -> str:
+    return f"{n / 1e3:.3g} kB" if n < 1e6 else f"{n / 1e6:.3g} MB" if n < 1e9 else f"{n / 1e9:.3g} GB"
+
+
+def _count(n: int) -> str:
+    return f"{n:,}" if n < 100_000 else f"{n / 1e3:.3g} k" if n < 1e6 else f"{n / 1e6:.3g} M"
+
+
+def _check(check: dict) -> str:
+    """One probe of ``experiments/max_chains.py``: ran (its seconds), out of memory, or compiled and not run."""
+    size = _count(check["batch"])
+    if not check.get("ran"):
+        return f"{size} compiled, not run" if check.get("compiled") else f"{size} not run"
+    if not check.get("fits", True):
+        return f"{size} out of memory"
+    seconds = check.get("run_s", check.get("seconds_with_compile"))
+    return f"{size} ran ({seconds:.2g} s{'' if 'run_s' in check else ' with its compile'})"
+
+
+def max_chains_rows(result: dict) -> list[dict]:
+    """``experiments/max_chains.py``'s rows in words: what one evaluation and an annealing chunk need per candidate
+    and chain, and how many fit the device's memory (``-`` where the probe did not analyse a chunk)."""
+    rows = []
+    for row in result["rows"]:
+        chunks = row.get("annealer", [])
+        rows.append({"model": row["model"], "scored_s": row["scored_s"],
+                     "per_candidate": _bytes(row["evaluation_bytes_per_candidate"]),
+                     "largest": _count(row["max_chains_one_evaluation_estimate"]),
+                     "checked": "; ".join(_check(c) for c in row["checks"]),
+                     "chunk": " / ".join(_bytes(c["chunk_bytes_per_chain"]) for c in chunks) or "-",
+                     "chains": " / ".join(_count(c["max_chains_estimate"]) for c in chunks) or "-"})
+    return rows
+
+
 def worded_table(rows: list[dict], columns) -> str:
     """``rows`` as a Markdown table of ``columns``, a yes or no for each flag."""
     worded = [{k: ("yes" if v is True else "no" if v is False else v) for k, v in row.items()} for row in rows]
@@ -111,7 +152,10 @@ def step_table(path: Path) -> str:
     if path.is_file() and path.suffix == ".json":
         result = json.loads(path.read_text())
         parts = [f"device: {result.get('device', 'unknown')}"]
-        if result.get("rows"):
+        if result.get("rows") and "evaluation_bytes_per_candidate" in result["rows"][0]:
+            parts.append(markdown_table(max_chains_rows(result), MAX_CHAINS_COLUMNS)
+                         + f"\n\n(XLA's limit on the device: {_bytes(result['bytes_limit'])}.)")
+        elif result.get("rows"):
             parts.append(worded_table(result["rows"], BENCH_COLUMNS))
         if result.get("functions"):
             parts.append(worded_table(result["functions"], FUNCTION_COLUMNS))

@@ -47,3 +47,28 @@ def test_a_block_is_rebuilt_from_the_entrys_files_and_says_where_they_came_from(
     shutil.rmtree(data / "cpu" / "main-job")
     (data / "cpu" / "reproduce.json").write_text(json.dumps({"scale": "cpu", "entries": {}}))
     assert "Not measured at the cpu scale with the current code" in tables.rewritten(document, data)
+
+
+def test_a_data_block_is_its_files_table_with_a_link_and_names_only_files_of_data(tmp_path):
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "bits.md").write_text("| run | wall (s) |\n|---|---|\n| 0 | 1.5 |\n")
+    probe = {"device": "Some GPU", "bytes_limit": 2e9, "rows": [{
+        "model": "pointmass", "scored_s": 3.0, "evaluation_bytes_per_candidate": 12_800.0,
+        "max_chains_one_evaluation_estimate": 150_000, "checks": [
+            {"batch": 8192, "ran": True, "fits": True, "run_s": 0.5},
+            {"batch": 1 << 20, "ran": True, "fits": False, "error": "RESOURCE_EXHAUSTED"},
+            {"batch": 1 << 21, "compiled": True, "ran": False}],
+        "annealer": [{"micro_batch": None, "chunk_bytes_per_chain": 64_000.0, "max_chains_estimate": 31_000}]}]}
+    (tmp_path / "data" / "probe.json").write_text(json.dumps(probe))
+    (tmp_path / "docs").mkdir()
+    document = tmp_path / "docs" / "doc.md"
+    document.write_text("<!-- data data/bits.md -->\nold\n<!-- /data -->\n<!-- data data/probe.json -->\n<!-- /data -->\n")
+    text = tables.rewritten(document, tmp_path / "data", tmp_path)
+    assert text.startswith("<!-- data data/bits.md -->\n| run | wall (s) |\n|---|---|\n| 0 | 1.5 |\n\n"
+                           "From [`data/bits.md`](../data/bits.md).\n<!-- /data -->\n")
+    assert ("| pointmass | 3 | 12.8 kB | 150 k | 8,192 ran (0.5 s); 1.05 M out of memory; 2.1 M compiled, not run "
+            "| 64 kB | 31,000 |") in text
+    assert "(XLA's limit on the device: 2 GB.)" in text
+    document.write_text("<!-- data data/none.md -->\n<!-- /data -->\n")
+    with pytest.raises(ValueError, match="a data block names 'data/none.md', which is no file of data/"):
+        tables.rewritten(document, tmp_path / "data", tmp_path)
