@@ -69,8 +69,10 @@ def block(scale: str, name: str, document: Path, entries: dict, states: dict, da
     entry, entry_dir = entries[name], data / scale / name
     record = states[scale]["entries"].get(name) if states[scale] else None
     if record is None or record["status"] != "done":
+        history = "history.md" if document.parent.name == "docs" else "docs/history.md"
         return (f"Not measured at the {scale} scale with the current code: "
-                f"`spider-mjx reproduce --scale {scale} --only {name}` measures it.\n")
+                f"`spider-mjx reproduce --scale {scale} --only {name}` measures it. The last measurement, of "
+                f"earlier code, with its data and commit: [history.md]({history}).\n")
     steps = entry.steps(scale)
     text = result_tables.entry_tables(entry_dir, steps, heading="#####")
     shown = figures(entry_dir, document)
