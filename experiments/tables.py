@@ -13,7 +13,8 @@ PNG files, none of a run's arrays, checkpoints or recordings) and the reproducti
 
 A data block, ``<!-- data PATH -->`` to ``<!-- /data -->``, holds the table of one committed file of data/ that no
 entry makes (a GPU measurement of a script: ``experiments/same_bits.py``'s Markdown, ``experiments/max_chains.py``'s
-JSON), made by ``result_tables.step_table`` and followed by the file's name; ``docs`` rewrites those too.
+JSON), made by ``result_tables.step_table`` (less the file's own title) and followed by the file's name; ``docs``
+rewrites those too.
 """
 
 from __future__ import annotations
@@ -90,7 +91,10 @@ def data_block(name: str, document: Path, root: Path = ROOT) -> str:
     if not name.startswith("data/") or not path.is_file():
         raise ValueError(f"{document.name}: a data block names {name!r}, which is no file of data/.")
     link = Path(".." if document.parent.name == "docs" else ".") / name
-    return result_tables.step_table(path) + f"\n\nFrom [`{name}`]({link}).\n"
+    table = result_tables.step_table(path)
+    if table.startswith("# "):  # the file's own title: the document has its heading
+        table = table.split("\n", 1)[1].lstrip("\n")
+    return table + f"\n\nFrom [`{name}`]({link}).\n"
 
 
 def rewritten(document: Path, data: Path = DATA, root: Path = ROOT) -> str:

@@ -51,7 +51,7 @@ def test_a_block_is_rebuilt_from_the_entrys_files_and_says_where_they_came_from(
 
 def test_a_data_block_is_its_files_table_with_a_link_and_names_only_files_of_data(tmp_path):
     (tmp_path / "data").mkdir()
-    (tmp_path / "data" / "bits.md").write_text("| run | wall (s) |\n|---|---|\n| 0 | 1.5 |\n")
+    (tmp_path / "data" / "bits.md").write_text("# Its own title\n\n| run | wall (s) |\n|---|---|\n| 0 | 1.5 |\n")
     probe = {"device": "Some GPU", "bytes_limit": 2e9, "rows": [{
         "model": "pointmass", "scored_s": 3.0, "evaluation_bytes_per_candidate": 12_800.0,
         "max_chains_one_evaluation_estimate": 150_000, "checks": [
