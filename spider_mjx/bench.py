@@ -248,7 +248,7 @@ def run(smoke: bool = False, out: Path | None = None, groups: tuple[str, ...] = 
         print(f"timing the annealer and evosax's SA on the {model.name} spider at {anneal_batch} chains ...", flush=True)
         rows += annealer_rows(model, anneal_batch, iterations)
     device = jax.devices()[0]
-    result = {"device": f"{device.platform} {device.device_kind}", "host_threads": threads, "smoke": smoke,
+    result = {"device": device.device_kind, "host_threads": threads, "smoke": smoke,
               "groups": list(groups), "rigid_settings": rigid_settings, "rows": rows}
     if rows:
         print(format_rows(result))
