@@ -103,7 +103,7 @@ def rewritten(document: Path, data: Path = DATA, root: Path = ROOT) -> str:
     states = {scale: json.loads(path.read_text()) if (path := data / scale / reproduce.STATE).is_file() else None
               for scale in reproduce.SCALES}
     text = BLOCK.sub(lambda m: m.group(1) + block(m.group(2), m.group(3), document, entries, states, data)
-                     + m.group(5), document.read_text())
+                                + m.group(5), document.read_text())
     return DATA_BLOCK.sub(lambda m: m.group(1) + data_block(m.group(2), document, root) + m.group(4), text)
 
 
