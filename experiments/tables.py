@@ -55,11 +55,15 @@ def collect(out: Path, data: Path = DATA) -> Path:
     return target
 
 
+def linked(name: Path | str, document: Path) -> Path:
+    """The link from ``document`` (README.md or a page of docs/) to ``name``, a path inside the repository."""
+    return Path(".." if document.parent.name == "docs" else ".") / name
+
+
 def figures(entry_dir: Path, document: Path) -> list[str]:
     """Markdown images of the entry's figures, linked from ``document``."""
     pictures = sorted(p for p in entry_dir.rglob("*.png"))
-    return [f"![{p.stem}]({Path('..' if document.parent.name == 'docs' else '.') / p.relative_to(ROOT)})"
-            for p in pictures]
+    return [f"![{p.stem}]({linked(p.relative_to(ROOT), document)})" for p in pictures]
 
 
 def block(scale: str, name: str, document: Path, entries: dict, states: dict, data: Path = DATA) -> str:
@@ -90,11 +94,10 @@ def data_block(name: str, document: Path, root: Path = ROOT) -> str:
     path = root / name
     if not name.startswith("data/") or not path.is_file():
         raise ValueError(f"{document.name}: a data block names {name!r}, which is no file of data/.")
-    link = Path(".." if document.parent.name == "docs" else ".") / name
     table = result_tables.step_table(path)
     if table.startswith("# "):  # the file's own title: the document has its heading
         table = table.split("\n", 1)[1].lstrip("\n")
-    return table + f"\n\nFrom [`{name}`]({link}).\n"
+    return table + f"\n\nFrom [`{name}`]({linked(name, document)}).\n"
 
 
 def rewritten(document: Path, data: Path = DATA, root: Path = ROOT) -> str:

@@ -126,10 +126,11 @@ def code_version(catalogue: Path, entries: tuple[Entry, ...], scale: str) -> Cod
     and of the catalogue's steps at this scale (so that a change to the other scale's steps keeps this one's
     results)."""
     package = Path(__file__).resolve().parent
-    folder = Path(catalogue).resolve().parent
+    catalogue = Path(catalogue).resolve()
     digest = hashlib.sha256()
     sources = sorted(package.rglob("*.py")) + sorted(package.rglob("*.xml"))
-    sources += [p for p in sorted(folder.glob("*.py")) + sorted(folder.glob("*.toml")) if p != Path(catalogue).resolve()]
+    sources += [p for p in sorted(catalogue.parent.glob("*.py")) + sorted(catalogue.parent.glob("*.toml"))
+                if p != catalogue]
     for path in sources:
         digest.update(path.name.encode() + b"\0" + path.read_bytes())
     digest.update(repr([(e.name, e.steps(scale)) for e in entries]).encode())
